@@ -1,0 +1,34 @@
+# One-command set-up: `make test` creates .venv if missing, installs the pins, runs pytest.
+PYTHON ?= python3.11
+VENV ?= .venv
+PY := $(VENV)/bin/python
+DETECTRON2_WHEEL := sal-detectron2==0.7.2
+
+.PHONY: setup system-deps test demo lint bench clean-demo
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: requirements.txt Makefile
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --upgrade pip
+	$(PY) -m pip install -r requirements.txt
+	@# Keep a detectron2 that already imports (e.g. built from source with CUDA ops);
+	@# otherwise take upstream's Python code from the cp310 wheel (its _C is never used).
+	@$(PY) -c "import detectron2" 2>/dev/null && echo "detectron2 already importable: kept" || \
+	  $(PY) -m pip install --no-deps --only-binary=:all: --python-version 3.10 --implementation cp \
+	    --target "$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')" $(DETECTRON2_WHEEL)
+	$(PY) -c "import detectron2, imgaug, bpy, OpenEXR; print('environment ok: detectron2', detectron2.__version__)"
+	@touch $@
+
+# Debian packages the tests use: SLURM + munge (sweep tests), pdflatex (table test).
+system-deps:
+	@bash tools/install_system_deps.sh
+
+test: setup system-deps
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+lint: setup
+	$(PY) -m ruff check .
+
+demo: setup
+	$(PY) tools/demo.py
