@@ -136,7 +136,9 @@ class ClassTable:
 
 def _parse(path: Path) -> ClassTable:
     if not path.is_file():
-        raise ClassTableError(f"class table {path} not found; set RISKMAP_CLASS_TABLE or restore it")
+        raise ClassTableError(
+            f"class table {path} not found; set RISKMAP_CLASS_TABLE or restore it"
+        )
     with path.open(newline="") as f:
         rows = list(csv.DictReader(f))
     if not rows:
@@ -173,7 +175,9 @@ def _parse(path: Path) -> ClassTable:
             of_ind[ind] = None if gid == 0 else cname
         ids = sorted(i for i in by_id if i != 0)
         if ids != list(range(1, len(ids) + 1)):
-            raise ClassTableError(f"{path}: grouping {n!r} ids must be 1..N without gaps, got {ids}")
+            raise ClassTableError(
+                f"{path}: grouping {n!r} ids must be 1..N without gaps, got {ids}"
+            )
         of_ind.pop(BACKGROUND, None)
         groupings[n] = Grouping(n, tuple(by_id[i] for i in ids), of_ind)
     table = ClassTable(path, groupings)
@@ -183,7 +187,7 @@ def _parse(path: Path) -> ClassTable:
     return table
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _load(path: str) -> ClassTable:
     return _parse(Path(path))
 

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from riskmap.atomic import atomic_path
+
 INDEX_NAMES = ("index", "indexob", "object index")
 DEPTH_NAMES = ("depth", "z")
 
@@ -75,11 +77,7 @@ def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray]) -> None:
     """Write float32 channels to ``path`` atomically (temp file, then rename)."""
     import OpenEXR
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     chans = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in channels.items()}
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with OpenEXR.File(header, chans) as f:
+    with atomic_path(path) as tmp, OpenEXR.File(header, chans) as f:
         f.write(str(tmp))
-    os.replace(tmp, path)
