@@ -1,0 +1,48 @@
+#!/usr/bin/env python
+"""Raw renders -> COCO annotations for every class grouping of Table 1.
+
+Example:
+    python tools/build_coco.py --src datasets/industrial/raw --out datasets/industrial \
+        --split 7500,1000,1500 --seed 0
+"""
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from riskmap.coco_builder import DEFAULT_MIN_AREA, DatasetBuildError, build_coco  # noqa: E402
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--src", nargs="+", required=True,
+                   help="raw folder(s) with scene.json, or folders holding several of them")
+    p.add_argument("--out", required=True, help="dataset folder; writes annotations/ and stats.csv")
+    p.add_argument("--split", default="0.75,0.1,0.15",
+                   help="train,val,test as image counts (7500,1000,1500) or fractions")
+    p.add_argument("--seed", type=int, default=0, help="seed of the image split")
+    p.add_argument("--min-area", type=int, default=DEFAULT_MIN_AREA,
+                   help=f"drop instances under this many pixels (default {DEFAULT_MIN_AREA})")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--groupings", nargs="*", default=None,
+                   help="subset of groupings (default: every grouping of datasets/classes.csv)")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    try:
+        summary = build_coco(args.src, args.out, split=args.split, seed=args.seed,
+                             min_area=args.min_area, workers=args.workers,
+                             groupings=args.groupings)
+    except DatasetBuildError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"images per split: {summary['images']}")
+    for f in summary["files"]:
+        print(f"wrote {f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
