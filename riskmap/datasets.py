@@ -103,9 +103,12 @@ def check_registered(names, root: str | os.PathLike | None = None) -> None:
     from detectron2.data import DatasetCatalog
 
     register_all(root)
+    known = set(DatasetCatalog.list())
     for n in names:
+        if n in known:
+            continue
         try:
-            DatasetCatalog.get(n)
+            DatasetCatalog.get(n)  # raises detectron2's own error for the unknown name
         except KeyError as e:
             raise KeyError(f"{e.args[0] if e.args else e}\nHint: {registered_hint(root)}") from None
 
