@@ -180,11 +180,7 @@ def _parse(path: Path) -> ClassTable:
             )
         of_ind.pop(BACKGROUND, None)
         groupings[n] = Grouping(n, tuple(by_id[i] for i in ids), of_ind)
-    table = ClassTable(path, groupings)
-    if SAFETY in groupings:
-        for n in names:
-            table.to_safety(n)  # validates that each grouping maps onto safety classes
-    return table
+    return ClassTable(path, groupings)
 
 
 @functools.cache

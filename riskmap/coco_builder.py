@@ -470,7 +470,7 @@ def _write_outputs(out, images, results, mappings, split_of, names) -> dict:
                         "individual": cat,
                     })
             payloads[ann_dir / f"{g}_{s}.json"] = {
-                "info": {"description": f"riskmap dataset {out.name}, grouping {g}, split {s}",
+                "info": {"description": f"riskmap dataset, grouping {g}, split {s}",
                          "grouping": g, "split": s},
                 "images": imgs,
                 "annotations": anns,

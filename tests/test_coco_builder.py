@@ -1,0 +1,277 @@
+"""The EXR -> COCO builder on real EXR/PNG files, checked pixel for pixel with pycocotools."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+from pycocotools import mask as mask_utils
+from pycocotools.coco import COCO
+
+from riskmap.coco_builder import build_coco, encode_instances
+from riskmap.exr import write_exr
+
+ROOT = Path(__file__).resolve().parent.parent
+H, W = 40, 60
+
+
+def write_raw(raw: Path, frames: dict[str, np.ndarray], mapping: dict[int, str], size=None):
+    """Write PNG + index EXR per frame and scene.json (pass index -> category)."""
+    (raw / "images").mkdir(parents=True, exist_ok=True)
+    for stem, index in frames.items():
+        h, w = size or index.shape
+        Image.fromarray(np.full((h, w, 3), 90, np.uint8)).save(raw / "images" / f"{stem}.png")
+        write_exr(raw / "index" / f"{stem}.exr", {"index": index.astype(np.float32)})
+    inst = {str(k): {"object": f"obj{k}", "category": c} for k, c in mapping.items()}
+    (raw / "scene.json").write_text(json.dumps({"instances": inst}))
+
+
+def frame_a() -> np.ndarray:
+    """A rack with a hole, a shelf in two parts, a human occluding a carton, a laptop."""
+    idx = np.zeros((H, W), np.int64)
+    idx[2:20, 2:20] = 1            # rack (6 in Table 1) ...
+    idx[8:14, 8:14] = 0            # ... with a hole
+    idx[25:35, 2:8] = 2            # shelf, part one
+    idx[25:35, 15:22] = 2          # shelf, part two (disconnected)
+    idx[5:30, 30:45] = 3           # carton
+    idx[10:38, 38:50] = 4          # human in front of the carton (occludes part of it)
+    idx[30:34, 52:58] = 5          # laptop
+    idx[0, 59] = 6                 # door frame: a single pixel, below min-area 2
+    return idx
+
+
+MAP_A = {1: "rack", 2: "shelf", 3: "carton", 4: "human", 5: "laptop", 6: "door frame"}
+
+
+@pytest.fixture()
+def simple_raw(tmp_path):
+    raw = tmp_path / "raw" / "layout_0000"
+    frames = {"000000": frame_a()}
+    rng = np.random.default_rng(3)
+    for k in range(1, 10):
+        idx = np.zeros((H, W), np.int64)
+        for j in range(1, 6):
+            y, x = rng.integers(0, H - 8), rng.integers(0, W - 8)
+            idx[y:y + 8, x:x + 8] = j
+        frames[f"{k:06d}"] = idx
+    write_raw(raw, frames, MAP_A)
+    return tmp_path, frames
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, str(ROOT / "tools" / "build_coco.py"), *args],
+                          capture_output=True, text=True)
+
+
+def test_pixel_perfect_masks_boxes_areas(simple_raw):
+    tmp, frames = simple_raw
+    out = tmp / "ds"
+    r = run_cli("--src", str(tmp / "raw"), "--out", str(out), "--split", "10,0,0",
+                "--min-area", "2")
+    assert r.returncode == 0, r.stderr
+    coco = COCO(str(out / "annotations" / "individual_train.json"))
+    classes = {c["id"]: c["name"] for c in coco.loadCats(coco.getCatIds())}
+    assert len(classes) == 16 and classes[6] == "rack" and classes[16] == "shelf"
+    checked = 0
+    for img in coco.loadImgs(coco.getImgIds()):
+        stem = Path(img["file_name"]).stem
+        truth = frames[stem]
+        assert (out / img["file_name"]).is_file()
+        anns = coco.loadAnns(coco.getAnnIds(imgIds=img["id"]))
+        expected_ids = {int(v) for v in np.unique(truth) if v and (truth == v).sum() >= 2}
+        assert {a["pass_index"] for a in anns} == expected_ids
+        for a in anns:
+            m = truth == a["pass_index"]
+            dec = mask_utils.decode(a["segmentation"]).astype(bool)
+            assert np.array_equal(dec, m), f"mask of {a['pass_index']} in {stem}"
+            assert np.array_equal(coco.annToMask(a).astype(bool), m)
+            ys, xs = np.nonzero(m)
+            assert a["bbox"] == [xs.min(), ys.min(), xs.ptp() + 1, ys.ptp() + 1]
+            assert a["area"] == m.sum() and a["iscrowd"] == 0
+            assert classes[a["category_id"]] == MAP_A[a["pass_index"]]
+            checked += 1
+    assert checked >= 40
+    # the hole and the two parts survive
+    img0 = [i for i in coco.loadImgs(coco.getImgIds()) if i["file_name"].endswith("000000.png")][0]
+    rack = [a for a in coco.loadAnns(coco.getAnnIds(imgIds=img0["id"])) if a["pass_index"] == 1][0]
+    assert mask_utils.decode(rack["segmentation"])[10, 10] == 0 and rack["area"] == 18 * 18 - 36
+    shelf = [a for a in coco.loadAnns(coco.getAnnIds(imgIds=img0["id"])) if a["pass_index"] == 2]
+    assert shelf[0]["bbox"] == [2, 25, 20, 10] and shelf[0]["area"] == 60 + 70
+    carton = [a for a in coco.loadAnns(coco.getAnnIds(imgIds=img0["id"])) if a["pass_index"] == 3]
+    assert carton[0]["area"] == 25 * 15 - 20 * 7  # only the visible part
+
+
+def test_groupings_merge_and_drop(simple_raw):
+    tmp, _ = simple_raw
+    out = tmp / "ds"
+    build_coco(tmp / "raw", out, split="10,0,0", min_area=1, progress=False)
+    for g, expect in {
+        "type": {1: "shelves", 2: "shelves", 3: "transports", 4: "human", 5: "tools"},
+        "safety": {1: "static", 2: "static", 3: "dynamic", 4: "human"},
+    }.items():
+        data = json.loads((out / "annotations" / f"{g}_train.json").read_text())
+        names = {c["id"]: c["name"] for c in data["categories"]}
+        img0 = [i["id"] for i in data["images"] if i["file_name"].endswith("000000.png")][0]
+        got = {a["pass_index"]: names[a["category_id"]] for a in data["annotations"]
+               if a["image_id"] == img0}
+        assert got == expect, g
+    safety = json.loads((out / "annotations" / "safety_train.json").read_text())
+    assert [c["name"] for c in safety["categories"]] == ["static", "dynamic", "human"]
+    # laptop (tools) and door frame vanish in safety; rack and shelf are both shelves in type
+    assert all(a["individual"] not in {"laptop", "door frame", "drill", "hammer", "door handle"}
+               for a in safety["annotations"])
+
+
+def test_splits_disjoint_deterministic_and_shared(tmp_path):
+    from riskmap.synthetic import write_raw_dataset
+
+    write_raw_dataset(tmp_path / "raw" / "layout_0000", 12, 32, 24, seed=0)
+    write_raw_dataset(tmp_path / "raw" / "layout_0001", 8, 32, 24, seed=1, first_stem=12)
+
+    def splits(out, seed, spec="10,4,6"):
+        build_coco(tmp_path / "raw", out, split=spec, seed=seed, progress=False)
+        res = {}
+        for g in ("individual", "type", "safety"):
+            for s in ("train", "val", "test"):
+                d = json.loads((out / "annotations" / f"{g}_{s}.json").read_text())
+                res[g, s] = sorted((i["id"], i["file_name"]) for i in d["images"])
+        return res
+
+    a, b, c = splits(tmp_path / "a", 0), splits(tmp_path / "b", 0), splits(tmp_path / "c", 5)
+    assert a == b
+    assert a != c
+    for g in ("individual", "type", "safety"):
+        assert a[g, "train"] == a["individual", "train"]
+        sets = [set(a[g, s]) for s in ("train", "val", "test")]
+        assert [len(x) for x in sets] == [10, 4, 6]
+        assert not (sets[0] & sets[1] or sets[0] & sets[2] or sets[1] & sets[2])
+    f = splits(tmp_path / "f", 0, "0.5,0.25,0.25")
+    assert [len(f["safety", s]) for s in ("train", "val", "test")] == [10, 5, 5]
+    # rerun into the same folder (cache) gives identical files
+    before = (tmp_path / "a" / "annotations" / "type_val.json").read_bytes()
+    splits(tmp_path / "a", 0)
+    assert (tmp_path / "a" / "annotations" / "type_val.json").read_bytes() == before
+    stats = (tmp_path / "a" / "stats.csv").read_text().splitlines()
+    assert stats[0] == "class,train,val,test,total" and len(stats) == 17
+
+
+def test_stats_figure(tmp_path):
+    from riskmap.synthetic import write_raw_dataset
+
+    write_raw_dataset(tmp_path / "raw", 10, 32, 24, seed=0)
+    build_coco(tmp_path / "raw", tmp_path / "ds", split="6,2,2", progress=False)
+    png = tmp_path / "fig4.png"
+    r = subprocess.run([sys.executable, str(ROOT / "tools" / "dataset_stats.py"),
+                        str(tmp_path / "ds" / "stats.csv"), "--out", str(png)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert Image.open(png).size[0] > 300
+
+
+@pytest.mark.parametrize("case", [
+    "missing_exr", "corrupt_exr", "no_index_channel", "size_mismatch", "unmapped_index",
+    "unknown_category", "duplicate_stems", "split_too_large", "no_scene_json",
+])
+def test_bad_input_clear_error_no_output(tmp_path, case):
+    raw = tmp_path / "raw" / "l0"
+    idx = np.zeros((H, W), np.int64)
+    idx[5:10, 5:10] = 1
+    mapping = {1: "human"}
+    write_raw(raw, {"000000": idx, "000001": idx}, mapping)
+    src = [str(tmp_path / "raw")]
+    split = "1,0,1"
+    expect = ""
+    if case == "missing_exr":
+        (raw / "index" / "000001.exr").unlink()
+        expect = "000001.exr"
+    elif case == "corrupt_exr":
+        (raw / "index" / "000001.exr").write_bytes(b"v/1\x01 this is no exr")
+        expect = "corrupt"
+    elif case == "no_index_channel":
+        write_exr(raw / "index" / "000001.exr", {"R": idx.astype(np.float32)})
+        expect = "no index channel"
+    elif case == "size_mismatch":
+        Image.fromarray(np.zeros((H + 1, W, 3), np.uint8)).save(raw / "images" / "000001.png")
+        expect = "000001.png is 60x41"
+    elif case == "unmapped_index":
+        bad = idx.copy()
+        bad[20:25, 20:25] = 7
+        write_exr(raw / "index" / "000001.exr", {"index": bad.astype(np.float32)})
+        expect = "pass index 7 is not in"
+    elif case == "unknown_category":
+        write_raw(raw, {"000000": idx}, {1: "forklift"})
+        expect = "unknown category 'forklift'"
+    elif case == "duplicate_stems":
+        write_raw(tmp_path / "raw" / "l1", {"000001": idx}, mapping)
+        expect = "duplicate image stem '000001'"
+    elif case == "split_too_large":
+        split = "2,1,1"
+        expect = "asks for 4 images but the raw data has 2"
+    elif case == "no_scene_json":
+        (raw / "scene.json").unlink()
+        expect = "no scene.json"
+    out = tmp_path / "ds"
+    r = run_cli("--src", *src, "--out", str(out), "--split", split)
+    assert r.returncode != 0
+    assert expect in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (out / "annotations").exists() or not list((out / "annotations").iterdir())
+    assert not (out / "stats.csv").exists()
+
+
+def test_index_above_half_float_range(tmp_path):
+    """Pass indices above 2048 survive (full float EXR), and big ids need no dense tables."""
+    raw = tmp_path / "raw"
+    idx = np.zeros((H, W), np.int64)
+    idx[1:5, 1:5] = 70001
+    idx[10:20, 10:20] = 2049
+    write_raw(raw, {"000000": idx}, {70001: "drill", 2049: "hammer"})
+    build_coco(raw, tmp_path / "ds", split="1,0,0", min_area=1, progress=False)
+    d = json.loads((tmp_path / "ds" / "annotations" / "individual_train.json").read_text())
+    assert sorted(a["pass_index"] for a in d["annotations"]) == [2049, 70001]
+
+
+def test_encode_matches_pycocotools_on_random_labels():
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        h, w = rng.integers(1, 30, 2)
+        idx = rng.integers(0, 5, (h, w)) * (rng.random((h, w)) < 0.6)
+        for inst in encode_instances(idx):
+            m = np.asfortranarray((idx == inst["pass_index"]).astype(np.uint8))
+            ref = mask_utils.encode(m)
+            rle = mask_utils.frPyObjects({"counts": inst["counts"], "size": [int(h), int(w)]},
+                                         int(h), int(w))
+            assert rle["counts"] == ref["counts"]
+            assert inst["bbox"] == [int(v) for v in mask_utils.toBbox(ref)]
+
+
+def test_interrupted_build_leaves_no_partial_file_and_resumes(tmp_path):
+    from riskmap.synthetic import write_raw_dataset
+
+    write_raw_dataset(tmp_path / "raw", 30, 48, 32, seed=2)
+    out = tmp_path / "ds"
+    code = (
+        "import os, sys; sys.path.insert(0, {!r})\n"
+        "import riskmap.coco_builder as b\n"
+        "orig = b.process_image; n = [0]\n"
+        "def boom(*a):\n"
+        "    n[0] += 1\n"
+        "    if n[0] == 20: os._exit(9)\n"
+        "    return orig(*a)\n"
+        "b.process_image = boom\n"
+        "b.build_coco({!r}, {!r}, split='20,5,5', workers=1, progress=False)\n"
+    ).format(str(ROOT), str(tmp_path / "raw"), str(out))
+    r = subprocess.run([sys.executable, "-c", code])
+    assert r.returncode == 9
+    assert not (out / "annotations").exists()
+    cache = out / ".build_cache" / "images_minarea10.jsonl"
+    assert len(cache.read_text().splitlines()) == 19
+    summary = build_coco(tmp_path / "raw", out, split="20,5,5", workers=1, progress=False)
+    assert summary["images"] == {"train": 20, "val": 5, "test": 5}
+    fresh = tmp_path / "fresh"
+    build_coco(tmp_path / "raw", fresh, split="20,5,5", workers=2, progress=False)
+    for f in (out / "annotations").iterdir():
+        assert f.read_bytes() == (fresh / "annotations" / f.name).read_bytes()

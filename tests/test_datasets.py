@@ -1,0 +1,67 @@
+"""detectron2 registration of built datasets."""
+
+import pytest
+
+from riskmap.coco_builder import build_coco
+from riskmap.synthetic import write_raw_dataset
+
+
+@pytest.fixture()
+def built_root(tmp_path):
+    write_raw_dataset(tmp_path / "mini" / "raw", 10, 40, 30, seed=4)
+    build_coco(tmp_path / "mini" / "raw", tmp_path / "mini", split="6,2,2", progress=False)
+    return tmp_path
+
+
+def test_registered_names_counts_and_metadata(built_root):
+    from detectron2.data import DatasetCatalog, MetadataCatalog
+
+    from riskmap.datasets import register_all
+
+    names = register_all(built_root)
+    assert sorted(names) == sorted(f"mini_{g}_{s}" for g in ("individual", "type", "safety")
+                                   for s in ("train", "val", "test"))
+    for g, n in (("individual", 16), ("type", 9), ("safety", 3)):
+        dicts = DatasetCatalog.get(f"mini_{g}_train")
+        assert len(dicts) == 6
+        meta = MetadataCatalog.get(f"mini_{g}_train")
+        assert len(meta.thing_classes) == n and meta.grouping == g
+        assert all(0 <= a["category_id"] < n for d in dicts for a in d["annotations"])
+    meta = MetadataCatalog.get("mini_type_test")
+    assert meta.thing_classes[3] == "shelves" and meta.safety_classes[3] == "static"
+    assert meta.safety_classes[2] is None  # tools
+    assert MetadataCatalog.get("mini_safety_val").thing_classes == ["static", "dynamic", "human"]
+    d = DatasetCatalog.get("mini_individual_val")[0]
+    assert d["width"] == 40 and d["height"] == 30 and d["annotations"]
+    import os
+
+    assert os.path.isfile(d["file_name"])
+    seg = d["annotations"][0]["segmentation"]
+    assert isinstance(seg, dict) and "counts" in seg  # RLE: train with INPUT.MASK_FORMAT bitmask
+    # individual and safety hold the same images
+    ind = {x["file_name"] for x in DatasetCatalog.get("mini_individual_test")}
+    assert ind == {x["file_name"] for x in DatasetCatalog.get("mini_safety_test")}
+
+
+def test_unknown_name_hint(built_root):
+    from riskmap.datasets import get_dataset_dicts
+
+    with pytest.raises(KeyError) as e:
+        get_dataset_dicts("mini_safety_tran", built_root)
+    msg = str(e.value)
+    assert "mini_safety_tran" in msg and "not registered" in msg  # detectron2's own words
+    assert "mini_safety_train" in msg and "tools/build_coco.py" in msg
+
+
+def test_registration_in_a_fresh_process(built_root):
+    """Import of riskmap.datasets registers under DETECTRON2_DATASETS (as workers see it)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import riskmap.datasets\nfrom detectron2.data import DatasetCatalog\n"
+            "print(len(DatasetCatalog.get('mini_safety_train')))")
+    env = dict(os.environ, DETECTRON2_DATASETS=str(built_root))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "6"
