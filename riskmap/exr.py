@@ -60,12 +60,18 @@ def _pick(channels: dict[str, np.ndarray], names: tuple[str, ...], what: str, pa
 
 
 def read_index(path: str | os.PathLike, threads: int = 1) -> np.ndarray:
-    """Object pass indices (H, W) as int64; 0 = background."""
+    """Object pass indices (H, W) as int32 (int64 past 2**31); 0 = background.
+
+    Blender writes indices as exact float32 integers (exact up to 2**24).
+    """
     arr = _pick(read_channels(path, threads), INDEX_NAMES, "index", path)
     if arr.dtype == np.float16:
         raise ExrError(f"{path}: index channel is half float, which loses indices above 2048; "
                        "write it as full float")
-    return np.rint(arr).astype(np.int64)
+    if arr.size and (arr.min() < 0 or not np.isfinite(arr).all()):
+        raise ExrError(f"{path}: index channel holds negative or non-finite values")
+    dtype = np.int32 if not arr.size or arr.max() < 2**31 else np.int64
+    return (arr + 0.5).astype(dtype)
 
 
 def read_depth(path: str | os.PathLike, threads: int = 1) -> np.ndarray:
