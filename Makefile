@@ -24,8 +24,9 @@ $(VENV)/.installed: requirements.txt Makefile
 system-deps:
 	@bash tools/install_system_deps.sh
 
+# pytest's own exit code is kept in .pytest-exit (make itself only says 2 on failure).
 test: setup system-deps
-	$(PY) -m pytest $(PYTEST_ARGS)
+	@$(PY) -m pytest $(PYTEST_ARGS); rc=$$?; echo $$rc > .pytest-exit; exit $$rc
 
 lint: setup
 	$(PY) -m ruff check .
