@@ -274,12 +274,13 @@ def write_costmap_outputs(raw_dir: str | os.PathLike, stem: str, out_dir: str | 
                           robot: RobotPose | None = None, size: tuple[float, float] = (10.0, 10.0),
                           resolution: float = 0.05, laser_xy: np.ndarray | None = None,
                           human_motions: list[Human] | None = None,
-                          previous_stems: tuple[str, ...] = (), frame_dt: float = 0.1
-                          ) -> dict[str, Path]:
+                          previous_stems: tuple[str, ...] = (), frame_dt: float = 0.1,
+                          name: str | None = None) -> dict[str, Path]:
     """All outputs + the figure of one raw-dataset frame, from its ground truth.
 
     ``previous_stems``: earlier frames of the same sequence (oldest first, ``frame_dt``
-    seconds apart) whose people feed the tracker for velocities.
+    seconds apart) whose people feed the tracker for velocities. Files are named
+    ``<name>_...`` (default: the stem).
     """
     params = CostmapParams() if params is None else params
     tracker = HumanTracker() if previous_stems else None
@@ -303,7 +304,7 @@ def write_costmap_outputs(raw_dir: str | os.PathLike, stem: str, out_dir: str | 
                                     human_motions=human_motions, tracker=tracker,
                                     time_s=i * frame_dt)
     assert result is not None
-    return save_costmaps(result, out_dir, stem, title=f"frame {stem} (ground truth)")
+    return save_costmaps(result, out_dir, name or stem, title=f"frame {stem} (ground truth)")
 
 
 def robot_from_args(values: list[float] | None) -> RobotPose | None:
