@@ -1,0 +1,217 @@
+"""Costmap from real frame files: back-projection, ground truth end to end, CLI, bad input."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from riskmap.costmap.frame import (
+    Detection,
+    FrameError,
+    costmap_from_frame,
+    detections_from_ground_truth,
+    obstacles_from_detections,
+    read_depth_file,
+    write_costmap_outputs,
+)
+from riskmap.costmap.geometry import GeometryError, GridSpec, load_camera
+from riskmap.costmap.io import read_map_server
+from riskmap.costmap.params import CostmapParamError, CostmapParams
+from riskmap.costmap.social import HumanTracker
+from riskmap.exr import write_exr
+
+REPO = Path(__file__).resolve().parent.parent
+W, H, F = 160, 120, 80.0
+CAM_Z = 4.0
+
+# name: (category, pixel box u0, u1, v0, v1 inclusive, top height m)
+OBJECTS = {
+    1: ("rack", 10, 29, 10, 109, 1.0),
+    2: ("lift truck", 100, 129, 20, 49, 0.8),
+    3: ("human", 80, 85, 80, 85, 1.7),
+    4: ("hammer", 55, 60, 50, 55, 0.3),
+}
+
+
+def down_camera(x=0.0, y=0.0):
+    """A camera CAM_Z m above (x, y) looking straight down; image x = world x, image y = -y."""
+    K = [[F, 0.0, W / 2], [0.0, F, H / 2], [0.0, 0.0, 1.0]]
+    T = [[1.0, 0.0, 0.0, x], [0.0, -1.0, 0.0, y], [0.0, 0.0, -1.0, CAM_Z], [0, 0, 0, 1.0]]
+    return {"width": W, "height": H, "K": K, "world_from_camera": T}
+
+
+def write_frame(raw: Path, stem: str, objects=OBJECTS, shift_human_px=0):
+    depth = np.full((H, W), CAM_Z, np.float32)
+    index = np.zeros((H, W), np.float32)
+    for idx, (cat, u0, u1, v0, v1, top) in objects.items():
+        if cat == "human":
+            u0, u1 = u0 + shift_human_px, u1 + shift_human_px
+        depth[v0:v1 + 1, u0:u1 + 1] = CAM_Z - top
+        index[v0:v1 + 1, u0:u1 + 1] = idx
+    depth[0, :] = np.inf  # no-hit pixels
+    write_exr(raw / "depth" / f"{stem}.exr", {"depth": depth})
+    write_exr(raw / "index" / f"{stem}.exr", {"index": index})
+    (raw / "cameras").mkdir(parents=True, exist_ok=True)
+    (raw / "cameras" / f"{stem}.json").write_text(json.dumps(down_camera()))
+    (raw / "images").mkdir(parents=True, exist_ok=True)
+    import cv2
+
+    cv2.imwrite(str(raw / "images" / f"{stem}.png"), np.zeros((H, W, 3), np.uint8))
+    scene = {"instances": {str(i): {"object": f"obj{i}", "category": o[0]}
+                           for i, o in objects.items()}}
+    (raw / "scene.json").write_text(json.dumps(scene))
+
+
+@pytest.fixture(scope="module")
+def raw(tmp_path_factory):
+    root = tmp_path_factory.mktemp("raw") / "layout_0000"
+    write_frame(root, "000000")
+    write_frame(root, "000001", shift_human_px=2)  # the person walks +x (2 px = 0.0575 m)
+    return root
+
+
+def test_box_mask_on_depth_plane_projects_into_exactly_the_expected_cells(tmp_path):
+    cam_file = tmp_path / "cam.json"
+    cam_file.write_text(json.dumps(down_camera()))
+    camera = load_camera(cam_file)
+    z = 2.5  # depth of the box top: world height 1.5 m
+    depth = np.full((H, W), CAM_Z, np.float32)
+    mask = np.zeros((H, W), bool)
+    u0, u1, v0, v1 = 90, 117, 30, 51
+    mask[v0:v1 + 1, u0:u1 + 1] = True
+    depth[mask] = z
+    depth[v0:v1 + 1, u1 - 3:u1 + 1] = np.nan  # pixels without depth are ignored
+    grid = GridSpec(80, 60, 0.1, -4.013, -3.007)
+    obs, humans = obstacles_from_detections([Detection(mask, "dynamic")], depth, camera, grid,
+                                            CostmapParams())
+    # Independent geometry: x = (u - cx) z / f, y = -(v - cy) z / f for the valid columns.
+    xs = [(u - W / 2) * z / F for u in (u0, u1 - 4)]
+    ys = [-(v - H / 2) * z / F for v in (v0, v1)]
+    c0, c1 = (math.floor((x + 4.013) / 0.1) for x in xs)
+    r1, r0 = (math.floor((y + 3.007) / 0.1) for y in ys)
+    want = np.zeros(grid.shape, bool)
+    want[r0:r1 + 1, c0:c1 + 1] = True
+    assert want.sum() > 20
+    assert np.array_equal(obs.mask("dynamic"), want)
+    assert not obs.mask("static").any() and humans == []
+    # The floor (z = 0) is outside the height band and marks nothing.
+    obs2, _ = obstacles_from_detections([Detection(~mask, "static")], depth, camera, grid,
+                                        CostmapParams())
+    assert not obs2.bits.any()
+
+
+def test_ground_truth_frame_writes_every_output(raw, tmp_path):
+    out = tmp_path / "out"
+    paths = write_costmap_outputs(raw, "000001", out, previous_stems=("000000",), frame_dt=0.1)
+    for key in ("semantic_costs", "semantic_occupancy", "semantic_yaml", "semantic_pgm",
+                "classic_costs", "classic_occupancy", "classic_yaml", "classic_pgm", "figure"):
+        assert paths[key].is_file(), key
+    sem = np.load(paths["semantic_costs"])
+    cls = np.load(paths["classic_costs"])
+    occ = np.load(paths["semantic_occupancy"])
+    assert sem.dtype == np.uint8 and occ.dtype == np.int8 and sem.shape == (200, 200)
+    back, grid = read_map_server(paths["semantic_yaml"])
+    assert np.array_equal(back, occ) and grid.resolution == 0.05
+    assert grid.origin_x == pytest.approx(-5.0) and grid.origin_y == pytest.approx(-5.0)
+    import matplotlib.image
+
+    img = matplotlib.image.imread(paths["figure"])
+    assert img.shape[0] > 300 and img.shape[1] > 600
+    # Cells (row, col) of world (x, y): grid centred on the camera at 0.05 m.
+    cell = lambda x, y: (int(math.floor((y + 5) / 0.05)), int(math.floor((x + 5) / 0.05)))
+    # Rack (static) at image u 10..29 -> x -2.8..-1.7 at depth 3 m; human at x ~ 0.3..0.6.
+    assert sem[cell(-2.3, 0.0)] == 254 and cls[cell(-2.3, 0.0)] == 254
+    hammer = cell((57.5 - W / 2) * 3.7 / F, -(52.5 - H / 2) * 3.7 / F)
+    assert sem[hammer] != 254  # tools are background in the safety grouping
+    # The static margin is smaller than the classic one, the human's larger.
+    rack_edge_x = (10 - W / 2) * 3.0 / F  # left edge of the rack top
+    assert sem[cell(rack_edge_x - 0.7, 0.0)] < cls[cell(rack_edge_x - 0.7, 0.0)]
+    hx = (83 + 2 - W / 2) * 2.3 / F
+    hy = -(83 - H / 2) * 2.3 / F
+    assert sem[cell(hx, hy - 1.2)] > cls[cell(hx, hy - 1.2)]
+    # The tracked person walks +x at ~1 m/s: more cost ahead (+x) than behind.
+    assert sem[cell(hx + 1.0, hy)] > sem[cell(hx - 1.0, hy)]
+    # Outside the camera's floor footprint (8 m x 6 m) is unknown.
+    assert sem[cell(0.0, 4.5)] == 255 and sem[cell(0.0, 2.0)] != 255
+
+
+def test_tracker_over_frames_gives_the_human_velocity(raw):
+    tracker = HumanTracker()
+    params = CostmapParams()
+    for i, stem in enumerate(("000000", "000001")):
+        camera = load_camera(raw / "cameras" / f"{stem}.json")
+        depth = read_depth_file(raw / "depth" / f"{stem}.exr")
+        dets = detections_from_ground_truth(raw / "index" / f"{stem}.exr", raw / "scene.json")
+        assert sorted(d.safety for d in dets) == ["dynamic", "human", "static"]
+        result = costmap_from_frame(dets, depth, camera, params=params, tracker=tracker,
+                                    time_s=i * 0.1)
+    (person,) = result.humans
+    # The box top (1.7 m, depth 2.3 m) moved 2 px = 2 * 2.3 / F m in 0.1 s.
+    assert person.vx == pytest.approx(2 * 2.3 / F / 0.1, rel=0.02)
+    assert abs(person.vy) < 0.05
+
+
+def test_bad_input_gets_clear_errors(raw, tmp_path):
+    camera = load_camera(raw / "cameras" / "000000.json")
+    depth = read_depth_file(raw / "depth" / "000000.exr")
+    grid = GridSpec(50, 50, 0.1, -2.5, -2.5)
+    small = np.zeros((H // 2, W // 2), bool)
+    with pytest.raises(GeometryError, match=r"mask is 80x60 px but depth is 160x120"):
+        obstacles_from_detections([Detection(small, "static")], depth, camera, grid,
+                                  CostmapParams())
+    with pytest.raises(GeometryError, match="no valid pixel"):
+        costmap_from_frame([], np.full((H, W), np.nan, np.float32), camera)
+    nan_file = tmp_path / "nan.exr"
+    write_exr(nan_file, {"depth": np.full((H, W), np.nan, np.float32)})
+    with pytest.raises(GeometryError, match=r"nan\.exr.*no valid pixel"):
+        read_depth_file(nan_file)
+    junk = tmp_path / "junk.exr"
+    junk.write_bytes(b"not an exr")
+    with pytest.raises(FrameError, match=r"junk\.exr is unreadable"):
+        read_depth_file(junk)
+    with pytest.raises(GeometryError, match=r"camera file .*nope\.json not found"):
+        load_camera(tmp_path / "nope.json")
+    with pytest.raises(CostmapParamError, match=r"unknown class name 'robot'.*valid: static"):
+        obstacles_from_detections([Detection(np.ones((H, W), bool), "robot")], depth, camera,
+                                  grid, CostmapParams())
+    bad_scene = tmp_path / "scene.json"
+    bad_scene.write_text(json.dumps({"instances": {"1": {"category": "unicorn"},
+                                                   "2": {"category": "rack"},
+                                                   "3": {"category": "rack"},
+                                                   "4": {"category": "rack"}}}))
+    with pytest.raises(ValueError, match="unknown category 'unicorn'"):
+        detections_from_ground_truth(raw / "index" / "000000.exr", bad_scene)
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, str(REPO / "tools" / "costmap.py"), *args],
+                          capture_output=True, text=True, cwd=REPO, timeout=300)
+
+
+def test_cli_ground_truth_and_errors(raw, tmp_path):
+    out = tmp_path / "cli"
+    r = run_cli("--ground-truth", str(raw.parent), "--stem", "000001", "--out", str(out),
+                "--size", "8", "6", "--resolution", "0.1", "--robot", "0", "-2", "90",
+                "--set", "human.inflation_radius=2.5", "--human", "0.3", "-0.5", "0", "1")
+    assert r.returncode == 0, r.stderr
+    sem = np.load(out / "000001_semantic_costs.npy")
+    assert sem.shape == (60, 80)
+    assert (out / "000001_comparison.png").is_file() and (out / "000001_classic.pgm").is_file()
+    back, grid = read_map_server(out / "000001_classic.yaml")
+    assert grid.origin_x == pytest.approx(-4.0) and grid.origin_y == pytest.approx(-5.0)
+
+    r = run_cli("--ground-truth", str(raw), "--stem", "000001", "--out", str(out),
+                "--set", "forklift.inflation_radius=1")
+    assert r.returncode == 2 and "unknown class name 'forklift'" in r.stderr
+    assert "static, dynamic, human, default" in r.stderr
+
+    broken = tmp_path / "broken"
+    write_frame(broken, "000005")
+    (broken / "cameras" / "000005.json").unlink()
+    r = run_cli("--ground-truth", str(broken), "--stem", "000005", "--out", str(tmp_path / "b"))
+    assert r.returncode == 2 and "000005.json not found" in r.stderr
+    assert not (tmp_path / "b").exists() or not list((tmp_path / "b").iterdir())
