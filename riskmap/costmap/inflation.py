@@ -55,6 +55,14 @@ class LayerKernel:
     r2: int
     lut: np.ndarray
 
+    @property
+    def disk(self) -> np.ndarray:
+        """Costs (2rc+1, 2rc+1) around one obstacle cell at the centre."""
+        rc = self.radius_cells
+        off = np.arange(-rc, rc + 1)
+        d2 = off[:, None] ** 2 + off[None, :] ** 2
+        return np.where(d2 <= self.r2, self.lut[np.minimum(d2, self.r2)], 0).astype(np.uint8)
+
 
 def layer_kernel(bit: int, inscribed_radius: float, inflation_radius: float,
                  cost_scaling_factor: float, resolution: float) -> LayerKernel:
@@ -75,92 +83,80 @@ def layer_kernel(bit: int, inscribed_radius: float, inflation_radius: float,
 
 
 TILE = 64
+# Cells per row block of the row pass: two int16 buffers of this size stay in L1/L2 cache.
+BLOCK = 8192
+# Per-row overhead of a window, in cells of work (found by timing tools/bench_costmap.py).
+ROW_COST = 64
 
 
 @njit(cache=True, nogil=True)
-def _tile_extents(bits, tile):
-    """Per bit and tile: (y0, y1, x0, x1) of the bit's cells in the tile; y0 = -1 where none."""
+def _tile_extents(bits, words, tile):
+    """Per bit and tile: (y0, y1, x0, x1, count) of the bit's cells in the tile (y0 = -1: none).
+
+    ``words`` is ``bits`` (zero-padded to a multiple of 8 columns) viewed as uint64, so that
+    empty tiles are rejected 8 cells at a time; ``tile`` is a multiple of 8.
+    """
     h, w = bits.shape
     nty = (h + tile - 1) // tile
     ntx = (w + tile - 1) // tile
-    ext = np.full((8, nty, ntx, 4), -1, np.int64)
+    per = tile // 8
+    nwords = words.shape[1]
+    ext = np.full((8, nty, ntx, 5), -1, np.int64)
     for y in range(h):
         ty = y // tile
+        wrow = words[y]
         brow = bits[y]
         for tx in range(ntx):
-            xs = tx * tile
-            xe = min(w, xs + tile)
-            acc = np.uint8(0)
-            for x in range(xs, xe):
-                acc |= brow[x]
+            acc = np.uint64(0)
+            for i in range(tx * per, min(nwords, (tx + 1) * per)):
+                acc |= wrow[i]
             if acc == 0:
                 continue
+            acc |= acc >> np.uint64(32)
+            acc |= acc >> np.uint64(16)
+            acc |= acc >> np.uint64(8)
+            present = np.uint8(acc & np.uint64(0xFF))
+            xs = tx * tile
+            xe = min(w, xs + tile)
             for k in range(8):
                 m = np.uint8(1 << k)
-                if not acc & m:
+                if not present & m:
                     continue
                 e = ext[k, ty, tx]
                 if e[0] < 0:
                     e[0] = y
                     e[2] = xe
                     e[3] = xs
+                    e[4] = 0
                 e[1] = y + 1
-                x = xs
-                while not brow[x] & m:
-                    x += 1
-                if x < e[2]:
-                    e[2] = x
-                x = xe - 1
-                while not brow[x] & m:
-                    x -= 1
-                if x + 1 > e[3]:
-                    e[3] = x + 1
+                count = 0
+                first = xe
+                last = xs
+                for x in range(xs, xe):
+                    if brow[x] & m:
+                        count += 1
+                        first = min(first, x)
+                        last = x
+                e[4] += count
+                if first < e[2]:
+                    e[2] = first
+                if last + 1 > e[3]:
+                    e[3] = last + 1
     return ext
 
 
-_CHUNK = 32
+def _words(bits: np.ndarray) -> np.ndarray:
+    """``bits`` as uint64 words per row (a zero-padded copy where the width is not 8·n)."""
+    h, w = bits.shape
+    if w % 8:
+        padded = np.zeros((h, w + 8 - w % 8), np.uint8)
+        padded[:, :w] = bits
+        bits = padded
+    return bits.view(np.uint64)
 
 
 @njit(cache=True, nogil=True)
-def _first_site(row, rc):
-    """First index with row[x] <= rc, or -1; whole chunks are rejected by a vectorized min."""
-    w = row.shape[0]
-    c = 0
-    while c + _CHUNK <= w:
-        m = row[c]
-        for x in range(_CHUNK):
-            r = row[c + x]
-            m = r if r < m else m
-        if m <= rc:
-            break
-        c += _CHUNK
-    for x in range(c, w):
-        if row[x] <= rc:
-            return x
-    return -1
-
-
-@njit(cache=True, nogil=True)
-def _last_site(row, rc):
-    """Last index with row[x] <= rc, or -1."""
-    w = row.shape[0]
-    e = w
-    while e - _CHUNK >= 0:
-        m = row[e - 1]
-        for x in range(_CHUNK):
-            r = row[e - _CHUNK + x]
-            m = r if r < m else m
-        if m <= rc:
-            break
-        e -= _CHUNK
-    for x in range(e - 1, -1, -1):
-        if row[x] <= rc:
-            return x
-    return -1
-
-
-@njit(cache=True, nogil=True)
-def _inflate_window(bits, mask, y0, y1, x0, x1, rc, lut, out, g, sq, d2):
+def _inflate_window(bits, mask, y0, y1, x0, x1, rc, lut, out, g, sq, dist, block):
     """Inflate one layer's obstacles inside bits[y0:y1, x0:x1] into ``out`` (max).
 
     The window must hold every cell within ``rc`` of the obstacles it is asked about: obstacle
@@ -193,59 +189,118 @@ def _inflate_window(bits, mask, y0, y1, x0, x1, rc, lut, out, g, sq, d2):
             t = np.int16(nxt[x] + one)
             c = cur[x]
             cur[x] = c if c < t else t
-    # Row pass: d²(x) = min over |dx| <= rc of dx² + g(x + dx)², branch-free so that it
-    # vectorizes (the explicit casts keep numba from widening to int64); sq is g² padded by
-    # rc cells of "far" = (rc + 1)² on both sides.
+    # Row pass: d²(x) = min over |dx| <= rc of dx² + g(x + dx)², exact and branch-free so
+    # that it vectorizes. Blocks of rows are laid out one after the other, each row padded by
+    # rc cells of "far" = (rc + 1)² on both sides, so that one long loop per offset serves the
+    # whole block (short rows cost no per-row loop overhead) and the block stays in cache.
+    # The explicit casts keep numba from widening to int64.
     t_ = sq.dtype.type
     far = t_((rc + 1) * (rc + 1))
-    for x in range(rc):
-        sq[x] = far
-        sq[rc + w + x] = far
-    for y in range(h):
-        row = g[y, :w]
-        m = cap
-        for x in range(w):
-            r = row[x]
-            m = r if r < m else m
-        if m > rc:
+    stride = w + 2 * rc
+    rows = max(1, min(h, block // stride))
+    for r in range(rows):
+        base = r * stride
+        for x in range(rc):
+            sq[base + x] = far
+            sq[base + rc + w + x] = far
+    for b0 in range(0, h, rows):
+        nb = min(rows, h - b0)
+        any_site = False
+        for r in range(nb):
+            row = g[b0 + r, :w]
+            m = cap
+            for x in range(w):
+                v = row[x]
+                m = v if v < m else m
+            if m <= rc:
+                any_site = True
+            dst = sq[r * stride + rc: r * stride + rc + w]
+            for x in range(w):
+                v = t_(row[x])
+                dst[x] = t_(v * v)
+        if not any_site:
             continue
-        lo = _first_site(row, rc)
-        hi = _last_site(row, rc)
-        # Cells [xa, xb) can be within rc of a site; they read g² over [xa - rc, xb + rc).
-        xa = max(0, lo - rc)
-        xb = min(w, hi + rc + 1)
-        n = xb - xa
-        fill = sq[rc + max(0, xa - rc): rc + min(w, xb + rc)]
-        src = row[max(0, xa - rc): min(w, xb + rc)]
-        for x in range(fill.shape[0]):
-            r = t_(src[x])
-            fill[x] = t_(r * r)
-        mid = sq[rc + xa: rc + xb]
-        dist = d2[:n]
-        for x in range(n):
-            dist[x] = mid[x]
+        n = nb * stride - 2 * rc
+        dd_ = dist[rc: rc + n]
+        mid = sq[rc: rc + n]
+        for i in range(n):
+            dd_[i] = mid[i]
         for dx in range(1, rc + 1):
             dd = t_(dx * dx)
-            left = sq[rc + xa - dx: rc + xb - dx]
-            right = sq[rc + xa + dx: rc + xb + dx]
-            for x in range(n):
-                a = left[x]
-                b = right[x]
+            left = sq[rc - dx: rc - dx + n]
+            right = sq[rc + dx: rc + dx + n]
+            for i in range(n):
+                a = left[i]
+                b = right[i]
                 a = t_((a if a < b else b) + dd)
-                c = dist[x]
-                dist[x] = c if c < a else a
-        orow = out[y0 + y, x0 + xa: x0 + xb]
-        for x in range(n):
-            c = lut[dist[x]]
-            o = orow[x]
-            orow[x] = c if c > o else o
+                c = dd_[i]
+                dd_[i] = c if c < a else a
+        for r in range(nb):
+            src = dist[r * stride + rc: r * stride + rc + w]
+            orow = out[y0 + b0 + r, x0:x1]
+            for x in range(w):
+                c = lut[src[x]]
+                o = orow[x]
+                orow[x] = c if c > o else o
 
 
 @njit(cache=True, nogil=True)
-def _inflate_all(bits, layer_bits, rcs, luts, tile, out, sq, d2):
-    """Every layer, one window per run of horizontally adjacent tiles holding its obstacles."""
+def _stamp_window(bits, mask, y0, y1, x0, x1, rc, disk, lethal, out):
+    """Max the cost disk of every boundary obstacle cell in bits[y0:y1, x0:x1] into ``out``.
+
+    The nearest obstacle cell of any free cell is a boundary cell (one with a 4-neighbour
+    outside the layer), so inner cells only need their own lethal cost.
+    """
     h, w = bits.shape
-    ext = _tile_extents(bits, tile)
+    for y in range(y0, y1):
+        for x in range(x0, x1):
+            if not bits[y, x] & mask:
+                continue
+            if (0 < y < h - 1 and 0 < x < w - 1 and bits[y - 1, x] & mask
+                    and bits[y + 1, x] & mask and bits[y, x - 1] & mask
+                    and bits[y, x + 1] & mask):
+                out[y, x] = lethal
+                continue
+            ya = max(0, y - rc)
+            yb = min(h, y + rc + 1)
+            xa = max(0, x - rc)
+            xb = min(w, x + rc + 1)
+            for yy in range(ya, yb):
+                krow = disk[yy - y + rc, xa - x + rc: xb - x + rc]
+                orow = out[yy, xa:xb]
+                for i in range(xb - xa):
+                    c = krow[i]
+                    o = orow[i]
+                    orow[i] = c if c > o else o
+
+
+@njit(cache=True, nogil=True)
+def _flush(bits, mask, wy0, wy1, wx0, wx1, count, rc, lut, disk, out, g, sq, dist, block,
+           row_cost, stamp_factor):
+    """Inflate one window: stamping for a few obstacle cells, the banded EDT otherwise.
+
+    Costs in rough units of one cell of EDT work: a stamp is 2rc + 1 short rows, a window
+    cell needs the passes plus rc/8 for the offsets of the row pass.
+    """
+    h, w = bits.shape
+    hh = min(h, wy1 + rc) - max(0, wy0 - rc)
+    ww = min(w, wx1 + rc) - max(0, wx0 - rc)
+    side = 2 * rc + 1
+    stamp = stamp_factor * count * side * (side / 16.0 + 8.0)
+    edt = hh * (ww + row_cost) * (1.0 + rc / 8.0)
+    if stamp < edt:
+        _stamp_window(bits, mask, wy0, wy1, wx0, wx1, rc, disk, lut[0], out)
+    else:
+        _inflate_window(bits, mask, max(0, wy0 - rc), min(h, wy1 + rc), max(0, wx0 - rc),
+                        min(w, wx1 + rc), rc, lut, out, g, sq, dist, block)
+
+
+@njit(cache=True, nogil=True)
+def _inflate_all(bits, words, layer_bits, rcs, luts, disks, tile, out, sq, dist, block,
+                 row_cost, stamp_factor):
+    """Every layer, in windows around its obstacles found per tile (``tile`` cells square)."""
+    h, w = bits.shape
+    ext = _tile_extents(bits, words, tile)
     g = np.empty((h, w), np.int16)
     nty = ext.shape[1]
     ntx = ext.shape[2]
@@ -254,33 +309,43 @@ def _inflate_all(bits, layer_bits, rcs, luts, tile, out, sq, d2):
         mask = np.uint8(1 << k)
         rc = rcs[li]
         lut = luts[li]
+        disk = disks[li]
         for ty in range(nty):
-            tx = 0
-            while tx < ntx:
-                if ext[k, ty, tx, 0] < 0:
-                    tx += 1
+            # Merge the boxes of tiles in a row while one grown window costs less than two
+            # (walls, racks), keep them apart otherwise (scattered points). A window costs
+            # its area plus ``row_cost`` cells per row (the loop set-up of short rows).
+            wy0 = -1
+            wy1 = wx0 = wx1 = count = 0
+            for tx in range(ntx + 1):
+                if tx < ntx and ext[k, ty, tx, 0] < 0:
                     continue
-                y0 = ext[k, ty, tx, 0]
-                y1 = ext[k, ty, tx, 1]
-                x0 = ext[k, ty, tx, 2]
-                x1 = ext[k, ty, tx, 3]
-                while tx + 1 < ntx and ext[k, ty, tx + 1, 0] >= 0:
-                    tx += 1
-                    y0 = min(y0, ext[k, ty, tx, 0])
-                    y1 = max(y1, ext[k, ty, tx, 1])
-                    x1 = ext[k, ty, tx, 3]
-                tx += 1
-                _inflate_window(bits, mask, max(0, y0 - rc), min(h, y1 + rc), max(0, x0 - rc),
-                                min(w, x1 + rc), rc, lut, out, g, sq, d2)
+                if tx < ntx:
+                    by0, by1, bx0, bx1, bc = ext[k, ty, tx]
+                    if wy0 >= 0:
+                        my0, my1 = min(wy0, by0), max(wy1, by1)
+                        merged = (my1 - my0 + 2 * rc) * (bx1 - wx0 + 2 * rc + row_cost)
+                        apart = ((wy1 - wy0 + 2 * rc) * (wx1 - wx0 + 2 * rc + row_cost)
+                                 + (by1 - by0 + 2 * rc) * (bx1 - bx0 + 2 * rc + row_cost))
+                        if merged <= apart:
+                            wy0, wy1, wx1 = my0, my1, bx1
+                            count += bc
+                            continue
+                if wy0 >= 0:
+                    _flush(bits, mask, wy0, wy1, wx0, wx1, count, rc, lut, disk, out, g, sq,
+                           dist, block, row_cost, stamp_factor)
+                if tx < ntx:
+                    wy0, wy1, wx0, wx1, count = ext[k, ty, tx]
     return out
 
 
 def inflate_layers(bits: np.ndarray, kernels: list[LayerKernel],
-                   out: np.ndarray | None = None, tile: int = TILE) -> np.ndarray:
+                   out: np.ndarray | None = None, tile: int = TILE, block: int = BLOCK,
+                   row_cost: int = ROW_COST, stamp_factor: float = 1.0) -> np.ndarray:
     """Max-combine the inflation of every layer into a uint8 grid (new, or ``out`` in place).
 
     ``bits`` (H, W) uint8 bit flags; obstacle cells get 254 from their own layer. Work is
-    done per ``tile``-row in windows around the obstacles, so free space costs little.
+    done in windows around the obstacles found per ``tile`` x ``tile`` cells, so free space
+    costs little; ``block`` (cells) sizes the row blocks of the row pass to fit the cache.
     """
     bits = np.ascontiguousarray(bits, dtype=np.uint8)
     if out is None:
@@ -292,12 +357,17 @@ def inflate_layers(bits: np.ndarray, kernels: list[LayerKernel],
     for i, k in enumerate(kernels):
         luts[i, : len(k.lut)] = k.lut
     max_rc = max(k.radius_cells for k in kernels)
-    # int16 squared distances vectorize twice as wide; they hold (rc + 1)² up to rc = 180.
-    dist_dtype = np.int16 if (max_rc + 1) ** 2 <= np.iinfo(np.int16).max else np.int32
-    _inflate_all(bits, np.array([k.bit for k in kernels], np.int64),
-                 np.array([k.radius_cells for k in kernels], np.int64), luts, tile, out,
-                 np.empty(bits.shape[1] + 2 * max_rc, dist_dtype),
-                 np.empty(bits.shape[1], dist_dtype))
+    # int16 squared distances vectorize twice as wide; sums up to 2 (rc + 1)² must fit.
+    dist_dtype = np.int16 if 2 * (max_rc + 1) ** 2 <= np.iinfo(np.int16).max else np.int32
+    size = max(block, bits.shape[1] + 2 * max_rc)
+    side = 2 * max_rc + 1
+    disks = np.zeros((len(kernels), side, side), np.uint8)
+    for i, k in enumerate(kernels):
+        disks[i, : 2 * k.radius_cells + 1, : 2 * k.radius_cells + 1] = k.disk
+    _inflate_all(bits, _words(bits), np.array([k.bit for k in kernels], np.int64),
+                 np.array([k.radius_cells for k in kernels], np.int64), luts, disks, tile, out,
+                 np.empty(size, dist_dtype), np.empty(size, dist_dtype), block, row_cost,
+                 stamp_factor)
     return out
 
 

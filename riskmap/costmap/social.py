@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit
 
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.params import SocialParams
@@ -47,16 +48,35 @@ class Human:
         return None
 
 
-def proxemic_cost(grid: GridSpec, human: Human, params: SocialParams) -> tuple[slice, slice,
-                                                                                 np.ndarray]:
-    """(rows, cols, uint8 costs) of one person's proxemic Gaussian; empty if no motion known.
+@njit(cache=True, nogil=True)
+def _add_gaussian(out, r0, r1, c0, c1, ox, oy, res, hx, hy, ch, sh, var_front, var_side,
+                  amplitude, cutoff):
+    inv_front = 1.0 / (2.0 * var_front)
+    inv_side = 1.0 / (2.0 * var_side)
+    limit = math.log(amplitude / cutoff)  # exponent beyond which the cost is below cutoff
+    for r in range(r0, r1):
+        dy = oy + (r + 0.5) * res - hy
+        orow = out[r]
+        for c in range(c0, c1):
+            dx = ox + (c + 0.5) * res - hx
+            ahead = dx * ch + dy * sh
+            side = -dx * sh + dy * ch
+            e = ahead * ahead * (inv_front if ahead >= 0 else inv_side) + side * side * inv_side
+            if e <= limit:
+                cost = math.floor(amplitude * math.exp(-e))
+                if cost >= cutoff and cost > orow[c]:
+                    orow[c] = np.uint8(cost)
 
-    Evaluated at cell centres; costs below ``params.cutoff`` are 0.
+
+def add_proxemic_cost(grid: GridSpec, human: Human, params: SocialParams,
+                      out: np.ndarray) -> np.ndarray:
+    """Max one person's proxemic Gaussian (uint8, at cell centres) into ``out``.
+
+    Nothing happens for a person without known motion; costs below ``params.cutoff`` are 0.
     """
     motion = human.motion(params.assumed_speed)
-    empty = (slice(0, 0), slice(0, 0), np.zeros((0, 0), np.uint8))
     if motion is None or not params.enabled or params.amplitude <= params.cutoff:
-        return empty
+        return out
     speed, heading = motion
     var_front = params.covariance * (1.0 + speed * params.velocity_factor)
     var_side = params.covariance
@@ -66,26 +86,17 @@ def proxemic_cost(grid: GridSpec, human: Human, params: SocialParams) -> tuple[s
     c1 = min(grid.width, int(math.floor((human.x + reach - grid.origin_x) / res)) + 1)
     r0 = max(0, int(math.floor((human.y - reach - grid.origin_y) / res)))
     r1 = min(grid.height, int(math.floor((human.y + reach - grid.origin_y) / res)) + 1)
-    if c0 >= c1 or r0 >= r1:
-        return empty
-    xs = grid.origin_x + (np.arange(c0, c1) + 0.5) * res - human.x
-    ys = grid.origin_y + (np.arange(r0, r1) + 0.5) * res - human.y
-    dx, dy = np.meshgrid(xs, ys)
-    ch, sh = math.cos(heading), math.sin(heading)
-    ahead = dx * ch + dy * sh
-    side = -dx * sh + dy * ch
-    var_a = np.where(ahead >= 0, var_front, var_side)
-    cost = np.floor(params.amplitude * np.exp(-(ahead**2 / (2 * var_a) + side**2 / (2 * var_side))))
-    cost[cost < params.cutoff] = 0
-    return slice(r0, r1), slice(c0, c1), cost.astype(np.uint8)
+    if c0 < c1 and r0 < r1:
+        _add_gaussian(out, r0, r1, c0, c1, grid.origin_x, grid.origin_y, res, human.x, human.y,
+                      math.cos(heading), math.sin(heading), var_front, var_side,
+                      float(params.amplitude), float(params.cutoff))
+    return out
 
 
 def add_social_costs(grid: GridSpec, humans, params: SocialParams, out: np.ndarray) -> np.ndarray:
     """Max the proxemic cost of every human with known motion into the uint8 grid ``out``."""
     for h in humans:
-        rows, cols, cost = proxemic_cost(grid, h, params)
-        if cost.size:
-            np.maximum(out[rows, cols], cost, out=out[rows, cols])
+        add_proxemic_cost(grid, h, params, out)
     return out
 
 

@@ -1,0 +1,179 @@
+#!/usr/bin/env python
+"""Benchmark of the whole semantic costmap update on one core against a scipy reference.
+
+Scenes on a 2000x2000 grid of 5 cm cells (100 m x 100 m), largest radius 2 m (humans):
+  hall    - a warehouse: walls, rack rows and pillars (static), pallets, lift trucks and
+            doors (dynamic), 30 walking people as two legs each (human, with velocities:
+            proxemic costs), laser clutter without class (default), an unknown border;
+  clutter - every class scattered at random over the whole map (0.2 % of cells each),
+            people too: no free space for the windowing to skip (a hard case).
+The update timed is ``semantic_costmap``: every class layer, master maximum, proxemic
+costs and unknown handling, from the obstacle bit grid. The reference is the straightforward
+implementation (one scipy.ndimage.distance_transform_edt per class over the whole grid + the
+cost formula, same proxemic and unknown code), timed in the same run; results must be equal.
+Runs pinned to one CPU with every thread pool at 1. Prints cells/s (wall, best of N and
+median) and the speed-up.
+
+Example:
+    python tools/bench_costmap.py --repeat 20
+"""
+
+import argparse
+import functools
+import os
+import sys
+import time
+from pathlib import Path
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ[var] = "1"
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+
+from riskmap.costmap.geometry import GridSpec  # noqa: E402
+from riskmap.costmap.layers import ObstacleGrid, semantic_costmap  # noqa: E402
+from riskmap.costmap.params import CostmapParams  # noqa: E402
+from riskmap.costmap.social import Human  # noqa: E402
+
+NAV2_ANCHOR = 81.8e6  # cells/s, Nav2's new inflation layer, one thread, 2000x2000, 2 m
+
+
+def _rect(mask, grid, x0, y0, x1, y1):
+    r0, c0 = grid.world_to_cell(x0, y0)
+    r1, c1 = grid.world_to_cell(x1, y1)
+    mask[max(0, r0):max(0, r1 + 1), max(0, c0):max(0, c1 + 1)] = True
+
+
+def _disc(mask, grid, x, y, radius):
+    r, c = grid.world_to_cell(x, y)
+    k = int(np.ceil(radius / grid.resolution))
+    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
+    rr, cc = r + yy[(yy**2 + xx**2) * grid.resolution**2 <= radius**2], \
+        c + xx[(yy**2 + xx**2) * grid.resolution**2 <= radius**2]
+    ok = (rr >= 0) & (rr < grid.height) & (cc >= 0) & (cc < grid.width)
+    mask[rr[ok], cc[ok]] = True
+
+
+def hall_scene(grid: GridSpec, seed: int = 0):
+    """Warehouse obstacles per class, walking people and an unknown border."""
+    rng = np.random.default_rng(seed)
+    size_x, size_y = grid.width * grid.resolution, grid.height * grid.resolution
+    obs = ObstacleGrid.empty(grid)
+    static = np.zeros(grid.shape, bool)
+    for x0, y0, x1, y1 in ((0, 0, size_x, 0.2), (0, size_y - 0.2, size_x, size_y),
+                           (0, 0, 0.2, size_y), (size_x - 0.2, 0, size_x, size_y)):
+        _rect(static, grid, x0, y0, x1, y1)
+    for row in range(8):  # two blocks of rack rows, 1.1 m deep, 3.5 m aisles
+        y = 8 + row * 4.6
+        for x0 in (6.0, 54.0):
+            _rect(static, grid, x0, y, x0 + 40.0, y + 1.1)
+            _rect(static, grid, x0, y + 46.0, x0 + 40.0, y + 47.1)
+    for x in np.arange(5, size_x, 12.0):  # pillars
+        for y in (45.0, 50.0):
+            _rect(static, grid, x, y, x + 0.4, y + 0.4)
+    obs.add_mask("static", static)
+    dynamic = np.zeros(grid.shape, bool)
+    for _ in range(60):  # pallets and cartons in the aisles
+        x, y = rng.uniform(3, size_x - 3), rng.uniform(3, size_y - 3)
+        _rect(dynamic, grid, x, y, x + 1.2, y + 0.8)
+    for _ in range(8):  # lift trucks
+        x, y = rng.uniform(3, size_x - 3), rng.uniform(3, size_y - 3)
+        _rect(dynamic, grid, x, y, x + 2.4, y + 1.2)
+    for x in (20.0, 50.0, 80.0):  # doors in the outer walls
+        _rect(dynamic, grid, x, 0.2, x + 2.0, 0.3)
+        _rect(dynamic, grid, x, size_y - 0.3, x + 2.0, size_y - 0.2)
+    obs.add_mask("dynamic", dynamic)
+    human = np.zeros(grid.shape, bool)
+    humans = []
+    for _ in range(30):
+        x, y = rng.uniform(3, size_x - 3), rng.uniform(3, size_y - 3)
+        heading = rng.uniform(-np.pi, np.pi)
+        side = np.array([-np.sin(heading), np.cos(heading)]) * 0.12
+        _disc(human, grid, x + side[0], y + side[1], 0.07)
+        _disc(human, grid, x - side[0], y - side[1], 0.07)
+        speed = rng.uniform(0.3, 1.6)
+        humans.append(Human(x, y, speed * np.cos(heading), speed * np.sin(heading)))
+    obs.add_mask("human", human)
+    laser = np.column_stack([rng.uniform(1, size_x - 1, 400), rng.uniform(1, size_y - 1, 400)])
+    obs.add_points(None, laser + [grid.origin_x, grid.origin_y])
+    unknown = np.zeros(grid.shape, bool)
+    b = int(2.0 / grid.resolution)
+    unknown[:b] = unknown[-b:] = True
+    unknown[:, :b] = unknown[:, -b:] = True
+    return obs, humans, unknown
+
+
+def clutter_scene(grid: GridSpec, seed: int = 0, density: float = 0.002):
+    rng = np.random.default_rng(seed)
+    obs = ObstacleGrid.empty(grid)
+    for name in obs.names:
+        obs.add_mask(name, rng.random(grid.shape) < density)
+    sx, sy = grid.width * grid.resolution, grid.height * grid.resolution
+    humans = [Human(float(rng.uniform(0, sx)), float(rng.uniform(0, sy)),
+                    float(rng.uniform(-1, 1)), float(rng.uniform(-1, 1))) for _ in range(30)]
+    return obs, humans, None
+
+
+def timed(fn, repeat):
+    wall, cpu = [], []
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.thread_time()
+        out = fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    return out, np.array(wall), np.array(cpu)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--cells", type=int, default=2000, help="grid side in cells (default 2000)")
+    p.add_argument("--resolution", type=float, default=0.05, help="cell size m (default 0.05)")
+    p.add_argument("--repeat", type=int, default=20, help="timed runs of the fast update")
+    p.add_argument("--reference-repeat", type=int, default=3, help="timed runs of the reference")
+    p.add_argument("--scenes", nargs="+", default=["hall", "clutter"],
+                   choices=["hall", "clutter"])
+    p.add_argument("--cpu", type=int, default=None, help="CPU to pin to (default: the first "
+                                                         "allowed one)")
+    args = p.parse_args(argv)
+    if hasattr(os, "sched_setaffinity"):
+        cpu = args.cpu if args.cpu is not None else min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpu})
+    import numba
+
+    numba.set_num_threads(1)
+    params = CostmapParams()
+    grid = GridSpec(args.cells, args.cells, args.resolution, 0.0, 0.0)
+    n = grid.width * grid.height
+    print(f"grid {grid.width}x{grid.height} cells of {grid.resolution} m, radii (m): "
+          + ", ".join(f"{k} {v.inflation_radius}" for k, v in params.classes.items())
+          + f"; inscribed {params.inscribed_radius}; one core (pinned), numba threads 1")
+    for scene in args.scenes:
+        obs, humans, unknown = (hall_scene if scene == "hall" else clutter_scene)(grid)
+        counts = ", ".join(f"{name} {int(obs.mask(name).sum())}" for name in obs.names)
+        semantic_costmap(obs, params, humans, unknown)  # compile / warm up
+        update = functools.partial(semantic_costmap, obs, params, humans, unknown)
+        fast, wall, cpu = timed(update, args.repeat)
+        ref, rwall, rcpu = timed(functools.partial(update, reference=True),
+                                 args.reference_repeat)
+        if not np.array_equal(fast, ref):
+            print(f"{scene}: fast and reference costmaps DIFFER in "
+                  f"{int((fast != ref).sum())} cells", file=sys.stderr)
+            return 1
+        best, med = wall.min(), np.median(wall)
+        print(f"\n[{scene}] obstacle cells: {counts}; people with velocity: {len(humans)}")
+        print(f"  semantic update (fast):      best {best * 1e3:7.2f} ms  median "
+              f"{med * 1e3:7.2f} ms  ->  {n / best / 1e6:7.1f} M cells/s (best), "
+              f"{n / med / 1e6:7.1f} M cells/s (median); CPU time best {cpu.min() * 1e3:.2f} ms")
+        print(f"  reference (scipy EDT/class): best {rwall.min() * 1e3:7.1f} ms  ->  "
+              f"{n / rwall.min() / 1e6:7.1f} M cells/s")
+        print(f"  speed-up vs reference: {rwall.min() / best:.1f}x (best), "
+              f"{np.median(rwall) / med:.1f}x (median); vs Nav2 anchor "
+              f"{NAV2_ANCHOR / 1e6:.1f} M cells/s: {n / med / NAV2_ANCHOR:.2f}x (median)")
+        print("  results equal: yes")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
