@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""One RGB-D frame -> semantic (per safety class) and classic costmaps, costmap_2d convention.
+r"""One RGB-D frame -> semantic (per safety class) and classic costmaps, costmap_2d convention.
 
 Writes <name>_{semantic,classic}.{pgm,yaml} (map_server, mode raw), <name>_*_costs.npy (uint8
 costs 0..255), <name>_*_occupancy.npy (int8, -1 unknown, 0..100) and <name>_comparison.png.
