@@ -89,6 +89,9 @@ BLOCK = 8192
 ROW_COST = 64
 
 
+_ONES = np.uint64(0x0101010101010101)
+
+
 @njit(cache=True, nogil=True)
 def _tile_extents(bits, words, tile):
     """Per bit and tile: (y0, y1, x0, x1, count) of the bit's cells in the tile (y0 = -1: none).
@@ -116,8 +119,8 @@ def _tile_extents(bits, words, tile):
             acc |= acc >> np.uint64(16)
             acc |= acc >> np.uint64(8)
             present = np.uint8(acc & np.uint64(0xFF))
-            xs = tx * tile
-            xe = min(w, xs + tile)
+            i0 = tx * per
+            i1 = min(nwords, (tx + 1) * per)
             for k in range(8):
                 m = np.uint8(1 << k)
                 if not present & m:
@@ -125,23 +128,33 @@ def _tile_extents(bits, words, tile):
                 e = ext[k, ty, tx]
                 if e[0] < 0:
                     e[0] = y
-                    e[2] = xe
-                    e[3] = xs
+                    e[2] = w
+                    e[3] = 0
                     e[4] = 0
                 e[1] = y + 1
+                # Byte lanes of bit k: 1 where the cell has it; the product sums the lanes.
+                shift = np.uint64(k)
                 count = 0
-                first = xe
-                last = xs
-                for x in range(xs, xe):
-                    if brow[x] & m:
-                        count += 1
-                        first = min(first, x)
-                        last = x
+                first = -1
+                last = -1
+                for i in range(i0, i1):
+                    lanes = (wrow[i] >> shift) & _ONES
+                    if lanes:
+                        count += np.int64((lanes * _ONES) >> np.uint64(56))
+                        if first < 0:
+                            first = i
+                        last = i
                 e[4] += count
-                if first < e[2]:
-                    e[2] = first
-                if last + 1 > e[3]:
-                    e[3] = last + 1
+                x = first * 8
+                while not brow[x] & m:
+                    x += 1
+                if x < e[2]:
+                    e[2] = x
+                x = min(w, last * 8 + 8) - 1
+                while not brow[x] & m:
+                    x -= 1
+                if x + 1 > e[3]:
+                    e[3] = x + 1
     return ext
 
 
@@ -348,6 +361,8 @@ def inflate_layers(bits: np.ndarray, kernels: list[LayerKernel],
     costs little; ``block`` (cells) sizes the row blocks of the row pass to fit the cache.
     """
     bits = np.ascontiguousarray(bits, dtype=np.uint8)
+    if tile % 8:
+        raise ValueError(f"tile must be a multiple of 8 cells, got {tile}")
     if out is None:
         out = np.zeros(bits.shape, np.uint8)
     if not kernels:
