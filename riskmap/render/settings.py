@@ -44,7 +44,7 @@ class RenderSettings:
     focal_mm: float = 24.0
     sensor_mm: float = 36.0
     max_attempts: int = 60
-    check_grid: tuple[int, int] = (32, 18)
+    check_grid: tuple[int, int] = (16, 9)
     shard: tuple[int, int] = (0, 1)
     device: str = "CPU"
     threads: int = 0

@@ -37,7 +37,7 @@ def ray_grid_stats(scene, depsgraph, pose_cv: np.ndarray, K: np.ndarray, width: 
     ``pose_cv``: world-from-camera (OpenCV axes); rays through a grid of pixel centres.
     Annotated means ``pass_index > 0``.
     """
-    pix = grid_pixels(width, height, *grid)
+    pix = grid_pixels(width, height, min(grid[0], width), min(grid[1], height))
     rays = np.linalg.solve(K, np.c_[pix, np.ones(len(pix))].T).T
     dirs = rays @ pose_cv[:3, :3].T
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)

@@ -1,0 +1,95 @@
+#!/usr/bin/env python
+"""Render an annotated industrial dataset with Blender (Cycles) into the raw format.
+
+Example:
+    python tools/render_dataset.py --out datasets/industrial/raw --num-images 10000 \
+        --resolution 1280x720 --samples 600 --denoise --seed 0
+
+Writes <out>/layout_NNNN/{scene.json,images,index,depth,cameras}; rerunning the same command
+skips complete images. Split one dataset over processes or SLURM array tasks with --shard I/N.
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from riskmap.render import RenderError, RenderSettings, render_settings  # noqa: E402
+from riskmap.render.settings import (  # noqa: E402
+    parse_interval,
+    parse_resolution,
+    parse_shard,
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = RenderSettings.__dataclass_fields__
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--out", required=True, help="output folder (one raw folder per layout)")
+    p.add_argument("--num-images", type=int, default=d["num_images"].default,
+                   help="images of the whole dataset, over all shards")
+    p.add_argument("--resolution", default="1280x720", help="WIDTHxHEIGHT in pixels")
+    p.add_argument("--samples", type=int, default=d["samples"].default,
+                   help="Cycles samples per pixel")
+    p.add_argument("--denoise", action="store_true", help="denoise the colour image (OIDN)")
+    p.add_argument("--seed", type=int, default=0, help="seed of layouts and camera poses")
+    p.add_argument("--images-per-layout", type=int, default=d["images_per_layout"].default,
+                   help="a new factory layout (and raw folder) every N images")
+    p.add_argument("--scene", type=Path, default=None,
+                   help="a user .blend scene instead of the built-in factory")
+    p.add_argument("--camera-mesh", default=None,
+                   help="the --scene object whose weight-painted vertices are camera positions "
+                        "(default: the only mesh with the vertex group)")
+    p.add_argument("--camera-group", default=d["camera_group"].default,
+                   help="name of the vertex group of camera positions")
+    p.add_argument("--camera-threshold", type=float, default=d["camera_threshold"].default,
+                   help="minimum vertex weight of a camera position")
+    p.add_argument("--hdri", type=Path, default=None, help=".hdr/.exr world lighting")
+    p.add_argument("--hdri-strength", type=float, default=d["hdri_strength"].default)
+    p.add_argument("--min-objects", type=int, default=d["min_objects"].default,
+                   help="fewest annotated objects visible in an image")
+    p.add_argument("--min-coverage", type=float, default=d["min_coverage"].default,
+                   help="smallest fraction of the image covered by annotated objects (0..1)")
+    for name in ("yaw", "pitch", "roll"):
+        lo, hi = d[name].default
+        p.add_argument(f"--{name}", default=f"{lo:g},{hi:g}",
+                       help=f"MIN,MAX camera {name} in degrees (default {lo:g},{hi:g})")
+    p.add_argument("--focal-mm", type=float, default=d["focal_mm"].default,
+                   help="lens focal length in mm (36 mm wide sensor)")
+    p.add_argument("--max-attempts", type=int, default=d["max_attempts"].default,
+                   help="camera poses tried per image before giving up")
+    p.add_argument("--shard", default="0/1",
+                   help="I/N: render images k with k mod N == I; 'auto' reads the SLURM array")
+    p.add_argument("--device", choices=("CPU", "GPU"), default="CPU", help="Cycles device")
+    p.add_argument("--threads", type=int, default=0, help="render threads (0: all cores)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def main(argv=None) -> int:
+    a = build_parser().parse_args(argv)
+    try:
+        w, h = parse_resolution(a.resolution)
+        settings = RenderSettings(
+            out=Path(a.out), num_images=a.num_images, width=w, height=h, samples=a.samples,
+            denoise=a.denoise, seed=a.seed, images_per_layout=a.images_per_layout,
+            scene=a.scene, camera_mesh=a.camera_mesh, camera_group=a.camera_group,
+            camera_threshold=a.camera_threshold, hdri=a.hdri, hdri_strength=a.hdri_strength,
+            min_objects=a.min_objects, min_coverage=a.min_coverage,
+            yaw=parse_interval(a.yaw, "yaw"), pitch=parse_interval(a.pitch, "pitch"),
+            roll=parse_interval(a.roll, "roll"), focal_mm=a.focal_mm,
+            max_attempts=a.max_attempts, shard=parse_shard(a.shard), device=a.device,
+            threads=a.threads, progress=not a.no_progress,
+        )
+        summary = render_settings(settings)
+    except RenderError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"rendered {len(summary.rendered)} images ({len(summary.skipped)} already complete) "
+          f"in {len(summary.layouts)} layouts; {summary.seconds_per_image:.2f} s/image")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
