@@ -6,6 +6,7 @@ import json
 import os
 import resource
 import shutil
+import socket
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -64,12 +65,14 @@ def rss_mib() -> float:
 
 @dataclass
 class RenderSummary:
-    """What one call rendered: counts, seconds per rendered image, memory."""
+    """What one call rendered: image numbers, wall and CPU (all threads) seconds per rendered
+    image (layout set-up excluded), resident memory in MiB after each image."""
 
     rendered: list[int] = field(default_factory=list)
     skipped: list[int] = field(default_factory=list)
     layouts: list[int] = field(default_factory=list)
     seconds: list[float] = field(default_factory=list)
+    cpu_seconds: list[float] = field(default_factory=list)
     rss_mib: list[float] = field(default_factory=list)
     attempts: list[int] = field(default_factory=list)
 
@@ -199,6 +202,22 @@ def _render_image(settings: RenderSettings, lay: Layout, image: int, raw: Path,
     )
 
 
+def _tmp_prefix() -> str:
+    return f".render_tmp_{socket.gethostname()}_"
+
+
+def _remove_stale_tmp_dirs(out: Path) -> None:
+    """Delete temp folders that killed renders on this host left behind (their pid is gone)."""
+    for d in out.glob(f"{_tmp_prefix()}*_*"):
+        try:
+            pid = int(d.name[len(_tmp_prefix()):].split("_")[0])
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+        except (ValueError, PermissionError):
+            continue
+
+
 def render_settings(settings: RenderSettings) -> RenderSummary:
     """Render this shard's images of the dataset described by ``settings``; resumable."""
     from tqdm import tqdm
@@ -210,7 +229,8 @@ def render_settings(settings: RenderSettings) -> RenderSummary:
     for k in mine:
         by_layout.setdefault(s.layout_of(k), []).append(k)
     s.out.mkdir(parents=True, exist_ok=True)
-    tmp_dir = Path(tempfile.mkdtemp(prefix=".render_tmp_", dir=s.out))
+    _remove_stale_tmp_dirs(s.out)
+    tmp_dir = Path(tempfile.mkdtemp(prefix=f"{_tmp_prefix()}{os.getpid()}_", dir=s.out))
     bar = tqdm(total=len(mine), unit="img", disable=not s.progress, desc="render",
                dynamic_ncols=True)
     try:
@@ -225,9 +245,10 @@ def render_settings(settings: RenderSettings) -> RenderSummary:
             _write_scene_json(raw, lay.record)
             summary.layouts.append(number)
             for k in todo:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 summary.attempts.append(_render_image(s, lay, k, raw, tmp_dir))
                 summary.seconds.append(time.perf_counter() - t0)
+                summary.cpu_seconds.append(time.process_time() - c0)
                 summary.rendered.append(k)
                 summary.rss_mib.append(rss_mib())
                 bar.set_postfix(s_per_img=f"{summary.seconds[-1]:.2f}",

@@ -75,7 +75,6 @@ def configure_render(scene, settings: RenderSettings, builtin: bool) -> None:
     for vl in scene.view_layers:
         vl.use_pass_object_index = True
         vl.use_pass_z = True
-    scene.frame_set(scene.frame_current)
 
 
 def set_world(scene, hdri: Path | None, strength: float, rng=None, builtin: bool = True) -> None:

@@ -821,7 +821,12 @@ def _ensure_all(f: Factory, lib: _Library, X, Y):
         "drill": lambda x, y, a: _place_tool(f, lib, "drill", x, y, 0.0, a),
         "hammer": lambda x, y, a: _place_tool(f, lib, "hammer", x, y, 0.0, a),
     }
-    size = {"lift truck": (2.9, 1.2), "trolley long": (2.1, 0.8)}
+
+    def shelf(x, y, a):
+        f.add(shelf_mesh(f, 1.2, 0.5, 2.0, [0.15, 0.8, 1.4, 1.95]), "shelf", (x, y, 0.0), a)
+
+    need["shelf"] = shelf
+    size = {"lift truck": (2.9, 1.2), "trolley long": (2.1, 0.8), "shelf": (1.2, 0.5)}
     for cls, place in need.items():
         if not f.counts.get(cls):
             spot = f.free_spot(anywhere, size.get(cls, (1.2, 1.0)), tries=200, margin=0.1)
