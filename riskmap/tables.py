@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from riskmap.atomic import write_text
 from riskmap.classes import SAFETY, ClassTable, load_class_table
 
 DASH = "\u2013"  # en dash: no value (missing/unfinished run, or no test instances)
@@ -330,13 +331,6 @@ def to_csv(frame: pd.DataFrame) -> str:
     return out.to_csv(index=False)
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-
-
 def write_tables(sweep_dir: str | os.PathLike, out_tex: str | os.PathLike | None = None,
                  standalone: bool = True, table: ClassTable | None = None) -> dict:
     """Write Table 2 of a sweep as ``out_tex`` plus ``.md`` and ``.csv`` beside it.
@@ -355,8 +349,8 @@ def write_tables(sweep_dir: str | os.PathLike, out_tex: str | os.PathLike | None
     frame = table2_frame(sweep, table)
     markdown = to_markdown(frame)
     paths = {"tex": out_tex, "md": out_tex.with_suffix(".md"), "csv": out_tex.with_suffix(".csv")}
-    _write_atomic(paths["tex"], to_latex(frame, standalone=standalone))
-    _write_atomic(paths["md"], markdown)
-    _write_atomic(paths["csv"], to_csv(frame))
+    write_text(paths["tex"], to_latex(frame, standalone=standalone))
+    write_text(paths["md"], markdown)
+    write_text(paths["csv"], to_csv(frame))
     return {**paths, "frame": frame, "markdown": markdown, "problems": dict(sweep.problems),
             "notes": list(sweep.notes)}
