@@ -63,13 +63,20 @@ def safety_colors(table: ClassTable | None = None) -> dict[str | None, tuple[flo
     return out
 
 
+def mask_box(mask: np.ndarray) -> list[int]:
+    """Bounding box x0, y0, x1, y1 (pixels, x1/y1 exclusive) of a non-empty (H, W) mask."""
+    ys, xs = np.nonzero(mask)
+    return [int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1]
+
+
 def draw_safety(image_rgb: np.ndarray, masks: Sequence[np.ndarray] | None, boxes, labels,
                 safety: Sequence[str | None], table: ClassTable | None = None,
                 scale: float = 1.0) -> np.ndarray:
     """Draw instances on an RGB uint8 image, each coloured by its safety class.
 
     ``masks``: (H, W) bool arrays or None; ``boxes``: (N, 4) x0, y0, x1, y1 in pixels of the
-    input; ``labels``: N strings; ``safety``: N safety class names (None: background in safety).
+    input (None: the masks' bounding boxes); ``labels``: N strings or None (no text);
+    ``safety``: N safety class names (None: background in the safety grouping).
     Returns the drawn RGB uint8 image, ``scale`` times the input size (a scale above 1 draws
     small images with finer lines and text).
     """
@@ -84,11 +91,19 @@ def draw_safety(image_rgb: np.ndarray, masks: Sequence[np.ndarray] | None, boxes
                      instance_mode=ColorMode.IMAGE)
     if len(safety) == 0:
         return vis.output.get_image()
+    assigned = [colors[s] for s in safety]
+    if boxes is None and masks is not None:
+        boxes = [mask_box(m) for m in masks]
+    if masks is not None:
+        # Masks one by one, largest first: overlay_instances fills a mask's holes (it draws
+        # every contour as a filled polygon), which would paint a door frame over its door.
+        for i in np.argsort([-np.count_nonzero(m) for m in masks], kind="stable"):
+            vis.draw_binary_mask(np.asarray(masks[i], dtype=np.uint8), color=assigned[i],
+                                 edge_color=assigned[i], alpha=MASK_ALPHA, area_threshold=0)
     out = vis.overlay_instances(
         boxes=None if boxes is None else np.asarray(boxes, dtype=np.float32).reshape(-1, 4),
-        labels=list(labels),
-        masks=None if masks is None else [np.asarray(m, dtype=np.uint8) for m in masks],
-        assigned_colors=[colors[s] for s in safety],
+        labels=None if labels is None else list(labels),
+        assigned_colors=assigned,
         alpha=MASK_ALPHA,
     )
     return out.get_image()
@@ -200,9 +215,8 @@ def load_ground_truth(raw_dir: str | os.PathLike, stem: str,
         except ValueError as e:
             raise GalleryError(str(e)) from None
         mask = index == idx
-        ys, xs = np.nonzero(mask)
         out["masks"].append(mask)
-        out["boxes"].append([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1])
+        out["boxes"].append(mask_box(mask))
         out["labels"].append(category)
         out["safety"].append(to_safety[category])
     order = np.argsort([-m.sum() for m in out["masks"]], kind="stable")
@@ -382,6 +396,10 @@ the whole grid: <a href="{html.escape(rel(out_png))}">{html.escape(out_png.name)
 """
     write_text(html_path, page)
     _write_png(out_png, grid)
+    keep = {p for row in cells for p in row} | set(copied)
+    for old in files_dir.glob("row*"):  # cells of an earlier, larger gallery
+        if old not in keep:
+            old.unlink()
     return Gallery(out_png, html_path, (grid.shape[1], grid.shape[0]), list(col_titles),
                    list(row_titles), cells, copied, boxes)
 
@@ -432,8 +450,6 @@ def make_gallery(images: str | os.PathLike | Sequence[str | os.PathLike],
     """
     from tqdm import tqdm
 
-    from riskmap.predictor import RunPredictor
-
     if isinstance(images, (str, os.PathLike)) and Path(images).is_dir():
         files = list_images(images, max_images)
     else:
@@ -444,12 +460,14 @@ def make_gallery(images: str | os.PathLike | Sequence[str | os.PathLike],
             raise GalleryError(f"images not found: {', '.join(missing) or 'none given'}")
     if not run_dirs:
         raise GalleryError("no runs given: pass --runs runs/<sweep>/<run> ...")
-    predictors = []
-    for d in run_dirs:
-        d = Path(d)
+    for d in map(Path, run_dirs):
         if not (d / "results.json").is_file():
             raise GalleryError(f"{d}: not a finished run (no results.json); wait for it or "
                                "leave it out of --runs")
+    from riskmap.predictor import RunPredictor
+
+    predictors = []
+    for d in map(Path, run_dirs):
         predictors.append((d.name, RunPredictor(d, score_thresh=score_thresh)))
     col_titles = (["image"] if input_column else []) + [
         f"{name} ({p.grouping})" if p.grouping not in name else name for name, p in predictors]
