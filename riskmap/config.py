@@ -1,0 +1,199 @@
+"""The project's config keys (``cfg.RISKMAP``) and a start-up check of a whole config.
+
+``add_riskmap_config(cfg)`` adds every key with its default; ``load_config`` merges a
+config file and command-line overrides and turns detectron2's bare "Non-existent key"
+errors into a message that names the key, the file and the valid choices.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+from pathlib import Path
+
+from detectron2.config import CfgNode as CN
+from detectron2.config import get_cfg
+
+from riskmap.classes import ClassTableError, load_class_table
+
+STAGES = ("heads", "all")
+SPLITS = ("train", "val", "test")
+
+
+class ConfigError(ValueError):
+    """A config file or override is wrong; the message names the key and the fix."""
+
+
+def add_riskmap_config(cfg: CN) -> CN:
+    """Add the ``RISKMAP`` keys (with defaults) to a detectron2 config, in place."""
+    _C = cfg
+    _C.RISKMAP = CN()
+    # Dataset prefix: DATASETS.TRAIN/TEST become "<DATASET>_<GROUPING>_train" / "_test"
+    # (registered by riskmap.datasets.register_all from $DETECTRON2_DATASETS/<DATASET>/).
+    _C.RISKMAP.DATASET = "industrial"
+    # Class grouping to train on: a grouping of datasets/classes.csv (individual, type, safety).
+    _C.RISKMAP.GROUPING = "safety"
+    # Split evaluated at the end of training and by --eval-only (test, val or train).
+    _C.RISKMAP.EVAL_SPLIT = "test"
+    # Name of the run in results.json and wandb; "" = the config file's name without .yaml.
+    _C.RISKMAP.RUN_NAME = ""
+    # Epochs of stage "heads" (ResNet frozen, FREEZE_AT 5: FPN, RPN and ROI heads train).
+    _C.RISKMAP.HEADS_EPOCHS = 10.0
+    # Epochs of stage "all" (every layer, FREEZE_AT 0), started from the heads' final weights.
+    # One epoch = ceil(len(train set) / SOLVER.IMS_PER_BATCH) iterations; 0 skips a stage.
+    _C.RISKMAP.ALL_EPOCHS = 5.0
+    # Testing aid: SIGKILL the process right after this many iterations of stage
+    # KILL_STAGE (-1 = never), to exercise --resume exactly as a killed job would.
+    _C.RISKMAP.KILL_AFTER_ITER = -1
+    _C.RISKMAP.KILL_STAGE = "all"
+
+    # Live imgaug augmentation of training images (never of test images).
+    _C.RISKMAP.AUGMENT = CN()
+    # Off for the paper's "plain" runs, on for its "augm." runs.
+    _C.RISKMAP.AUGMENT.ENABLED = False
+    # imgaug SomeOf: how many of the five augmenters are applied to one image (min, max).
+    _C.RISKMAP.AUGMENT.SOME_OF = (1, 3)
+    # (1) horizontal flip: no parameter; when chosen it always flips.
+    # (2) motion blur: kernel size range in pixels (odd sizes >= 3).
+    _C.RISKMAP.AUGMENT.MOTION_BLUR_KERNEL = (3, 7)
+    # (3) dropout and noise: fraction of pixels set to black (range) ...
+    _C.RISKMAP.AUGMENT.DROPOUT = (0.0, 0.03)
+    # ... and the std of additive Gaussian noise, in 8-bit intensity units (range).
+    _C.RISKMAP.AUGMENT.NOISE_STD = (0.0, 10.0)
+    # (4) hue shift (imgaug hue units, -255..255 = full circle) and saturation shift (range).
+    _C.RISKMAP.AUGMENT.HUE_SHIFT = (-20, 20)
+    _C.RISKMAP.AUGMENT.SATURATION_SHIFT = (-30, 30)
+    # (5) perspective transform: std of the corner jitter, as a fraction of the image size.
+    _C.RISKMAP.AUGMENT.PERSPECTIVE_SCALE = (0.02, 0.08)
+
+    # Weights & Biases logging (offline when no API key is configured).
+    _C.RISKMAP.WANDB = CN()
+    # False: no wandb at all.
+    _C.RISKMAP.WANDB.ENABLED = True
+    _C.RISKMAP.WANDB.PROJECT = "riskmap"
+    # wandb entity (user or team); "" = the default entity of the API key.
+    _C.RISKMAP.WANDB.ENTITY = ""
+    # Groups runs in the wandb UI (e.g. one sweep); "" = none.
+    _C.RISKMAP.WANDB.GROUP = ""
+    # "online", "offline" or "" (= online if an API key is configured, else offline).
+    _C.RISKMAP.WANDB.MODE = ""
+    return cfg
+
+
+def _valid_keys_hint(cfg: CN, full_key: str) -> str:
+    """The valid keys beside a misspelt ``full_key`` (with close matches first)."""
+    parts = full_key.split(".")
+    node = cfg
+    prefix = []
+    for p in parts[:-1]:
+        if isinstance(node, CN) and p in node:
+            node = node[p]
+            prefix.append(p)
+        else:
+            break
+    if not isinstance(node, CN):
+        return ""
+    wrong = parts[len(prefix)]
+    keys = sorted(node.keys())
+    close = difflib.get_close_matches(wrong, keys, n=3)
+    where = ".".join(prefix) or "the top level"
+    hint = f"; valid keys under {where}: {', '.join(keys)}"
+    if close:
+        hint = f"; did you mean {' or '.join('.'.join([*prefix, c]) for c in close)}?" + hint
+    return hint
+
+
+def _unknown_key_error(cfg: CN, err: Exception, source: str) -> ConfigError | None:
+    m = re.search(r"Non-existent (?:config )?key: ([\w.]+)", str(err))
+    if not m:
+        return None
+    key = m.group(1)
+    return ConfigError(f"unknown config key {key} in {source}{_valid_keys_hint(cfg, key)}")
+
+
+def check_config(cfg: CN) -> None:
+    """Raise ConfigError if a RISKMAP value is invalid (grouping, epochs, augment ranges)."""
+    table = load_class_table()
+    try:
+        table.grouping(cfg.RISKMAP.GROUPING)
+    except ClassTableError:
+        raise ConfigError(
+            f"unknown RISKMAP.GROUPING {cfg.RISKMAP.GROUPING!r}; valid choices: "
+            + ", ".join(table.names)
+        ) from None
+    for key in ("HEADS_EPOCHS", "ALL_EPOCHS"):
+        if cfg.RISKMAP[key] < 0:
+            raise ConfigError(f"RISKMAP.{key} must be >= 0, got {cfg.RISKMAP[key]}")
+    if cfg.RISKMAP.KILL_STAGE not in STAGES:
+        raise ConfigError(
+            f"unknown RISKMAP.KILL_STAGE {cfg.RISKMAP.KILL_STAGE!r}; valid: {', '.join(STAGES)}"
+        )
+    if cfg.RISKMAP.EVAL_SPLIT not in SPLITS:
+        raise ConfigError(f"unknown RISKMAP.EVAL_SPLIT {cfg.RISKMAP.EVAL_SPLIT!r}; valid: "
+                          + ", ".join(SPLITS))
+    lo, hi = cfg.RISKMAP.AUGMENT.SOME_OF
+    if not 0 <= lo <= hi <= 5:
+        raise ConfigError(f"RISKMAP.AUGMENT.SOME_OF must be (min, max) with 0<=min<=max<=5, "
+                          f"got {tuple(cfg.RISKMAP.AUGMENT.SOME_OF)}")
+    mode = cfg.RISKMAP.WANDB.MODE
+    if mode not in ("", "online", "offline"):
+        raise ConfigError(f"unknown RISKMAP.WANDB.MODE {mode!r}; valid: '', online, offline")
+
+
+def dataset_names(cfg: CN) -> tuple[str, str]:
+    """(train, evaluated) detectron2 dataset names: ``<DATASET>_<GROUPING>_<split>``."""
+    prefix = f"{cfg.RISKMAP.DATASET}_{cfg.RISKMAP.GROUPING}"
+    return f"{prefix}_train", f"{prefix}_{cfg.RISKMAP.EVAL_SPLIT}"
+
+
+def default_output_dir(config_file: str | None, run_name: str) -> str:
+    """``runs/<config path below configs/ without .yaml>`` (e.g. runs/cpu/safety_aug)."""
+    if config_file:
+        parts = Path(config_file).with_suffix("").parts
+        if "configs" in parts:
+            rel = parts[len(parts) - 1 - parts[::-1].index("configs") + 1:]
+            return str(Path("runs", *rel))
+    return str(Path("runs") / run_name)
+
+
+def load_config(config_file: str | None, opts: list[str] | None = None) -> CN:
+    """detectron2 defaults + RISKMAP keys + ``config_file`` + ``opts``, derived keys set.
+
+    Derived: DATASETS.TRAIN/TEST from RISKMAP.DATASET/GROUPING, ROI_HEADS.NUM_CLASSES from
+    the class table, RISKMAP.RUN_NAME from the file name. Errors are ConfigError.
+    """
+    cfg = get_cfg()
+    add_riskmap_config(cfg)
+    if config_file:
+        path = Path(config_file)
+        if not path.is_file():
+            raise ConfigError(f"config file {config_file} not found")
+        try:
+            cfg.merge_from_file(str(path))
+        except (KeyError, AssertionError) as e:
+            err = _unknown_key_error(cfg, e, f"config file {config_file} (or its _BASE_)")
+            if err is None:
+                raise ConfigError(f"config file {config_file}: {e}") from e
+            raise err from None
+    if opts:
+        if len(opts) % 2:
+            raise ConfigError(f"command-line overrides must be KEY VALUE pairs, got {opts}")
+        try:
+            cfg.merge_from_list(list(opts))
+        except (KeyError, AssertionError) as e:
+            err = _unknown_key_error(cfg, e, "the command-line overrides")
+            if err is None:
+                raise ConfigError(f"command-line overrides: {e}") from e
+            raise err from None
+        except ValueError as e:
+            raise ConfigError(f"command-line overrides: {e}") from e
+    check_config(cfg)
+    if not cfg.RISKMAP.RUN_NAME:
+        cfg.RISKMAP.RUN_NAME = Path(config_file).stem if config_file else "run"
+    if not cfg.OUTPUT_DIR:
+        cfg.OUTPUT_DIR = default_output_dir(config_file, cfg.RISKMAP.RUN_NAME)
+    train, test = dataset_names(cfg)
+    cfg.DATASETS.TRAIN = (train,)
+    cfg.DATASETS.TEST = (test,)
+    cfg.MODEL.ROI_HEADS.NUM_CLASSES = load_class_table().grouping(cfg.RISKMAP.GROUPING).num_classes
+    return cfg

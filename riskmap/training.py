@@ -1,0 +1,325 @@
+"""Training entry points: the heads -> all schedule, resume, evaluation and results.json.
+
+A run folder (cfg.OUTPUT_DIR) holds ``config.yaml``, one folder per stage (``heads/``,
+``all/``: detectron2 checkpoints, metrics.json, logs) and ``results.json`` once the run
+is finished. Each stage is a separate detectron2 training: detectron2 leaves frozen
+parameters out of the optimizer, so changing FREEZE_AT inside one resumable training would
+break resume (detectron2 issue 2465).
+
+Stage "heads": the ResNet frozen (FREEZE_AT 5), stage "all": every layer (FREEZE_AT 0),
+initialized from heads' ``model_final.pth``. Epochs become iterations as
+``ceil(epochs * len(train set) / SOLVER.IMS_PER_BATCH)``, the same on any number of
+processes. ``--resume`` skips a stage whose ``model_final.pth`` exists and continues an
+interrupted one from its ``last_checkpoint``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import signal
+import weakref
+from collections import OrderedDict
+from pathlib import Path
+
+import torch
+from detectron2.data import (
+    DatasetCatalog,
+    build_detection_test_loader,
+    build_detection_train_loader,
+)
+from detectron2.engine import DefaultTrainer, HookBase, SimpleTrainer, default_setup, hooks, launch
+from detectron2.engine.defaults import TrainerBase
+from detectron2.evaluation import inference_on_dataset, print_csv_format
+from detectron2.utils import comm
+from detectron2.utils.logger import setup_logger
+from torch.nn.parallel import DistributedDataParallel
+
+from riskmap.augmentation import RiskmapDatasetMapper
+from riskmap.classes import SAFETY
+from riskmap.config import STAGES, ConfigError, load_config
+from riskmap.evaluation import RESULTS_FILE, RiskmapEvaluator, build_results, write_results
+from riskmap.weights import RiskmapCheckpointer, check_weights
+
+logger = logging.getLogger("riskmap.training")
+
+FREEZE_AT = {"heads": 5, "all": 0}
+FINAL_MODEL = "model_final.pth"
+# Checkpoints kept per stage besides model_final.pth (older ones are deleted).
+KEEP_CHECKPOINTS = 2
+
+
+def register_datasets() -> None:
+    """Register the built datasets (in every process: launch workers start fresh)."""
+    from riskmap.datasets import register_all
+
+    register_all()
+
+
+def epochs_to_iterations(epochs: float, num_images: int, ims_per_batch: int) -> int:
+    """``ceil(epochs * num_images / ims_per_batch)``; IMS_PER_BATCH is the total batch."""
+    if epochs <= 0:
+        return 0
+    return int(math.ceil(epochs * num_images / ims_per_batch - 1e-9))
+
+
+def plan_iterations(cfg) -> OrderedDict[str, int]:
+    """Stage name -> planned iterations, from the registered training set's size."""
+    from riskmap.datasets import check_registered
+
+    train = cfg.DATASETS.TRAIN[0]
+    check_registered([train])
+    n = len(DatasetCatalog.get(train))
+    if n == 0:
+        raise ConfigError(f"training set {train} is empty")
+    epochs = {"heads": cfg.RISKMAP.HEADS_EPOCHS, "all": cfg.RISKMAP.ALL_EPOCHS}
+    return OrderedDict(
+        (s, epochs_to_iterations(epochs[s], n, cfg.SOLVER.IMS_PER_BATCH)) for s in STAGES
+    )
+
+
+def stage_config(cfg, stage: str, iterations: int, weights: str):
+    """The detectron2 config of one stage: its folder, FREEZE_AT, MAX_ITER and init weights."""
+    c = cfg.clone()
+    c.defrost()
+    c.OUTPUT_DIR = str(Path(cfg.OUTPUT_DIR) / stage)
+    c.MODEL.BACKBONE.FREEZE_AT = FREEZE_AT[stage]
+    c.MODEL.WEIGHTS = weights
+    c.SOLVER.MAX_ITER = iterations
+    c.SOLVER.WARMUP_ITERS = min(cfg.SOLVER.WARMUP_ITERS, iterations)
+    c.SOLVER.STEPS = tuple(s for s in cfg.SOLVER.STEPS if s < iterations)
+    c.freeze()
+    return c
+
+
+def _create_ddp_model(model, device: str):
+    """detectron2's create_ddp_model, but without device_ids for CPU processes (gloo)."""
+    if comm.get_world_size() == 1:
+        return model
+    device_ids = None if device == "cpu" else [comm.get_local_rank()]
+    return DistributedDataParallel(model, device_ids=device_ids, broadcast_buffers=False)
+
+
+class _KillHook(HookBase):
+    """SIGKILL this process after iteration ``after`` (1-based): a job killed mid-stage."""
+
+    def __init__(self, after: int):
+        self.after = after
+
+    def after_step(self):
+        if self.trainer.iter + 1 == self.after:
+            logger.warning("RISKMAP.KILL_AFTER_ITER: killing the process after iteration %d",
+                           self.after)
+            logging.shutdown()
+            os.kill(os.getpid(), signal.SIGKILL)
+
+
+class Trainer(DefaultTrainer):
+    """DefaultTrainer for one stage: our mapper, evaluator, checkpointer and writers."""
+
+    def __init__(self, cfg, stage: str = "all", wandb_run=None, step_offset: int = 0):
+        self.stage = stage
+        self.wandb_run = wandb_run
+        self.step_offset = step_offset
+        TrainerBase.__init__(self)
+        if not logging.getLogger("detectron2").isEnabledFor(logging.INFO):
+            setup_logger()
+        cfg = DefaultTrainer.auto_scale_workers(cfg, comm.get_world_size())
+        model = self.build_model(cfg)
+        optimizer = self.build_optimizer(cfg, model)
+        data_loader = self.build_train_loader(cfg)
+        model = _create_ddp_model(model, cfg.MODEL.DEVICE)
+        self._trainer = SimpleTrainer(model, data_loader, optimizer)
+        self.scheduler = self.build_lr_scheduler(cfg, optimizer)
+        self.checkpointer = RiskmapCheckpointer(model, cfg.OUTPUT_DIR, trainer=weakref.proxy(self))
+        self.start_iter = 0
+        self.max_iter = cfg.SOLVER.MAX_ITER
+        self.cfg = cfg
+        self.register_hooks(self.build_hooks())
+
+    @classmethod
+    def build_train_loader(cls, cfg):
+        return build_detection_train_loader(cfg, mapper=RiskmapDatasetMapper(cfg, is_train=True))
+
+    @classmethod
+    def build_test_loader(cls, cfg, dataset_name):
+        return build_detection_test_loader(cfg, dataset_name,
+                                           mapper=RiskmapDatasetMapper(cfg, is_train=False))
+
+    @classmethod
+    def build_evaluator(cls, cfg, dataset_name, output_dir=None):
+        return build_evaluator(cfg, dataset_name, output_dir)
+
+    def build_hooks(self):
+        ret = [hooks.IterationTimer(), hooks.LRScheduler()]
+        if comm.is_main_process():
+            ret.append(hooks.PeriodicCheckpointer(
+                self.checkpointer, self.cfg.SOLVER.CHECKPOINT_PERIOD, max_to_keep=KEEP_CHECKPOINTS))
+            ret.append(hooks.PeriodicWriter(self.build_writers(), period=20))
+        r = self.cfg.RISKMAP
+        if r.KILL_AFTER_ITER > 0 and r.KILL_STAGE == self.stage:
+            ret.append(_KillHook(r.KILL_AFTER_ITER))
+        return ret
+
+    def build_writers(self):
+        from detectron2.engine.defaults import default_writers
+
+        writers = default_writers(self.cfg.OUTPUT_DIR, self.max_iter)
+        if self.wandb_run is not None:
+            from riskmap.wandb_writer import WandbWriter
+
+            writers.append(WandbWriter(self.wandb_run, step_offset=self.step_offset))
+        return writers
+
+
+def build_evaluator(cfg, dataset_name: str, output_dir: str | None = None) -> RiskmapEvaluator:
+    """RiskmapEvaluator with lookup (b) for the individual/type groupings."""
+    safety = None
+    if cfg.RISKMAP.GROUPING != SAFETY:
+        split = dataset_name.rpartition("_")[2]
+        safety = f"{cfg.RISKMAP.DATASET}_{SAFETY}_{split}"
+        from riskmap.datasets import check_registered
+
+        check_registered([safety])
+    return RiskmapEvaluator(dataset_name, output_dir=output_dir, safety_dataset=safety)
+
+
+def evaluate(cfg, model) -> dict:
+    """Evaluate ``model`` on cfg.DATASETS.TEST[0]; detectron2-style results (main process)."""
+    name = cfg.DATASETS.TEST[0]
+    out_dir = str(Path(cfg.OUTPUT_DIR) / "inference")
+    evaluator = build_evaluator(cfg, name, out_dir)
+    loader = Trainer.build_test_loader(cfg, name)
+    results = inference_on_dataset(model, loader, evaluator)
+    if comm.is_main_process() and results:
+        print_csv_format({k: v for k, v in results.items() if isinstance(v, dict)})
+    return results
+
+
+def setup(args):
+    """Config from args (file + overrides), checked; logging and config.yaml in OUTPUT_DIR."""
+    cfg = load_config(args.config_file, args.opts)
+    if not args.eval_only:
+        check_weights(cfg.MODEL.WEIGHTS)
+    cfg.freeze()
+    default_setup(cfg, args)
+    setup_logger(cfg.OUTPUT_DIR, distributed_rank=comm.get_rank(), name="riskmap")
+    return cfg
+
+
+def _load_model(cfg, weights: str):
+    model = Trainer.build_model(cfg)
+    RiskmapCheckpointer(model, save_dir=cfg.OUTPUT_DIR).resume_or_load(weights, resume=False)
+    model.eval()
+    return model
+
+
+def final_weights(run_dir: str | os.PathLike) -> Path | None:
+    """The last finished stage's model_final.pth of a run folder, or None."""
+    for stage in reversed(STAGES):
+        p = Path(run_dir) / stage / FINAL_MODEL
+        if p.is_file():
+            return p
+    return None
+
+
+def _explicit_weights(args) -> bool:
+    opts = list(args.opts or [])
+    return "MODEL.WEIGHTS" in opts[0::2]
+
+
+def _write_run_results(cfg, eval_results: dict, iterations: dict[str, int]) -> None:
+    if not comm.is_main_process():
+        return
+    doc = build_results(eval_results, run=cfg.RISKMAP.RUN_NAME, grouping=cfg.RISKMAP.GROUPING,
+                        augment=cfg.RISKMAP.AUGMENT.ENABLED, dataset=cfg.DATASETS.TEST[0],
+                        iterations=iterations)
+    path = write_results(cfg.OUTPUT_DIR, doc)
+    logger.info("Results written to %s", path)
+
+
+def _run_stages(cfg, args, iterations, wandb_run) -> str:
+    """Train every stage not finished yet; return the final weights' path."""
+    weights = cfg.MODEL.WEIGHTS
+    done_iters = 0
+    for stage in STAGES:
+        n = iterations[stage]
+        stage_dir = Path(cfg.OUTPUT_DIR) / stage
+        final = stage_dir / FINAL_MODEL
+        if n == 0:
+            logger.info("Stage %s: 0 iterations planned, skipped", stage)
+            continue
+        if args.resume and final.is_file():
+            logger.info("Stage %s: finished earlier (%s), skipped", stage, final)
+        else:
+            scfg = stage_config(cfg, stage, n, weights)
+            logger.info("Stage %s: %d iterations, FREEZE_AT %d, init %s", stage, n,
+                        FREEZE_AT[stage], weights or "(random)")
+            if wandb_run is not None:
+                wandb_run.config.update({"stage": stage}, allow_val_change=True)
+            trainer = Trainer(scfg, stage=stage, wandb_run=wandb_run, step_offset=done_iters)
+            trainer.resume_or_load(resume=args.resume)
+            trainer.train()
+            del trainer
+            comm.synchronize()
+        weights = str(final)
+        done_iters += n
+    return weights
+
+
+def main(args):
+    """One training (or --eval-only) process; args from detectron2's default_argument_parser()."""
+    register_datasets()
+    cfg = setup(args)
+    run_dir = Path(cfg.OUTPUT_DIR)
+    iterations = plan_iterations(cfg) if not args.eval_only else _planned_or_zero(cfg)
+    wandb_run = None
+    if cfg.RISKMAP.WANDB.ENABLED and comm.is_main_process():
+        from riskmap.wandb_writer import init_wandb
+
+        wandb_run = init_wandb(cfg, job_type="eval" if args.eval_only else "train")
+    try:
+        if args.eval_only:
+            weights = cfg.MODEL.WEIGHTS
+            if not _explicit_weights(args):
+                found = final_weights(run_dir)
+                weights = str(found) if found else weights
+            check_weights(weights)
+            logger.info("Evaluating weights %s", weights or "(random init)")
+            model = _load_model(cfg, weights)
+        else:
+            if comm.is_main_process() and not args.resume and (run_dir / RESULTS_FILE).exists():
+                # A fresh training in an old run folder: its results are no longer this run's.
+                (run_dir / RESULTS_FILE).unlink()
+            weights = _run_stages(cfg, args, iterations, wandb_run)
+            model = _load_model(cfg, weights)
+        with torch.no_grad():
+            results = evaluate(cfg, model)
+        _write_run_results(cfg, results, iterations)
+        if wandb_run is not None and results:
+            from riskmap.wandb_writer import log_evaluation
+
+            log_evaluation(wandb_run, results, step=sum(iterations.values()))
+        comm.synchronize()
+        return results
+    finally:
+        if wandb_run is not None:
+            wandb_run.finish()
+
+
+def _planned_or_zero(cfg) -> OrderedDict[str, int]:
+    try:
+        return plan_iterations(cfg)
+    except (KeyError, ConfigError):
+        return OrderedDict((s, 0) for s in STAGES)
+
+
+def launch_training(args):
+    """detectron2 ``launch`` of ``main`` over args.num_gpus processes (gloo on CPU)."""
+    if args.num_gpus > 1 and not torch.cuda.is_available():
+        opts = list(args.opts or [])
+        if "MODEL.DEVICE" not in opts[0::2]:
+            args.opts = [*opts, "MODEL.DEVICE", "cpu"]
+    return launch(main, args.num_gpus, num_machines=args.num_machines,
+                  machine_rank=args.machine_rank, dist_url=args.dist_url, args=(args,))

@@ -1,0 +1,244 @@
+"""Per-class AP50, lookup (a) against the paper's Table 2, lookup (b) and results.json."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+
+import numpy as np
+import pycocotools.mask as mask_util
+import pytest
+from detectron2.data import DatasetCatalog, MetadataCatalog
+from pycocotools.coco import COCO
+from pycocotools.cocoeval import COCOeval
+
+from riskmap.classes import load_class_table
+from riskmap.evaluation import (
+    RiskmapEvaluator,
+    build_results,
+    lookup_mean,
+    per_class_ap50,
+    remap_to_safety,
+    run_cocoeval,
+    write_results,
+)
+
+# The paper's Table 2 (bbox AP50 per class, percent): plain and augmented columns.
+TABLE2_INDIVIDUAL = {
+    "carton": (81.76, 75.91), "door": (73.63, 52.36), "door frame": (51.43, 21.50),
+    "door handle": (53.82, 48.85), "drill": (68.72, 62.60), "europallet": (79.52, 73.71),
+    "hammer": (43.70, 34.69), "human": (82.84, 78.83), "laptop": (66.52, 57.13),
+    "lift truck": (87.78, 76.81), "office chair": (80.65, 69.67), "rack": (49.89, 36.67),
+    "scooter": (40.16, 25.64), "shelf": (61.76, 50.16), "trolley": (70.95, 58.63),
+    "trolley long": (81.63, 69.67),
+}
+TABLE2_TYPE = {
+    "door": (82.80, 75.28), "human": (81.68, 71.13), "lift truck": (83.17, 77.07),
+    "office chair": (83.67, 72.98), "scooter": (87.92, 76.70), "shelves": (59.14, 48.16),
+    "trolleys": (76.20, 62.57), "tools": (61.12, 54.75), "transports": (37.33, 25.72),
+}
+# Its "safety class by lookup" rows: (plain, augmented).
+TABLE2_LOOKUP = {
+    "individual": {"dynamic": (73.92, 62.35), "human": (82.84, 78.83), "static": (66.06, 53.78)},
+    "type": {"dynamic": (74.98, 65.55), "human": (81.68, 71.13), "static": (67.67, 55.37)},
+}
+
+
+@pytest.mark.parametrize("grouping,table", [("individual", TABLE2_INDIVIDUAL),
+                                            ("type", TABLE2_TYPE)])
+@pytest.mark.parametrize("column", [0, 1], ids=["plain", "augm"])
+def test_lookup_mean_reproduces_table2(grouping, table, column):
+    per_class = {c: v[column] for c, v in table.items()}
+    got = lookup_mean(per_class, grouping)
+    assert set(got) == {"static", "dynamic", "human"}
+    for safety, expected in TABLE2_LOOKUP[grouping].items():
+        assert abs(got[safety] - expected[column]) < 0.0051, (safety, got[safety])
+
+
+def test_lookup_mean_skips_missing_members():
+    got = lookup_mean({"trolley": 50.0, "rack": None, "shelf": float("nan")}, "individual")
+    assert got["static"] == 50.0
+    assert got["human"] is None
+
+
+def _square_rle(h, w, x0, y0, x1, y1):
+    m = np.zeros((h, w), np.uint8, order="F")
+    m[y0:y1, x0:x1] = 1
+    rle = mask_util.encode(np.asfortranarray(m))
+    rle["counts"] = rle["counts"].decode()
+    return rle
+
+
+def _coco_doc(grouping, objects, h=40, w=60, n_images=2):
+    """objects: list of (image_id, class name, (x0, y0, x1, y1))."""
+    classes = load_class_table().grouping(grouping).classes
+    images = [{"id": i + 1, "file_name": f"images/{i:06d}.png", "height": h, "width": w}
+              for i in range(n_images)]
+    anns = []
+    for k, (img, cls, (x0, y0, x1, y1)) in enumerate(objects):
+        anns.append({"id": k + 1, "image_id": img, "category_id": classes.index(cls) + 1,
+                     "bbox": [x0, y0, x1 - x0, y1 - y0], "area": (x1 - x0) * (y1 - y0),
+                     "iscrowd": 0, "segmentation": _square_rle(h, w, x0, y0, x1, y1)})
+    cats = [{"id": i + 1, "name": c} for i, c in enumerate(classes)]
+    return {"images": images, "annotations": anns, "categories": cats}
+
+
+def _coco(doc, tmp_path, name):
+    path = tmp_path / f"{name}.json"
+    path.write_text(json.dumps(doc))
+    with contextlib.redirect_stdout(io.StringIO()):
+        return COCO(str(path)), path
+
+
+def _results(doc, drop=(), score=0.9):
+    out = []
+    for a in doc["annotations"]:
+        if a["id"] in drop:
+            continue
+        out.append({"image_id": a["image_id"], "category_id": a["category_id"],
+                    "bbox": a["bbox"], "score": score, "segmentation": a["segmentation"]})
+    return out
+
+
+OBJECTS = [(1, "human", (2, 2, 20, 30)), (1, "rack", (30, 5, 55, 35)),
+           (2, "human", (10, 10, 25, 38)), (2, "door", (35, 2, 58, 20))]
+
+
+def test_perfect_predictions_give_100_per_class(tmp_path):
+    doc = _coco_doc("individual", OBJECTS)
+    gt, _ = _coco(doc, tmp_path, "gt")
+    for task in ("bbox", "segm"):
+        ev = run_cocoeval(gt, _results(doc), task)
+        per = per_class_ap50(ev)
+        for cls in ("human", "rack", "door"):
+            assert per[cls] == pytest.approx(100.0)
+        assert math.isnan(per["laptop"])  # no ground truth
+
+
+def test_one_missed_object_gives_hand_computed_ap50(tmp_path):
+    doc = _coco_doc("individual", OBJECTS)
+    gt, _ = _coco(doc, tmp_path, "gt")
+    # Miss the second human: recall reaches 1/2 at precision 1, so 51 of COCO's 101 recall
+    # thresholds (0.00 ... 0.50) have precision 1 and the rest 0.
+    ev = run_cocoeval(gt, _results(doc, drop={3}), "bbox")
+    per = per_class_ap50(ev)
+    assert per["human"] == pytest.approx(100 * 51 / 101)
+    assert per["rack"] == pytest.approx(100.0)
+
+
+def test_per_class_ap50_equals_pycocotools_per_category(tmp_path):
+    rng = np.random.default_rng(0)
+    doc = _coco_doc("individual", OBJECTS)
+    gt, _ = _coco(doc, tmp_path, "gt")
+    results = _results(doc, drop={2})
+    for r in results:  # jitter boxes and scores so the APs are not trivial
+        x, y, w, h = r["bbox"]
+        r["bbox"] = [x + float(rng.uniform(-4, 4)), y, w, h]
+        r["score"] = float(rng.uniform(0.3, 1))
+        del r["segmentation"]
+    results.append({"image_id": 2, "category_id": 11, "bbox": [40, 20, 10, 10], "score": 0.95})
+    ev = run_cocoeval(gt, results, "bbox")
+    ours = per_class_ap50(ev)
+    for cat in gt.loadCats(gt.getCatIds()):
+        if not gt.getAnnIds(catIds=[cat["id"]]):
+            continue
+        with contextlib.redirect_stdout(io.StringIO()):
+            direct = COCOeval(gt, gt.loadRes(results), "bbox")
+            direct.params.catIds = [cat["id"]]
+            direct.params.iouThrs = np.array([0.5])
+            direct.evaluate()
+            direct.accumulate()
+            direct.summarize()
+        assert ours[cat["name"]] == pytest.approx(direct.stats[0] * 100), cat["name"]
+
+
+def test_remap_to_safety_on_constructed_case(tmp_path):
+    # Individual ground truth and the safety ground truth of the same two images (ids differ).
+    ind = _coco_doc("individual", OBJECTS + [(2, "drill", (2, 30, 12, 39))])
+    saf = _coco_doc("safety", [(i, load_class_table().to_safety("individual")[c], b)
+                               for i, c, b in OBJECTS])
+    for im in saf["images"]:
+        im["id"] += 100
+    for a in saf["annotations"]:
+        a["image_id"] += 100
+    ind_gt, _ = _coco(ind, tmp_path, "ind")
+    saf_gt, _ = _coco(saf, tmp_path, "saf")
+    classes = list(load_class_table().grouping("individual").classes)
+    preds = []
+    for a in ind["annotations"]:
+        preds.append({"image_id": a["image_id"], "category_id": a["category_id"] - 1,
+                      "bbox": a["bbox"], "score": 0.9})
+    # A correct box with the wrong individual class of the same safety class still counts:
+    preds[1]["category_id"] = classes.index("shelf")  # rack -> shelf: both "static"
+    preds[3]["category_id"] = classes.index("human")  # door predicted as human: wrong
+    preds[3]["score"] = 0.95  # ranked first: a false positive before both true humans
+    id_map = {1: 101, 2: 102}
+    remapped = remap_to_safety(preds, "individual", classes, saf_gt, id_map)
+    assert len(remapped) == 4  # the drill (background in safety) is dropped
+    assert {r["image_id"] for r in remapped} == {101, 102}
+    per = per_class_ap50(run_cocoeval(saf_gt, remapped, "bbox"))
+    assert per["static"] == pytest.approx(100.0)
+    assert per["dynamic"] == pytest.approx(0.0)
+    # human: FP (p=0, r=0), TP (p=1/2, r=1/2), TP (p=2/3, r=1): the interpolated precision
+    # is 2/3 at every recall threshold.
+    assert per["human"] == pytest.approx(100 * 2 / 3)
+
+
+def test_evaluator_and_results_json(tmp_path):
+    """RiskmapEvaluator end to end on registered datasets, then results.json."""
+    import torch
+    from detectron2.data.datasets import load_coco_json
+    from detectron2.structures import Boxes, Instances
+
+    ind = _coco_doc("individual", OBJECTS)
+    saf = _coco_doc("safety", [(i, load_class_table().to_safety("individual")[c], b)
+                               for i, c, b in OBJECTS])
+    _, ind_path = _coco(ind, tmp_path, "ind")
+    _, saf_path = _coco(saf, tmp_path, "saf")
+
+    names = {"evaltest_individual_test": (ind_path, "individual"),
+             "evaltest_safety_test": (saf_path, "safety")}
+    for name, (path, grouping) in names.items():
+        if name in DatasetCatalog.list():
+            DatasetCatalog.remove(name)
+            MetadataCatalog.remove(name)
+        DatasetCatalog.register(name, lambda p=str(path), n=name: load_coco_json(p, "", n))
+        MetadataCatalog.get(name).set(
+            thing_classes=list(load_class_table().grouping(grouping).classes),
+            grouping=grouping, json_file=str(path), evaluator_type="coco")
+    DatasetCatalog.get("evaltest_individual_test")  # sets the id mapping in the metadata
+    ev = RiskmapEvaluator("evaltest_individual_test", safety_dataset="evaltest_safety_test",
+                          distributed=False)
+    ev.reset()
+    for img in ind["images"]:
+        objs = [a for a in ind["annotations"] if a["image_id"] == img["id"]]
+        inst = Instances((img["height"], img["width"]))
+        x, y, w, h = (torch.tensor([a["bbox"][i] for a in objs], dtype=torch.float32)
+                      for i in range(4))
+        inst.pred_boxes = Boxes(torch.stack([x, y, x + w, y + h], dim=1))
+        inst.scores = torch.full((len(objs),), 0.9)
+        inst.pred_classes = torch.tensor([a["category_id"] - 1 for a in objs])
+        inst.pred_masks = torch.as_tensor(
+            np.stack([mask_util.decode(a["segmentation"]).astype(bool) for a in objs]))
+        ev.process([{"image_id": img["id"], "file_name": img["file_name"]}], [{"instances": inst}])
+    res = ev.evaluate()
+    assert res["bbox"]["AP50-human"] == pytest.approx(100.0)
+    assert res["segm"]["AP50-rack"] == pytest.approx(100.0)
+    assert res["safety_bbox"]["AP50-static"] == pytest.approx(100.0)
+    doc = build_results(res, run="individual_plain", grouping="individual", augment=False,
+                        dataset="evaltest_individual_test", iterations={"heads": 3, "all": 2})
+    path = write_results(tmp_path, doc)
+    back = json.loads(path.read_text())
+    assert back["run"] == "individual_plain" and back["augment"] is False
+    assert back["bbox"]["per_class_AP50"]["human"] == pytest.approx(100.0)
+    assert back["bbox"]["per_class_AP50"]["laptop"] is None  # NaN -> null
+    assert set(back["bbox"]) == {"AP", "AP50", "AP75", "per_class_AP50"}
+    assert back["lookup_mean"]["static"] == pytest.approx(100.0)
+    assert back["lookup_remapped"]["bbox"]["per_class_AP50"]["dynamic"] == pytest.approx(100.0)
+    assert set(back["lookup_remapped"]) == {"bbox", "segm"}
+    assert back["iterations"] == {"heads": 3, "all": 2}
+    safety_doc = build_results(res, run="safety_plain", grouping="safety", augment=True,
+                               dataset="x", iterations={"heads": 1, "all": 1})
+    assert "lookup_mean" not in safety_doc and "lookup_remapped" not in safety_doc

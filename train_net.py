@@ -1,0 +1,35 @@
+#!/usr/bin/env python
+"""Train and evaluate Mask R-CNN on one class grouping (the paper's experiments).
+
+    python train_net.py --config-file configs/safety_aug.yaml [--num-gpus N] [--resume]
+        [--eval-only] [KEY VALUE ...]
+
+Stages "heads" then "all" in OUTPUT_DIR/heads and OUTPUT_DIR/all; results.json in
+OUTPUT_DIR at the end (see riskmap.training). Without CUDA, --num-gpus N runs N CPU
+processes over gloo.
+"""
+
+import sys
+
+from detectron2.engine import default_argument_parser
+
+from riskmap.config import ConfigError
+from riskmap.training import launch_training
+from riskmap.weights import WeightsUnavailableError
+
+
+def cli(argv=None) -> int:
+    args = default_argument_parser().parse_args(argv)
+    try:
+        launch_training(args)
+    except (ConfigError, WeightsUnavailableError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyError as e:  # unknown dataset name: riskmap.datasets adds a hint
+        print(f"error: {e.args[0] if e.args else e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(cli())
