@@ -51,7 +51,9 @@ def build_augmenter(aug_cfg) -> iaa.SomeOf:
                 value_saturation=tuple(aug_cfg.SATURATION_SHIFT),
                 name="hue_saturation",
             ),
-            iaa.PerspectiveTransform(scale=tuple(aug_cfg.PERSPECTIVE_SCALE), keep_size=True,
+            # keep_size=False: imgaug would resize image (cubic) and maps (nearest) back
+            # separately, shifting masks by up to a pixel; the mapper's resize follows.
+            iaa.PerspectiveTransform(scale=tuple(aug_cfg.PERSPECTIVE_SCALE), keep_size=False,
                                      name="perspective"),
         ],
         random_order=True,
@@ -152,7 +154,8 @@ class RiskmapDatasetMapper:
         nh, nw = int(tf.new_h), int(tf.new_w)
         if (nh, nw) != image_rgb.shape[:2]:
             image_rgb = tf.apply_image(image_rgb)
-            packed = cv2.resize(packed, (nw, nh), interpolation=cv2.INTER_NEAREST)
+            # NEAREST_EXACT samples pixel centres like PIL, which resizes the image.
+            packed = cv2.resize(packed, (nw, nh), interpolation=cv2.INTER_NEAREST_EXACT)
             if packed.ndim == 2:
                 packed = packed[..., None]
         image = image_rgb[..., ::-1] if self.image_format == "BGR" else image_rgb

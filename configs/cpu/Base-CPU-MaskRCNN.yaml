@@ -8,14 +8,15 @@ MODEL:
   BACKBONE:
     FREEZE_AT: 5
   RESNETS:
-    # ResNet-18-style basic blocks with BatchNorm (trained from scratch: nothing to freeze;
-    # GroupNorm is several times slower on CPU).
+    # ResNet-18-style basic blocks with GroupNorm: trained from scratch there are no
+    # statistics to freeze, and a frozen un-normalized ResNet diverges in stage "heads".
     DEPTH: 18
     RES2_OUT_CHANNELS: 64
     STEM_OUT_CHANNELS: 32
-    NORM: "BN"
+    NORM: "GN"
   FPN:
     OUT_CHANNELS: 64
+    NORM: "GN"
   ANCHOR_GENERATOR:
     SIZES: [[16], [32], [64], [128], [256]]
   RPN:

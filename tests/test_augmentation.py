@@ -1,0 +1,152 @@
+"""The imgaug mapper: masks move with the image, boxes stay tight, vanished instances go."""
+
+from __future__ import annotations
+
+import imgaug.augmenters as iaa
+import numpy as np
+import pycocotools.mask as mask_util
+import pytest
+from detectron2.structures import BoxMode
+from PIL import Image
+from scipy.ndimage import binary_erosion
+
+from riskmap.augmentation import (
+    RiskmapDatasetMapper,
+    build_augmenter,
+    pack_masks,
+    unpack_boxes_and_masks,
+)
+from riskmap.config import load_config
+
+H, W = 90, 160
+COLOURS = [(230, 40, 40), (40, 230, 40), (40, 40, 230), (230, 230, 40)]
+
+
+def _rle(mask):
+    rle = mask_util.encode(np.asfortranarray(mask.astype(np.uint8)))
+    rle["counts"] = rle["counts"].decode()
+    return rle
+
+
+@pytest.fixture()
+def sample(tmp_path):
+    """An image with four solid-colour objects (one a ring with a hole) and its dataset dict."""
+    img = np.full((H, W, 3), 90, np.uint8)
+    yy, xx = np.mgrid[0:H, 0:W]
+    masks = [
+        (yy >= 10) & (yy < 40) & (xx >= 5) & (xx < 50),
+        ((yy - 64) ** 2 + (xx - 40) ** 2 <= 18**2) & ((yy - 64) ** 2 + (xx - 40) ** 2 >= 8**2),
+        (yy >= 20) & (yy < 80) & (xx >= 100) & (xx < 130),
+        (yy >= 5) & (yy < 15) & (xx >= 140) & (xx < 158),
+    ]
+    for m, c in zip(masks, COLOURS):
+        img[m] = c
+    path = tmp_path / "img.png"
+    Image.fromarray(img).save(path)
+    anns = []
+    for k, m in enumerate(masks):
+        ys, xs = np.nonzero(m)
+        anns.append({"bbox": [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1),
+                              int(ys.max() - ys.min() + 1)], "bbox_mode": BoxMode.XYWH_ABS,
+                     "category_id": k, "segmentation": _rle(m), "iscrowd": 0})
+    return {"file_name": str(path), "height": H, "width": W, "image_id": 1,
+            "annotations": anns}
+
+
+def _cfg(min_size=H, max_size=W):
+    return load_config(None, ["INPUT.MIN_SIZE_TRAIN", f"({min_size},)",
+                              "INPUT.MAX_SIZE_TRAIN", str(max_size), "INPUT.MIN_SIZE_TEST",
+                              str(min_size), "INPUT.MAX_SIZE_TEST", str(max_size),
+                              "RISKMAP.AUGMENT.ENABLED",
+                              "True", "RISKMAP.GROUPING", "individual"])
+
+
+def _check_tight_and_content(out, min_fraction=0.98, label=None):
+    inst = out["instances"]
+    image = out["image"].numpy().transpose(1, 2, 0)[..., ::-1]  # BGR -> RGB
+    masks = inst.gt_masks.tensor.numpy()
+    boxes = inst.gt_boxes.tensor.numpy()
+    assert len(inst) > 0
+    for m, box, cls in zip(masks, boxes, inst.gt_classes.tolist()):
+        ys, xs = np.nonzero(m)
+        assert box.tolist() == [xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]
+        colour = np.array(COLOURS[cls])
+        near = np.abs(image.astype(int) - colour).max(axis=2) < 40
+        # Interpolation blurs the image's object borders (the mask's are nearest-neighbour),
+        # so compare the interiors: the mask's interior shows the object's colour ...
+        inner = binary_erosion(m)
+        assert near[inner].mean() > min_fraction, (label, cls, out["image"].shape)
+        # ... and the interior of the object's colour region lies in its mask.
+        assert m[binary_erosion(near)].mean() > min_fraction, cls
+    return masks
+
+
+def test_flip_and_perspective_keep_masks_on_content(sample):
+    cfg = _cfg()
+    mapper = RiskmapDatasetMapper(cfg, is_train=True)
+    full = build_augmenter(cfg.RISKMAP.AUGMENT)
+    flip = full.find_augmenters_by_name("flip")[0]
+    persp = full.find_augmenters_by_name("perspective")[0]
+    for aug, seed in ((flip, 0), (persp, 1), (iaa.Sequential([flip, persp]), 2)):
+        mapper.augmenter = aug
+        mapper._seeded = True
+        import imgaug
+
+        imgaug.seed(seed)
+        out = mapper(sample)
+        masks = _check_tight_and_content(out, label=seed)
+        if aug is flip:  # exactly mirrored
+            first = np.zeros((H, W), bool)
+            first[10:40, 5:50] = True
+            assert (masks[0] == first[:, ::-1]).all()
+
+
+def test_resize_and_every_augmenter(sample):
+    cfg = _cfg(min_size=60, max_size=200)
+    mapper = RiskmapDatasetMapper(cfg, is_train=True)
+    names = [a.name for a in build_augmenter(cfg.RISKMAP.AUGMENT)]
+    assert names == ["flip", "motion_blur", "dropout_noise", "hue_saturation", "perspective"]
+    for _ in range(8):
+        out = mapper(sample)
+        assert min(out["image"].shape[1:]) == 60  # perspective changes the aspect a little
+        inst = out["instances"]
+        for m, box in zip(inst.gt_masks.tensor.numpy(), inst.gt_boxes.tensor.numpy()):
+            ys, xs = np.nonzero(m)
+            assert box.tolist() == [xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]
+
+
+def test_plain_mapper_is_exact(sample):
+    cfg = _cfg()
+    mapper = RiskmapDatasetMapper(cfg, is_train=True, augment=False)
+    out = mapper(sample)
+    inst = out["instances"]
+    assert len(inst) == 4
+    for a, m, box in zip(sample["annotations"], inst.gt_masks.tensor.numpy(),
+                         inst.gt_boxes.tensor.numpy()):
+        assert (mask_util.decode(a["segmentation"]).astype(bool) == m).all()
+        x, y, w, h = a["bbox"]
+        assert box.tolist() == [x, y, x + w, y + h]
+    test_out = RiskmapDatasetMapper(cfg, is_train=False)(sample)
+    assert "instances" not in test_out and test_out["image"].shape == (3, H, W)
+
+
+def test_vanished_instance_is_dropped():
+    masks = [np.zeros((10, 12), bool) for _ in range(40)]  # two packed channels
+    masks[3][2:4, 5:9] = True
+    masks[35][7:10, 0:2] = True
+    packed = pack_masks(masks, 10, 12)
+    assert packed.shape == (10, 12, 2)
+    keep, boxes, out = unpack_boxes_and_masks(packed, 40)
+    assert keep.tolist() == [3, 35]
+    assert boxes.tolist() == [[5, 2, 9, 4], [0, 7, 2, 10]]
+    assert (out[0] == masks[3]).all() and (out[1] == masks[35]).all()
+
+
+def test_augmented_mapper_drops_objects_moved_out(sample):
+    cfg = _cfg()
+    mapper = RiskmapDatasetMapper(cfg, is_train=True)
+    # A pure translation to the left that pushes the left-hand objects out of the image.
+    mapper.augmenter = iaa.Affine(translate_px={"x": -(W - 60)}, order=0)
+    mapper._seeded = True
+    out = mapper(sample)
+    assert sorted(out["instances"].gt_classes.tolist()) == [2, 3]
