@@ -173,15 +173,16 @@ def mark_cells(grid: GridSpec, xy: np.ndarray, out: np.ndarray | None = None,
     return out
 
 
-def observed_cells(grid: GridSpec, camera: Camera, depth: np.ndarray, max_rays: int = 20000,
-                   step: float | None = None) -> np.ndarray:
-    """Bool grid of cells some depth ray saw: its end cell and the cells on the way.
+def observed_cells(grid: GridSpec, camera: Camera, depth: np.ndarray, max_rays: int = 100000
+                   ) -> np.ndarray:
+    """Bool grid of cells some depth ray saw: the cells with a reading, and those before it.
 
-    Rays are traced in 2D on the floor plane from the camera's position to each back-projected
-    point (a subsample of at most ``max_rays`` valid pixels, evenly spread), sampled every
-    ``step`` metres (default half a cell). costmap_2d clears cells by such ray tracing.
+    A polar form of costmap_2d's ray-trace clearing on the floor plane: the readings (at most
+    ``max_rays`` valid pixels, evenly spread) are binned by bearing from the camera, bins about
+    one cell wide at the farthest reading (each takes the farthest reading within two bins); a
+    cell is seen when its centre is at most one cell farther from the camera than its bin's
+    reach.
     """
-    step = grid.resolution / 2 if step is None else step
     v, u = np.nonzero(valid_depth(depth))
     if len(v) > max_rays:
         keep = np.linspace(0, len(v) - 1, max_rays).astype(np.int64)
@@ -192,19 +193,31 @@ def observed_cells(grid: GridSpec, camera: Camera, depth: np.ndarray, max_rays: 
     seen = np.zeros(grid.shape, dtype=bool)
     if not len(pts):
         return seen
-    cam = camera.position
-    d = pts[:, :2] - cam[:2]
-    length = np.hypot(d[:, 0], d[:, 1])
-    n = int(np.ceil(length.max() / step)) + 1
-    # Chunk over samples to bound memory for long rays.
-    for t0 in range(0, n, 64):
-        t = np.arange(t0, min(n, t0 + 64)) * step
-        frac = np.minimum(t[None, :] / np.maximum(length[:, None], 1e-9), 1.0)
-        xs = cam[0] + d[:, :1] * frac
-        ys = cam[1] + d[:, 1:] * frac
-        row, col = grid.world_to_cell(xs.ravel(), ys.ravel())
-        ok = (row >= 0) & (row < grid.height) & (col >= 0) & (col < grid.width)
-        seen[row[ok], col[ok]] = True
+    cx, cy = float(camera.position[0]), float(camera.position[1])
+    dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
+    rng = np.hypot(dx, dy)
+    far = float(rng.max())
+    nbins = int(np.clip(np.ceil(2 * np.pi * far / grid.resolution), 360, 1 << 16))
+    to_bin = nbins / (2 * np.pi)
+    bins = (np.floor((np.arctan2(dy, dx) + np.pi) * to_bin).astype(np.int64)) % nbins
+    reach = np.full(nbins, -1.0)
+    np.maximum.at(reach, bins, rng)
+    # Readings sparser than the bins leave bins empty or short of the true reach: each bin
+    # takes the farthest reading within two bins either side.
+    from scipy.ndimage import maximum_filter1d
+
+    reach = maximum_filter1d(reach, size=5, mode="wrap")
+    # Only cells within the readings' reach of the camera can be seen.
+    row_lo, col_lo = grid.world_to_cell(np.array(cx - far), np.array(cy - far))
+    row_hi, col_hi = grid.world_to_cell(np.array(cx + far), np.array(cy + far))
+    r0, r1 = max(0, int(row_lo)), min(grid.height, int(row_hi) + 1)
+    c0, c1 = max(0, int(col_lo)), min(grid.width, int(col_hi) + 1)
+    if r0 < r1 and c0 < c1:
+        xs, ys = grid.cell_centres()
+        gx = xs[c0:c1][None, :] - cx
+        gy = ys[r0:r1][:, None] - cy
+        cb = (np.floor((np.arctan2(gy, gx) + np.pi) * to_bin).astype(np.int64)) % nbins
+        seen[r0:r1, c0:c1] = np.hypot(gx, gy) <= reach[cb] + grid.resolution
     row, col = grid.world_to_cell(pts[:, 0], pts[:, 1])
     ok = (row >= 0) & (row < grid.height) & (col >= 0) & (col < grid.width)
     seen[row[ok], col[ok]] = True
