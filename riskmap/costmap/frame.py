@@ -154,14 +154,21 @@ def detections_from_ground_truth(index_path: str | os.PathLike, scene_path: str 
 def detections_from_run(predictor, image_bgr: np.ndarray) -> list[Detection]:
     """Detections of a trained run (``RunPredictor``) on a BGR uint8 image.
 
-    Predictions whose class is background in the safety grouping (safety None) are dropped.
+    Predictions whose class is background in the safety grouping (safety None) are dropped;
+    a prediction without mask uses its box.
     """
     dets = []
+    h, w = image_bgr.shape[:2]
     for p in predictor.predict_safety(image_bgr):
         if p["safety"] is None:
             continue
-        dets.append(Detection(np.asarray(p["mask"], dtype=bool), p["safety"],
-                              float(p["score"]), p["cls"]))
+        mask = p.get("mask")
+        if mask is None:  # a model without mask head: its box is the footprint in the image
+            x0, y0, x1, y1 = (int(round(v)) for v in p["box"])
+            mask = np.zeros((h, w), bool)
+            mask[max(0, y0):max(0, y1), max(0, x0):max(0, x1)] = True
+        dets.append(Detection(np.asarray(mask, dtype=bool), p["safety"], float(p["score"]),
+                              p["cls"]))
     return dets
 
 
