@@ -11,8 +11,9 @@ The update timed is ``semantic_costmap``: every class layer, master maximum, pro
 costs and unknown handling, from the obstacle bit grid. The reference is the straightforward
 implementation (one scipy.ndimage.distance_transform_edt per class over the whole grid + the
 cost formula, same proxemic and unknown code), timed in the same run; results must be equal.
-Runs pinned to one CPU with every thread pool at 1. Prints cells/s (wall, best of N and
-median) and the speed-up.
+Also timed: one 2 m layer over all obstacles (what Nav2's anchor measures). Runs pinned to
+one CPU with every thread pool at 1. Prints cells/s (wall, best of N and median), the CPU
+time of the best run, and the speed-ups.
 
 Example:
     python tools/bench_costmap.py --repeat 20
@@ -33,6 +34,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 
 from riskmap.costmap.geometry import GridSpec  # noqa: E402
+from riskmap.costmap.inflation import (  # noqa: E402
+    inflate_layers,
+    layer_kernel,
+    reference_inflate_layers,
+)
 from riskmap.costmap.layers import ObstacleGrid, semantic_costmap  # noqa: E402
 from riskmap.costmap.params import CostmapParams  # noqa: E402
 from riskmap.costmap.social import Human  # noqa: E402
@@ -172,6 +178,21 @@ def main(argv=None) -> int:
               f"{np.median(rwall) / med:.1f}x (median); vs Nav2 anchor "
               f"{NAV2_ANCHOR / 1e6:.1f} M cells/s: {n / med / NAV2_ANCHOR:.2f}x (median)")
         print("  results equal: yes")
+        # Nav2's anchor is one inflation layer: every obstacle, 2 m, no classes.
+        single = (obs.bits != 0).astype(np.uint8)
+        kern = [layer_kernel(0, params.inscribed_radius, 2.0, 3.0, grid.resolution)]
+        one, swall, scpu = timed(functools.partial(inflate_layers, single, kern), args.repeat)
+        ref1, s_rwall, _ = timed(functools.partial(
+            reference_inflate_layers, single, [(0, 2.0, 3.0)], params.inscribed_radius,
+            grid.resolution), args.reference_repeat)
+        if not np.array_equal(one, ref1):
+            print(f"{scene}: single-layer costmaps DIFFER", file=sys.stderr)
+            return 1
+        print(f"  one 2 m layer, all obstacles (as Nav2's anchor): best {swall.min() * 1e3:.2f} ms"
+              f" median {np.median(swall) * 1e3:.2f} ms -> {n / swall.min() / 1e6:.1f} / "
+              f"{n / np.median(swall) / 1e6:.1f} M cells/s (CPU time best "
+              f"{scpu.min() * 1e3:.2f} ms); reference {s_rwall.min() * 1e3:.0f} ms, "
+              f"speed-up {s_rwall.min() / swall.min():.1f}x; equal: yes")
     return 0
 
 

@@ -291,26 +291,24 @@ def write_costmap_outputs(raw_dir: str | os.PathLike, stem: str, out_dir: str | 
     """
     params = CostmapParams() if params is None else params
     tracker = HumanTracker() if previous_stems else None
-    stems = [*previous_stems, stem]
-    result = None
-    for i, s in enumerate(stems):
-        paths = frame_paths(raw_dir, s)
+    for i, prev in enumerate(previous_stems):
+        paths = frame_paths(raw_dir, prev)
         camera = load_camera(paths["camera"])
         depth = read_depth_file(paths["depth"])
         dets = detections_from_ground_truth(paths["index"], paths["scene"])
-        if s != stem:
-            assert tracker is not None
-            grid_s = grid or GridSpec.centred(float(camera.position[0]),
-                                              float(camera.position[1]), size[0], size[1],
-                                              resolution)
-            _, humans = obstacles_from_detections(dets, depth, camera, grid_s, params)
-            tracker.update(i * frame_dt, [(h.x, h.y) for h in humans])
-            continue
-        result = costmap_from_frame(dets, depth, camera, params=params, grid=grid, robot=robot,
-                                    size=size, resolution=resolution, laser_xy=laser_xy,
-                                    human_motions=human_motions, tracker=tracker,
-                                    time_s=i * frame_dt)
-    assert result is not None
+        # People's positions do not depend on the grid: any grid around the camera serves.
+        grid_prev = grid or GridSpec.centred(float(camera.position[0]), float(camera.position[1]),
+                                             size[0], size[1], resolution)
+        _, humans = obstacles_from_detections(dets, depth, camera, grid_prev, params)
+        tracker.update(i * frame_dt, [(h.x, h.y) for h in humans])
+    paths = frame_paths(raw_dir, stem)
+    camera = load_camera(paths["camera"])
+    depth = read_depth_file(paths["depth"])
+    dets = detections_from_ground_truth(paths["index"], paths["scene"])
+    result = costmap_from_frame(dets, depth, camera, params=params, grid=grid, robot=robot,
+                                size=size, resolution=resolution, laser_xy=laser_xy,
+                                human_motions=human_motions, tracker=tracker,
+                                time_s=len(previous_stems) * frame_dt)
     return save_costmaps(result, out_dir, name or stem, title=f"frame {stem} (ground truth)")
 
 
