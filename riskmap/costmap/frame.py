@@ -154,14 +154,21 @@ def detections_from_ground_truth(index_path: str | os.PathLike, scene_path: str 
 def detections_from_run(predictor, image_bgr: np.ndarray) -> list[Detection]:
     """Detections of a trained run (``RunPredictor``) on a BGR uint8 image.
 
-    Predictions whose class is background in the safety grouping (safety None) are dropped.
+    Predictions whose class is background in the safety grouping (safety None) are dropped;
+    a prediction without mask uses its box.
     """
     dets = []
+    h, w = image_bgr.shape[:2]
     for p in predictor.predict_safety(image_bgr):
         if p["safety"] is None:
             continue
-        dets.append(Detection(np.asarray(p["mask"], dtype=bool), p["safety"],
-                              float(p["score"]), p["cls"]))
+        mask = p.get("mask")
+        if mask is None:  # a model without mask head: its box is the footprint in the image
+            x0, y0, x1, y1 = (int(round(v)) for v in p["box"])
+            mask = np.zeros((h, w), bool)
+            mask[max(0, y0):max(0, y1), max(0, x0):max(0, x1)] = True
+        dets.append(Detection(np.asarray(mask, dtype=bool), p["safety"], float(p["score"]),
+                              p["cls"]))
     return dets
 
 
@@ -284,26 +291,24 @@ def write_costmap_outputs(raw_dir: str | os.PathLike, stem: str, out_dir: str | 
     """
     params = CostmapParams() if params is None else params
     tracker = HumanTracker() if previous_stems else None
-    stems = [*previous_stems, stem]
-    result = None
-    for i, s in enumerate(stems):
-        paths = frame_paths(raw_dir, s)
+    for i, prev in enumerate(previous_stems):
+        paths = frame_paths(raw_dir, prev)
         camera = load_camera(paths["camera"])
         depth = read_depth_file(paths["depth"])
         dets = detections_from_ground_truth(paths["index"], paths["scene"])
-        if s != stem:
-            assert tracker is not None
-            grid_s = grid or GridSpec.centred(float(camera.position[0]),
-                                              float(camera.position[1]), size[0], size[1],
-                                              resolution)
-            _, humans = obstacles_from_detections(dets, depth, camera, grid_s, params)
-            tracker.update(i * frame_dt, [(h.x, h.y) for h in humans])
-            continue
-        result = costmap_from_frame(dets, depth, camera, params=params, grid=grid, robot=robot,
-                                    size=size, resolution=resolution, laser_xy=laser_xy,
-                                    human_motions=human_motions, tracker=tracker,
-                                    time_s=i * frame_dt)
-    assert result is not None
+        # People's positions do not depend on the grid: any grid around the camera serves.
+        grid_prev = grid or GridSpec.centred(float(camera.position[0]), float(camera.position[1]),
+                                             size[0], size[1], resolution)
+        _, humans = obstacles_from_detections(dets, depth, camera, grid_prev, params)
+        tracker.update(i * frame_dt, [(h.x, h.y) for h in humans])
+    paths = frame_paths(raw_dir, stem)
+    camera = load_camera(paths["camera"])
+    depth = read_depth_file(paths["depth"])
+    dets = detections_from_ground_truth(paths["index"], paths["scene"])
+    result = costmap_from_frame(dets, depth, camera, params=params, grid=grid, robot=robot,
+                                size=size, resolution=resolution, laser_xy=laser_xy,
+                                human_motions=human_motions, tracker=tracker,
+                                time_s=len(previous_stems) * frame_dt)
     return save_costmaps(result, out_dir, name or stem, title=f"frame {stem} (ground truth)")
 
 
