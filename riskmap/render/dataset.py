@@ -197,7 +197,7 @@ def _render_image(settings: RenderSettings, lay: Layout, image: int, raw: Path,
         f"{lay.where}: image {stem}: none of {s.max_attempts} camera poses shows >= "
         f"{s.min_objects} annotated objects (--min-objects) covering >= {s.min_coverage:.0%} "
         f"of the image (--min-coverage); the best had {max(best[0], 0)} objects and "
-        f"{max(best[1], 0):.0%}. Lower the rules, paint camera positions that face annotated "
+        f"{max(best[1], 0):.1%}. Lower the rules, paint camera positions that face annotated "
         "objects, widen the angle intervals or raise --max-attempts"
     )
 

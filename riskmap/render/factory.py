@@ -70,6 +70,7 @@ class MeshBuilder:
     """Collects boxes, cylinders and spheres (each with a material kind) into one mesh."""
 
     def __init__(self):
+        import bpy  # noqa: F401, I001  (bpy first: it makes bmesh importable)
         import bmesh
 
         self.bm = bmesh.new()
