@@ -176,3 +176,59 @@ def boxes_xyxy(annotations: list[dict]) -> np.ndarray:
     """XYXY pixel boxes of detectron2 dataset-dict annotations (for tools and tests)."""
     return np.asarray([BoxMode.convert(a["bbox"], a["bbox_mode"], BoxMode.XYXY_ABS)
                        for a in annotations], np.float32).reshape(-1, 4)
+
+
+def draw_instances(image_rgb: np.ndarray, boxes: np.ndarray, masks: np.ndarray,
+                   alpha: float = 0.45) -> np.ndarray:
+    """RGB image with translucent masks and box outlines (one colour per instance)."""
+    out = image_rgb.astype(np.float32).copy()
+    rng = np.random.default_rng(1)
+    colours = rng.integers(60, 256, size=(max(len(masks), 1), 3))
+    for m, c in zip(masks, colours):
+        out[m] = out[m] * (1 - alpha) + c * alpha
+    out = out.astype(np.uint8)
+    for (x0, y0, x1, y1), c in zip(boxes.astype(int), colours):
+        cv2.rectangle(out, (x0, y0), (x1 - 1, y1 - 1), tuple(int(v) for v in c), 1)
+    return out
+
+
+def render_augmentation_grid(cfg, out_path, index: int = 0, draws: int = 7, seed: int = 0,
+                             columns: int = 4):
+    """Fig. 6-style PNG: training image ``index`` plain, then ``draws`` augmented draws.
+
+    Uses cfg's training set (registered by riskmap.datasets) and cfg.RISKMAP.AUGMENT.
+    """
+    from pathlib import Path
+
+    from PIL import Image
+
+    from riskmap.atomic import atomic_path
+    from riskmap.datasets import get_dataset_dicts
+
+    dicts = get_dataset_dicts(cfg.DATASETS.TRAIN[0])
+    if not 0 <= index < len(dicts):
+        raise IndexError(f"--index {index} out of range: {cfg.DATASETS.TRAIN[0]} has "
+                         f"{len(dicts)} images")
+    plain = RiskmapDatasetMapper(cfg, is_train=True, augment=False)
+    aug = RiskmapDatasetMapper(cfg, is_train=True, augment=True)
+    imgaug.seed(seed)
+    aug._seeded = True
+    tiles = []
+    for k in range(draws + 1):
+        d = (plain if k == 0 else aug)(dicts[index])
+        img = d["image"].numpy().transpose(1, 2, 0)
+        img = img[..., ::-1] if cfg.INPUT.FORMAT == "BGR" else img
+        inst = d["instances"]
+        tiles.append(draw_instances(np.ascontiguousarray(img), inst.gt_boxes.tensor.numpy(),
+                                    inst.gt_masks.tensor.numpy()))
+    th = max(t.shape[0] for t in tiles)
+    tw = max(t.shape[1] for t in tiles)
+    rows = -(-len(tiles) // columns)
+    grid = np.full((rows * (th + 4), columns * (tw + 4), 3), 255, np.uint8)
+    for k, t in enumerate(tiles):
+        r, c = divmod(k, columns)
+        grid[r * (th + 4):r * (th + 4) + t.shape[0], c * (tw + 4):c * (tw + 4) + t.shape[1]] = t
+    out_path = Path(out_path)
+    with atomic_path(out_path) as tmp:
+        Image.fromarray(grid).save(tmp, format="PNG")
+    return out_path

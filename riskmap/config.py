@@ -146,6 +146,18 @@ def dataset_names(cfg: CN) -> tuple[str, str]:
     return f"{prefix}_train", f"{prefix}_{cfg.RISKMAP.EVAL_SPLIT}"
 
 
+def _ints_as_floats(cfg: CN, opts: list[str]) -> list[str]:
+    """Let ``KEY 10`` set a float key (yacs would reject the int as a type mismatch)."""
+    out = list(opts)
+    for i in range(0, len(out), 2):
+        node = cfg
+        for part in out[i].split("."):
+            node = node.get(part) if isinstance(node, CN) else None
+        if isinstance(node, float) and re.fullmatch(r"[+-]?\d+", str(out[i + 1])):
+            out[i + 1] = f"{out[i + 1]}.0"
+    return out
+
+
 def default_output_dir(config_file: str | None, run_name: str) -> str:
     """``runs/<config path below configs/ without .yaml>`` (e.g. runs/cpu/safety_aug)."""
     if config_file:
@@ -179,7 +191,7 @@ def load_config(config_file: str | None, opts: list[str] | None = None) -> CN:
         if len(opts) % 2:
             raise ConfigError(f"command-line overrides must be KEY VALUE pairs, got {opts}")
         try:
-            cfg.merge_from_list(list(opts))
+            cfg.merge_from_list(_ints_as_floats(cfg, list(opts)))
         except (KeyError, AssertionError) as e:
             err = _unknown_key_error(cfg, e, "the command-line overrides")
             if err is None:

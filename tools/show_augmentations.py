@@ -1,0 +1,46 @@
+#!/usr/bin/env python
+"""Draw a grid like the paper's Fig. 6: one training image and several augmented draws.
+
+    python tools/show_augmentations.py --config-file configs/cpu/safety_aug.yaml \
+        --out runs/augmentations.png [--index 0] [--draws 7] [--seed 0] [KEY VALUE ...]
+
+The first tile is the un-augmented image; masks (coloured, translucent) and boxes of
+the mapper's output are drawn on every tile.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from riskmap.augmentation import render_augmentation_grid  # noqa: E402
+from riskmap.config import ConfigError, load_config  # noqa: E402
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--config-file", required=True)
+    p.add_argument("--out", required=True, help="PNG file to write")
+    p.add_argument("--index", type=int, default=0, help="training image index (0-based)")
+    p.add_argument("--draws", type=int, default=7, help="augmented tiles besides the original")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--columns", type=int, default=4)
+    p.add_argument("opts", nargs=argparse.REMAINDER, help="config overrides KEY VALUE ...")
+    args = p.parse_args(argv)
+    try:
+        cfg = load_config(args.config_file, args.opts)
+        path = render_augmentation_grid(cfg, args.out, index=args.index, draws=args.draws,
+                                        seed=args.seed, columns=args.columns)
+    except (ConfigError, KeyError, IndexError) as e:
+        print(f"error: {e.args[0] if isinstance(e, KeyError) and e.args else e}",
+              file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
