@@ -132,6 +132,14 @@ def timed(fn, repeat):
     return out, np.array(wall), np.array(cpu)
 
 
+def report(name: str, cells: int, wall: np.ndarray, cpu: np.ndarray) -> None:
+    """One line: wall best/median and CPU time best, each as ms and M cells/s."""
+    best, med, c = wall.min(), np.median(wall), cpu.min()
+    print(f"  {name:30s} wall best {best * 1e3:8.2f} ms ({cells / best / 1e6:6.1f} M cells/s), "
+          f"median {med * 1e3:8.2f} ms ({cells / med / 1e6:6.1f}); CPU time best "
+          f"{c * 1e3:8.2f} ms ({cells / c / 1e6:6.1f} M cells/s)")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--cells", type=int, default=2000, help="grid side in cells (default 2000)")
@@ -169,30 +177,27 @@ def main(argv=None) -> int:
             return 1
         best, med = wall.min(), np.median(wall)
         print(f"\n[{scene}] obstacle cells: {counts}; people with velocity: {len(humans)}")
-        print(f"  semantic update (fast):      best {best * 1e3:7.2f} ms  median "
-              f"{med * 1e3:7.2f} ms  ->  {n / best / 1e6:7.1f} M cells/s (best), "
-              f"{n / med / 1e6:7.1f} M cells/s (median); CPU time best {cpu.min() * 1e3:.2f} ms")
-        print(f"  reference (scipy EDT/class): best {rwall.min() * 1e3:7.1f} ms  ->  "
-              f"{n / rwall.min() / 1e6:7.1f} M cells/s")
-        print(f"  speed-up vs reference: {rwall.min() / best:.1f}x (best), "
-              f"{np.median(rwall) / med:.1f}x (median); vs Nav2 anchor "
-              f"{NAV2_ANCHOR / 1e6:.1f} M cells/s: {n / med / NAV2_ANCHOR:.2f}x (median)")
-        print("  results equal: yes")
+        report("semantic update (fast)", n, wall, cpu)
+        report("reference (scipy EDT/class)", n, rwall, rcpu)
+        print(f"  speed-up vs reference: {rwall.min() / best:.1f}x (best wall), "
+              f"{np.median(rwall) / med:.1f}x (median wall), {rcpu.min() / cpu.min():.1f}x "
+              f"(CPU time); vs Nav2's {NAV2_ANCHOR / 1e6:.1f} M cells/s: "
+              f"{n / med / NAV2_ANCHOR:.2f}x (median wall), "
+              f"{n / cpu.min() / NAV2_ANCHOR:.2f}x (CPU time); results equal: yes")
         # Nav2's anchor is one inflation layer: every obstacle, 2 m, no classes.
         single = (obs.bits != 0).astype(np.uint8)
         kern = [layer_kernel(0, params.inscribed_radius, 2.0, 3.0, grid.resolution)]
         one, swall, scpu = timed(functools.partial(inflate_layers, single, kern), args.repeat)
-        ref1, s_rwall, _ = timed(functools.partial(
+        ref1, s_rwall, s_rcpu = timed(functools.partial(
             reference_inflate_layers, single, [(0, 2.0, 3.0)], params.inscribed_radius,
             grid.resolution), args.reference_repeat)
         if not np.array_equal(one, ref1):
             print(f"{scene}: single-layer costmaps DIFFER", file=sys.stderr)
             return 1
-        print(f"  one 2 m layer, all obstacles (as Nav2's anchor): best {swall.min() * 1e3:.2f} ms"
-              f" median {np.median(swall) * 1e3:.2f} ms -> {n / swall.min() / 1e6:.1f} / "
-              f"{n / np.median(swall) / 1e6:.1f} M cells/s (CPU time best "
-              f"{scpu.min() * 1e3:.2f} ms); reference {s_rwall.min() * 1e3:.0f} ms, "
-              f"speed-up {s_rwall.min() / swall.min():.1f}x; equal: yes")
+        report("one 2 m layer, all obstacles", n, swall, scpu)
+        report("its reference (one scipy EDT)", n, s_rwall, s_rcpu)
+        print(f"  speed-up: {s_rwall.min() / swall.min():.1f}x (best wall), "
+              f"{s_rcpu.min() / scpu.min():.1f}x (CPU time); results equal: yes")
     return 0
 
 
