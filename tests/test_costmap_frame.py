@@ -155,6 +155,20 @@ def test_tracker_over_frames_gives_the_human_velocity(raw):
     assert abs(person.vy) < 0.05
 
 
+def test_frame_is_found_below_a_dataset_folder(tmp_path):
+    from riskmap.costmap.frame import frame_paths
+
+    write_frame(tmp_path / "industrial" / "raw" / "layout_0003", "000042")
+    paths = frame_paths(tmp_path / "industrial", "000042")
+    assert paths["camera"] == tmp_path / "industrial/raw/layout_0003/cameras/000042.json"
+    assert frame_paths(tmp_path / "industrial" / "raw", "000042") == paths
+    write_frame(tmp_path / "industrial" / "raw" / "layout_0004", "000042")
+    with pytest.raises(FrameError, match="000042 is in several raw folders"):
+        frame_paths(tmp_path / "industrial" / "raw", "000042")
+    with pytest.raises(FrameError, match="holds index/000099.exr"):
+        frame_paths(tmp_path / "industrial", "000099")
+
+
 def test_bad_input_gets_clear_errors(raw, tmp_path):
     camera = load_camera(raw / "cameras" / "000000.json")
     depth = read_depth_file(raw / "depth" / "000000.exr")

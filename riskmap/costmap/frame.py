@@ -81,15 +81,24 @@ class FrameCostmap:
 # ---------------------------------------------------------------------------- inputs
 
 def frame_paths(raw_dir: str | os.PathLike, stem: str) -> dict[str, Path]:
-    """The raw dataset files of one frame; ``raw_dir`` is a layout folder or their parent."""
+    """The raw dataset files of one frame.
+
+    ``raw_dir`` is a raw (layout) folder with ``scene.json``, or a folder one or two levels
+    above such folders (e.g. ``datasets/industrial/raw`` or ``datasets/industrial``).
+    """
     raw = Path(raw_dir)
     if not raw.is_dir():
         raise FrameError(f"raw dataset folder {raw} not found")
     if not (raw / "scene.json").is_file():
-        hits = sorted(p.parent.parent for p in raw.glob(f"*/index/{stem}.exr"))
+        hits = sorted({p.parent.parent for pattern in (f"*/index/{stem}.exr",
+                                                        f"*/*/index/{stem}.exr")
+                       for p in raw.glob(pattern) if (p.parent.parent / "scene.json").is_file()})
         if not hits:
-            raise FrameError(f"{raw}: no scene.json, and no layout folder in it holds "
-                             f"index/{stem}.exr; pass the raw folder of the frame")
+            raise FrameError(f"{raw}: no scene.json, and no raw folder one or two levels below "
+                             f"holds index/{stem}.exr; pass the raw folder of the frame")
+        if len(hits) > 1:
+            raise FrameError(f"{raw}: stem {stem} is in several raw folders "
+                             f"({', '.join(str(h) for h in hits)}); pass the one to use")
         raw = hits[0]
     return {
         "raw": raw,
