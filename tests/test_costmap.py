@@ -129,6 +129,17 @@ def test_fast_inflation_equals_scipy_reference_on_random_maps():
         assert np.array_equal(fast, ref), (trial, h, w, res, layers)
 
 
+def test_large_radius_in_cells_equals_reference():
+    # 1.5 m at 1 cm is 150 cells: squared distances leave int16, the int32 path runs.
+    rng = np.random.default_rng(11)
+    bits = (rng.random((520, 410)) < 0.00002).astype(np.uint8)
+    bits[400, 50:300] = 1
+    layers = [(0, 1.5, 2.0)]
+    fast = inflate_layers(bits, [layer_kernel(0, 0.3, 1.5, 2.0, 0.01)])
+    assert np.array_equal(fast, reference_inflate_layers(bits, layers, 0.3, 0.01))
+    assert 0 < (fast == 0).sum() < fast.size
+
+
 def test_semantic_equals_reference_with_humans_and_unknown():
     rng = np.random.default_rng(3)
     params = CostmapParams()
