@@ -169,7 +169,7 @@ def _words(bits: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def _inflate_window(bits, mask, y0, y1, x0, x1, rc, lut, out, g, sq, dist, block):
+def _inflate_window(bits, mask, y0, y1, x0, x1, rc, r2, lut, out, g, sq, dist, block):
     """Inflate one layer's obstacles inside bits[y0:y1, x0:x1] into ``out`` (max).
 
     The window must hold every cell within ``rc`` of the obstacles it is asked about: obstacle
@@ -218,27 +218,31 @@ def _inflate_window(bits, mask, y0, y1, x0, x1, rc, lut, out, g, sq, dist, block
             sq[base + rc + w + x] = far
     for b0 in range(0, h, rows):
         nb = min(rows, h - b0)
-        any_site = False
+        bmin = cap
         for r in range(nb):
             row = g[b0 + r, :w]
             m = cap
             for x in range(w):
                 v = row[x]
                 m = v if v < m else m
-            if m <= rc:
-                any_site = True
+            bmin = m if m < bmin else bmin
             dst = sq[r * stride + rc: r * stride + rc + w]
             for x in range(w):
                 v = t_(row[x])
                 dst[x] = t_(v * v)
-        if not any_site:
+        if bmin > rc:
             continue
+        # Offsets beyond sqrt(r2 - bmin²) cannot bring any cell of the block within the radius.
+        reach = int(np.sqrt(r2 - np.int64(bmin) * bmin))
+        while (reach + 1) * (reach + 1) + np.int64(bmin) * bmin <= r2:
+            reach += 1
+        reach = min(rc, reach)
         n = nb * stride - 2 * rc
         dd_ = dist[rc: rc + n]
         mid = sq[rc: rc + n]
         for i in range(n):
             dd_[i] = mid[i]
-        for dx in range(1, rc + 1):
+        for dx in range(1, reach + 1):
             dd = t_(dx * dx)
             left = sq[rc - dx: rc - dx + n]
             right = sq[rc + dx: rc + dx + n]
@@ -288,7 +292,7 @@ def _stamp_window(bits, mask, y0, y1, x0, x1, rc, disk, lethal, out):
 
 
 @njit(cache=True, nogil=True)
-def _flush(bits, mask, wy0, wy1, wx0, wx1, count, rc, lut, disk, out, g, sq, dist, block,
+def _flush(bits, mask, wy0, wy1, wx0, wx1, count, rc, r2, lut, disk, out, g, sq, dist, block,
            row_cost, stamp_factor):
     """Inflate one window: stamping for a few obstacle cells, the banded EDT otherwise.
 
@@ -305,11 +309,11 @@ def _flush(bits, mask, wy0, wy1, wx0, wx1, count, rc, lut, disk, out, g, sq, dis
         _stamp_window(bits, mask, wy0, wy1, wx0, wx1, rc, disk, lut[0], out)
     else:
         _inflate_window(bits, mask, max(0, wy0 - rc), min(h, wy1 + rc), max(0, wx0 - rc),
-                        min(w, wx1 + rc), rc, lut, out, g, sq, dist, block)
+                        min(w, wx1 + rc), rc, r2, lut, out, g, sq, dist, block)
 
 
 @njit(cache=True, nogil=True)
-def _inflate_all(bits, words, layer_bits, rcs, luts, disks, tile, out, sq, dist, block,
+def _inflate_all(bits, words, layer_bits, rcs, r2s, luts, disks, tile, out, sq, dist, block,
                  row_cost, stamp_factor):
     """Every layer, in windows around its obstacles found per tile (``tile`` cells square)."""
     h, w = bits.shape
@@ -344,8 +348,8 @@ def _inflate_all(bits, words, layer_bits, rcs, luts, disks, tile, out, sq, dist,
                             count += bc
                             continue
                 if wy0 >= 0:
-                    _flush(bits, mask, wy0, wy1, wx0, wx1, count, rc, lut, disk, out, g, sq,
-                           dist, block, row_cost, stamp_factor)
+                    _flush(bits, mask, wy0, wy1, wx0, wx1, count, rc, r2s[li], lut, disk, out,
+                           g, sq, dist, block, row_cost, stamp_factor)
                 if tx < ntx:
                     wy0, wy1, wx0, wx1, count = ext[k, ty, tx]
     return out
@@ -380,7 +384,8 @@ def inflate_layers(bits: np.ndarray, kernels: list[LayerKernel],
     for i, k in enumerate(kernels):
         disks[i, : 2 * k.radius_cells + 1, : 2 * k.radius_cells + 1] = k.disk
     _inflate_all(bits, _words(bits), np.array([k.bit for k in kernels], np.int64),
-                 np.array([k.radius_cells for k in kernels], np.int64), luts, disks, tile, out,
+                 np.array([k.radius_cells for k in kernels], np.int64),
+                 np.array([k.r2 for k in kernels], np.int64), luts, disks, tile, out,
                  np.empty(size, dist_dtype), np.empty(size, dist_dtype), block, row_cost,
                  stamp_factor)
     return out
