@@ -26,7 +26,7 @@ def tiny_run(tmp_path_factory):
         [sys.executable, str(REPO / "train_net.py"), "--config-file",
          str(REPO / "configs" / "cpu" / "safety_aug.yaml"), "OUTPUT_DIR", str(run),
          "RISKMAP.HEADS_EPOCHS", "0.5", "RISKMAP.ALL_EPOCHS", "0.0",
-         "RISKMAP.WANDB.ENABLED", "False"],
+         "RISKMAP.WANDB.ENABLED", "False", "DATALOADER.NUM_WORKERS", "0"],
         cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     return raw, run

@@ -7,13 +7,15 @@ costmap_2d's ``computeCost``: 254 at d = 0 (lethal), 253 for d <= inscribed radi
 master cost is the maximum over the layers. Obstacles come as a uint8 grid of bit flags,
 bit i set where layer i has an obstacle (a cell may belong to several layers).
 
-The fast path (:func:`inflate_layers`) runs single-threaded numba code per layer, only inside
-the layer's obstacle bounding box grown by its radius: a column pass gives the vertical
-distance to the nearest obstacle capped at the radius, then a row pass builds Felzenszwalb
-and Huttenlocher's lower envelope of parabolas from the cells within the radius only,
-restarted across gaps wider than two radii, and maps the exact squared distance (integer,
-cells²) to the cost by a precomputed uint8 table. Both paths evaluate the same formula
-(:func:`cost_of_distance`), so their costs are equal.
+The fast path (:func:`inflate_layers`) is single-threaded numba code. Per layer it finds the
+obstacles per 64 x 64 tile and works only in windows around them (tile boxes grown by the
+radius, merged along a tile row while one window is cheaper than two). A window with few
+obstacle cells gets a precomputed cost disk stamped (max) around each boundary obstacle cell;
+otherwise an exact banded distance transform runs: a column pass gives the vertical distance
+g to the nearest obstacle capped at the radius, a row pass takes min(dx² + g(x + dx)²) over
+the offsets within the radius (int16, branch-free, over cache-sized blocks of rows so that it
+vectorizes), and a uint8 table indexed by the squared distance (cells²) gives the cost. Both
+paths evaluate the same formula (:func:`cost_of_distance`), so their costs are equal.
 """
 
 from __future__ import annotations
