@@ -7,13 +7,15 @@ costmap_2d's ``computeCost``: 254 at d = 0 (lethal), 253 for d <= inscribed radi
 master cost is the maximum over the layers. Obstacles come as a uint8 grid of bit flags,
 bit i set where layer i has an obstacle (a cell may belong to several layers).
 
-The fast path (:func:`inflate_layers`) runs single-threaded numba code per layer, only inside
-the layer's obstacle bounding box grown by its radius: a column pass gives the vertical
-distance to the nearest obstacle capped at the radius, then a row pass builds Felzenszwalb
-and Huttenlocher's lower envelope of parabolas from the cells within the radius only,
-restarted across gaps wider than two radii, and maps the exact squared distance (integer,
-cells²) to the cost by a precomputed uint8 table. Both paths evaluate the same formula
-(:func:`cost_of_distance`), so their costs are equal.
+The fast path (:func:`inflate_layers`) is single-threaded numba code. Per layer it finds the
+obstacles per 64 x 64 tile and works only in windows around them (tile boxes grown by the
+radius, merged along a tile row while one window is cheaper than two). A window with few
+obstacle cells gets a precomputed cost disk stamped (max) around each boundary obstacle cell;
+otherwise an exact banded distance transform runs: a column pass gives the vertical distance
+g to the nearest obstacle capped at the radius, a row pass takes min(dx² + g(x + dx)²) over
+the offsets within the radius (int16, branch-free, over cache-sized blocks of rows so that it
+vectorizes), and a uint8 table indexed by the squared distance (cells²) gives the cost. Both
+paths evaluate the same formula (:func:`cost_of_distance`), so their costs are equal.
 """
 
 from __future__ import annotations
@@ -169,7 +171,7 @@ def _words(bits: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def _inflate_window(bits, mask, y0, y1, x0, x1, rc, lut, out, g, sq, dist, block):
+def _inflate_window(bits, mask, y0, y1, x0, x1, rc, r2, lut, out, g, sq, dist, block):
     """Inflate one layer's obstacles inside bits[y0:y1, x0:x1] into ``out`` (max).
 
     The window must hold every cell within ``rc`` of the obstacles it is asked about: obstacle
@@ -218,27 +220,31 @@ def _inflate_window(bits, mask, y0, y1, x0, x1, rc, lut, out, g, sq, dist, block
             sq[base + rc + w + x] = far
     for b0 in range(0, h, rows):
         nb = min(rows, h - b0)
-        any_site = False
+        bmin = cap
         for r in range(nb):
             row = g[b0 + r, :w]
             m = cap
             for x in range(w):
                 v = row[x]
                 m = v if v < m else m
-            if m <= rc:
-                any_site = True
+            bmin = m if m < bmin else bmin
             dst = sq[r * stride + rc: r * stride + rc + w]
             for x in range(w):
                 v = t_(row[x])
                 dst[x] = t_(v * v)
-        if not any_site:
+        if bmin > rc:
             continue
+        # Offsets beyond sqrt(r2 - bmin²) cannot bring any cell of the block within the radius.
+        reach = int(np.sqrt(r2 - np.int64(bmin) * bmin))
+        while (reach + 1) * (reach + 1) + np.int64(bmin) * bmin <= r2:
+            reach += 1
+        reach = min(rc, reach)
         n = nb * stride - 2 * rc
         dd_ = dist[rc: rc + n]
         mid = sq[rc: rc + n]
         for i in range(n):
             dd_[i] = mid[i]
-        for dx in range(1, rc + 1):
+        for dx in range(1, reach + 1):
             dd = t_(dx * dx)
             left = sq[rc - dx: rc - dx + n]
             right = sq[rc + dx: rc + dx + n]
@@ -288,7 +294,7 @@ def _stamp_window(bits, mask, y0, y1, x0, x1, rc, disk, lethal, out):
 
 
 @njit(cache=True, nogil=True)
-def _flush(bits, mask, wy0, wy1, wx0, wx1, count, rc, lut, disk, out, g, sq, dist, block,
+def _flush(bits, mask, wy0, wy1, wx0, wx1, count, rc, r2, lut, disk, out, g, sq, dist, block,
            row_cost, stamp_factor):
     """Inflate one window: stamping for a few obstacle cells, the banded EDT otherwise.
 
@@ -305,11 +311,11 @@ def _flush(bits, mask, wy0, wy1, wx0, wx1, count, rc, lut, disk, out, g, sq, dis
         _stamp_window(bits, mask, wy0, wy1, wx0, wx1, rc, disk, lut[0], out)
     else:
         _inflate_window(bits, mask, max(0, wy0 - rc), min(h, wy1 + rc), max(0, wx0 - rc),
-                        min(w, wx1 + rc), rc, lut, out, g, sq, dist, block)
+                        min(w, wx1 + rc), rc, r2, lut, out, g, sq, dist, block)
 
 
 @njit(cache=True, nogil=True)
-def _inflate_all(bits, words, layer_bits, rcs, luts, disks, tile, out, sq, dist, block,
+def _inflate_all(bits, words, layer_bits, rcs, r2s, luts, disks, tile, out, sq, dist, block,
                  row_cost, stamp_factor):
     """Every layer, in windows around its obstacles found per tile (``tile`` cells square)."""
     h, w = bits.shape
@@ -344,8 +350,8 @@ def _inflate_all(bits, words, layer_bits, rcs, luts, disks, tile, out, sq, dist,
                             count += bc
                             continue
                 if wy0 >= 0:
-                    _flush(bits, mask, wy0, wy1, wx0, wx1, count, rc, lut, disk, out, g, sq,
-                           dist, block, row_cost, stamp_factor)
+                    _flush(bits, mask, wy0, wy1, wx0, wx1, count, rc, r2s[li], lut, disk, out,
+                           g, sq, dist, block, row_cost, stamp_factor)
                 if tx < ntx:
                     wy0, wy1, wx0, wx1, count = ext[k, ty, tx]
     return out
@@ -380,7 +386,8 @@ def inflate_layers(bits: np.ndarray, kernels: list[LayerKernel],
     for i, k in enumerate(kernels):
         disks[i, : 2 * k.radius_cells + 1, : 2 * k.radius_cells + 1] = k.disk
     _inflate_all(bits, _words(bits), np.array([k.bit for k in kernels], np.int64),
-                 np.array([k.radius_cells for k in kernels], np.int64), luts, disks, tile, out,
+                 np.array([k.radius_cells for k in kernels], np.int64),
+                 np.array([k.r2 for k in kernels], np.int64), luts, disks, tile, out,
                  np.empty(size, dist_dtype), np.empty(size, dist_dtype), block, row_cost,
                  stamp_factor)
     return out
