@@ -54,7 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
     for name in ("yaw", "pitch", "roll"):
         lo, hi = d[name].default
         p.add_argument(f"--{name}", default=f"{lo:g},{hi:g}",
-                       help=f"MIN,MAX camera {name} in degrees (default {lo:g},{hi:g})")
+                       help=f"MIN,MAX camera {name} in degrees (default {lo:g},{hi:g}; "
+                            f"write --{name}=-10,10 when MIN is negative)")
     p.add_argument("--focal-mm", type=float, default=d["focal_mm"].default,
                    help="lens focal length in mm (36 mm wide sensor)")
     p.add_argument("--max-attempts", type=int, default=d["max_attempts"].default,
