@@ -405,21 +405,27 @@ the whole grid: <a href="{html.escape(rel(out_png))}">{html.escape(out_png.name)
 
 
 def wandb_mode(mode: str | None = None) -> str:
-    """``mode``, else ``$WANDB_MODE``, else online when ``WANDB_API_KEY`` is set, else offline."""
-    if mode:
+    """``mode``, else ``$WANDB_MODE``, else online with an API key, else offline."""
+    from riskmap.wandb_writer import has_api_key
+
+    mode = mode or os.environ.get("WANDB_MODE", "")
+    if mode in ("online", "offline", "disabled"):
         return mode
-    if os.environ.get("WANDB_MODE"):
-        return os.environ["WANDB_MODE"]
-    return "online" if os.environ.get("WANDB_API_KEY") else "offline"
+    return "online" if has_api_key() else "offline"
 
 
 def log_to_wandb(gallery: Gallery, project: str = "riskmap", entity: str | None = None,
                  group: str | None = None, mode: str | None = None,
                  name: str | None = None) -> Path:
-    """Log the grid (key ``gallery``) and a table of the cells to a wandb run; its folder."""
+    """Log the grid (key ``gallery``) and a table of the cells to a wandb run; its folder.
+
+    wandb's files go to ``$WANDB_DIR`` if set, else beside the gallery PNG.
+    """
     import wandb
 
-    run = wandb.init(project=project, entity=entity, group=group, name=name,
+    wandb_dir = Path(os.environ.get("WANDB_DIR") or gallery.png.parent)
+    wandb_dir.mkdir(parents=True, exist_ok=True)
+    run = wandb.init(project=project, entity=entity, group=group, name=name, dir=str(wandb_dir),
                      job_type="gallery", mode=wandb_mode(mode), reinit="create_new",
                      config={"columns": gallery.col_titles, "rows": gallery.row_titles})
     try:

@@ -154,7 +154,7 @@ def table2_frame(sweep: SweepResults, table: ClassTable | None = None) -> pd.Dat
             name = run_name(grouping, variant)
             absent = [c for c in classes if _number(per_class.get(c)) != _number(per_class.get(c))]
             if absent:
-                sweep.notes.append(f"{name}: no AP50 for {', '.join(absent)}")
+                sweep.notes.append(f"{name}: no AP50 (no test objects?) for {', '.join(absent)}")
             extra = sorted(set(per_class) - set(classes))
             if extra:
                 sweep.notes.append(

@@ -26,6 +26,17 @@ def run_tool(*args, env=None) -> subprocess.CompletedProcess:
                           text=True, cwd=REPO, timeout=300, env={**os.environ, **(env or {})})
 
 
+def _load_tool(path: Path):
+    """A CLI script as a module, to call its main() in this process (no second detectron2
+    import)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"cli_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def read_rgb(path: Path) -> np.ndarray:
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     assert img is not None, path
@@ -47,14 +58,16 @@ def raw_renders(tmp_path_factory) -> Path:
     return out
 
 
-def test_render_gallery_grid_html_and_wandb(tmp_path, raw_renders):
+def test_render_gallery_grid_html_and_wandb(tmp_path, raw_renders, monkeypatch):
     out = tmp_path / "figs" / "renders.png"
     wandb_dir = tmp_path / "wandb_root"
     wandb_dir.mkdir()
-    proc = run_tool("--renders", raw_renders, "--out", out, "--max-images", 3,
-                    "--cell-width", 192, "--wandb",
-                    env={"WANDB_DIR": str(wandb_dir), "WANDB_MODE": "offline"})
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    monkeypatch.setenv("WANDB_DIR", str(wandb_dir))
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    cli = _load_tool(TOOL)
+    rc = cli.main(["--renders", str(raw_renders), "--out", str(out), "--max-images", "3",
+                   "--cell-width", "192", "--wandb"])
+    assert rc == 0
     grid = read_rgb(out)
     # 3 rows (renders) x 2 columns (render, ground truth); 96x72 cells scaled to 192x144.
     assert grid.shape[1] == gallery.PAD + 2 * (192 + gallery.PAD)
@@ -75,7 +88,7 @@ def test_render_gallery_grid_html_and_wandb(tmp_path, raw_renders):
     assert gt.shape == (144, 192, 3)
     assert np.abs(cv2.resize(first, (192, 144)).astype(int) - gt).mean() > 5
     media = list(wandb_dir.glob("wandb/offline-run-*/files/media/images/*.png"))
-    assert media, f"no logged images under {wandb_dir}: {proc.stdout}"
+    assert media, f"no logged images under {wandb_dir}"
     assert any(read_rgb(m).shape == grid.shape for m in media)
 
 
@@ -166,3 +179,76 @@ def test_bad_inputs_fail_clearly(tmp_path, raw_renders):
     proc = run_tool("--images", tmp_path, "--runs", tmp_path / "nope", "--out", tmp_path / "x.png")
     assert proc.returncode == 2 and "not a finished run" in proc.stderr
     assert not (tmp_path / "x.png").exists() and not (tmp_path / "x.html").exists()
+
+
+# --- model gallery with real (tiny) trained runs -----------------------------------------------
+
+# One run keeps the test short; the individual grouping maps onto every safety class and grey.
+MODEL_RUNS = ("individual_plain",)
+
+
+@pytest.fixture(scope="module")
+def tiny_sweep(tmp_path_factory):
+    """A CPU run trained for one iteration with train_net.py on synthetic data."""
+    from riskmap.coco_builder import build_coco
+
+    root = tmp_path_factory.mktemp("tiny_sweep")
+    raw = write_raw_dataset(root / "raw", 10, width=64, height=64, seed=0)
+    datasets = root / "datasets"
+    build_coco(raw, datasets / "cpu_demo", split=(6, 2, 2), seed=0, workers=1, progress=False)
+    env = {"DETECTRON2_DATASETS": str(datasets), "WANDB_MODE": "disabled"}
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    sweep = root / "runs" / "tiny"
+    train_net = _load_tool(REPO / "train_net.py")
+    try:
+        for name in MODEL_RUNS:
+            rc = train_net.cli(["--config-file", str(REPO / "configs" / "cpu" / f"{name}.yaml"),
+                                "OUTPUT_DIR", str(sweep / name),
+                                "RISKMAP.HEADS_EPOCHS", "0.5", "RISKMAP.ALL_EPOCHS", "0.0",
+                                "RISKMAP.WANDB.ENABLED", "False", "DATALOADER.NUM_WORKERS", "0"])
+            assert rc == 0 and (sweep / name / "results.json").is_file(), name
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return {"sweep": sweep, "images": raw / "images"}
+
+
+def test_model_gallery_cells_are_each_runs_predictions(tmp_path, tiny_sweep):
+    from riskmap.predictor import RunPredictor
+
+    cli = _load_tool(TOOL)
+    out = tmp_path / "gallery.png"
+    runs = [tiny_sweep["sweep"] / n for n in MODEL_RUNS]
+    # Threshold 0: a model trained for one iteration is not confident, keep every detection.
+    rc = cli.main(["--images", str(tiny_sweep["images"]), "--runs", *map(str, runs),
+                   "--out", str(out), "--max-images", "2", "--score-thresh", "0",
+                   "--cell-width", "128", "--input-column"])
+    assert rc == 0
+    grid = read_rgb(out)
+    assert grid.shape[1] == gallery.PAD + (1 + len(runs)) * (128 + gallery.PAD)  # input + runs
+    assert grid.shape[0] == gallery.HEADER + 2 * (gallery.CAPTION + 128 + gallery.PAD) \
+        + gallery.LEGEND
+    page = out.with_suffix(".html")
+    assert all(p.is_file() for p in html_links(page))
+    text = page.read_text()
+    assert all(n in text for n in MODEL_RUNS) and "000000.png" in text
+    files = out.parent / "gallery_files"
+    images = sorted(tiny_sweep["images"].glob("*.png"))[:2]
+    drawn_any = 0
+    for j, name in enumerate(MODEL_RUNS, start=1):
+        pred = RunPredictor(tiny_sweep["sweep"] / name, score_thresh=0.0)
+        for i, path in enumerate(images):
+            rgb = read_rgb(path)
+            inst = pred(np.ascontiguousarray(rgb[:, :, ::-1]))
+            want = gallery.draw_instances(rgb, inst, pred.classes, pred.safety_of,
+                                          scale=gallery.draw_scale(rgb, 128))
+            (cell,) = files.glob(f"row{i:03d}_{j}_*.png")
+            got = read_rgb(cell)
+            assert got.shape == want.shape == (128, 128, 3)
+            assert np.abs(got.astype(int) - want).mean() < 1.0, (name, path.name)
+            drawn_any += len(inst)
+    assert drawn_any > 0, "no detections at all: nothing was drawn"

@@ -13,18 +13,13 @@ import pandas as pd
 import pytest
 
 from riskmap.classes import load_class_table
+from riskmap.evaluation import lookup_mean
 from riskmap.tables import DASH
 
 REPO = Path(__file__).resolve().parent.parent
 FIXTURE = REPO / "tests" / "data" / "paper_table2.json"
 TOOL = REPO / "tools" / "make_tables.py"
 RUNS = [f"{g}_{v}" for g in ("individual", "type", "safety") for v in ("plain", "aug")]
-
-
-def lookup_mean(grouping: str, per_class: dict[str, float]) -> dict[str, float]:
-    """The paper's "safety class by lookup": mean of the member classes' AP50."""
-    members = load_class_table().safety_members(grouping)
-    return {s: sum(per_class[c] for c in m) / len(m) for s, m in members.items()}
 
 
 @pytest.fixture(scope="module")
@@ -39,8 +34,9 @@ def write_sweep(root: Path, paper: dict, skip=()) -> Path:
             continue
         results = json.loads(json.dumps(results))
         if results["grouping"] != "safety":
-            results["lookup_mean"] = lookup_mean(results["grouping"],
-                                                 results["bbox"]["per_class_AP50"])
+            # What training writes into results.json: the paper's mean of member classes.
+            results["lookup_mean"] = lookup_mean(results["bbox"]["per_class_AP50"],
+                                                 results["grouping"])
         (sweep / name).mkdir(parents=True, exist_ok=True)
         (sweep / name / "results.json").write_text(json.dumps(results))
     return sweep
@@ -179,7 +175,7 @@ def test_values_missing_inside_a_finished_run(tmp_path, paper):
     path.write_text(json.dumps(results))
     proc = run_tool(sweep, "--quiet")
     assert proc.returncode == 0
-    assert "type_plain: no AP50 for tools" in proc.stderr
+    assert "type_plain: no AP50 (no test objects?) for tools" in proc.stderr
     assert "type_plain: results.json has no lookup_mean" in proc.stderr
     csv = read_csv(sweep / "table2.csv")
     assert math.isnan(value(csv, "type", "class", "tools", "plain"))
