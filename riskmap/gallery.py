@@ -20,7 +20,7 @@ import html
 import json
 import os
 import shutil
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -272,11 +272,7 @@ def compose_grid(rows: list[list[np.ndarray]], col_titles: Sequence[str],
     n_cols = len(col_titles)
     if any(len(r) != n_cols for r in rows):
         raise GalleryError("every gallery row needs one cell per column")
-    scaled = []
-    for r in rows:
-        scaled.append([cv2.resize(c, (cell_width, max(1, round(c.shape[0] * cell_width
-                                                              / c.shape[1]))),
-                                  interpolation=cv2.INTER_AREA) for c in r])
+    scaled = [[thumbnail(c, cell_width) for c in r] for r in rows]
     heights = [max(c.shape[0] for c in r) for r in scaled]
     width = PAD + n_cols * (cell_width + PAD)
     height = HEADER + sum(CAPTION + h + PAD for h in heights) + (LEGEND if legend else 0)
@@ -332,43 +328,69 @@ def _legend_html(table: ClassTable | None) -> str:
     return " ".join(items)
 
 
-def write_gallery(rows: list[list[np.ndarray]], col_titles: Sequence[str],
-                  row_titles: Sequence[str], out_png: str | os.PathLike,
-                  inputs: Sequence[Path] | None = None, cell_width: int = 400,
+def thumbnail(image: np.ndarray, cell_width: int) -> np.ndarray:
+    """``image`` resized to ``cell_width`` pixels wide, aspect kept (the grid's cell)."""
+    h, w = image.shape[:2]
+    if w == cell_width:
+        return image
+    return cv2.resize(image, (cell_width, max(1, round(h * cell_width / w))),
+                      interpolation=cv2.INTER_AREA)
+
+
+def write_gallery(rows: Iterable[tuple[str, list[np.ndarray], Path | None]],
+                  col_titles: Sequence[str], out_png: str | os.PathLike, cell_width: int = 400,
                   title: str = "gallery", table: ClassTable | None = None) -> Gallery:
     """Write the grid PNG, its full-size cells and an HTML page ``<out_png>.html`` beside it.
 
-    ``rows[i][j]`` is the full-size RGB image of row ``i`` (``row_titles[i]``) and column ``j``;
-    ``inputs``: per row the source image file, copied next to the cells and linked.
+    ``rows`` yields (row title, full-size RGB cells one per column, source image file or
+    None); a source file is copied next to the cells and linked. Rows are consumed one at a
+    time (only thumbnails are kept), so a generator keeps memory flat for large photos.
     """
     out_png = Path(out_png)
     if out_png.suffix.lower() != ".png":
         raise GalleryError(f"{out_png}: the gallery output must be a .png file")
     files_dir = out_png.with_name(f"{out_png.stem}_files")
-    files_dir.mkdir(parents=True, exist_ok=True)
+    # Cells go to a temp folder that replaces files_dir only once every row is drawn, so a
+    # failure half-way leaves the previous gallery whole.
+    staging = out_png.with_name(f".{files_dir.name}.tmp{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)
     cells: list[list[Path]] = []
     copied: list[Path] = []
-    for i, row in enumerate(rows):
-        cells.append([])
-        for j, img in enumerate(row):
-            path = files_dir / f"row{i:03d}_{j}_{_slug(col_titles[j])}.png"
-            _write_png(path, img)
-            cells[-1].append(path)
-        if inputs is not None:
-            src = Path(inputs[i])
-            dst = files_dir / f"row{i:03d}_input{src.suffix.lower()}"
-            shutil.copyfile(src, dst)
-            copied.append(dst)
+    thumbs: list[list[np.ndarray]] = []
+    row_titles: list[str] = []
+    try:
+        for i, (row_title, row, src) in enumerate(rows):
+            if len(row) != len(col_titles):
+                raise GalleryError("every gallery row needs one cell per column")
+            staging.mkdir(parents=True, exist_ok=True)
+            row_titles.append(row_title)
+            cells.append([])
+            for j, img in enumerate(row):
+                name = f"row{i:03d}_{j}_{_slug(col_titles[j])}.png"
+                _write_png(staging / name, img)
+                cells[-1].append(files_dir / name)
+            thumbs.append([thumbnail(img, cell_width) for img in row])
+            if src is not None:
+                name = f"row{i:03d}_input{Path(src).suffix.lower()}"
+                shutil.copyfile(src, staging / name)
+                copied.append(files_dir / name)
+        if not cells:
+            raise GalleryError(f"{out_png}: no images to draw")
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    shutil.rmtree(files_dir, ignore_errors=True)
+    os.replace(staging, files_dir)
     legend = {name or "background": c for name, c in safety_colors(table).items()}
     legend = {k: legend[k] for k in [*list(legend)[1:], "background"]}  # background last
-    grid, boxes = compose_grid(rows, col_titles, row_titles, cell_width, legend)
+    grid, boxes = compose_grid(thumbs, col_titles, row_titles, cell_width, legend)
     html_path = out_png.with_suffix(".html")
     rel = lambda p: Path(os.path.relpath(p, html_path.parent)).as_posix()
     head = "".join(f"<th>{html.escape(t)}</th>" for t in col_titles)
     body = []
     for i, row_title in enumerate(row_titles):
         name = html.escape(row_title)
-        if copied:
+        if len(copied) == len(cells):
             name = f'<a href="{html.escape(rel(copied[i]))}">{name}</a>'
         tds = "".join(
             f'<td><a href="{html.escape(rel(p))}"><img src="{html.escape(rel(p))}" '
@@ -396,10 +418,6 @@ the whole grid: <a href="{html.escape(rel(out_png))}">{html.escape(out_png.name)
 """
     write_text(html_path, page)
     _write_png(out_png, grid)
-    keep = {p for row in cells for p in row} | set(copied)
-    for old in files_dir.glob("row*"):  # cells of an earlier, larger gallery
-        if old not in keep:
-            old.unlink()
     return Gallery(out_png, html_path, (grid.shape[1], grid.shape[0]), list(col_titles),
                    list(row_titles), cells, copied, boxes)
 
@@ -477,18 +495,19 @@ def make_gallery(images: str | os.PathLike | Sequence[str | os.PathLike],
         predictors.append((d.name, RunPredictor(d, score_thresh=score_thresh)))
     col_titles = (["image"] if input_column else []) + [
         f"{name} ({p.grouping})" if p.grouping not in name else name for name, p in predictors]
-    rows = []
-    for path in tqdm(files, desc="gallery", unit="image"):
-        rgb = read_rgb(path)
-        bgr = np.ascontiguousarray(rgb[:, :, ::-1])
-        row = [rgb] if input_column else []
-        for _, pred in predictors:
-            inst = pred(bgr)
-            row.append(draw_instances(rgb, inst, pred.classes, pred.safety_of, table,
-                                      draw_scale(rgb, cell_width)))
-        rows.append(row)
-    return write_gallery(rows, col_titles, [p.name for p in files], out_png, inputs=files,
-                         cell_width=cell_width, title="Predictions by safety class", table=table)
+    def rows() -> Iterator[tuple[str, list[np.ndarray], Path]]:
+        for path in tqdm(files, desc="gallery", unit="image"):
+            rgb = read_rgb(path)
+            bgr = np.ascontiguousarray(rgb[:, :, ::-1])
+            scale = draw_scale(rgb, cell_width)
+            row = [rgb] if input_column else []
+            for _, pred in predictors:
+                row.append(draw_instances(rgb, pred(bgr), pred.classes, pred.safety_of, table,
+                                          scale))
+            yield path.name, row, path
+
+    return write_gallery(rows(), col_titles, out_png, cell_width=cell_width,
+                         title="Predictions by safety class", table=table)
 
 
 def make_render_gallery(raw: str | os.PathLike, out_png: str | os.PathLike,
@@ -502,18 +521,20 @@ def make_render_gallery(raw: str | os.PathLike, out_png: str | os.PathLike,
     from tqdm import tqdm
 
     table = table or load_class_table()
-    rows, titles = [], []
-    for raw_dir, stem in tqdm(render_stems(raw, max_images), desc="renders", unit="image"):
-        image_path = raw_dir / "images" / f"{stem}.png"
-        rgb = read_rgb(image_path)
-        gt = load_ground_truth(raw_dir, stem, table)
-        if gt["masks"] and gt["masks"][0].shape != rgb.shape[:2]:
-            raise GalleryError(f"{raw_dir}: index/{stem}.exr is {gt['masks'][0].shape[::-1]} px, "
-                               f"images/{stem}.png is {rgb.shape[1::-1]}; re-render it")
-        rows.append([rgb, draw_safety(rgb, gt["masks"], gt["boxes"], gt["labels"], gt["safety"],
-                                      table, draw_scale(rgb, cell_width))])
-        titles.append(f"{raw_dir.name}/{stem}")
-    # The render column is the input itself: no copies of the inputs.
-    return write_gallery(rows, ["render", "ground truth"], titles, out_png,
-                         cell_width=cell_width, title="Renders and ground truth by safety class",
-                         table=table)
+    stems = render_stems(raw, max_images)
+
+    def rows() -> Iterator[tuple[str, list[np.ndarray], None]]:
+        for raw_dir, stem in tqdm(stems, desc="renders", unit="image"):
+            rgb = read_rgb(raw_dir / "images" / f"{stem}.png")
+            gt = load_ground_truth(raw_dir, stem, table)
+            if gt["masks"] and gt["masks"][0].shape != rgb.shape[:2]:
+                raise GalleryError(
+                    f"{raw_dir}: index/{stem}.exr is {gt['masks'][0].shape[::-1]} px, "
+                    f"images/{stem}.png is {rgb.shape[1::-1]}; re-render it")
+            drawn = draw_safety(rgb, gt["masks"], gt["boxes"], gt["labels"], gt["safety"],
+                                table, draw_scale(rgb, cell_width))
+            # The render column is the input itself: no copy of the input.
+            yield f"{raw_dir.name}/{stem}", [rgb, drawn], None
+
+    return write_gallery(rows(), ["render", "ground truth"], out_png, cell_width=cell_width,
+                         title="Renders and ground truth by safety class", table=table)

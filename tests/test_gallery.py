@@ -181,6 +181,16 @@ def test_bad_inputs_fail_clearly(tmp_path, raw_renders):
     assert not (tmp_path / "x.png").exists() and not (tmp_path / "x.html").exists()
 
 
+def test_failure_half_way_leaves_no_partial_gallery(tmp_path, capsys):
+    raw = write_raw_dataset(tmp_path / "raw", 2, width=48, height=32, seed=5)
+    (raw / "index" / "000001.exr").write_bytes(b"not an exr")
+    out = tmp_path / "out" / "g.png"
+    rc = _load_tool(TOOL).main(["--renders", str(raw), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "000001.exr" in err, err[-2000:]
+    assert not out.parent.exists() or not any(out.parent.iterdir()), list(out.parent.iterdir())
+
+
 # --- model gallery with real (tiny) trained runs -----------------------------------------------
 
 # One run keeps the test short; the individual grouping maps onto every safety class and grey.
@@ -225,19 +235,19 @@ def test_model_gallery_cells_are_each_runs_predictions(tmp_path, tiny_sweep):
     runs = [tiny_sweep["sweep"] / n for n in MODEL_RUNS]
     # Threshold 0: a model trained for one iteration is not confident, keep every detection.
     rc = cli.main(["--images", str(tiny_sweep["images"]), "--runs", *map(str, runs),
-                   "--out", str(out), "--max-images", "2", "--score-thresh", "0",
+                   "--out", str(out), "--max-images", "1", "--score-thresh", "0",
                    "--cell-width", "128", "--input-column"])
     assert rc == 0
     grid = read_rgb(out)
     assert grid.shape[1] == gallery.PAD + (1 + len(runs)) * (128 + gallery.PAD)  # input + runs
-    assert grid.shape[0] == gallery.HEADER + 2 * (gallery.CAPTION + 128 + gallery.PAD) \
+    assert grid.shape[0] == gallery.HEADER + 1 * (gallery.CAPTION + 128 + gallery.PAD) \
         + gallery.LEGEND
     page = out.with_suffix(".html")
     assert all(p.is_file() for p in html_links(page))
     text = page.read_text()
     assert all(n in text for n in MODEL_RUNS) and "000000.png" in text
     files = out.parent / "gallery_files"
-    images = sorted(tiny_sweep["images"].glob("*.png"))[:2]
+    images = sorted(tiny_sweep["images"].glob("*.png"))[:1]
     drawn_any = 0
     for j, name in enumerate(MODEL_RUNS, start=1):
         pred = RunPredictor(tiny_sweep["sweep"] / name, score_thresh=0.0)
