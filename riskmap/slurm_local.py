@@ -71,7 +71,8 @@ class LocalSlurmCluster:
 
     # -- set-up --------------------------------------------------------------------------------
     def _check_tools(self) -> None:
-        missing = [tool for tool in (*DAEMONS, "sbatch", "sinfo", "scontrol") if not shutil.which(tool)]
+        tools = (*DAEMONS, "sbatch", "sinfo", "scontrol")
+        missing = [tool for tool in tools if not shutil.which(tool)]
         if missing:
             raise SlurmClusterError(
                 f"missing programs {missing}: install Debian's slurm-wlm and munge "
@@ -92,6 +93,8 @@ class LocalSlurmCluster:
         hw = _node_hardware()
         memory = int(int(hw.pop("RealMemory", "2048")) * self.memory_fraction)
         node = " ".join(f"{k}={v}" for k, v in hw.items())
+        # Without a default, a job that asks for no memory is given the whole node.
+        mem_per_cpu = memory // max(1, int(hw.get("CPUs", "1")))
         r = self.root
         lines = [
             "ClusterName=riskmaplocal",
@@ -113,6 +116,7 @@ class LocalSlurmCluster:
             "TaskPlugin=task/none",
             "SelectType=select/cons_tres",
             "SelectTypeParameters=CR_Core_Memory",
+            f"DefMemPerCPU={mem_per_cpu}",
             "SchedulerType=sched/backfill",
             "SchedulerParameters=bf_interval=1,sched_interval=1",
             "MpiDefault=none",

@@ -1,0 +1,99 @@
+#!/usr/bin/env python
+"""The six training runs ({individual,type,safety}_{plain,aug}) as one submitit sweep.
+
+Examples:
+    python tools/sweep.py --name paper --partition gpu             # paper scale on SLURM
+    python tools/sweep.py --name cpu --preset cpu --cluster local  # tiny CPU runs here
+    python tools/sweep.py --name paper --dry-run SOLVER.BASE_LR 0.01
+    python tools/sweep.py --name paper --status
+
+Runs go to <runs-dir>/<name>/<run>/, submitit's logs to <runs-dir>/<name>/submitit/.
+Submitting again skips finished runs and resumes unfinished ones from their last checkpoint.
+"""
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from riskmap import sweep  # noqa: E402
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--cluster", default="auto", choices=sweep.CLUSTERS,
+                   help="auto: slurm where sbatch reaches a controller, else local")
+    p.add_argument("--name", default=None, help="sweep name = folder and wandb group "
+                   "(default: the preset's name)")
+    p.add_argument("--preset", default="paper",
+                   help="paper|default: configs/<run>.yaml; cpu: configs/cpu/<run>.yaml; "
+                   "or a folder of <run>.yaml files")
+    p.add_argument("--runs-dir", default="runs", help="parent folder of sweeps (default runs/)")
+    p.add_argument("--only", nargs="+", metavar="RUN", help="subset of runs, e.g. safety_aug")
+    p.add_argument("--partition", default=None, help="SLURM partition")
+    p.add_argument("--gpus-per-run", type=int, default=None,
+                   help="GPUs per run (default 1; 0 with --preset cpu); >1 uses detectron2 launch")
+    p.add_argument("--cpus-per-run", type=int, default=None,
+                   help="CPU cores per run (SLURM cpus-per-task; torch threads)")
+    p.add_argument("--mem-gb", type=float, default=None, help="memory per run in GB")
+    p.add_argument("--timeout-min", type=int, default=24 * 60,
+                   help="time limit per job in minutes; a timed-out job requeues and resumes")
+    p.add_argument("--max-parallel", type=int, default=None,
+                   help="runs at the same time (local default: cores // cpus-per-run, else 1)")
+    p.add_argument("--signal-delay-s", type=int, default=120,
+                   help="SLURM sends USR2 this long before the time limit (checkpoint + requeue)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print each run's config and command, submit nothing")
+    p.add_argument("--status", action="store_true", help="print the sweep's status table")
+    p.add_argument("opts", nargs=argparse.REMAINDER, metavar="KEY VALUE",
+                   help="config overrides for every run, e.g. SOLVER.BASE_LR 0.01")
+    args = p.parse_args(argv)
+    if args.name is None:
+        args.name = Path(args.preset).name if args.preset not in sweep.PRESETS else args.preset
+    if args.gpus_per_run is None:
+        args.gpus_per_run = 0 if args.preset == "cpu" else 1
+    return args
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    try:
+        if args.status:
+            rows = sweep.sweep_status(Path(args.runs_dir) / args.name)
+            print(sweep.format_status(rows))
+            return 0
+        plan = sweep.plan_sweep(args.name, args.runs_dir, args.preset, args.only, args.opts,
+                                args.gpus_per_run, args.cpus_per_run)
+        configs = sweep.check_configs(plan)
+        if args.dry_run:
+            for spec in plan.runs:
+                print(sweep.describe_run(spec, configs[spec.name]))
+            print(f"dry run: {len(plan.runs)} runs of sweep {args.name!r}, nothing submitted")
+            return 0
+        cluster = sweep.resolve_cluster(args.cluster)
+        res = sweep.Resources(gpus_per_run=args.gpus_per_run, cpus_per_run=args.cpus_per_run,
+                              mem_gb=args.mem_gb, timeout_min=args.timeout_min,
+                              partition=args.partition, signal_delay_s=args.signal_delay_s,
+                              max_parallel=args.max_parallel)
+        print(f"sweep {args.name!r}: {len(plan.runs)} runs, preset {args.preset}, "
+              f"cluster {cluster}, folder {plan.folder}")
+        sweep.submit_sweep(plan, cluster, res)
+        rows = sweep.sweep_status(plan.folder)
+        print(sweep.format_status(rows))
+        if cluster in ("local", "debug"):
+            failed = [r["run"] for r in rows if r["run"] in {s.name for s in plan.runs}
+                      and r["state"] != "finished"]
+            if failed:
+                print(f"error: runs not finished: {', '.join(failed)}", file=sys.stderr)
+                return 1
+        return 0
+    except sweep.SweepError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
