@@ -299,6 +299,7 @@ class Resources:
     partition: str | None = None
     signal_delay_s: int = 120
     max_parallel: int | None = None
+    max_timeouts: int = 30
 
 
 def make_executor(cluster: str, sweep: Sweep, res: Resources):
@@ -326,6 +327,8 @@ def make_executor(cluster: str, sweep: Sweep, res: Resources):
             slurm_partition=res.partition,
             slurm_signal_delay_s=res.signal_delay_s,
             slurm_array_parallelism=res.max_parallel or 256,
+            # each timeout requeues and resumes; submitit's default gives up after 3
+            slurm_max_num_timeout=res.max_timeouts,
         )
     executor.update_parameters(**params)
     return executor

@@ -1,0 +1,194 @@
+"""``make demo``: the whole pipeline at CPU scale, end to end, in one folder.
+
+Phases (each timed; a rerun skips what is already done and resumes the rest):
+render a small dataset with the built-in scene, build the COCO annotations of every grouping,
+train the six runs with the CPU preset on this machine (submitit's local executor), write
+Table 2 (LaTeX, Markdown, CSV), a gallery of the augmented runs on held-out renders and a
+costmap figure of one held-out render. Everything goes to ``runs/demo/``.
+
+The CPU demo trains tiny models from scratch for a few iterations: its numbers show that the
+pipeline works, not the paper's results (those need GPUs and COCO weights:
+``tools/sweep.py`` with the default preset).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from riskmap.atomic import write_json
+
+DATASET = "industrial"
+
+
+@dataclass
+class DemoSettings:
+    """Sizes of the demo; the defaults fit about 20 minutes on a 2-core CPU."""
+
+    out: Path = Path("runs/demo")
+    images: int = 48
+    width: int = 320
+    height: int = 240
+    split: str = "0.75,0.0,0.25"
+    seed: int = 0
+    gallery_images: int = 4
+    sweep_opts: list[str] = field(default_factory=list)
+    cpus_per_run: int | None = None
+    readme_png: Path | None = Path("docs/demo_gallery.png")
+
+
+class Phases:
+    """Prints a banner per phase and its wall time; keeps the times for the summary."""
+
+    def __init__(self, stream=sys.stdout):
+        self.times: dict[str, float] = {}
+        self.stream = stream
+        self.start = time.monotonic()
+
+    @contextmanager
+    def phase(self, name: str):
+        print(f"\n=== {name} ===", file=self.stream, flush=True)
+        t0 = time.monotonic()
+        yield
+        self.times[name] = time.monotonic() - t0
+        print(f"=== {name}: {self.times[name]:.0f} s (total {self.total:.0f} s) ===",
+              file=self.stream, flush=True)
+
+    @property
+    def total(self) -> float:
+        return time.monotonic() - self.start
+
+
+def _done_marker(folder: Path) -> Path:
+    return folder / ".demo_done.json"
+
+
+def render_phase(s: DemoSettings, raw: Path) -> Path:
+    """Renders ``s.images`` images of the built-in scene into ``raw`` (skipped when done)."""
+    marker = _done_marker(raw)
+    if marker.is_file():
+        print(f"renders already in {raw}, skipped")
+        return raw
+    from riskmap import render
+
+    render.render_dataset(raw, num_images=s.images, width=s.width, height=s.height, seed=s.seed)
+    write_json(marker, {"images": s.images, "width": s.width, "height": s.height})
+    return raw
+
+
+def build_phase(s: DemoSettings, raw: Path, datasets: Path) -> Path:
+    """COCO annotations of every grouping in ``datasets/industrial/`` (skipped when done)."""
+    target = datasets / DATASET
+    marker = _done_marker(target)
+    if marker.is_file():
+        print(f"annotations already in {target}/annotations, skipped")
+        return target
+    from riskmap.coco_builder import build_coco
+
+    summary = build_coco(raw, target, split=s.split, seed=s.seed)
+    write_json(marker, {"split": s.split})
+    print(json.dumps(summary, indent=1, default=str)[:2000])
+    return target
+
+
+def sweep_phase(s: DemoSettings, datasets: Path):
+    """The six CPU runs on the local executor; returns the planned sweep."""
+    from riskmap import sweep
+
+    # The jobs inherit this environment; the demo's data never touches ./datasets.
+    os.environ["DETECTRON2_DATASETS"] = str(datasets.absolute())
+    plan = sweep.plan_sweep(s.out.name, s.out.parent, "cpu", opts=s.sweep_opts,
+                            gpus_per_run=0, cpus_per_run=s.cpus_per_run)
+    res = sweep.Resources(gpus_per_run=0, cpus_per_run=s.cpus_per_run, timeout_min=120)
+    sweep.submit_sweep(plan, "local", res)
+    print(sweep.format_status(sweep.sweep_status(plan.folder)))
+    return plan
+
+
+def table_phase(s: DemoSettings) -> dict:
+    from riskmap.tables import write_tables
+
+    out = write_tables(s.out, s.out / "table2.tex")
+    for run, why in out["problems"].items():
+        print(f"table: {run}: {why}", file=sys.stderr)
+    print(out["markdown"])
+    return out
+
+
+def held_out_images(dataset_dir: Path, grouping: str = "safety", limit: int | None = None
+                    ) -> list[Path]:
+    """Image files of the test split (never trained on), in annotation order."""
+    ann = json.loads((dataset_dir / "annotations" / f"{grouping}_test.json").read_text())
+    files = [dataset_dir / img["file_name"] for img in ann["images"]]
+    return files[:limit] if limit else files
+
+
+def gallery_phase(s: DemoSettings, dataset_dir: Path, plan) -> Path | None:
+    from riskmap.gallery import make_gallery
+
+    runs = [Path(r.output_dir) for r in plan.runs if r.name.endswith("_aug") and r.finished]
+    if not runs:
+        print("gallery: no finished augmented run, skipped", file=sys.stderr)
+        return None
+    out = s.out / "gallery" / "gallery.png"
+    make_gallery(held_out_images(dataset_dir, limit=s.gallery_images), runs, out,
+                 cell_width=240, input_column=True)
+    if s.readme_png is not None:
+        s.readme_png.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(out, s.readme_png)
+    return out
+
+
+def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path) -> dict:
+    """Classic vs semantic costmap of the first held-out render (from its ground truth)."""
+    from riskmap.costmap import write_costmap_outputs
+
+    image = held_out_images(dataset_dir, limit=1)[0]
+    stem = image.stem
+    raw_dir = next(d for d in sorted(raw.glob("layout_*")) if (d / "images" / image.name).is_file())
+    return write_costmap_outputs(raw_dir, stem, s.out / "costmap")
+
+
+def run_demo(s: DemoSettings | None = None) -> dict:
+    """Runs every phase; returns ``{"outputs": {what: path}, "times": {phase: s}}``."""
+    s = s or DemoSettings()
+    s.out.mkdir(parents=True, exist_ok=True)
+    phases = Phases()
+    raw, datasets = s.out / "raw", s.out / "datasets"
+    outputs: dict[str, Path | str] = {}
+    with phases.phase(f"1/6 render {s.images} images ({s.width}x{s.height})"):
+        outputs["renders"] = render_phase(s, raw)
+    with phases.phase("2/6 build COCO annotations (every grouping)"):
+        dataset_dir = build_phase(s, raw, datasets)
+        outputs["annotations"] = dataset_dir / "annotations"
+    with phases.phase("3/6 sweep: six CPU runs (local executor)"):
+        plan = sweep_phase(s, datasets)
+        outputs["runs"] = plan.folder
+    with phases.phase("4/6 Table 2 (tex, md, csv)"):
+        tables = table_phase(s)
+        outputs.update(table_tex=tables["tex"], table_md=tables["md"], table_csv=tables["csv"])
+    with phases.phase("5/6 gallery on held-out renders"):
+        gallery = gallery_phase(s, dataset_dir, plan)
+        if gallery:
+            outputs["gallery"] = gallery
+            outputs["gallery_html"] = gallery.with_suffix(".html")
+    with phases.phase("6/6 costmap figure"):
+        outputs.update({f"costmap_{k}": v for k, v in costmap_phase(s, dataset_dir, raw).items()})
+    summary = {"outputs": {k: str(v) for k, v in outputs.items()}, "times": phases.times,
+               "total_s": phases.total}
+    write_json(s.out / "demo_summary.json", summary, indent=1)
+    print("\n=== demo finished ===")
+    for name, sec in phases.times.items():
+        print(f"  {sec:6.0f} s  {name}")
+    print(f"  {phases.total:6.0f} s  total")
+    print("outputs:")
+    for key, value in outputs.items():
+        print(f"  {key:14s} {value}")
+    print("CPU demo numbers come from tiny models trained for minutes: they are not the paper's.")
+    return summary
