@@ -31,7 +31,9 @@ def parse_args(argv=None):
                    help="paper|default: configs/<run>.yaml; cpu: configs/cpu/<run>.yaml; "
                    "or a folder of <run>.yaml files")
     p.add_argument("--runs-dir", default="runs", help="parent folder of sweeps (default runs/)")
-    p.add_argument("--only", nargs="+", metavar="RUN", help="subset of runs, e.g. safety_aug")
+    p.add_argument("--only", action="extend", type=lambda v: [x for x in v.split(",") if x],
+                   metavar="NAMES", help="subset of runs, comma-separated or repeated, "
+                   "e.g. --only safety_plain,safety_aug")
     p.add_argument("--partition", default=None, help="SLURM partition")
     p.add_argument("--gpus-per-run", type=int, default=None,
                    help="GPUs per run (default 1; 0 with --preset cpu); >1 uses detectron2 launch")

@@ -1,0 +1,190 @@
+"""The sweep through real SLURM (a private single-node cluster), the local executor and --dry-run.
+
+Real parts only: munged + slurmctld + slurmd on localhost, sbatch job arrays, ``scontrol
+requeue`` and a USR2 signal in the middle of training, detectron2 training of the CPU preset on a
+tiny synthetic dataset.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from riskmap import sweep
+from riskmap.coco_builder import build_coco
+from riskmap.slurm_local import LocalSlurmCluster
+from riskmap.synthetic import write_raw_dataset
+
+REPO = Path(__file__).resolve().parent.parent
+SWEEP_CLI = [sys.executable, str(REPO / "tools" / "sweep.py")]
+# Tiny CPU runs: a few iterations per stage with a checkpoint every iteration, so a job can be
+# interrupted after its first checkpoint and still have iterations left to resume.
+TINY = [
+    "RISKMAP.HEADS_EPOCHS", "1", "RISKMAP.ALL_EPOCHS", "3", "SOLVER.IMS_PER_BATCH", "1",
+    "SOLVER.CHECKPOINT_PERIOD", "1",
+]
+
+
+@pytest.fixture(scope="module")
+def dataset_root(tmp_path_factory) -> Path:
+    """A tiny synthetic dataset ``industrial`` (64x64 images) built for every grouping."""
+    root = tmp_path_factory.mktemp("datasets")
+    raw = root / "raw"
+    write_raw_dataset(raw, num_images=8, width=64, height=64, seed=0)
+    build_coco(raw, root / "industrial", split="4,2,2", seed=0, workers=1)
+    return root
+
+
+@pytest.fixture(scope="module")
+def slurm(tmp_path_factory):
+    """A real single-node SLURM; its daemons are stopped by pid when the module ends."""
+    cluster = LocalSlurmCluster(tmp_path_factory.mktemp("slurm"))
+    cluster.start()
+    try:
+        yield cluster
+    finally:
+        cluster.stop()
+        assert all(p.poll() is not None for p in cluster.procs.values())
+
+
+def _env(dataset_root: Path, extra: dict | None = None) -> dict:
+    env = {**os.environ, "DETECTRON2_DATASETS": str(dataset_root), "WANDB_MODE": "offline",
+           "PYTHONPATH": str(REPO)}
+    env.update(extra or {})
+    return env
+
+
+def _cli(args, env, cwd, timeout=600) -> subprocess.CompletedProcess:
+    return subprocess.run([*SWEEP_CLI, *args], env=env, cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def _wait(predicate, timeout_s: float, what: str, poll_s: float = 0.5):
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+        time.sleep(poll_s)
+
+
+def _checkpoints(run_dir: Path) -> list[Path]:
+    return sorted(run_dir.glob("*/model_*.pth"))
+
+
+def _log_text(run_dir: Path) -> str:
+    return "\n".join(p.read_text(errors="replace") for p in sorted(run_dir.rglob("log.txt")))
+
+
+def _final_iterations(run_dir: Path) -> dict[str, int]:
+    """stage -> last iteration + 1 in detectron2's metrics.json of that stage."""
+    out = {}
+    for metrics in sorted(run_dir.glob("*/metrics.json")):
+        its = [json.loads(line).get("iteration") for line in metrics.read_text().splitlines()
+               if line.strip().startswith("{")]
+        its = [i for i in its if i is not None]
+        if its:
+            out[metrics.parent.name] = max(its) + 1
+    return out
+
+
+def test_dry_run_prints_configs_and_commands_and_submits_nothing(tmp_path, dataset_root):
+    env = _env(dataset_root)
+    res = _cli(["--preset", "cpu", "--name", "dry", "--runs-dir", str(tmp_path / "runs"),
+                "--dry-run", "SOLVER.BASE_LR", "0.0123"], env, tmp_path, timeout=300)
+    assert res.returncode == 0, res.stderr
+    names = sweep.run_names()
+    assert len(names) == 6
+    for name in names:
+        assert f"== {name}" in res.stdout
+        assert f"configs/cpu/{name}.yaml" in res.stdout
+        assert re.search(rf"OUTPUT_DIR \S*runs/dry/{name}\b", res.stdout)
+    assert res.stdout.count("--resume") == 6
+    assert res.stdout.count("SOLVER.BASE_LR = 0.0123") == 6
+    assert res.stdout.count("RISKMAP.WANDB.GROUP = dry") == 6
+    assert not (tmp_path / "runs").exists()
+
+    bad = _cli(["--preset", "cpu", "--dry-run", "--only", "nosuch_run"], env, tmp_path)
+    assert bad.returncode == 2 and "nosuch_run" in bad.stderr and "safety_aug" in bad.stderr
+    bad = _cli(["--preset", "cpu", "--dry-run", "SOLVER.NO_SUCH_KEY", "1"], env, tmp_path)
+    assert bad.returncode == 2 and "SOLVER.NO_SUCH_KEY" in bad.stderr
+    bad = _cli(["--preset", "nosuch", "--dry-run"], env, tmp_path)
+    assert bad.returncode == 2 and "nosuch" in bad.stderr
+
+
+def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):
+    env = _env(dataset_root)
+    args = ["--cluster", "local", "--preset", "cpu", "--name", "loc", "--runs-dir",
+            str(tmp_path / "runs"), "--only", "safety_plain", *TINY]
+    res = _cli(args, env, tmp_path)
+    assert res.returncode == 0, res.stdout + res.stderr
+    run = tmp_path / "runs" / "loc" / "safety_plain"
+    results = json.loads((run / "results.json").read_text())
+    assert results["grouping"] == "safety" and results["augment"] is False
+    assert "safety_plain: finished" in res.stdout
+    assert (tmp_path / "runs" / "loc" / "submitit").is_dir()
+
+    again = _cli(args, env, tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert "safety_plain: finished" in again.stdout and "skipped" in again.stdout
+    assert "started" not in again.stdout
+
+
+def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_root, slurm):
+    env = _env(dataset_root, {"SLURM_CONF": str(slurm.conf)})
+    runs_dir = tmp_path / "runs"
+    args = ["--cluster", "slurm", "--preset", "cpu", "--name", "slurmtest", "--runs-dir",
+            str(runs_dir), "--cpus-per-run", "1", "--mem-gb", "3", "--timeout-min", "60", *TINY]
+    res = _cli(args, env, tmp_path, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    folder = runs_dir / "slurmtest"
+    jobs = {json.loads((folder / n / "job.json").read_text())["run"]:
+            json.loads((folder / n / "job.json").read_text()) for n in sweep.run_names()}
+    assert len({j["job_id"].split("_")[0] for j in jobs.values()}) == 1, "one job array"
+    assert "job array" in res.stdout
+
+    # Interrupt two runs after their first checkpoint: SLURM's own requeue (SIGTERM, then
+    # SIGKILL) and the preemption/timeout signal that makes submitit call checkpoint().
+    requeued, signalled = "individual_aug", "type_plain"
+    for name in (requeued, signalled):
+        _wait(lambda n=name: _checkpoints(folder / n), 240, f"a checkpoint of {name}")
+    subprocess.run(["scontrol", "requeue", jobs[requeued]["job_id"]], env=env, check=True)
+    subprocess.run(["scancel", "--signal=USR2", jobs[signalled]["job_id"]], env=env, check=True)
+
+    ids = [j["job_id"] for j in jobs.values()]
+
+    def queue_empty():
+        out = subprocess.run(["squeue", "-h", "-o", "%i", "-j", ",".join(ids)], env=env,
+                             capture_output=True, text=True)
+        return out.returncode == 0 and not out.stdout.strip()
+
+    _wait(queue_empty, 420, "the sweep's jobs to leave the queue", poll_s=2)
+    status = _cli(["--status", "--name", "slurmtest", "--runs-dir", str(runs_dir)], env, tmp_path)
+    assert status.returncode == 0, status.stderr
+    for name in sweep.run_names():
+        run = folder / name
+        assert (run / "results.json").is_file(), f"{name} unfinished:\n{status.stdout}"
+        results = json.loads((run / "results.json").read_text())
+        assert results["run"] == name
+        assert _final_iterations(run) == {k: v for k, v in results["iterations"].items() if v}
+        assert re.search(rf"^{name}\s+finished", status.stdout, re.M), status.stdout
+
+    for name in (requeued, signalled):
+        starts = [int(m) for m in re.findall(r"Starting training from iteration (\d+)",
+                                             _log_text(folder / name))]
+        assert any(s > 0 for s in starts), f"{name} did not resume from a checkpoint: {starts}"
+    out = Path(jobs[signalled]["stdout"]).read_text()
+    assert f"requeueing run {signalled}" in out, "checkpoint() was not called"
+
+    again = _cli(args, env, tmp_path, timeout=120)
+    assert again.returncode == 0, again.stderr
+    assert again.stdout.count("skipped") == 6 and "job array" not in again.stdout
