@@ -32,9 +32,11 @@ class DemoSettings:
     """Sizes of the demo; the defaults fit about 20 minutes on a 2-core CPU."""
 
     out: Path = Path("runs/demo")
-    images: int = 48
-    width: int = 320
-    height: int = 240
+    images: int = 32
+    width: int = 256
+    height: int = 192
+    samples: int = 4
+    images_per_layout: int = 8
     split: str = "0.75,0.0,0.25"
     seed: int = 0
     gallery_images: int = 4
@@ -77,8 +79,12 @@ def render_phase(s: DemoSettings, raw: Path) -> Path:
         return raw
     from riskmap import render
 
-    render.render_dataset(raw, num_images=s.images, width=s.width, height=s.height, seed=s.seed)
-    write_json(marker, {"images": s.images, "width": s.width, "height": s.height})
+    # Few samples: noisy but quick renders (a few seconds each on 2 cores); resumable.
+    render.render_dataset(raw, num_images=s.images, resolution=(s.width, s.height),
+                          samples=s.samples, denoise=False, seed=s.seed,
+                          images_per_layout=s.images_per_layout)
+    write_json(marker, {"images": s.images, "width": s.width, "height": s.height,
+                        "samples": s.samples})
     return raw
 
 
@@ -93,7 +99,7 @@ def build_phase(s: DemoSettings, raw: Path, datasets: Path) -> Path:
 
     summary = build_coco(raw, target, split=s.split, seed=s.seed)
     write_json(marker, {"split": s.split})
-    print(json.dumps(summary, indent=1, default=str)[:2000])
+    print(f"images per split: {summary['images']}; annotations in {target / 'annotations'}")
     return target
 
 

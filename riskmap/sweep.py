@@ -458,6 +458,20 @@ def run_local(sweep: Sweep, todo: list[RunSpec], cluster: str, res: Resources,
     cpus = os.cpu_count() or 1
     parallel = res.max_parallel or (max(1, cpus // res.cpus_per_run) if res.cpus_per_run else 1)
     queue, running, finished = list(todo), [], []
+    try:
+        _local_loop(executor, queue, running, finished, parallel, stream, poll_s, report_s,
+                    cluster)
+    except BaseException:
+        # Local jobs would outlive this process: stop them; a rerun resumes them.
+        for spec, job, _ in running:
+            print(f"{spec.name}: interrupted, stopping job {job.job_id}", file=stream, flush=True)
+            job.cancel(check=False)
+        raise
+    return finished
+
+
+def _local_loop(executor, queue, running, finished, parallel, stream, poll_s, report_s,
+                cluster) -> None:
     started = time.monotonic()
     last_report = started
     while queue or running:
@@ -483,7 +497,6 @@ def run_local(sweep: Sweep, todo: list[RunSpec], cluster: str, res: Resources,
             parts = [f"{s.name} {run_progress(s.output_dir) or 'starting'}" for s, _, _ in running]
             print(f"[{time.monotonic() - started:.0f} s] running: {'; '.join(parts)}; "
                   f"waiting: {len(queue)}, done: {len(finished)}", file=stream, flush=True)
-    return finished
 
 
 # -- status -------------------------------------------------------------------------------------

@@ -23,6 +23,7 @@ def main(argv=None) -> int:
     p.add_argument("--images", type=int, default=d.images, help="renders in the dataset")
     p.add_argument("--width", type=int, default=d.width, help="render width in pixels")
     p.add_argument("--height", type=int, default=d.height, help="render height in pixels")
+    p.add_argument("--samples", type=int, default=d.samples, help="Cycles samples per pixel")
     p.add_argument("--split", default=d.split, help="train,val,test fractions or counts")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the scene layouts and split")
     p.add_argument("--gallery-images", type=int, default=d.gallery_images,
@@ -37,7 +38,8 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if len(a.opts) % 2:
         p.error(f"config overrides must be KEY VALUE pairs; got {a.opts}")
-    s = DemoSettings(out=a.out, images=a.images, width=a.width, height=a.height, split=a.split,
+    s = DemoSettings(out=a.out, images=a.images, width=a.width, height=a.height, samples=a.samples,
+                     split=a.split,
                      seed=a.seed, gallery_images=a.gallery_images, sweep_opts=a.opts,
                      cpus_per_run=a.cpus_per_run, readme_png=a.readme_png)
     run_demo(s)
