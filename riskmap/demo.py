@@ -135,7 +135,17 @@ def held_out_images(dataset_dir: Path, grouping: str = "safety", limit: int | No
     return files[:limit] if limit else files
 
 
+def render_gallery_phase(s: DemoSettings, raw: Path) -> Path:
+    """The first renders with their ground truth by safety class (the paper's Fig. 5)."""
+    from riskmap.gallery import make_render_gallery
+
+    out = s.out / "gallery" / "renders.png"
+    make_render_gallery(raw, out, max_images=s.gallery_images, cell_width=256)
+    return out
+
+
 def gallery_phase(s: DemoSettings, dataset_dir: Path, plan) -> Path | None:
+    """The augmented runs' predictions on held-out renders (the paper's Fig. 1)."""
     from riskmap.gallery import make_gallery
 
     runs = [Path(r.output_dir) for r in plan.runs if r.name.endswith("_aug") and r.finished]
@@ -179,15 +189,17 @@ def run_demo(s: DemoSettings | None = None) -> dict:
     with phases.phase("4/6 Table 2 (tex, md, csv)"):
         tables = table_phase(s)
         outputs.update(table_tex=tables["tex"], table_md=tables["md"], table_csv=tables["csv"])
-    with phases.phase("5/6 gallery on held-out renders"):
+    with phases.phase("5/6 galleries: renders, predictions on held-out renders"):
+        outputs["render_gallery"] = render_gallery_phase(s, raw)
         gallery = gallery_phase(s, dataset_dir, plan)
         if gallery:
             outputs["gallery"] = gallery
             outputs["gallery_html"] = gallery.with_suffix(".html")
     with phases.phase("6/6 costmap figure"):
         outputs.update({f"costmap_{k}": v for k, v in costmap_phase(s, dataset_dir, raw).items()})
+    unfinished = [r.name for r in plan.runs if not r.finished]
     summary = {"outputs": {k: str(v) for k, v in outputs.items()}, "times": phases.times,
-               "total_s": phases.total}
+               "total_s": phases.total, "unfinished_runs": unfinished}
     write_json(s.out / "demo_summary.json", summary, indent=1)
     print("\n=== demo finished ===")
     for name, sec in phases.times.items():
@@ -197,4 +209,8 @@ def run_demo(s: DemoSettings | None = None) -> dict:
     for key, value in outputs.items():
         print(f"  {key:14s} {value}")
     print("CPU demo numbers come from tiny models trained for minutes: they are not the paper's.")
+    if unfinished:
+        print(f"error: runs that did not finish: {', '.join(unfinished)} (logs: "
+              f"python tools/sweep.py --runs-dir {s.out.parent} --name {s.out.name} --status); "
+              "rerun the demo to resume them", file=sys.stderr)
     return summary

@@ -42,8 +42,8 @@ def main(argv=None) -> int:
                      split=a.split,
                      seed=a.seed, gallery_images=a.gallery_images, sweep_opts=a.opts,
                      cpus_per_run=a.cpus_per_run, readme_png=a.readme_png)
-    run_demo(s)
-    return 0
+    summary = run_demo(s)
+    return 1 if summary["unfinished_runs"] else 0
 
 
 if __name__ == "__main__":
