@@ -36,6 +36,7 @@ class DemoSettings:
     width: int = 256
     height: int = 192
     samples: int = 4
+    denoise: bool = True
     images_per_layout: int = 8
     split: str = "0.75,0.0,0.25"
     seed: int = 0
@@ -79,9 +80,9 @@ def render_phase(s: DemoSettings, raw: Path) -> Path:
         return raw
     from riskmap import render
 
-    # Few samples: noisy but quick renders (a few seconds each on 2 cores); resumable.
+    # Few samples + denoising: clean enough and a few seconds per image on 2 cores.
     render.render_dataset(raw, num_images=s.images, resolution=(s.width, s.height),
-                          samples=s.samples, denoise=False, seed=s.seed,
+                          samples=s.samples, denoise=s.denoise, seed=s.seed,
                           images_per_layout=s.images_per_layout)
     write_json(marker, {"images": s.images, "width": s.width, "height": s.height,
                         "samples": s.samples})

@@ -131,6 +131,10 @@ class TrainingJob:
 
     def __call__(self) -> dict:
         spec = self.spec
+        results = Path(spec.output_dir) / RESULTS_FILE
+        if results.is_file():
+            # A job requeued just as it finished: nothing left to do.
+            return json.loads(results.read_text())
         os.chdir(spec.workdir)
         if spec.cpus:
             import torch
@@ -143,7 +147,6 @@ class TrainingJob:
         args = default_argument_parser().parse_args(spec.train_argv())
         print(f"[sweep {spec.sweep}] run {spec.name}: {spec.command()}", flush=True)
         training.launch_training(args)
-        results = Path(spec.output_dir) / RESULTS_FILE
         if not results.is_file():
             raise RuntimeError(f"training of {spec.name} ended without writing {results}")
         return json.loads(results.read_text())
@@ -312,7 +315,9 @@ def make_executor(cluster: str, sweep: Sweep, res: Resources):
     paths = os.environ.get("PYTHONPATH", "").split(os.pathsep)
     if str(REPO_ROOT) not in paths:
         os.environ["PYTHONPATH"] = os.pathsep.join([str(REPO_ROOT), *filter(None, paths)])
-    executor = submitit.AutoExecutor(folder=sweep.log_folder, cluster=cluster)
+    # Each timeout requeues and resumes; submitit's default gives up after 3.
+    ctor = {"slurm_max_num_timeout": res.max_timeouts} if cluster == "slurm" else {}
+    executor = submitit.AutoExecutor(folder=sweep.log_folder, cluster=cluster, **ctor)
     params = dict(
         name=f"riskmap-{sweep.name}",
         timeout_min=res.timeout_min,
@@ -327,8 +332,6 @@ def make_executor(cluster: str, sweep: Sweep, res: Resources):
             slurm_partition=res.partition,
             slurm_signal_delay_s=res.signal_delay_s,
             slurm_array_parallelism=res.max_parallel or 256,
-            # each timeout requeues and resumes; submitit's default gives up after 3
-            slurm_max_num_timeout=res.max_timeouts,
         )
     executor.update_parameters(**params)
     return executor
@@ -355,7 +358,7 @@ def slurm_states(job_ids: Sequence[str]) -> dict[str, str]:
     if not job_ids or shutil.which("squeue") is None:
         return {}
     res = subprocess.run(
-        ["squeue", "-h", "-t", "all", "-o", "%i %T", "-j", ",".join(job_ids)],
+        ["squeue", "-h", "-r", "-t", "all", "-o", "%i %T", "-j", ",".join(job_ids)],
         capture_output=True, text=True,
     )
     states = {}

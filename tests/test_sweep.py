@@ -27,7 +27,7 @@ SWEEP_CLI = [sys.executable, str(REPO / "tools" / "sweep.py")]
 # Tiny CPU runs: a few iterations per stage with a checkpoint every iteration, so a job can be
 # interrupted after its first checkpoint and still have iterations left to resume.
 TINY = [
-    "RISKMAP.HEADS_EPOCHS", "1", "RISKMAP.ALL_EPOCHS", "3", "SOLVER.IMS_PER_BATCH", "1",
+    "RISKMAP.HEADS_EPOCHS", "1", "RISKMAP.ALL_EPOCHS", "4", "SOLVER.IMS_PER_BATCH", "1",
     "SOLVER.CHECKPOINT_PERIOD", "1",
 ]
 
@@ -78,7 +78,9 @@ def _wait(predicate, timeout_s: float, what: str, poll_s: float = 0.5):
 
 
 def _checkpoints(run_dir: Path) -> list[Path]:
-    return sorted(run_dir.glob("*/model_*.pth"))
+    """Periodic checkpoints of the last stage (``all``), the one a resume must continue."""
+    return sorted(p for p in (run_dir / sweep.STAGES[-1]).glob("model_*.pth")
+                  if p.name != "model_final.pth")
 
 
 def _log_text(run_dir: Path) -> str:
@@ -154,11 +156,27 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
 
     # Interrupt two runs after their first checkpoint: SLURM's own requeue (SIGTERM, then
     # SIGKILL) and the preemption/timeout signal that makes submitit call checkpoint().
-    requeued, signalled = "individual_aug", "type_plain"
-    for name in (requeued, signalled):
-        _wait(lambda n=name: _checkpoints(folder / n), 240, f"a checkpoint of {name}")
-    subprocess.run(["scontrol", "requeue", jobs[requeued]["job_id"]], env=env, check=True)
-    subprocess.run(["scancel", "--signal=USR2", jobs[signalled]["job_id"]], env=env, check=True)
+    # The first two array tasks start together (two cores, one per run).
+    requeued, signalled = sweep.run_names()[:2]
+    interrupt = {
+        requeued: ["scontrol", "requeue", jobs[requeued]["job_id"]],
+        signalled: ["scancel", "--signal=USR2", jobs[signalled]["job_id"]],
+    }
+
+    errors = []
+
+    def interrupt_after_checkpoint():
+        for name in [n for n in interrupt if _checkpoints(folder / n)]:
+            done = subprocess.run(interrupt[name], env=env, capture_output=True, text=True)
+            # SLURM refuses signals while a job changes state; the next poll tries again.
+            if done.returncode == 0:
+                del interrupt[name]
+            else:
+                errors.append(done.stderr)
+        return not interrupt
+
+    _wait(interrupt_after_checkpoint, 300,
+          f"checkpoints of {requeued} and {signalled} and their interruption {errors}")
 
     ids = [j["job_id"] for j in jobs.values()]
 
