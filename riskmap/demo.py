@@ -24,7 +24,15 @@ from pathlib import Path
 
 from riskmap.atomic import write_json
 
-DATASET = "industrial"
+PRESET = "cpu"
+
+
+def preset_dataset() -> str:
+    """The dataset name the CPU preset trains on (``RISKMAP.DATASET`` of its configs)."""
+    from riskmap.config import load_config
+    from riskmap.sweep import preset_dir, run_names
+
+    return load_config(str(preset_dir(PRESET) / f"{run_names()[0]}.yaml")).RISKMAP.DATASET
 
 
 @dataclass
@@ -41,8 +49,11 @@ class DemoSettings:
     split: str = "0.75,0.0,0.25"
     seed: int = 0
     gallery_images: int = 4
+    score_thresh: float = 0.3
     sweep_opts: list[str] = field(default_factory=list)
-    cpus_per_run: int | None = None
+    # One thread per run, two runs at a time on two cores: small models scale poorly over
+    # threads, so this beats one run at a time with two threads.
+    cpus_per_run: int | None = 1
     readme_png: Path | None = Path("docs/demo_gallery.png")
 
 
@@ -90,8 +101,8 @@ def render_phase(s: DemoSettings, raw: Path) -> Path:
 
 
 def build_phase(s: DemoSettings, raw: Path, datasets: Path) -> Path:
-    """COCO annotations of every grouping in ``datasets/industrial/`` (skipped when done)."""
-    target = datasets / DATASET
+    """COCO annotations of every grouping in ``datasets/<preset dataset>/`` (skipped when done)."""
+    target = datasets / preset_dataset()
     marker = _done_marker(target)
     if marker.is_file():
         print(f"annotations already in {target}/annotations, skipped")
@@ -110,7 +121,7 @@ def sweep_phase(s: DemoSettings, datasets: Path):
 
     # The jobs inherit this environment; the demo's data never touches ./datasets.
     os.environ["DETECTRON2_DATASETS"] = str(datasets.absolute())
-    plan = sweep.plan_sweep(s.out.name, s.out.parent, "cpu", opts=s.sweep_opts,
+    plan = sweep.plan_sweep(s.out.name, s.out.parent, PRESET, opts=s.sweep_opts,
                             gpus_per_run=0, cpus_per_run=s.cpus_per_run)
     res = sweep.Resources(gpus_per_run=0, cpus_per_run=s.cpus_per_run, timeout_min=120)
     sweep.submit_sweep(plan, "local", res)
@@ -154,8 +165,9 @@ def gallery_phase(s: DemoSettings, dataset_dir: Path, plan) -> Path | None:
         print("gallery: no finished augmented run, skipped", file=sys.stderr)
         return None
     out = s.out / "gallery" / "gallery.png"
+    # Tiny CPU models are unsure of themselves: a lower threshold still shows what they see.
     make_gallery(held_out_images(dataset_dir, limit=s.gallery_images), runs, out,
-                 cell_width=240, input_column=True)
+                 score_thresh=s.score_thresh, cell_width=240, input_column=True)
     if s.readme_png is not None:
         s.readme_png.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(out, s.readme_png)

@@ -217,29 +217,23 @@ def plan_sweep(
 
 
 def resolved_config(spec: RunSpec):
-    """The run's merged detectron2 config (validates the config file and the overrides)."""
-    from detectron2.config import get_cfg
+    """The run's merged config as training builds it (validates the file and the overrides)."""
+    from riskmap.config import load_config
 
-    from riskmap.config import add_riskmap_config
-
-    cfg = get_cfg()
-    add_riskmap_config(cfg)
-    cfg.merge_from_file(spec.config_file)
     argv = spec.train_argv()
-    cfg.merge_from_list(argv[argv.index("OUTPUT_DIR"):])
-    return cfg
+    return load_config(spec.config_file, argv[argv.index("OUTPUT_DIR"):])
 
 
 def check_configs(sweep: Sweep) -> dict:
     """Merges every run's config with the overrides; raises :class:`SweepError` naming the run."""
+    from riskmap.config import ConfigError
+
     out = {}
     for spec in sweep.runs:
         try:
             out[spec.name] = resolved_config(spec)
-        except Exception as e:  # detectron2 raises KeyError/ValueError/AssertionError here
-            raise SweepError(
-                f"run {spec.name} ({spec.config_file}): bad config or override: {e}"
-            ) from e
+        except ConfigError as e:
+            raise SweepError(f"run {spec.name} ({_relative(spec.config_file)}): {e}") from e
     return out
 
 

@@ -19,26 +19,29 @@ import pytest
 
 from riskmap import sweep
 from riskmap.coco_builder import build_coco
+from riskmap.config import load_config
 from riskmap.slurm_local import LocalSlurmCluster
 from riskmap.synthetic import write_raw_dataset
 
 REPO = Path(__file__).resolve().parent.parent
 SWEEP_CLI = [sys.executable, str(REPO / "tools" / "sweep.py")]
-# Tiny CPU runs: a few iterations per stage with a checkpoint every iteration, so a job can be
-# interrupted after its first checkpoint and still have iterations left to resume.
+# Tiny CPU runs (64 px, 2 + 6 iterations) with a checkpoint every 2 iterations, so a job can be
+# interrupted after its first checkpoint of stage "all" and still have iterations left.
 TINY = [
-    "RISKMAP.HEADS_EPOCHS", "1", "RISKMAP.ALL_EPOCHS", "4", "SOLVER.IMS_PER_BATCH", "1",
-    "SOLVER.CHECKPOINT_PERIOD", "1",
+    "RISKMAP.HEADS_EPOCHS", "0.5", "RISKMAP.ALL_EPOCHS", "1.5", "SOLVER.IMS_PER_BATCH", "1",
+    "SOLVER.CHECKPOINT_PERIOD", "2", "SOLVER.WARMUP_ITERS", "1", "INPUT.MIN_SIZE_TRAIN", "(64,)",
+    "INPUT.MAX_SIZE_TRAIN", "64", "INPUT.MIN_SIZE_TEST", "64", "INPUT.MAX_SIZE_TEST", "64",
 ]
 
 
 @pytest.fixture(scope="module")
 def dataset_root(tmp_path_factory) -> Path:
-    """A tiny synthetic dataset ``industrial`` (64x64 images) built for every grouping."""
+    """A tiny synthetic dataset (64x64 images) under the CPU preset's dataset name."""
     root = tmp_path_factory.mktemp("datasets")
     raw = root / "raw"
     write_raw_dataset(raw, num_images=8, width=64, height=64, seed=0)
-    build_coco(raw, root / "industrial", split="4,2,2", seed=0, workers=1)
+    name = load_config(str(REPO / "configs" / "cpu" / "safety_plain.yaml")).RISKMAP.DATASET
+    build_coco(raw, root / name, split="4,2,2", seed=0, workers=1)
     return root
 
 
@@ -134,6 +137,8 @@ def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):
     assert results["grouping"] == "safety" and results["augment"] is False
     assert "safety_plain: finished" in res.stdout
     assert (tmp_path / "runs" / "loc" / "submitit").is_dir()
+    # The run's config as trained: the wandb group is the sweep's name (wandb runs offline).
+    assert re.search(r"^\s+GROUP: loc$", (run / "config.yaml").read_text(), re.M)
 
     again = _cli(args, env, tmp_path)
     assert again.returncode == 0, again.stderr
@@ -145,7 +150,8 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
     env = _env(dataset_root, {"SLURM_CONF": str(slurm.conf)})
     runs_dir = tmp_path / "runs"
     args = ["--cluster", "slurm", "--preset", "cpu", "--name", "slurmtest", "--runs-dir",
-            str(runs_dir), "--cpus-per-run", "1", "--mem-gb", "3", "--timeout-min", "60", *TINY]
+            str(runs_dir), "--cpus-per-run", "1", "--mem-gb", "3", "--timeout-min", "60", *TINY,
+            "RISKMAP.WANDB.ENABLED", "False"]
     res = _cli(args, env, tmp_path, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
     folder = runs_dir / "slurmtest"

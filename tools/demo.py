@@ -28,8 +28,9 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the scene layouts and split")
     p.add_argument("--gallery-images", type=int, default=d.gallery_images,
                    help="held-out renders in the gallery")
-    p.add_argument("--cpus-per-run", type=int, default=None,
-                   help="torch threads per run (default: torch's choice, runs one at a time)")
+    p.add_argument("--cpus-per-run", type=int, default=d.cpus_per_run,
+                   help=f"torch threads per run; runs at a time = cores // this "
+                   f"(default {d.cpus_per_run})")
     p.add_argument("--readme-png", type=Path, default=d.readme_png,
                    help="copy of the gallery for the README (default docs/demo_gallery.png)")
     p.add_argument("--no-readme-png", dest="readme_png", action="store_const", const=None)
