@@ -18,6 +18,8 @@ import torch
 from detectron2.checkpoint import DetectionCheckpointer
 from iopath.common.file_io import get_cache_dir
 
+from riskmap.atomic import atomic_path, write_text
+
 logger = logging.getLogger(__name__)
 
 # detectron2's own prefix for files of its model zoo.
@@ -90,7 +92,26 @@ class RiskmapCheckpointer(DetectionCheckpointer):
     COCO weights have 80-class heads (``cls_score``, ``bbox_pred``, ``mask_predictor``);
     ours have the grouping's class count, so those tensors are left at their fresh
     initialization. This is logged by name instead of relying on a generic warning.
+
+    Checkpoints and the ``last_checkpoint`` tag are written atomically (temp file, then
+    rename): a job killed while saving resumes from the previous complete checkpoint.
     """
+
+    def save(self, name: str, **kwargs) -> None:
+        if not self.save_dir or not self.save_to_disk:
+            return
+        data = {"model": self.model.state_dict()}
+        data.update({key: obj.state_dict() for key, obj in self.checkpointables.items()})
+        data.update(kwargs)
+        basename = f"{name}.pth"
+        save_file = Path(self.save_dir) / basename
+        self.logger.info("Saving checkpoint to %s", save_file)
+        with atomic_path(save_file) as tmp:
+            torch.save(data, tmp)
+        self.tag_last_checkpoint(basename)
+
+    def tag_last_checkpoint(self, last_filename_basename: str) -> None:
+        write_text(Path(self.save_dir) / "last_checkpoint", last_filename_basename)
 
     def _load_model(self, checkpoint):
         model_state = self.model.state_dict()

@@ -81,9 +81,16 @@ def _wait(predicate, timeout_s: float, what: str, poll_s: float = 0.5):
 
 
 def _checkpoints(run_dir: Path) -> list[Path]:
-    """Periodic checkpoints of the last stage (``all``), the one a resume must continue."""
-    return sorted(p for p in (run_dir / sweep.STAGES[-1]).glob("model_*.pth")
-                  if p.name != "model_final.pth")
+    """The periodic checkpoint of the last stage (``all``) that a resume continues from.
+
+    Read from detectron2's ``last_checkpoint`` tag, which is written after the file: a
+    checkpoint file alone may not be tagged yet when the job is interrupted.
+    """
+    tag = run_dir / sweep.STAGES[-1] / "last_checkpoint"
+    if not tag.is_file():
+        return []
+    name = tag.read_text().strip()
+    return [tag.parent / name] if name and name != "model_final.pth" else []
 
 
 def _log_text(run_dir: Path) -> str:
