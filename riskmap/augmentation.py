@@ -178,32 +178,21 @@ def boxes_xyxy(annotations: list[dict]) -> np.ndarray:
                        for a in annotations], np.float32).reshape(-1, 4)
 
 
-def draw_instances(image_rgb: np.ndarray, boxes: np.ndarray, masks: np.ndarray,
-                   alpha: float = 0.45) -> np.ndarray:
-    """RGB image with translucent masks and box outlines (one colour per instance)."""
-    out = image_rgb.astype(np.float32).copy()
-    rng = np.random.default_rng(1)
-    colours = rng.integers(60, 256, size=(max(len(masks), 1), 3))
-    for m, c in zip(masks, colours):
-        out[m] = out[m] * (1 - alpha) + c * alpha
-    out = out.astype(np.uint8)
-    for (x0, y0, x1, y1), c in zip(boxes.astype(int), colours):
-        cv2.rectangle(out, (x0, y0), (x1 - 1, y1 - 1), tuple(int(v) for v in c), 1)
-    return out
-
-
 def render_augmentation_grid(cfg, out_path, index: int = 0, draws: int = 7, seed: int = 0,
                              columns: int = 4):
     """Fig. 6-style PNG: training image ``index`` plain, then ``draws`` augmented draws.
 
-    Uses cfg's training set (registered by riskmap.datasets) and cfg.RISKMAP.AUGMENT.
+    Uses cfg's training set (registered by riskmap.datasets) and cfg.RISKMAP.AUGMENT; each
+    tile shows the mapper's masks and boxes coloured by safety class, as in the galleries.
     """
     from pathlib import Path
 
+    from detectron2.data import MetadataCatalog
     from PIL import Image
 
     from riskmap.atomic import atomic_path
     from riskmap.datasets import get_dataset_dicts
+    from riskmap.gallery import draw_safety
 
     dicts = get_dataset_dicts(cfg.DATASETS.TRAIN[0])
     if not 0 <= index < len(dicts):
@@ -213,14 +202,18 @@ def render_augmentation_grid(cfg, out_path, index: int = 0, draws: int = 7, seed
     aug = RiskmapDatasetMapper(cfg, is_train=True, augment=True)
     imgaug.seed(seed)
     aug._seeded = True
+    meta = MetadataCatalog.get(cfg.DATASETS.TRAIN[0])
     tiles = []
     for k in range(draws + 1):
         d = (plain if k == 0 else aug)(dicts[index])
         img = d["image"].numpy().transpose(1, 2, 0)
         img = img[..., ::-1] if cfg.INPUT.FORMAT == "BGR" else img
         inst = d["instances"]
-        tiles.append(draw_instances(np.ascontiguousarray(img), inst.gt_boxes.tensor.numpy(),
-                                    inst.gt_masks.tensor.numpy()))
+        classes = inst.gt_classes.tolist()
+        tiles.append(draw_safety(np.ascontiguousarray(img), list(inst.gt_masks.tensor.numpy()),
+                                 inst.gt_boxes.tensor.numpy(),
+                                 [meta.thing_classes[c] for c in classes],
+                                 [meta.safety_classes[c] for c in classes]))
     th = max(t.shape[0] for t in tiles)
     tw = max(t.shape[1] for t in tiles)
     rows = -(-len(tiles) // columns)

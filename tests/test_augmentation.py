@@ -150,3 +150,38 @@ def test_augmented_mapper_drops_objects_moved_out(sample):
     mapper._seeded = True
     out = mapper(sample)
     assert sorted(out["instances"].gt_classes.tolist()) == [2, 3]
+
+
+def test_show_augmentations_draws_the_grid(tmp_path):
+    """tools/show_augmentations.py on a built dataset: a grid of 1 + draws tiles; bad index."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from riskmap.coco_builder import build_coco
+    from riskmap.synthetic import write_raw_dataset
+
+    repo = Path(__file__).resolve().parent.parent
+    raw = write_raw_dataset(tmp_path / "raw", 3, width=W, height=H, seed=1, with_depth=False)
+    build_coco(raw, tmp_path / "datasets" / "augshow", split=(3, 0, 0), seed=0, workers=1,
+               progress=False)
+    env = dict(os.environ, DETECTRON2_DATASETS=str(tmp_path / "datasets"),
+               PYTHONPATH=str(repo))
+    out = tmp_path / "grid.png"
+    cmd = [sys.executable, str(repo / "tools" / "show_augmentations.py"), "--config-file",
+           str(repo / "configs" / "cpu" / "safety_aug.yaml"), "--out", str(out), "--draws", "5",
+           "--columns", "3", "RISKMAP.DATASET", "augshow", "INPUT.MIN_SIZE_TRAIN", f"({H},)",
+           "INPUT.MAX_SIZE_TRAIN", str(W)]
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    grid = np.asarray(Image.open(out).convert("RGB"))
+    # 6 tiles in 3 columns: 2 rows of H x W tiles, each with a 4 px white gutter.
+    assert grid.shape == (2 * (H + 4), 3 * (W + 4), 3)
+    first = grid[:H, :W].astype(int)
+    assert np.abs(first - grid[:H, W + 4:2 * W + 4].astype(int)).mean() > 1, \
+        "an augmented tile equals the original"
+
+    bad = subprocess.run([*cmd[:2], "--index", "7", *cmd[2:]], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert bad.returncode == 2 and "--index 7 out of range" in bad.stderr, bad.stderr
