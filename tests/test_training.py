@@ -216,12 +216,22 @@ def test_learns_from_scratch_and_logs_to_wandb(env, tmp_path):
     assert rows[("bbox", "model", "human")] == pytest.approx(per_class["human"])
     assert ("bbox", "remapped", "static") in rows
 
+    # --eval-only evaluates the run's final weights again and rewrites the same results.
+    (out / "results.json").unlink()
+    main(default_argument_parser().parse_args([
+        "--eval-only", "--config-file", str(CPU_CONFIG), *FAST, "RISKMAP.EVAL_SPLIT", "train",
+        "RISKMAP.WANDB.ENABLED", "False", "OUTPUT_DIR", str(out)]))
+    again = json.loads((out / "results.json").read_text())
+    assert again["bbox"]["AP50"] == pytest.approx(doc["bbox"]["AP50"])
+    for k, v in doc["lookup_mean"].items():
+        assert again["lookup_mean"][k] == (None if v is None else pytest.approx(v)), k
+
 
 def test_resume_after_kill_in_stage_all(env, tmp_path):
     out = tmp_path / "resume"
     common = ["--config-file", str(CPU_CONFIG), *FAST, "RISKMAP.HEADS_EPOCHS", "1",
               "RISKMAP.ALL_EPOCHS", "3", "SOLVER.CHECKPOINT_PERIOD", "3",
-              "RISKMAP.WANDB.ENABLED", "False", "OUTPUT_DIR", str(out)]
+              "OUTPUT_DIR", str(out)]
     p = _train_net([*common, "RISKMAP.KILL_AFTER_ITER", "7"], env, check=False)
     assert p.returncode == -9, p.stderr[-3000:]  # SIGKILL inside stage "all"
     heads_final = out / "heads" / "model_final.pth"
@@ -244,6 +254,12 @@ def test_resume_after_kill_in_stage_all(env, tmp_path):
     # The resumed part started after the last checkpoint (iteration index 5), not at 0.
     log = (out / "log.txt").read_text()
     assert "Starting training from iteration 6" in log
+    # Both processes logged into one wandb run (stable id, resume="allow").
+    from riskmap.wandb_writer import run_id
+
+    folders = [d.name for d in (tmp_path / "wandb").glob("wandb/offline-run-*")]
+    assert len(folders) == 2, folders
+    assert all(f.endswith("-" + run_id(out, "individual_plain")) for f in folders), folders
 
 
 def test_two_cpu_processes_over_gloo(env, tmp_path):
