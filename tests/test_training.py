@@ -51,6 +51,9 @@ def env(datasets_root, tmp_path, monkeypatch):
     (tmp_path / "wandb").mkdir()
     register_all(datasets_root)
     e = dict(os.environ)
+    # wandb.init in this process leaves its service address here; a training subprocess
+    # must start its own service, as it would outside the tests.
+    e.pop("WANDB_SERVICE", None)
     e["PYTHONPATH"] = str(REPO) + os.pathsep + e.get("PYTHONPATH", "")
     return e
 
@@ -200,8 +203,9 @@ def test_learns_from_scratch_and_logs_to_wandb(env, tmp_path):
         kind = r.WhichOneof("record_type")
         if kind == "history":
             keys |= {i.key or "/".join(i.nested_key) for i in r.history.item}
-        elif kind == "config":
-            config.update({i.key: i.value_json for i in r.config.update})
+        elif kind in ("run", "config"):  # the run record holds the initial config
+            items = r.run.config.update if kind == "run" else r.config.update
+            config.update({i.key: i.value_json for i in items})
     for k in ("total_loss", "loss_mask", "lr", "time", "global_iter", "eval/bbox/AP50"):
         assert k in keys, (k, sorted(keys))
     assert any(k.startswith("eval/per_class_AP50") for k in keys)
