@@ -26,9 +26,53 @@ from detectron2.data import detection_utils as utils
 from detectron2.data import transforms as T
 from detectron2.structures import BitMasks, Boxes, BoxMode, Instances
 from imgaug.augmentables.segmaps import SegmentationMapsOnImage
+from numba import njit
+from scipy.special import ndtri
 
 # Bits per channel of the packed instance map (int32, sign bit unused).
 _BITS = 31
+
+
+# Standard normal quantiles at (k + 0.5) / 2**16: a uniform 16-bit index into them is a
+# normal sample, exact once scaled by a std of a few intensity units and rounded.
+_NORMAL_QUANTILES = ndtri((np.arange(2**16) + 0.5) / 2**16).astype(np.float32)
+
+
+class DropoutAndNoise(iaa.meta.Augmenter):
+    """imgaug augmenter: pixel dropout, then additive Gaussian noise (photometric only).
+
+    Per image: ``p ~ U(dropout)`` and ``std ~ U(noise_std)`` (8-bit intensity units); each
+    pixel is set to black with probability ``p`` (all channels alike), then every pixel gets
+    one N(0, std) value (rounded to an integer) added to all its channels, clipped to 0..255:
+    the distributions of ``Sequential([Dropout(dropout, per_channel=False),
+    AdditiveGaussianNoise(scale=noise_std, per_channel=False)])``. Integer arithmetic and a
+    quantile table make it about 4x faster at 1280x720 than that pair (imgaug's binomial and
+    float64 sampling dominate it), which keeps one data-loader worker above 20 samples/s.
+    """
+
+    def __init__(self, dropout=(0.0, 0.03), noise_std=(0.0, 10.0), seed=None, name=None):
+        super().__init__(seed=seed, name=name)
+        self.dropout = tuple(float(v) for v in dropout)
+        self.noise_std = tuple(float(v) for v in noise_std)
+
+    def _augment_batch_(self, batch, random_state, parents, hooks):
+        if batch.images is None:
+            return batch
+        for i, image in enumerate(batch.images):
+            h, w = image.shape[:2]
+            p = random_state.uniform(*self.dropout)
+            std = random_state.uniform(*self.noise_std)
+            out = image.astype(np.int16)
+            if p > 0:
+                out *= random_state.random((h, w, 1)) >= p
+            if std > 0:
+                table = np.rint(_NORMAL_QUANTILES * np.float32(std)).astype(np.int16)
+                out += table[random_state.integers(0, 2**16, (h, w, 1), dtype=np.uint16)]
+            batch.images[i] = np.clip(out, 0, 255, out=out).astype(image.dtype)
+        return batch
+
+    def get_parameters(self):
+        return [self.dropout, self.noise_std]
 
 
 def build_augmenter(aug_cfg) -> iaa.SomeOf:
@@ -39,13 +83,8 @@ def build_augmenter(aug_cfg) -> iaa.SomeOf:
         [
             iaa.Fliplr(1.0, name="flip"),
             iaa.MotionBlur(k=(max(int(k_lo), 3), max(int(k_hi), 3)), name="motion_blur"),
-            iaa.Sequential(
-                [
-                    iaa.Dropout(tuple(aug_cfg.DROPOUT), per_channel=False),
-                    iaa.AdditiveGaussianNoise(scale=tuple(aug_cfg.NOISE_STD), per_channel=False),
-                ],
-                name="dropout_noise",
-            ),
+            DropoutAndNoise(tuple(aug_cfg.DROPOUT), tuple(aug_cfg.NOISE_STD),
+                            name="dropout_noise"),
             iaa.AddToHueAndSaturation(
                 value_hue=tuple(aug_cfg.HUE_SHIFT),
                 value_saturation=tuple(aug_cfg.SATURATION_SHIFT),
@@ -79,8 +118,101 @@ def pack_masks(masks: list[np.ndarray], height: int, width: int) -> np.ndarray:
     packed = np.zeros((height, width, channels), np.int32)
     for i, m in enumerate(masks):
         c, b = divmod(i, _BITS)
-        packed[..., c] |= m.astype(np.int32) << b
+        ys, xs = np.nonzero(m.any(axis=1))[0], np.nonzero(m.any(axis=0))[0]
+        if ys.size:  # only the mask's bounding box: most instances are small
+            y0, y1, x0, x1 = ys[0], ys[-1] + 1, xs[0], xs[-1] + 1
+            packed[y0:y1, x0:x1, c] |= m[y0:y1, x0:x1].astype(np.int32) << b
     return packed
+
+
+@njit(cache=True, nogil=True)
+def _paint_rle(counts: np.ndarray, packed: np.ndarray, channel: int, bit: int) -> None:
+    """OR ``1 << bit`` into ``packed[:, :, channel]`` where a compressed COCO RLE is set.
+
+    ``counts``: the RLE's ``counts`` string as uint8 (pycocotools' 6-bit code, run lengths
+    alternating background/foreground over the column-major pixel order).
+    """
+    h = packed.shape[0]
+    value = np.int32(1) << bit
+    pos, run, p, n = 0, 0, 0, counts.shape[0]
+    prev2, prev1 = 0, 0
+    while p < n:
+        x, k, more = 0, 0, True
+        while more:
+            c = np.int64(counts[p]) - 48
+            x |= (c & 0x1F) << (5 * k)
+            more = (c & 0x20) != 0
+            p += 1
+            k += 1
+            if not more and (c & 0x10) != 0:
+                x |= np.int64(-1) << (5 * k)
+        if run > 2:
+            x += prev2
+        prev2, prev1 = prev1, x
+        if run % 2 == 1:
+            for idx in range(pos, pos + x):
+                packed[idx % h, idx // h, channel] |= value
+        pos += x
+        run += 1
+
+
+def pack_annotations(segmentations: list, height: int, width: int) -> np.ndarray:
+    """:func:`pack_masks` of COCO ``segmentation`` fields, without a full mask per instance.
+
+    Compressed RLE (what tools/build_coco.py writes) is decoded straight into the packed
+    map; polygons and uncompressed RLE go through :func:`annotation_mask`.
+    """
+    channels = max(1, -(-len(segmentations) // _BITS))
+    packed = np.zeros((height, width, channels), np.int32)
+    for i, seg in enumerate(segmentations):
+        c, b = divmod(i, _BITS)
+        counts = seg.get("counts") if isinstance(seg, dict) else None
+        if isinstance(counts, (str, bytes)) and tuple(seg["size"]) == (height, width):
+            raw = counts.encode() if isinstance(counts, str) else counts
+            _paint_rle(np.frombuffer(raw, np.uint8), packed, c, b)
+        else:
+            packed[..., c:c + 1] |= pack_masks([annotation_mask(seg, height, width)], height,
+                                               width)[..., :1] << b
+    return packed
+
+
+# De Bruijn table: index of the single set bit of a 32-bit value (lsb * constant >> 27).
+_DEBRUIJN = np.array([0, 1, 28, 2, 29, 14, 24, 3, 30, 22, 20, 15, 25, 17, 4, 8, 31, 27, 13,
+                      23, 21, 19, 16, 7, 26, 12, 18, 6, 11, 5, 10, 9], np.int64)
+
+
+@njit(cache=True, nogil=True)
+def _packed_boxes(packed: np.ndarray, n: int, table: np.ndarray) -> np.ndarray:
+    """[n, 4] y0, x0, y1, x1 (y1/x1 one past the end) of each packed instance; y0 = -1: empty."""
+    h, w, channels = packed.shape
+    boxes = np.full((n, 4), -1, np.int64)
+    for y in range(h):
+        for x in range(w):
+            for c in range(channels):
+                v = np.int64(packed[y, x, c])
+                while v != 0:
+                    lsb = v & -v
+                    i = c * 31 + table[((lsb * 0x077CB531) & 0xFFFFFFFF) >> 27]
+                    v ^= lsb
+                    if i >= n:
+                        continue
+                    if boxes[i, 0] < 0:
+                        boxes[i, 0], boxes[i, 1], boxes[i, 2], boxes[i, 3] = y, x, y + 1, x + 1
+                    else:
+                        boxes[i, 1] = min(boxes[i, 1], x)
+                        boxes[i, 2] = y + 1
+                        boxes[i, 3] = max(boxes[i, 3], x + 1)
+    return boxes
+
+
+@njit(cache=True, nogil=True)
+def _fill_masks(packed: np.ndarray, keep: np.ndarray, boxes: np.ndarray, masks: np.ndarray):
+    for j in range(keep.shape[0]):
+        c, b = keep[j] // 31, keep[j] % 31
+        y0, x0, y1, x1 = boxes[keep[j], 0], boxes[keep[j], 1], boxes[keep[j], 2], boxes[keep[j], 3]
+        for y in range(y0, y1):
+            for x in range(x0, x1):
+                masks[j, y, x] = (packed[y, x, c] >> b) & 1
 
 
 def unpack_boxes_and_masks(packed: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -90,23 +222,25 @@ def unpack_boxes_and_masks(packed: np.ndarray, n: int) -> tuple[np.ndarray, np.n
     index of each instance whose mask is not empty.
     """
     h, w = packed.shape[:2]
-    rows = np.bitwise_or.reduce(packed, axis=1)  # [H, C]: instances present in each row
-    cols = np.bitwise_or.reduce(packed, axis=0)  # [W, C]
-    keep, boxes, crops = [], [], []
-    for i in range(n):
-        c, b = divmod(i, _BITS)
-        ys = np.flatnonzero((rows[:, c] >> b) & 1)
-        if ys.size == 0:
-            continue
-        xs = np.flatnonzero((cols[:, c] >> b) & 1)
-        y0, y1, x0, x1 = ys[0], ys[-1] + 1, xs[0], xs[-1] + 1
-        keep.append(i)
-        boxes.append((x0, y0, x1, y1))
-        crops.append(((packed[y0:y1, x0:x1, c] >> b) & 1).astype(bool))
+    packed = np.ascontiguousarray(packed, dtype=np.int32)
+    yx = _packed_boxes(packed, n, _DEBRUIJN)
+    keep = np.flatnonzero(yx[:, 0] >= 0)
     masks = np.zeros((len(keep), h, w), bool)
-    for j, (x0, y0, x1, y1) in enumerate(boxes):
-        masks[j, y0:y1, x0:x1] = crops[j]
-    return (np.asarray(keep, np.int64), np.asarray(boxes, np.float32).reshape(-1, 4), masks)
+    _fill_masks(packed, keep, yx, masks.view(np.uint8))
+    boxes = yx[keep][:, [1, 0, 3, 2]].astype(np.float32).reshape(-1, 4)
+    return keep.astype(np.int64), boxes, masks
+
+
+def read_rgb(path: str) -> np.ndarray:
+    """HxWx3 uint8 RGB of an image file (EXIF orientation applied).
+
+    OpenCV decodes PNG/JPEG faster than PIL; files it cannot read go through detectron2's
+    reader, which also raises the clear error for a missing or corrupt file.
+    """
+    bgr = cv2.imread(path, cv2.IMREAD_COLOR)
+    if bgr is None:
+        return utils.read_image(path, format="RGB")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
 class RiskmapDatasetMapper:
@@ -139,12 +273,11 @@ class RiskmapDatasetMapper:
 
     def __call__(self, dataset_dict: dict) -> dict:
         d = copy.deepcopy(dataset_dict)
-        image_rgb = utils.read_image(d["file_name"], format="RGB")
+        image_rgb = read_rgb(d["file_name"])
         utils.check_image_size(d, image_rgb)
         h, w = image_rgb.shape[:2]
         anns = [a for a in d.pop("annotations", []) if not a.get("iscrowd", 0)]
-        masks = [annotation_mask(a["segmentation"], h, w) for a in anns]
-        packed = pack_masks(masks, h, w)
+        packed = pack_annotations([a["segmentation"] for a in anns], h, w)
         if self.augment:
             self._seed_worker()
             seg = SegmentationMapsOnImage(packed, shape=image_rgb.shape)
@@ -153,7 +286,14 @@ class RiskmapDatasetMapper:
         tf = self.resize.get_transform(image_rgb)
         nh, nw = int(tf.new_h), int(tf.new_w)
         if (nh, nw) != image_rgb.shape[:2]:
-            image_rgb = tf.apply_image(image_rgb)
+            if image_rgb.shape[:2] != (h, w):
+                # Resized by the perspective augmenter, so already resampled once: cv2 is
+                # about 10x faster than detectron2's PIL resize (kept for every other image).
+                shrink = nh < image_rgb.shape[0]
+                image_rgb = cv2.resize(image_rgb, (nw, nh), interpolation=cv2.INTER_AREA
+                                       if shrink else cv2.INTER_LINEAR)
+            else:
+                image_rgb = tf.apply_image(image_rgb)
             # NEAREST_EXACT samples pixel centres like PIL, which resizes the image.
             packed = cv2.resize(packed, (nw, nh), interpolation=cv2.INTER_NEAREST_EXACT)
             if packed.ndim == 2:

@@ -185,3 +185,37 @@ def test_show_augmentations_draws_the_grid(tmp_path):
     bad = subprocess.run([*cmd[:2], "--index", "7", *cmd[2:]], env=env, capture_output=True,
                          text=True, timeout=300)
     assert bad.returncode == 2 and "--index 7 out of range" in bad.stderr, bad.stderr
+
+
+def test_rle_decoded_into_the_packed_map_equals_full_masks():
+    """pack_annotations (compressed RLE painted straight into bits) == decode + pack_masks."""
+    from riskmap.augmentation import annotation_mask, pack_annotations
+
+    rng = np.random.default_rng(0)
+    h, w = 37, 53
+    masks = [rng.random((h, w)) < p for p in rng.uniform(0.0, 0.9, size=40)]  # 2 channels
+    masks[3][:] = False  # an empty mask
+    masks[5][:] = True  # a full one
+    segs = [_rle(m) for m in masks]
+    segs[7] = [[2.0, 2.0, 30.0, 3.0, 20.0, 25.0]]  # a polygon goes the slow way
+    segs[8] = dict(segs[8], counts=segs[8]["counts"].encode())  # bytes counts
+    full = [annotation_mask(s, h, w) for s in segs]
+    assert np.array_equal(pack_annotations(segs, h, w), pack_masks(full, h, w))
+    keep, _, unpacked = unpack_boxes_and_masks(pack_annotations(segs, h, w), len(segs))
+    assert 3 not in keep
+    assert all(np.array_equal(unpacked[j], full[i]) for j, i in enumerate(keep))
+
+
+def test_dropout_and_noise_distributions():
+    """DropoutAndNoise: drop fraction p, noise std as configured, the same on all channels."""
+    from riskmap.augmentation import DropoutAndNoise
+
+    flat = np.full((400, 500, 3), 128, np.uint8)
+    out = DropoutAndNoise((0.1, 0.1), (0.0, 0.0), seed=1)(image=flat).astype(int)
+    assert abs((out.sum(axis=2) == 0).mean() - 0.1) < 0.005
+    assert set(np.unique(out)) == {0, 128}
+    out = DropoutAndNoise((0.0, 0.0), (5.0, 5.0), seed=1)(image=flat).astype(int)
+    assert abs(out.mean() - 128) < 0.05 and abs(out.std() - 5.0) < 0.05
+    assert (out[..., 0] == out[..., 1]).all() and (out[..., 1] == out[..., 2]).all()
+    bright = np.full((100, 100, 3), 250, np.uint8)
+    assert DropoutAndNoise((0.0, 0.0), (30.0, 30.0), seed=2)(image=bright).max() == 255  # clip

@@ -1,11 +1,12 @@
 #!/usr/bin/env python
 """Throughput of the training data mapper in one process (= one data-loader worker).
 
-    python tools/bench_augmentation.py [--images 8] [--samples 60] [--instances 30]
+    python tools/bench_augmentation.py [--images 8] [--samples 60] [--instances 70]
         [--config-file configs/safety_aug.yaml] [--workdir DIR]
 
-Writes a synthetic 1280x720 dataset with about ``--instances`` objects per image (unless
-``--workdir`` already holds one), then times, on the same images in the same run,
+Writes a synthetic 1280x720 dataset with about ``--instances`` objects drawn per image
+(later ones occlude earlier ones: 70 drawn leave about 28 visible instances, the ~30 of the
+target; unless ``--workdir`` already holds one), then times, on the same images in the same run,
 detectron2's DatasetMapper (no augmentation), riskmap's mapper without and with the
 imgaug augmentation. PNG decoding and mask decoding are included. Prints samples/s and
 the ratio of the augmented mapper against the un-augmented ones; target: >= 20 samples/s.
@@ -56,7 +57,8 @@ def main(argv=None) -> int:
     p.add_argument("--config-file", default="configs/safety_aug.yaml")
     p.add_argument("--images", type=int, default=8)
     p.add_argument("--samples", type=int, default=60)
-    p.add_argument("--instances", type=int, default=30)
+    p.add_argument("--instances", type=int, default=70,
+                   help="objects drawn per image (about 40 %% end up hidden)")
     p.add_argument("--width", type=int, default=1280)
     p.add_argument("--height", type=int, default=720)
     p.add_argument("--workdir", default=None, help="keep/reuse the synthetic data here")
@@ -69,6 +71,7 @@ def main(argv=None) -> int:
     from riskmap.config import load_config
 
     torch.set_num_threads(1)  # a data-loader worker is one process doing its own work
+    torch.manual_seed(0)  # the mapper seeds imgaug from it: same draws in every run
     cfg = load_config(args.config_file, ["INPUT.MIN_SIZE_TRAIN", f"({args.height},)",
                                          "INPUT.MAX_SIZE_TRAIN", str(args.width)])
     with tempfile.TemporaryDirectory() as tmp:
