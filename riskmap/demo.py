@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import sys
 import time
 from contextlib import contextmanager
@@ -40,7 +39,7 @@ class DemoSettings:
     """Sizes of the demo; the defaults fit about 20 minutes on a 2-core CPU."""
 
     out: Path = Path("runs/demo")
-    images: int = 32
+    images: int = 64
     width: int = 256
     height: int = 192
     samples: int = 4
@@ -169,9 +168,19 @@ def gallery_phase(s: DemoSettings, dataset_dir: Path, plan) -> Path | None:
     make_gallery(held_out_images(dataset_dir, limit=s.gallery_images), runs, out,
                  score_thresh=s.score_thresh, cell_width=240, input_column=True)
     if s.readme_png is not None:
-        s.readme_png.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(out, s.readme_png)
+        write_small_png(out, s.readme_png)
     return out
+
+
+def write_small_png(src: Path, dst: Path, colours: int = 256) -> None:
+    """A palette copy of ``src`` (a few hundred kB instead of about 1 MB) for the README."""
+    from PIL import Image
+
+    from riskmap.atomic import atomic_path
+
+    with Image.open(src) as im, atomic_path(dst) as tmp:
+        im.convert("RGB").quantize(colours, method=Image.Quantize.FASTOCTREE).save(
+            tmp, format="PNG", optimize=True)
 
 
 def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path) -> dict:

@@ -51,7 +51,9 @@ TEST:
   DETECTIONS_PER_IMAGE: 50
 RISKMAP:
   DATASET: "cpu_demo"
-  HEADS_EPOCHS: 4.0
-  ALL_EPOCHS: 2.0
+  # From scratch a frozen random ResNet has little to offer the heads: a short stage
+  # "heads", then most of the budget on every layer (about 11 minutes for the demo's sweep).
+  HEADS_EPOCHS: 2.0
+  ALL_EPOCHS: 20.0
   WANDB:
     PROJECT: "riskmap-cpu"
