@@ -103,6 +103,8 @@ def memory(out, seed):
     r5, r50 = summary.rss_mib[4], summary.rss_mib[49]
     print(f"memory: RSS after 5 images {r5:.0f} MiB, after 50 images {r50:.0f} MiB "
           f"(10 layouts); ratio {r50 / r5:.3f}", flush=True)
+    per_layout = ", ".join(f"{v:.0f}" for v in summary.rss_mib[4::5])
+    print(f"memory: RSS at the end of each layout (MiB): {per_layout}", flush=True)
     return {"name": "memory", "rss_mib_after_5": round(r5, 1), "rss_mib_after_50": round(r50, 1),
             "ratio_50_to_5": round(r50 / r5, 3), "layouts": len(summary.layouts),
             "rss_mib_per_image": [round(v, 1) for v in summary.rss_mib]}
