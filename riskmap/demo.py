@@ -36,7 +36,7 @@ def preset_dataset() -> str:
 
 @dataclass
 class DemoSettings:
-    """Sizes of the demo; the defaults fit about 20 minutes on a 2-core CPU."""
+    """Sizes of the demo; the defaults take about 12 minutes on a 2-core CPU (limit: 20)."""
 
     out: Path = Path("runs/demo")
     images: int = 64

@@ -3,7 +3,7 @@
 gallery, costmap. Outputs go to runs/demo/; a rerun skips finished phases and runs.
 
 Example:
-    python tools/demo.py                      # the default (about 20 minutes on 2 cores)
+    python tools/demo.py                      # the default (about 12 minutes on 2 cores)
     python tools/demo.py --images 24 --out runs/demo-small
 """
 
