@@ -306,6 +306,10 @@ def main(args):
     finally:
         if wandb_run is not None:
             wandb_run.finish()
+        if torch.distributed.is_initialized():
+            # A process that exits with a live gloo group can abort in its destructor
+            # ("terminate called without an active exception") after the work is done.
+            torch.distributed.destroy_process_group()
 
 
 def _planned_or_zero(cfg) -> OrderedDict[str, int]:
