@@ -46,8 +46,8 @@ class DropoutAndNoise(iaa.meta.Augmenter):
     one N(0, std) value (rounded to an integer) added to all its channels, clipped to 0..255:
     the distributions of ``Sequential([Dropout(dropout, per_channel=False),
     AdditiveGaussianNoise(scale=noise_std, per_channel=False)])``. Integer arithmetic and a
-    quantile table make it about 4x faster at 1280x720 than that pair (imgaug's binomial and
-    float64 sampling dominate it), which keeps one data-loader worker above 20 samples/s.
+    quantile table make it about 1.5x faster at 1280x720 than that pair (20 vs 31 ms here;
+    imgaug's binomial and float64 sampling dominate it).
     """
 
     def __init__(self, dropout=(0.0, 0.03), noise_std=(0.0, 10.0), seed=None, name=None):
@@ -117,12 +117,16 @@ def pack_masks(masks: list[np.ndarray], height: int, width: int) -> np.ndarray:
     channels = max(1, -(-len(masks) // _BITS))
     packed = np.zeros((height, width, channels), np.int32)
     for i, m in enumerate(masks):
-        c, b = divmod(i, _BITS)
-        ys, xs = np.nonzero(m.any(axis=1))[0], np.nonzero(m.any(axis=0))[0]
-        if ys.size:  # only the mask's bounding box: most instances are small
-            y0, y1, x0, x1 = ys[0], ys[-1] + 1, xs[0], xs[-1] + 1
-            packed[y0:y1, x0:x1, c] |= m[y0:y1, x0:x1].astype(np.int32) << b
+        _or_mask(packed, m, *divmod(i, _BITS))
     return packed
+
+
+def _or_mask(packed: np.ndarray, mask: np.ndarray, channel: int, bit: int) -> None:
+    """OR ``1 << bit`` into ``packed[:, :, channel]`` where the HxW bool ``mask`` is set."""
+    ys, xs = np.nonzero(mask.any(axis=1))[0], np.nonzero(mask.any(axis=0))[0]
+    if ys.size:  # only the mask's bounding box: most instances are small
+        y0, y1, x0, x1 = ys[0], ys[-1] + 1, xs[0], xs[-1] + 1
+        packed[y0:y1, x0:x1, channel] |= mask[y0:y1, x0:x1].astype(np.int32) << bit
 
 
 @njit(cache=True, nogil=True)
@@ -171,8 +175,7 @@ def pack_annotations(segmentations: list, height: int, width: int) -> np.ndarray
             raw = counts.encode() if isinstance(counts, str) else counts
             _paint_rle(np.frombuffer(raw, np.uint8), packed, c, b)
         else:
-            packed[..., c:c + 1] |= pack_masks([annotation_mask(seg, height, width)], height,
-                                               width)[..., :1] << b
+            _or_mask(packed, annotation_mask(seg, height, width), c, b)
     return packed
 
 
@@ -192,7 +195,7 @@ def _packed_boxes(packed: np.ndarray, n: int, table: np.ndarray) -> np.ndarray:
                 v = np.int64(packed[y, x, c])
                 while v != 0:
                     lsb = v & -v
-                    i = c * 31 + table[((lsb * 0x077CB531) & 0xFFFFFFFF) >> 27]
+                    i = c * _BITS + table[((lsb * 0x077CB531) & 0xFFFFFFFF) >> 27]
                     v ^= lsb
                     if i >= n:
                         continue
@@ -208,7 +211,7 @@ def _packed_boxes(packed: np.ndarray, n: int, table: np.ndarray) -> np.ndarray:
 @njit(cache=True, nogil=True)
 def _fill_masks(packed: np.ndarray, keep: np.ndarray, boxes: np.ndarray, masks: np.ndarray):
     for j in range(keep.shape[0]):
-        c, b = keep[j] // 31, keep[j] % 31
+        c, b = keep[j] // _BITS, keep[j] % _BITS
         y0, x0, y1, x1 = boxes[keep[j], 0], boxes[keep[j], 1], boxes[keep[j], 2], boxes[keep[j], 3]
         for y in range(y0, y1):
             for x in range(x0, x1):
