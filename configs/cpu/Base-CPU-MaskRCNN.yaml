@@ -6,6 +6,9 @@ MODEL:
   DEVICE: "cpu"
   WEIGHTS: ""
   BACKBONE:
+    # ResNet up to res4 + FPN with p5 max-pooled from p4 (riskmap/backbone.py): res5 would
+    # hold 3/4 of the parameters for a 4x6-pixel map at 128 px, and cost 1.5x the step time.
+    NAME: "build_resnet_fpn_p4_backbone"
     FREEZE_AT: 5
   RESNETS:
     # ResNet-18-style basic blocks with GroupNorm: trained from scratch there are no
@@ -14,18 +17,22 @@ MODEL:
     RES2_OUT_CHANNELS: 64
     STEM_OUT_CHANNELS: 32
     NORM: "GN"
+    OUT_FEATURES: ["res2", "res3", "res4"]
   FPN:
+    IN_FEATURES: ["res2", "res3", "res4"]
     OUT_CHANNELS: 64
     NORM: "GN"
   ANCHOR_GENERATOR:
-    SIZES: [[16], [32], [64], [128], [256]]
+    SIZES: [[16], [32], [64], [128]]
   RPN:
+    IN_FEATURES: ["p2", "p3", "p4", "p5"]
     BATCH_SIZE_PER_IMAGE: 128
     PRE_NMS_TOPK_TRAIN: 500
     POST_NMS_TOPK_TRAIN: 200
     PRE_NMS_TOPK_TEST: 300
     POST_NMS_TOPK_TEST: 100
   ROI_HEADS:
+    IN_FEATURES: ["p2", "p3", "p4"]
     BATCH_SIZE_PER_IMAGE: 64
   ROI_BOX_HEAD:
     FC_DIM: 256
