@@ -101,6 +101,29 @@ def _create_ddp_model(model, device: str):
     return DistributedDataParallel(model, device_ids=device_ids, broadcast_buffers=False)
 
 
+class CPUAutocastTrainer(SimpleTrainer):
+    """SimpleTrainer whose steps run under CPU autocast (bfloat16): SOLVER.AMP.ENABLED on CPU.
+
+    bfloat16 keeps float32's exponent range, so no gradient scaling is needed (detectron2's
+    AMPTrainer is CUDA-only); autocast keeps losses and reductions in float32.
+    """
+
+    def run_step(self):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            super().run_step()
+
+
+def build_step_trainer(cfg, model, data_loader, optimizer) -> SimpleTrainer:
+    """detectron2's AMPTrainer on CUDA, CPUAutocastTrainer on CPU, as SOLVER.AMP.ENABLED says."""
+    if not cfg.SOLVER.AMP.ENABLED:
+        return SimpleTrainer(model, data_loader, optimizer)
+    if cfg.MODEL.DEVICE == "cpu":
+        return CPUAutocastTrainer(model, data_loader, optimizer)
+    from detectron2.engine import AMPTrainer
+
+    return AMPTrainer(model, data_loader, optimizer)
+
+
 class _KillHook(HookBase):
     """SIGKILL this process after iteration ``after`` (1-based): a job killed mid-stage."""
 
@@ -130,13 +153,27 @@ class Trainer(DefaultTrainer):
         optimizer = self.build_optimizer(cfg, model)
         data_loader = self.build_train_loader(cfg)
         model = _create_ddp_model(model, cfg.MODEL.DEVICE)
-        self._trainer = SimpleTrainer(model, data_loader, optimizer)
+        self._trainer = build_step_trainer(cfg, model, data_loader, optimizer)
         self.scheduler = self.build_lr_scheduler(cfg, optimizer)
         self.checkpointer = RiskmapCheckpointer(model, cfg.OUTPUT_DIR, trainer=weakref.proxy(self))
         self.start_iter = 0
         self.max_iter = cfg.SOLVER.MAX_ITER
         self.cfg = cfg
         self.register_hooks(self.build_hooks())
+
+    @classmethod
+    def build_optimizer(cls, cfg, model):
+        """detectron2's SGD, or AdamW with the same parameter groups and gradient clipping."""
+        if cfg.RISKMAP.OPTIMIZER == "SGD":
+            return DefaultTrainer.build_optimizer(cfg, model)
+        from detectron2.solver.build import get_default_optimizer_params as groups
+        from detectron2.solver.build import maybe_add_gradient_clipping
+
+        s = cfg.SOLVER
+        params = groups(model, base_lr=s.BASE_LR, weight_decay_norm=s.WEIGHT_DECAY_NORM,
+                        bias_lr_factor=s.BIAS_LR_FACTOR, weight_decay_bias=s.WEIGHT_DECAY_BIAS)
+        adamw = maybe_add_gradient_clipping(cfg, torch.optim.AdamW)
+        return adamw(params, lr=cfg.SOLVER.BASE_LR, weight_decay=cfg.SOLVER.WEIGHT_DECAY)
 
     @classmethod
     def build_train_loader(cls, cfg):
