@@ -14,10 +14,12 @@ from pathlib import Path
 from detectron2.config import CfgNode as CN
 from detectron2.config import get_cfg
 
-from riskmap.classes import ClassTableError, load_class_table
+import riskmap.backbone  # noqa: F401  (registers the CPU preset's backbone)
+from riskmap.classes import REPO_ROOT, ClassTableError, load_class_table
 
 STAGES = ("heads", "all")
 SPLITS = ("train", "val", "test")
+OPTIMIZERS = ("SGD", "AdamW")
 
 
 class ConfigError(ValueError):
@@ -42,6 +44,9 @@ def add_riskmap_config(cfg: CN) -> CN:
     # Epochs of stage "all" (every layer, FREEZE_AT 0), started from the heads' final weights.
     # One epoch = ceil(len(train set) / SOLVER.IMS_PER_BATCH) iterations; 0 skips a stage.
     _C.RISKMAP.ALL_EPOCHS = 5.0
+    # Optimizer: "SGD" (detectron2's, SOLVER.MOMENTUM) or "AdamW" (betas 0.9/0.999); both
+    # take SOLVER.BASE_LR, WEIGHT_DECAY and CLIP_GRADIENTS.
+    _C.RISKMAP.OPTIMIZER = "SGD"
     # Testing aid: SIGKILL the process right after this many iterations of stage
     # KILL_STAGE (-1 = never), to exercise --resume exactly as a killed job would.
     _C.RISKMAP.KILL_AFTER_ITER = -1
@@ -135,6 +140,9 @@ def check_config(cfg: CN) -> None:
     if not 0 <= lo <= hi <= 5:
         raise ConfigError(f"RISKMAP.AUGMENT.SOME_OF must be (min, max) with 0<=min<=max<=5, "
                           f"got {tuple(cfg.RISKMAP.AUGMENT.SOME_OF)}")
+    if cfg.RISKMAP.OPTIMIZER not in OPTIMIZERS:
+        raise ConfigError(f"unknown RISKMAP.OPTIMIZER {cfg.RISKMAP.OPTIMIZER!r}; valid: "
+                          + ", ".join(OPTIMIZERS))
     mode = cfg.RISKMAP.WANDB.MODE
     if mode not in ("", "online", "offline"):
         raise ConfigError(f"unknown RISKMAP.WANDB.MODE {mode!r}; valid: '', online, offline")
@@ -166,6 +174,18 @@ def default_output_dir(config_file: str | None, run_name: str) -> str:
             rel = parts[len(parts) - 1 - parts[::-1].index("configs") + 1:]
             return str(Path("runs", *rel))
     return str(Path("runs") / run_name)
+
+
+def resolve_weights_path(weights: str) -> str:
+    """A relative MODEL.WEIGHTS that is not found from the current folder but is a file of the
+    repository (the CPU configs' ``weights/base_object_r18.pth``) -> its absolute path.
+
+    URLs, absolute paths, "" and files found from the current folder are returned unchanged.
+    """
+    if not weights or "://" in weights or Path(weights).is_absolute() or Path(weights).exists():
+        return weights
+    in_repo = REPO_ROOT / weights
+    return str(in_repo) if in_repo.is_file() else weights
 
 
 def load_config(config_file: str | None, opts: list[str] | None = None) -> CN:
@@ -204,6 +224,7 @@ def load_config(config_file: str | None, opts: list[str] | None = None) -> CN:
         cfg.RISKMAP.RUN_NAME = Path(config_file).stem if config_file else "run"
     if not cfg.OUTPUT_DIR:
         cfg.OUTPUT_DIR = default_output_dir(config_file, cfg.RISKMAP.RUN_NAME)
+    cfg.MODEL.WEIGHTS = resolve_weights_path(cfg.MODEL.WEIGHTS)
     train, test = dataset_names(cfg)
     cfg.DATASETS.TRAIN = (train,)
     cfg.DATASETS.TEST = (test,)
