@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 DETECTRON2_WHEEL := sal-detectron2==0.7.2
 
-.PHONY: setup system-deps test demo lint bench clean-demo
+.PHONY: setup system-deps test demo lint bench clean-demo base-weights
 
 setup: $(VENV)/.installed
 
@@ -33,3 +33,7 @@ lint: setup
 
 demo: setup
 	$(PY) tools/demo.py
+
+# The in-domain base weights the CPU configs fine-tune from (weights/, model card beside).
+base-weights: setup
+	$(PY) tools/pretrain_base.py

@@ -1,0 +1,112 @@
+"""The base-weights command at tiny scale (real renders, real training) and the committed file."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from riskmap.base_weights import BASE_SEED, DEFAULT_WEIGHTS, OBJECT_CLASS, object_coco
+from riskmap.config import load_config
+
+REPO = Path(__file__).resolve().parent.parent
+SMALL = ["INPUT.MIN_SIZE_TRAIN", "(72,)", "INPUT.MAX_SIZE_TRAIN", "96", "INPUT.MIN_SIZE_TEST",
+         "72", "INPUT.MAX_SIZE_TEST", "96", "DATALOADER.NUM_WORKERS", "0"]
+GROUPINGS = ("individual", "type", "safety")
+
+
+def _class_specific(key: str) -> bool:
+    return key.startswith(("roi_heads.box_predictor.", "roi_heads.mask_head.predictor."))
+
+
+def _loaded_model(weights: str, grouping: str):
+    from detectron2.modeling import build_model
+
+    from riskmap.weights import RiskmapCheckpointer
+
+    cfg = load_config(str(REPO / "configs" / "cpu" / f"{grouping}_plain.yaml"),
+                      ["MODEL.WEIGHTS", weights])
+    model = build_model(cfg)
+    RiskmapCheckpointer(model).load(cfg.MODEL.WEIGHTS)
+    return cfg, model
+
+
+def _assert_loads(weights: Path, grouping: str) -> None:
+    """Every tensor but the class-specific heads comes from ``weights`` (half -> float)."""
+    saved = torch.load(weights, map_location="cpu", weights_only=False)["model"]
+    _, model = _loaded_model(str(weights), grouping)
+    state = model.state_dict()
+    shared = [k for k in state if not _class_specific(k)]
+    assert shared and set(shared) <= set(saved)
+    for k in shared:
+        assert torch.equal(state[k], saved[k].to(state[k].dtype)), k
+    # The one-class heads do not fit the grouping's class count: left at their init.
+    pred = "roi_heads.box_predictor.cls_score.weight"
+    assert saved[pred].shape[0] == 2 and state[pred].shape[0] > 2
+
+
+def test_object_coco_merges_every_class():
+    doc = {"images": [{"id": 1}], "categories": [{"id": 3, "name": "rack"},
+                                                  {"id": 5, "name": "human"}],
+           "annotations": [{"id": 1, "image_id": 1, "category_id": 3},
+                           {"id": 2, "image_id": 1, "category_id": 5}]}
+    out = object_coco(doc)
+    assert out["categories"] == [{"id": 1, "name": OBJECT_CLASS, "supercategory": OBJECT_CLASS}]
+    assert [a["category_id"] for a in out["annotations"]] == [1, 1]
+    assert [a["id"] for a in out["annotations"]] == [1, 2] and out["images"] == doc["images"]
+    assert doc["annotations"][0]["category_id"] == 3  # the input is left alone
+
+
+@pytest.fixture(scope="module")
+def tiny_base(tmp_path_factory) -> Path:
+    work = tmp_path_factory.mktemp("base")
+    out = work / "weights" / "base.pth"
+    cmd = [sys.executable, str(REPO / "tools" / "pretrain_base.py"), "--work", str(work / "w"),
+           "--out", str(out), "--images", "6", "--resolution", "96x72", "--samples", "2",
+           "--images-per-layout", "3", "--test-images", "2", "--min-area", "4",
+           "--iterations", "6", "--ims-per-batch", "2", "--warmup", "2", "--threads", "1",
+           *SMALL]
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "held-out box AP50" in p.stdout
+    return out
+
+
+def test_tiny_pretraining_writes_weights_and_card(tiny_base):
+    record = json.loads(tiny_base.with_suffix(".json").read_text())
+    assert record["settings"]["seed"] == BASE_SEED
+    assert record["settings"]["iterations"] == 6 and record["test_images"] == 2
+    assert record["train_images"] >= 1
+    assert set(record["metrics"]) == {"bbox_AP", "bbox_AP50", "segm_AP", "segm_AP50"}
+    assert record["bytes"] == tiny_base.stat().st_size < 25e6
+    card = tiny_base.with_suffix(".md").read_text()
+    assert "tools/pretrain_base.py" in card and "--iterations 6" in card
+    assert f"render seed {BASE_SEED}" in " ".join(card.split())
+
+
+@pytest.mark.parametrize("grouping", GROUPINGS)
+def test_cpu_configs_load_tiny_base(tiny_base, grouping):
+    _assert_loads(tiny_base, grouping)
+
+
+def test_committed_base_weights():
+    """The CPU configs point at the committed file; it fits every grouping and has its card."""
+    weights = REPO / DEFAULT_WEIGHTS
+    assert weights.is_file() and weights.stat().st_size <= 25e6
+    for grouping in GROUPINGS:
+        cfg = load_config(str(REPO / "configs" / "cpu" / f"{grouping}_aug.yaml"))
+        assert Path(cfg.MODEL.WEIGHTS) == weights
+    _assert_loads(weights, "safety")
+    card = weights.with_suffix(".md").read_text()
+    record = json.loads(weights.with_suffix(".json").read_text())
+    assert record["settings"]["seed"] == BASE_SEED != 0
+    assert f"box AP50 {record['metrics']['bbox_AP50']:.1f}" in " ".join(card.split())
+
+
+def test_scratch_still_possible():
+    cfg = load_config(str(REPO / "configs" / "cpu" / "safety_plain.yaml"), ["MODEL.WEIGHTS", ""])
+    assert cfg.MODEL.WEIGHTS == ""
