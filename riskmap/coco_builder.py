@@ -18,10 +18,14 @@ instance. Image ids are the same in every grouping.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import logging
+import math
+import numbers
 import os
+import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -38,7 +42,7 @@ logger = logging.getLogger(__name__)
 SPLITS = ("train", "val", "test")
 DEFAULT_MIN_AREA = 10  # pixels; smaller slivers (object edges behind occluders) are noise
 CACHE_DIR = ".build_cache"
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: keys cover scene.json and the class table
 
 
 class DatasetBuildError(ValueError):
@@ -141,12 +145,25 @@ def list_images(raw_dirs: Iterable[Path]) -> list[RawImage]:
 
 
 def png_size(path: Path) -> tuple[int, int]:
-    """(width, height) of a PNG from its header."""
+    """(width, height) of a PNG that decodes fully; a truncated or corrupt PNG is an error.
+
+    The whole image is decoded (not only its header), so that a file cut short by an
+    interrupted copy fails here, naming the file, and not later inside a training worker.
+    """
     with open(path, "rb") as f:
         head = f.read(24)
     if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n":
         raise DatasetBuildError(f"{path}: not a PNG file; re-render it")
-    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            im.load()
+            return im.size
+    except Exception as e:  # PIL raises OSError, SyntaxError, zlib.error ... for bad data
+        raise DatasetBuildError(
+            f"{path}: PNG does not decode ({e}); the file is truncated or corrupt, re-render it"
+        ) from None
 
 
 def encode_instances(index: np.ndarray, min_area: int = 0) -> list[dict]:
@@ -250,41 +267,101 @@ def _worker(job):
 # ---------------------------------------------------------------------------- splits
 
 
-def parse_split(spec: str | Sequence[float]) -> tuple[float, ...]:
-    """``"7500,1000,1500"`` (counts) or ``"0.75,0.1,0.15"`` (fractions) -> 3 numbers."""
+_SPLIT_HELP = (
+    "give train,val,test as three whole numbers, the image counts (7500,1000,1500), or as "
+    "three numbers with a decimal point, fractions that add up to 1 (0.75,0.10,0.15)"
+)
+
+
+@dataclass(frozen=True)
+class Split:
+    """Train, val and test images as counts (``fractions`` False) or as fractions of 1."""
+
+    values: tuple[int, int, int] | tuple[float, float, float]
+    fractions: bool
+
+    def __str__(self) -> str:
+        return ",".join(map(str, self.values))
+
+
+def _split_value(v) -> int | float:
+    """One split value: an integer (count) or a float (fraction); a string by its spelling."""
+    if isinstance(v, str):
+        t = v.strip()
+        if re.fullmatch(r"[0-9]+", t):
+            return int(t)
+        if re.fullmatch(r"[0-9]*\.[0-9]*", t) and t != ".":
+            return float(t)
+        raise ValueError(v)
+    if isinstance(v, numbers.Integral) and not isinstance(v, bool):
+        return int(v)
+    if isinstance(v, numbers.Real) and not isinstance(v, bool):
+        return float(v)
+    raise ValueError(v)
+
+
+def parse_split(spec: str | Sequence[int | float] | Split) -> Split:
+    """``--split``: whole numbers are image counts, numbers with a decimal point fractions.
+
+    ``"7500,1000,1500"`` and ``"1,0,0"`` are counts, ``"0.75,0.1,0.15"`` and ``"1.0,0.0,0.0"``
+    fractions, which must add up to 1. Anything else (a mix of both, a sign, an exponent,
+    ``nan``, not three values) is an error. In a sequence, ints are counts and floats
+    fractions.
+    """
+    if isinstance(spec, Split):
+        return spec
     parts = spec.split(",") if isinstance(spec, str) else list(spec)
+    text = spec if isinstance(spec, str) else ",".join(map(str, parts))
+    where = f"--split {text!r}"
+    if len(parts) != 3:
+        raise DatasetBuildError(f"{where}: expected three values train,val,test; {_SPLIT_HELP}")
     try:
-        vals = tuple(float(p) for p in parts)
-    except ValueError:
-        raise DatasetBuildError(
-            f"--split {spec!r}: expected three numbers train,val,test (counts like "
-            "7500,1000,1500 or fractions like 0.75,0.1,0.15)"
-        ) from None
-    if len(vals) != 3 or any(v < 0 for v in vals):
-        raise DatasetBuildError(f"--split {spec!r}: expected three non-negative numbers")
-    return vals
+        vals = [_split_value(v) for v in parts]
+    except ValueError as e:
+        raise DatasetBuildError(f"{where}: {e.args[0]!r} is not a count or a fraction; "
+                                f"{_SPLIT_HELP}") from None
+    kinds = {type(v) for v in vals}
+    if len(kinds) > 1:
+        raise DatasetBuildError(f"{where} mixes counts and fractions; {_SPLIT_HELP}")
+    if kinds == {int}:
+        if sum(vals) == 0:
+            raise DatasetBuildError(f"{where}: asks for no image at all; {_SPLIT_HELP}")
+        return Split(tuple(vals), fractions=False)  # type: ignore[arg-type]
+    if any(not math.isfinite(v) or v < 0 for v in vals):
+        raise DatasetBuildError(f"{where}: fractions must be finite and >= 0; {_SPLIT_HELP}")
+    total = sum(vals)
+    if abs(total - 1) > 1e-6:
+        raise DatasetBuildError(f"{where}: fractions add up to {total:g}, not 1; {_SPLIT_HELP}")
+    return Split(tuple(vals), fractions=True)  # type: ignore[arg-type]
 
 
-def split_counts(split: Sequence[float], n: int) -> tuple[int, int, int]:
-    """Image counts per split for ``n`` images; fractions are rounded, test takes the rest."""
-    if all(float(v).is_integer() for v in split) and sum(split) > 1:
-        counts = tuple(int(v) for v in split)
+def split_counts(split: str | Sequence[int | float] | Split, n: int) -> tuple[int, int, int]:
+    """Image counts per split for ``n`` images.
+
+    Fractions: each split gets ``floor(fraction * n)`` images and the images left over go,
+    one each, to the largest remainders (ties: train, val, test), so the counts add up to
+    ``n`` and a zero fraction gets no image.
+    """
+    split = parse_split(split)
+    if not split.fractions:
+        counts = tuple(int(v) for v in split.values)
         if sum(counts) > n:
             raise DatasetBuildError(
-                f"--split {','.join(map(str, counts))} asks for {sum(counts)} images but the "
-                f"raw data has {n}; lower the counts or render more images"
+                f"--split {split} asks for {sum(counts)} images but the raw data has {n}; "
+                "lower the counts or render more images"
             )
         return counts  # type: ignore[return-value]
-    total = sum(split)
-    if total > 1 + 1e-9:
-        raise DatasetBuildError(f"--split fractions {tuple(split)} add up to {total} > 1")
-    tr = int(round(split[0] * n))
-    va = int(round(split[1] * n))
-    te = n - tr - va if abs(total - 1) < 1e-9 else int(round(split[2] * n))
-    return tr, va, max(te, 0)
+    total = sum(split.values)  # 1 up to rounding of the decimal fractions
+    exact = [f * n / total for f in split.values]
+    counts = [int(math.floor(x)) for x in exact]
+    by_remainder = sorted(range(3), key=lambda k: (-(exact[k] - counts[k]), k))
+    for k in by_remainder[: max(n - sum(counts), 0)]:
+        counts[k] += 1
+    return tuple(counts)  # type: ignore[return-value]
 
 
-def assign_splits(stems: Sequence[str], split: Sequence[float], seed: int) -> dict[str, str]:
+def assign_splits(stems: Sequence[str], split: str | Sequence[int | float] | Split, seed: int
+                  ) -> dict[str, str]:
     """stem -> split name; disjoint, deterministic for ``seed``; unassigned images left out."""
     counts = split_counts(split, len(stems))
     order = np.random.default_rng(seed).permutation(len(stems))
@@ -300,8 +377,25 @@ def assign_splits(stems: Sequence[str], split: Sequence[float], seed: int) -> di
 # ---------------------------------------------------------------------------- cache
 
 
+def input_digest(raw_dir: Path, table_path: Path) -> str:
+    """sha256 of a raw folder's ``scene.json`` and of the class table file.
+
+    Part of every cache key: a per-image result was checked against the mapping of that
+    moment (every pass index must be mapped), so an edited mapping or table re-checks it.
+    """
+    h = hashlib.sha256()
+    for path in (raw_dir / "scene.json", table_path):
+        h.update(path.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
 class _Cache:
-    """Per-image results of an earlier (possibly interrupted) build, keyed by EXR state."""
+    """Per-image results of an earlier (possibly interrupted) build.
+
+    Keyed by the EXR's and PNG's path, size and mtime and by ``input_digest`` of the image's
+    raw folder.
+    """
 
     def __init__(self, out: Path, min_area: int):
         self.path = out / CACHE_DIR / f"images_minarea{min_area}.jsonl"
@@ -318,18 +412,19 @@ class _Cache:
         self._f: io.TextIOBase | None = None
 
     @staticmethod
-    def key(img: RawImage) -> str:
+    def key(img: RawImage, digest: str) -> str:
         s, p = img.exr.stat(), img.png.stat()
-        return f"{img.exr.resolve()}|{s.st_size}|{s.st_mtime_ns}|{p.st_size}|{p.st_mtime_ns}"
+        return (f"{img.exr.resolve()}|{s.st_size}|{s.st_mtime_ns}|{p.st_size}|{p.st_mtime_ns}"
+                f"|{digest}")
 
-    def get(self, img: RawImage) -> dict | None:
-        return self.entries.get(self.key(img))
+    def get(self, img: RawImage, digest: str) -> dict | None:
+        return self.entries.get(self.key(img, digest))
 
-    def put(self, img: RawImage, result: dict) -> None:
+    def put(self, img: RawImage, digest: str, result: dict) -> None:
         if self._f is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._f = self.path.open("a")
-        rec = {"v": CACHE_VERSION, "key": self.key(img), "result": result}
+        rec = {"v": CACHE_VERSION, "key": self.key(img, digest), "result": result}
         self._f.write(json.dumps(rec) + "\n")
         self._f.flush()
 
@@ -345,7 +440,7 @@ class _Cache:
 def build_coco(
     src: str | os.PathLike | Sequence[str | os.PathLike],
     out: str | os.PathLike,
-    split: str | Sequence[float] = (0.75, 0.1, 0.15),
+    split: str | Sequence[int | float] | Split = (0.75, 0.1, 0.15),
     seed: int = 0,
     min_area: int = DEFAULT_MIN_AREA,
     workers: int | None = None,
@@ -354,7 +449,8 @@ def build_coco(
 ) -> dict:
     """Build ``out/annotations/<grouping>_<split>.json`` and ``out/stats.csv``.
 
-    ``split``: counts or fractions for train, val, test. ``min_area`` in pixels.
+    ``split``: train, val, test as image counts or fractions (see ``parse_split``).
+    ``min_area`` in pixels.
     ``workers``: processes (default: all cores). Nothing is written if any input is bad;
     per-image results are cached in ``out/.build_cache`` so an interrupted build resumes.
     Returns a summary dict (paths and counts).
@@ -370,6 +466,7 @@ def build_coco(
     split_vals = parse_split(split)
     raw_dirs = find_raw_dirs(src)
     mappings = {raw: load_scene_mapping(raw) for raw in raw_dirs}
+    digests = {raw: input_digest(raw, table.path) for raw in raw_dirs}
     images = list_images(raw_dirs)
     if not images:
         raise DatasetBuildError(f"no images found under {', '.join(map(str, raw_dirs))}")
@@ -379,7 +476,7 @@ def build_coco(
     results: dict[str, dict] = {}
     todo = []
     for img in images:
-        hit = cache.get(img)
+        hit = cache.get(img, digests[img.raw_dir])
         if hit is not None:
             results[img.stem] = hit
         else:
@@ -391,13 +488,13 @@ def build_coco(
         if workers > 1 and len(jobs) > 1:
             with get_context("fork").Pool(workers) as pool:
                 for img, res in zip(todo, pool.imap(_worker, jobs, chunksize=4)):
-                    cache.put(img, res)
+                    cache.put(img, digests[img.raw_dir], res)
                     results[img.stem] = res
                     bar.update(1)
         else:
             for img, job in zip(todo, jobs):
                 res = _worker(job)
-                cache.put(img, res)
+                cache.put(img, digests[img.raw_dir], res)
                 results[img.stem] = res
                 bar.update(1)
     finally:

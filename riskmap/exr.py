@@ -17,6 +17,8 @@ from riskmap.atomic import atomic_path
 
 INDEX_NAMES = ("index", "indexob", "object index")
 DEPTH_NAMES = ("depth", "z")
+# float32 holds every integer exactly up to 2**24 (24-bit significand), not beyond
+FLOAT32_EXACT_MAX = 2**24
 
 
 class ExrError(ValueError):
@@ -62,16 +64,40 @@ def _pick(channels: dict[str, np.ndarray], names: tuple[str, ...], what: str, pa
 def read_index(path: str | os.PathLike, threads: int = 1) -> np.ndarray:
     """Object pass indices (H, W) as int32 (int64 past 2**31); 0 = background.
 
-    Blender writes indices as exact float32 integers (exact up to 2**24).
+    A float channel must hold whole numbers from 0 to 2**24 = 16,777,216: float32 has a
+    24-bit significand, so that is the range in which every integer is exact (above it
+    only every second one is). Blender writes its object-index pass this way. A value
+    with a fraction (a filtered, resampled or anti-aliased index pass) names no object and
+    is an error, as is a value above 2**24. Unsigned-integer channels are taken as they are.
     """
     arr = _pick(read_channels(path, threads), INDEX_NAMES, "index", path)
+    if arr.dtype.kind in "ui":
+        dtype = np.int32 if not arr.size or arr.max() < 2**31 else np.int64
+        return arr.astype(dtype)
     if arr.dtype == np.float16:
         raise ExrError(f"{path}: index channel is half float, which loses indices above 2048; "
                        "write it as full float")
-    if arr.size and (arr.min() < 0 or not np.isfinite(arr).all()):
+    if not arr.size:
+        return arr.astype(np.int32)
+    if arr.min() < 0 or not np.isfinite(arr).all():
         raise ExrError(f"{path}: index channel holds negative or non-finite values")
-    dtype = np.int32 if not arr.size or arr.max() < 2**31 else np.int64
-    return (arr + 0.5).astype(dtype)
+    if arr.max() > FLOAT32_EXACT_MAX:
+        n = int(np.count_nonzero(arr > FLOAT32_EXACT_MAX))
+        raise ExrError(
+            f"{path}: {n} pixels of the index channel are above 2**24 = {FLOAT32_EXACT_MAX}, "
+            "where float32 cannot hold every integer; use smaller pass indices"
+        )
+    index = arr.astype(np.int32)
+    frac = index != arr
+    if frac.any():
+        n = int(np.count_nonzero(frac))
+        example = float(arr[frac][0])
+        raise ExrError(
+            f"{path}: {n} pixels of the index channel are not whole numbers (e.g. {example:g}); "
+            "pass indices must be exact integers: write the object-index pass as rendered, "
+            "never filtered, resampled or anti-aliased"
+        )
+    return index
 
 
 def read_depth(path: str | os.PathLike, threads: int = 1) -> np.ndarray:

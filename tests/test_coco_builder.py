@@ -1,6 +1,7 @@
 """The EXR -> COCO builder on real EXR/PNG files, checked pixel for pixel with pycocotools."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -11,8 +12,14 @@ from PIL import Image
 from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 
-from riskmap.coco_builder import build_coco, encode_instances
-from riskmap.exr import write_exr
+from riskmap.coco_builder import (
+    DatasetBuildError,
+    build_coco,
+    encode_instances,
+    parse_split,
+    split_counts,
+)
+from riskmap.exr import ExrError, read_index, write_exr
 
 ROOT = Path(__file__).resolve().parent.parent
 H, W = 40, 60
@@ -174,6 +181,7 @@ def test_stats_figure(tmp_path):
 @pytest.mark.parametrize("case", [
     "missing_exr", "corrupt_exr", "no_index_channel", "size_mismatch", "unmapped_index",
     "unknown_category", "duplicate_stems", "split_too_large", "no_scene_json",
+    "truncated_png", "fractional_index", "mixed_split",
 ])
 def test_bad_input_clear_error_no_output(tmp_path, case):
     raw = tmp_path / "raw" / "l0"
@@ -213,6 +221,18 @@ def test_bad_input_clear_error_no_output(tmp_path, case):
     elif case == "no_scene_json":
         (raw / "scene.json").unlink()
         expect = "no scene.json"
+    elif case == "truncated_png":  # the header (and size) intact, the pixel data cut short
+        png = raw / "images" / "000001.png"
+        png.write_bytes(png.read_bytes()[:-40])
+        expect = "000001.png: PNG does not decode"
+    elif case == "fractional_index":  # a resampled index pass
+        bad = idx.astype(np.float32)
+        bad[5, 5], bad[6, 6] = 3.3, 1.5
+        write_exr(raw / "index" / "000001.exr", {"index": bad})
+        expect = "000001.exr: 2 pixels of the index channel are not whole numbers"
+    elif case == "mixed_split":
+        split = "1,0.5,0.5"
+        expect = "mixes counts and fractions"
     out = tmp_path / "ds"
     r = run_cli("--src", *src, "--out", str(out), "--split", split)
     assert r.returncode != 0
@@ -275,3 +295,118 @@ def test_interrupted_build_leaves_no_partial_file_and_resumes(tmp_path):
     build_coco(tmp_path / "raw", fresh, split="20,5,5", workers=2, progress=False)
     for f in (out / "annotations").iterdir():
         assert f.read_bytes() == (fresh / "annotations" / f.name).read_bytes()
+
+
+def test_rebuild_after_scene_json_edit_rechecks_the_mapping(simple_raw):
+    """The cache key covers scene.json: a removed mapping fails clearly on a rebuild too."""
+    tmp, _ = simple_raw
+    out = tmp / "ds"
+    args = ("--src", str(tmp / "raw"), "--out", str(out), "--split", "10,0,0", "--workers", "1")
+    assert run_cli(*args).returncode == 0
+    scene = tmp / "raw" / "layout_0000" / "scene.json"
+    data = json.loads(scene.read_text())
+    del data["instances"]["2"]
+    scene.write_text(json.dumps(data))
+    r = run_cli(*args)
+    assert r.returncode == 2, r.stderr
+    assert "000000.exr: pass index 2 is not in" in r.stderr and "scene.json" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_cache_key_covers_the_class_table(simple_raw, monkeypatch):
+    tmp, _ = simple_raw
+    out = tmp / "ds"
+    build_coco(tmp / "raw", out, split="10,0,0", workers=1, progress=False)
+    cache = out / ".build_cache" / "images_minarea10.jsonl"
+    assert len(cache.read_text().splitlines()) == 10
+    build_coco(tmp / "raw", out, split="10,0,0", workers=1, progress=False)
+    assert len(cache.read_text().splitlines()) == 10  # unchanged inputs: all from the cache
+    table = tmp / "classes.csv"
+    table.write_text((ROOT / "datasets" / "classes.csv").read_text().replace("shelves", "racks"))
+    monkeypatch.setenv("RISKMAP_CLASS_TABLE", str(table))
+    build_coco(tmp / "raw", out, split="10,0,0", workers=1, progress=False)
+    assert len(cache.read_text().splitlines()) == 20  # every image checked again
+    data = json.loads((out / "annotations" / "type_train.json").read_text())
+    assert "racks" in [c["name"] for c in data["categories"]]
+
+
+def test_index_exr_with_fractional_values_is_an_error(tmp_path):
+    """A real OpenEXR file holding 3.3 and 1.5 is rejected, naming the file and the count."""
+    path = tmp_path / "index" / "000000.exr"
+    arr = np.zeros((H, W), np.float32)
+    arr[:5, :5] = 3.0
+    arr[10:12, 10:12] = 3.3          # 4 pixels
+    arr[20, 20:23] = 1.5             # 3 pixels
+    write_exr(path, {"index": arr})
+    with pytest.raises(ExrError, match=r"000000\.exr: 7 pixels of the index channel are not "
+                       r"whole numbers"):
+        read_index(path)
+    arr[10:12, 10:12], arr[20, 20:23] = 3.0, 1.0
+    write_exr(path, {"index": arr})
+    got = read_index(path)
+    assert got.dtype == np.int32 and np.array_equal(got, arr.astype(np.int32))
+
+
+def test_index_exr_exact_range_and_uint_channels(tmp_path):
+    import OpenEXR
+
+    path = tmp_path / "a.exr"
+    arr = np.zeros((4, 4), np.float32)
+    arr[0, 0] = 2**24  # the largest float32 below which every integer is exact
+    write_exr(path, {"index": arr})
+    assert read_index(path)[0, 0] == 2**24
+    arr[1, 1] = 2**24 + 2
+    write_exr(path, {"index": arr})
+    with pytest.raises(ExrError, match="1 pixels of the index channel are above 2\\*\\*24"):
+        read_index(path)
+    u = np.arange(16, dtype=np.uint32).reshape(4, 4) * 2**28
+    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION,
+                       "type": OpenEXR.scanlineimage}, {"index": u}) as f:
+        f.write(str(path))
+    got = read_index(path)
+    assert got.dtype == np.int64 and np.array_equal(got, u.astype(np.int64))
+
+
+@pytest.mark.parametrize("spec, n, counts", [
+    ("7500,1000,1500", 10000, (7500, 1000, 1500)),
+    ("1,0,0", 5, (1, 0, 0)),              # counts, though they add up to 1
+    (" 2, 1 ,0", 5, (2, 1, 0)),
+    ((6, 1, 1), 8, (6, 1, 1)),
+    ("0.75,0.1,0.15", 20, (15, 2, 3)),
+    ("1.0,0.0,0.0", 5, (5, 0, 0)),
+    (".5,.5,0.", 3, (2, 1, 0)),
+    ("0.75,0.0,0.25", 64, (48, 0, 16)),
+    ("0.5,0.5,0.0", 1, (1, 0, 0)),        # a zero fraction gets no image
+    ((0.8, 0.1, 0.1), 7, (5, 1, 1)),      # 5.6, 0.7, 0.7: the two largest remainders
+])
+def test_split_counts_and_fractions(spec, n, counts):
+    got = split_counts(parse_split(spec), n)
+    assert got == counts and (sum(got) == n or not parse_split(spec).fractions)
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("1,0.5,0.5", "mixes counts and fractions"),
+    ((1, 0.5, 0.5), "mixes counts and fractions"),
+    ("-1,2,3", "'-1' is not a count or a fraction"),
+    ("+1,0,0", "'+1' is not a count or a fraction"),
+    ("1e3,0,0", "'1e3' is not a count or a fraction"),
+    ("nan,0.5,0.5", "'nan' is not a count or a fraction"),
+    ("0.5,0.2,0.2", "fractions add up to 0.9, not 1"),
+    ("0.75,0.5,0.25", "fractions add up to 1.5, not 1"),
+    ((1.5, -0.5, 0.0), "fractions must be finite and >= 0"),
+    ("7500,1000", "expected three values"),
+    ("0,0,0", "asks for no image"),
+    ("a,b,c", "'a' is not a count or a fraction"),
+])
+def test_ambiguous_split_is_an_error(spec, message):
+    with pytest.raises(DatasetBuildError, match=re.escape(message)) as e:
+        parse_split(spec)
+    assert "whole numbers, the image counts" in str(e.value)
+
+
+def test_split_one_zero_zero_is_one_image(simple_raw):
+    tmp, _ = simple_raw
+    r = run_cli("--src", str(tmp / "raw"), "--out", str(tmp / "ds"), "--split", "1,0,0")
+    assert r.returncode == 0, r.stderr
+    d = json.loads((tmp / "ds" / "annotations" / "safety_train.json").read_text())
+    assert len(d["images"]) == 1

@@ -22,7 +22,9 @@ def main(argv=None) -> int:
                    help="raw folder(s) with scene.json, or folders holding several of them")
     p.add_argument("--out", required=True, help="dataset folder; writes annotations/ and stats.csv")
     p.add_argument("--split", default="0.75,0.1,0.15",
-                   help="train,val,test as image counts (7500,1000,1500) or fractions")
+                   help="train,val,test: whole numbers are image counts (7500,1000,1500; "
+                   "1,0,0 is one image),\nnumbers with a decimal point are fractions adding "
+                   "up to 1 (0.75,0.1,0.15);\na mix of both is an error (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the image split")
     p.add_argument("--min-area", type=int, default=DEFAULT_MIN_AREA,
                    help=f"drop instances under this many pixels (default {DEFAULT_MIN_AREA})")

@@ -24,7 +24,8 @@ def main(argv=None) -> int:
     p.add_argument("--width", type=int, default=d.width, help="render width in pixels")
     p.add_argument("--height", type=int, default=d.height, help="render height in pixels")
     p.add_argument("--samples", type=int, default=d.samples, help="Cycles samples per pixel")
-    p.add_argument("--split", default=d.split, help="train,val,test fractions or counts")
+    p.add_argument("--split", default=d.split, help="train,val,test: image counts (whole numbers) or fractions adding up to 1 "
+                   "(with a decimal point)")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the scene layouts and split")
     p.add_argument("--gallery-images", type=int, default=d.gallery_images,
                    help="held-out renders in the gallery")
