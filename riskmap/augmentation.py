@@ -234,16 +234,28 @@ def unpack_boxes_and_masks(packed: np.ndarray, n: int) -> tuple[np.ndarray, np.n
     return keep.astype(np.int64), boxes, masks
 
 
+class ImageReadError(OSError):
+    """An image file of a dataset is missing, truncated or corrupt; the message names it."""
+
+
 def read_rgb(path: str) -> np.ndarray:
     """HxWx3 uint8 RGB of an image file (EXIF orientation applied).
 
     OpenCV decodes PNG/JPEG faster than PIL; files it cannot read go through detectron2's
-    reader, which also raises the clear error for a missing or corrupt file.
+    reader (PIL). Any failure raises ``ImageReadError`` naming the file: inside a data-loader
+    worker the decoder's own message ("image file is truncated") names none.
     """
-    bgr = cv2.imread(path, cv2.IMREAD_COLOR)
-    if bgr is None:
-        return utils.read_image(path, format="RGB")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is not None:
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    try:
+        return utils.read_image(str(path), format="RGB")
+    except Exception as e:
+        raise ImageReadError(
+            f"{path}: cannot decode the image ({type(e).__name__}: {e}); the file is missing, "
+            "truncated or corrupt: re-render it and rebuild the dataset (tools/build_coco.py "
+            "checks every PNG)"
+        ) from e
 
 
 class RiskmapDatasetMapper:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import re
+
 import imgaug.augmenters as iaa
 import numpy as np
 import pycocotools.mask as mask_util
@@ -219,3 +222,19 @@ def test_dropout_and_noise_distributions():
     assert (out[..., 0] == out[..., 1]).all() and (out[..., 1] == out[..., 2]).all()
     bright = np.full((100, 100, 3), 250, np.uint8)
     assert DropoutAndNoise((0.0, 0.0), (30.0, 30.0), seed=2)(image=bright).max() == 255  # clip
+
+
+@pytest.mark.parametrize("fault", ["truncated", "missing", "not_an_image"])
+def test_mapper_names_the_file_it_cannot_decode(sample, fault):
+    path = sample["file_name"]
+    data = open(path, "rb").read()
+    if fault == "truncated":
+        open(path, "wb").write(data[: len(data) // 2])
+    elif fault == "missing":
+        os.remove(path)
+    else:
+        open(path, "wb").write(b"no image at all")
+    mapper = RiskmapDatasetMapper(_cfg(), is_train=True, augment=False)
+    with pytest.raises(OSError, match=re.escape(path)) as e:
+        mapper(sample)
+    assert "truncated or corrupt" in str(e.value)
