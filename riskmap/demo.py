@@ -53,7 +53,9 @@ class DemoSettings:
     # One thread per run, two runs at a time on two cores: small models scale poorly over
     # threads, so this beats one run at a time with two threads.
     cpus_per_run: int | None = 1
-    readme_png: Path | None = Path("docs/demo_gallery.png")
+    # A palette copy of the gallery for the README (maintainers: docs/demo_gallery.png, a
+    # tracked file); None by default so that a user's run leaves the working tree clean.
+    readme_png: Path | None = None
 
 
 class Phases:

@@ -24,17 +24,18 @@ def main(argv=None) -> int:
     p.add_argument("--width", type=int, default=d.width, help="render width in pixels")
     p.add_argument("--height", type=int, default=d.height, help="render height in pixels")
     p.add_argument("--samples", type=int, default=d.samples, help="Cycles samples per pixel")
-    p.add_argument("--split", default=d.split, help="train,val,test: image counts (whole numbers) or fractions adding up to 1 "
-                   "(with a decimal point)")
+    p.add_argument("--split", default=d.split,
+                   help="train,val,test: image counts (whole numbers) or fractions adding up "
+                   "to 1 (with a decimal point)")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the scene layouts and split")
     p.add_argument("--gallery-images", type=int, default=d.gallery_images,
                    help="held-out renders in the gallery")
     p.add_argument("--cpus-per-run", type=int, default=d.cpus_per_run,
                    help=f"torch threads per run; runs at a time = cores // this "
                    f"(default {d.cpus_per_run})")
-    p.add_argument("--readme-png", type=Path, default=d.readme_png,
-                   help="copy of the gallery for the README (default docs/demo_gallery.png)")
-    p.add_argument("--no-readme-png", dest="readme_png", action="store_const", const=None)
+    p.add_argument("--readme-png", type=Path, default=d.readme_png, metavar="PNG",
+                   help="also write a small palette copy of the gallery here (maintainers "
+                   "refreshing the README: docs/demo_gallery.png); default: none")
     p.add_argument("opts", nargs=argparse.REMAINDER, metavar="KEY VALUE",
                    help="config overrides for every run, e.g. RISKMAP.ALL_EPOCHS 2")
     a = p.parse_args(argv)
