@@ -11,11 +11,16 @@ processes over gloo.
 
 import sys
 
-from detectron2.engine import default_argument_parser
+from riskmap.warnings_filter import filter_third_party_warnings
 
-from riskmap.config import ConfigError
-from riskmap.training import launch_training
-from riskmap.weights import WeightsUnavailableError
+# Before detectron2 is imported; at module level, so spawned --num-gpus workers run it too.
+filter_third_party_warnings()
+
+from detectron2.engine import default_argument_parser  # noqa: E402
+
+from riskmap.config import ConfigError  # noqa: E402
+from riskmap.training import launch_training  # noqa: E402
+from riskmap.weights import WeightsUnavailableError  # noqa: E402
 
 
 def cli(argv=None) -> int:

@@ -136,6 +136,9 @@ class TrainingJob:
             # A job requeued just as it finished: nothing left to do.
             return json.loads(results.read_text())
         os.chdir(spec.workdir)
+        from riskmap.warnings_filter import filter_third_party_warnings
+
+        filter_third_party_warnings()  # the job process is an entry point of its own
         if spec.cpus:
             import torch
 

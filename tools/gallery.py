@@ -17,6 +17,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+
+filter_third_party_warnings()
+
 from riskmap.classes import ClassTableError  # noqa: E402
 from riskmap.exr import ExrError  # noqa: E402
 from riskmap.gallery import (  # noqa: E402

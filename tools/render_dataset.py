@@ -15,6 +15,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+
+filter_third_party_warnings()
+
 from riskmap.render import RenderError, RenderSettings, render_settings  # noqa: E402
 from riskmap.render.settings import (  # noqa: E402
     parse_interval,

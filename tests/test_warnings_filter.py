@@ -1,0 +1,57 @@
+"""Entry points hide the known third-party warnings (torch, fvcore, detectron2), not ours."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+THIRD_PARTY = ("`torch.jit.script` is deprecated", "torch.meshgrid: in an upcoming release",
+               "No CUDA runtime is found", "is_fx_tracing will return true")
+
+# Triggers each known warning through the real third-party code path where the machine
+# allows it (the CUDA_HOME notice depends on the machine, so it is logged as torch does).
+SCRIPT = """
+import logging, sys, warnings
+sys.path.insert(0, {root!r})
+if {install}:
+    from riskmap.warnings_filter import filter_third_party_warnings
+    filter_third_party_warnings()
+import torch
+import detectron2.engine  # fvcore.nn.focal_loss scripts a function at import
+from detectron2.modeling.anchor_generator import DefaultAnchorGenerator
+from detectron2.utils.tracing import is_fx_tracing
+gen = DefaultAnchorGenerator(sizes=[[32]], aspect_ratios=[[1.0]], strides=[8])
+gen([torch.zeros(1, 1, 4, 4)])  # torch.meshgrid without indexing=
+is_fx_tracing()
+logging.getLogger("torch.utils.cpp_extension").warning(
+    "No CUDA runtime is found, using CUDA_HOME='%s'", "/usr/local/cuda")
+logging.getLogger("torch.fx._symbolic_trace").warning("another torch.fx notice")
+warnings.warn("a warning of our own", UserWarning)
+warnings.warn("a future warning of our own", FutureWarning)
+"""
+
+
+@pytest.mark.parametrize("install", [False, True])
+def test_filter_hides_third_party_warnings_only(install):
+    r = subprocess.run([sys.executable, "-c", SCRIPT.format(root=str(ROOT), install=install)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    for msg in THIRD_PARTY:
+        assert (msg in r.stderr) is not install, (msg, r.stderr)
+    for msg in ("a warning of our own", "a future warning of our own",
+                "another torch.fx notice"):
+        assert msg in r.stderr, (msg, r.stderr)
+
+
+def test_train_net_help_is_free_of_third_party_warnings():
+    r = subprocess.run([sys.executable, str(ROOT / "train_net.py"), "--help"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "--config-file" in r.stdout
+    assert "Warning" not in r.stderr and "jit.script" not in r.stderr, r.stderr
+
