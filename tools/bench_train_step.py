@@ -18,6 +18,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+
+filter_third_party_warnings()
+
 import torch  # noqa: E402
 
 CONFIG = "configs/cpu/safety_plain.yaml"

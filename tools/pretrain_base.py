@@ -17,6 +17,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+
+filter_third_party_warnings()
+
 from riskmap.base_weights import BaseSettings, pretrain_base  # noqa: E402
 from riskmap.config import ConfigError  # noqa: E402
 
