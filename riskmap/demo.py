@@ -26,12 +26,12 @@ from riskmap.atomic import write_json
 PRESET = "cpu"
 
 
-def preset_dataset() -> str:
-    """The dataset name the CPU preset trains on (``RISKMAP.DATASET`` of its configs)."""
+def preset_dataset(preset: str = PRESET) -> str:
+    """The dataset name a sweep preset trains on (``RISKMAP.DATASET`` of its configs)."""
     from riskmap.config import load_config
     from riskmap.sweep import preset_dir, run_names
 
-    return load_config(str(preset_dir(PRESET) / f"{run_names()[0]}.yaml")).RISKMAP.DATASET
+    return load_config(str(preset_dir(preset) / f"{run_names()[0]}.yaml")).RISKMAP.DATASET
 
 
 @dataclass
@@ -39,13 +39,17 @@ class DemoSettings:
     """Sizes of the demo; the defaults take about 12 minutes on a 2-core CPU (limit: 20)."""
 
     out: Path = Path("runs/demo")
-    images: int = 64
+    images: int = 288
     width: int = 256
     height: int = 192
     samples: int = 4
     denoise: bool = True
     images_per_layout: int = 8
-    split: str = "0.75,0.0,0.25"
+    # Counts: 96 held-out renders that no training sees (no validation split).
+    split: str = "192,0,96"
+    # Instances under 144 px at 256x192 (8x8 px at the CPU preset's 128 px input) are
+    # dropped: most cartons on the racks are smaller than that (see docs/cpu_recipe.md).
+    min_area: int = 144
     seed: int = 0
     gallery_images: int = 4
     score_thresh: float = 0.3
@@ -56,6 +60,17 @@ class DemoSettings:
     # A palette copy of the gallery for the README (maintainers: docs/demo_gallery.png, a
     # tracked file); None by default so that a user's run leaves the working tree clean.
     readme_png: Path | None = None
+    # Sweep preset of the six runs (riskmap.sweep.PRESETS).
+    preset: str = PRESET
+
+
+# ``tools/demo.py --preset NAME``: the demo (about 20 minutes) and the CPU-scale experiment
+# (configs/cpu_long/: 1056 renders, about 2 hours on 2 cores).
+DEMO_PRESETS = {
+    "cpu": DemoSettings(),
+    "cpu-long": DemoSettings(out=Path("runs/cpu_long"), images=1056, split="864,0,192",
+                             preset="cpu-long"),
+}
 
 
 class Phases:
@@ -103,15 +118,15 @@ def render_phase(s: DemoSettings, raw: Path) -> Path:
 
 def build_phase(s: DemoSettings, raw: Path, datasets: Path) -> Path:
     """COCO annotations of every grouping in ``datasets/<preset dataset>/`` (skipped when done)."""
-    target = datasets / preset_dataset()
+    target = datasets / preset_dataset(s.preset)
     marker = _done_marker(target)
     if marker.is_file():
         print(f"annotations already in {target}/annotations, skipped")
         return target
     from riskmap.coco_builder import build_coco
 
-    summary = build_coco(raw, target, split=s.split, seed=s.seed)
-    write_json(marker, {"split": s.split})
+    summary = build_coco(raw, target, split=s.split, seed=s.seed, min_area=s.min_area)
+    write_json(marker, {"split": s.split, "min_area": s.min_area})
     print(f"images per split: {summary['images']}; annotations in {target / 'annotations'}")
     return target
 
@@ -122,7 +137,7 @@ def sweep_phase(s: DemoSettings, datasets: Path):
 
     # The jobs inherit this environment; the demo's data never touches ./datasets.
     os.environ["DETECTRON2_DATASETS"] = str(datasets.absolute())
-    plan = sweep.plan_sweep(s.out.name, s.out.parent, PRESET, opts=s.sweep_opts,
+    plan = sweep.plan_sweep(s.out.name, s.out.parent, s.preset, opts=s.sweep_opts,
                             gpus_per_run=0, cpus_per_run=s.cpus_per_run)
     res = sweep.Resources(gpus_per_run=0, cpus_per_run=s.cpus_per_run, timeout_min=120)
     sweep.submit_sweep(plan, "local", res)

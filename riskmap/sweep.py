@@ -36,7 +36,8 @@ logger = logging.getLogger(__name__)
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 VARIANTS = ("plain", "aug")
-PRESETS = {"paper": "configs", "default": "configs", "cpu": "configs/cpu"}
+PRESETS = {"paper": "configs", "default": "configs", "cpu": "configs/cpu",
+           "cpu-long": "configs/cpu_long"}
 CLUSTERS = ("auto", "slurm", "local", "debug")
 RESULTS_FILE = "results.json"
 JOB_FILE = "job.json"

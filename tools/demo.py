@@ -1,10 +1,12 @@
 #!/usr/bin/env python
 """The whole pipeline at CPU scale (`make demo`): render, build, six-run sweep, table,
 gallery, costmap. Outputs go to runs/demo/; a rerun skips finished phases and runs.
+--preset cpu-long is the CPU-scale experiment (1056 renders, about 2 hours, runs/cpu_long/).
 
 Example:
-    python tools/demo.py                      # the default (about 12 minutes on 2 cores)
-    python tools/demo.py --images 24 --out runs/demo-small
+    python tools/demo.py                      # the default (at most 20 minutes on 2 cores)
+    python tools/demo.py --preset cpu-long    # the CPU-scale experiment
+    python tools/demo.py --images 24 --split 16,0,8 --out runs/demo-small
 """
 
 import argparse
@@ -17,12 +19,15 @@ from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
-from riskmap.demo import DemoSettings, run_demo  # noqa: E402
+from riskmap.demo import DEMO_PRESETS, DemoSettings, run_demo  # noqa: E402
 
 
 def main(argv=None) -> int:
-    d = DemoSettings()
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset", choices=sorted(DEMO_PRESETS), default="cpu")
+    d = DEMO_PRESETS[pre.parse_known_args(argv)[0].preset]
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter,
+                                parents=[pre])
     p.add_argument("--out", type=Path, default=d.out, help=f"demo folder (default {d.out})")
     p.add_argument("--images", type=int, default=d.images, help="renders in the dataset")
     p.add_argument("--width", type=int, default=d.width, help="render width in pixels")
@@ -32,6 +37,8 @@ def main(argv=None) -> int:
                    help="train,val,test: image counts (whole numbers) or fractions adding up "
                    "to 1 (with a decimal point)")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the scene layouts and split")
+    p.add_argument("--min-area", type=int, default=d.min_area,
+                   help=f"drop instances under this many pixels (default {d.min_area})")
     p.add_argument("--gallery-images", type=int, default=d.gallery_images,
                    help="held-out renders in the gallery")
     p.add_argument("--cpus-per-run", type=int, default=d.cpus_per_run,
@@ -46,9 +53,10 @@ def main(argv=None) -> int:
     if len(a.opts) % 2:
         p.error(f"config overrides must be KEY VALUE pairs; got {a.opts}")
     s = DemoSettings(out=a.out, images=a.images, width=a.width, height=a.height, samples=a.samples,
-                     split=a.split,
+                     split=a.split, min_area=a.min_area,
                      seed=a.seed, gallery_images=a.gallery_images, sweep_opts=a.opts,
-                     cpus_per_run=a.cpus_per_run, readme_png=a.readme_png)
+                     cpus_per_run=a.cpus_per_run, readme_png=a.readme_png, preset=d.preset,
+                     images_per_layout=d.images_per_layout)
     summary = run_demo(s)
     return 1 if summary["unfinished_runs"] else 0
 
