@@ -135,6 +135,9 @@ def check_config(cfg: CN) -> None:
     if not 0 <= lo <= hi <= 5:
         raise ConfigError(f"RISKMAP.AUGMENT.SOME_OF must be (min, max) with 0<=min<=max<=5, "
                           f"got {tuple(cfg.RISKMAP.AUGMENT.SOME_OF)}")
+    if cfg.TEST.EVAL_PERIOD < 0:
+        raise ConfigError(f"TEST.EVAL_PERIOD must be >= 0 (0 = no periodic evaluation), got "
+                          f"{cfg.TEST.EVAL_PERIOD}")
     mode = cfg.RISKMAP.WANDB.MODE
     if mode not in ("", "online", "offline"):
         raise ConfigError(f"unknown RISKMAP.WANDB.MODE {mode!r}; valid: '', online, offline")

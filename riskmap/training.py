@@ -11,10 +11,17 @@ initialized from heads' ``model_final.pth``. Epochs become iterations as
 ``ceil(epochs * len(train set) / SOLVER.IMS_PER_BATCH)``, the same on any number of
 processes. ``--resume`` skips a stage whose ``model_final.pth`` exists and continues an
 interrupted one from its ``last_checkpoint``.
+
+``TEST.EVAL_PERIOD`` > 0 evaluates on the evaluated split every that many iterations, counted
+over both stages (0, the default, = only the final evaluation). Each evaluation appends one
+line to the stage's ``evaluations.json`` (JSON lines) and goes to metrics.json and wandb as
+detectron2's EvalHook would; the run's last iteration is left to the final evaluation
+(results.json).
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
@@ -32,13 +39,16 @@ from detectron2.data import (
 from detectron2.engine import DefaultTrainer, HookBase, SimpleTrainer, default_setup, hooks, launch
 from detectron2.engine.defaults import TrainerBase
 from detectron2.evaluation import inference_on_dataset, print_csv_format
+from detectron2.evaluation.testing import flatten_results_dict
 from detectron2.utils import comm
 from detectron2.utils.logger import setup_logger
 from torch.nn.parallel import DistributedDataParallel
 
+from riskmap.atomic import write_text
 from riskmap.augmentation import RiskmapDatasetMapper
 from riskmap.classes import SAFETY
 from riskmap.config import STAGES, ConfigError, load_config
+from riskmap.curves import EVALUATIONS_FILE
 from riskmap.evaluation import RESULTS_FILE, RiskmapEvaluator, build_results, write_results
 from riskmap.weights import RiskmapCheckpointer, check_weights
 
@@ -115,13 +125,73 @@ class _KillHook(HookBase):
             os.kill(os.getpid(), signal.SIGKILL)
 
 
-class Trainer(DefaultTrainer):
-    """DefaultTrainer for one stage: our mapper, evaluator, checkpointer and writers."""
+def _finite_or_none(v: float) -> float | None:
+    v = float(v)
+    return None if math.isnan(v) or math.isinf(v) else v
 
-    def __init__(self, cfg, stage: str = "all", wandb_run=None, step_offset: int = 0):
+
+def append_evaluation(path: str | os.PathLike, row: dict) -> None:
+    """Add one evaluation line to an evaluations.json (JSON lines), atomically.
+
+    Lines at or after ``row["iteration"]`` are dropped first: a stage resumed from an older
+    checkpoint evaluates those iterations again.
+    """
+    path = Path(path)
+    kept = []
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                old = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if old.get("iteration", -1) < row["iteration"]:
+                kept.append(line)
+    kept.append(json.dumps(row))
+    write_text(path, "\n".join(kept) + "\n")
+
+
+class PeriodicEvaluation(HookBase):
+    """Evaluate every ``period`` iterations counted over the run's stages (global iteration).
+
+    ``step_offset``: iterations of the earlier stages; ``total_iters``: the run's planned
+    iterations, whose evaluation is the final one in :func:`main` and is skipped here. Runs in
+    every process (inference is distributed); the main process writes the results.
+    """
+
+    def __init__(self, period: int, step_offset: int = 0, total_iters: int | None = None):
+        self.period = period
+        self.step_offset = step_offset
+        self.total_iters = total_iters
+
+    def after_step(self):
+        it = self.trainer.iter
+        done = self.step_offset + it + 1
+        if self.period <= 0 or done % self.period or done == self.total_iters:
+            return
+        results = evaluate(self.trainer.cfg, self.trainer.model)
+        if comm.is_main_process() and results:
+            flat = {k: float(v) for k, v in flatten_results_dict(
+                {k: v for k, v in results.items() if isinstance(v, dict)}).items()}
+            self.trainer.storage.put_scalars(**flat, smoothing_hint=False)
+            row = {"iteration": it, "global_iter": done}
+            row.update({k: _finite_or_none(v) for k, v in flat.items()})
+            append_evaluation(Path(self.trainer.cfg.OUTPUT_DIR) / EVALUATIONS_FILE, row)
+        comm.synchronize()
+
+
+class Trainer(DefaultTrainer):
+    """DefaultTrainer for one stage: our mapper, evaluator, checkpointer and writers.
+
+    ``step_offset``: iterations of the earlier stages; ``total_iters``: the run's planned
+    iterations (for TEST.EVAL_PERIOD; None = every period, the last iteration included).
+    """
+
+    def __init__(self, cfg, stage: str = "all", wandb_run=None, step_offset: int = 0,
+                 total_iters: int | None = None):
         self.stage = stage
         self.wandb_run = wandb_run
         self.step_offset = step_offset
+        self.total_iters = total_iters
         TrainerBase.__init__(self)
         if not logging.getLogger("detectron2").isEnabledFor(logging.INFO):
             setup_logger()
@@ -156,6 +226,11 @@ class Trainer(DefaultTrainer):
         if comm.is_main_process():
             ret.append(hooks.PeriodicCheckpointer(
                 self.checkpointer, self.cfg.SOLVER.CHECKPOINT_PERIOD, max_to_keep=KEEP_CHECKPOINTS))
+        if self.cfg.TEST.EVAL_PERIOD > 0:
+            # Before the writer, so an evaluation's scalars are written with its iteration.
+            ret.append(PeriodicEvaluation(self.cfg.TEST.EVAL_PERIOD, self.step_offset,
+                                          self.total_iters))
+        if comm.is_main_process():
             ret.append(hooks.PeriodicWriter(self.build_writers(), period=20))
         r = self.cfg.RISKMAP
         if r.KILL_AFTER_ITER > 0 and r.KILL_STAGE == self.stage:
@@ -258,7 +333,8 @@ def _run_stages(cfg, args, iterations, wandb_run) -> str:
                         FREEZE_AT[stage], weights or "(random)")
             if wandb_run is not None:
                 wandb_run.config.update({"stage": stage}, allow_val_change=True)
-            trainer = Trainer(scfg, stage=stage, wandb_run=wandb_run, step_offset=done_iters)
+            trainer = Trainer(scfg, stage=stage, wandb_run=wandb_run, step_offset=done_iters,
+                              total_iters=sum(iterations.values()))
             trainer.resume_or_load(resume=args.resume)
             trainer.train()
             del trainer

@@ -278,3 +278,43 @@ def test_two_cpu_processes_over_gloo(env, tmp_path):
     final = torch.load(out / "all" / "model_final.pth", map_location="cpu", weights_only=False)
     assert final["iteration"] == 3
     assert p.returncode == 0
+
+
+def test_eval_period_writes_periodic_ap50_for_the_curves(env, tmp_path):
+    """TEST.EVAL_PERIOD 2 over 2 + 4 iterations: evaluations after 2 (heads) and 4 (all), none
+    after 6 (the final evaluation, results.json, covers it); the curves read all three."""
+    from detectron2.engine import default_argument_parser
+
+    from riskmap.curves import run_curves
+    from riskmap.training import main
+
+    out = tmp_path / "sweep" / "individual_plain"
+    main(default_argument_parser().parse_args([
+        "--config-file", str(CPU_CONFIG), *FAST, "RISKMAP.HEADS_EPOCHS", "0.5",
+        "RISKMAP.ALL_EPOCHS", "1", "TEST.EVAL_PERIOD", "2", "TEST.DETECTIONS_PER_IMAGE", "10",
+        "SOLVER.CHECKPOINT_PERIOD", "1000", "RISKMAP.WANDB.ENABLED", "False",
+        "OUTPUT_DIR", str(out)]))
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["iterations"] == {"heads": 2, "all": 4}
+    evals = {s: _metrics(out / s / "evaluations.json") for s in ("heads", "all")}
+    assert [(e["iteration"], e["global_iter"]) for e in evals["heads"]] == [(1, 2)]
+    assert [(e["iteration"], e["global_iter"]) for e in evals["all"]] == [(1, 4)]
+    for e in (*evals["heads"], *evals["all"]):
+        # None: a model this young may detect nothing (COCOeval has no AP then).
+        assert e["bbox/AP50"] is None or 0 <= e["bbox/AP50"] <= 100
+        assert "segm/AP50" in e and "safety_bbox/AP50" in e
+    # detectron2's writer also put them into metrics.json at their iteration.
+    logged = [m["iteration"] for m in _metrics(out / "all" / "metrics.json") if "bbox/AP50" in m]
+    assert logged == [1]
+    c = run_curves(out)
+    ap = [(p[0], p[1]) for p in c.ap50]
+    assert ap == [(s, e["global_iter"]) for s in ("heads", "all") for e in evals[s]
+                  if e["bbox/AP50"] is not None]
+    if doc["bbox"]["AP50"] is not None:
+        assert c.final_ap50[:2] == (6, pytest.approx(doc["bbox"]["AP50"]))
+    assert [p[1] for p in c.loss][-1] == 6 and c.stage_ends == {"heads": 2, "all": 6}
+
+
+def test_eval_period_must_not_be_negative():
+    with pytest.raises(ConfigError, match="TEST.EVAL_PERIOD must be >= 0"):
+        load_config(str(CPU_CONFIG), ["TEST.EVAL_PERIOD", "-1"])

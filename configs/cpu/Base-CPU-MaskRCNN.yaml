@@ -49,6 +49,9 @@ SOLVER:
   CHECKPOINT_PERIOD: 20
 TEST:
   DETECTIONS_PER_IMAGE: 50
+  # Evaluate on the held-out split every N iterations over both stages (learning curves,
+  # tools/plot_curves.py); 0 = only the final evaluation. Each one costs a test-set pass.
+  EVAL_PERIOD: 0
 RISKMAP:
   DATASET: "cpu_demo"
   # From scratch a frozen random ResNet has little to offer the heads: a short stage

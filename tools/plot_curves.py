@@ -1,0 +1,43 @@
+#!/usr/bin/env python
+"""Learning curves of a sweep: ``tools/plot_curves.py --sweep runs/<sweep> --out curves.png``.
+
+Plots total_loss and held-out bbox AP50 against iteration (both stages) for every run folder
+of the sweep, with CPU minutes of training on the top axis, and writes the plotted points as
+CSV beside the PNG. AP50 points between the start and the end need TEST.EVAL_PERIOD > 0 in
+the training; the final AP50 comes from results.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from riskmap.curves import CurvesError, write_curves  # noqa: E402
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--sweep", required=True, help="sweep folder holding <run>/heads, <run>/all")
+    p.add_argument("--out", default=None, help="PNG to write (default <sweep>/curves.png)")
+    p.add_argument("--csv", default=None, help="CSV of the points (default: beside --out)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="threads each run trained with: CPU min = wall min x threads (default 1)")
+    p.add_argument("--title", default=None, help="figure title (default: the sweep's name)")
+    args = p.parse_args(argv)
+    try:
+        out = write_curves(args.sweep, args.out, args.csv, threads_per_run=args.threads,
+                           title=args.title)
+    except CurvesError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {out['png']} and {out['csv']} ({len(out['runs'])} runs, {out['points']} "
+          "points)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
