@@ -229,3 +229,99 @@ def test_cli_ground_truth_and_errors(raw, tmp_path):
     r = run_cli("--ground-truth", str(broken), "--stem", "000005", "--out", str(tmp_path / "b"))
     assert r.returncode == 2 and "000005.json not found" in r.stderr
     assert not (tmp_path / "b").exists() or not list((tmp_path / "b").iterdir())
+
+
+# Picker frames: static and dynamic boxes near the camera; people near it or at the image edge
+# (x ~ 2.0 m, outside a 3 m map).
+NEAR = {1: ("rack", 60, 69, 50, 59, 1.0), 2: ("lift truck", 90, 99, 50, 59, 0.8)}
+PERSON_IN = ("human", 78, 82, 70, 74, 1.7)
+PERSON_IN_2 = ("human", 70, 73, 80, 83, 1.7)
+PERSON_OUT = ("human", 150, 154, 10, 14, 1.7)
+
+
+def test_picker_takes_the_frame_with_every_class_inside_and_skips_the_person_outside(tmp_path):
+    from riskmap.costmap.frame import ground_truth_frame, obstacles_inside, pick_contrast_frame
+
+    frames = {"out": {**NEAR, 3: PERSON_OUT},
+              "in": {**NEAR, 3: PERSON_IN},
+              "more": {**NEAR, 3: PERSON_IN, 4: PERSON_IN_2, 5: PERSON_OUT}}
+    dirs = {}
+    for i, (name, objects) in enumerate(frames.items()):
+        dirs[name] = tmp_path / f"layout_{i:04d}"
+        write_frame(dirs[name], f"{i:06d}", objects=objects)
+    pairs = {name: (dirs[name], f"{i:06d}") for i, name in enumerate(frames)}
+    size = (3.0, 3.0)
+
+    # The person of "out" is a ground-truth human, but 2 m from the camera: outside the map.
+    camera, depth, dets = ground_truth_frame(*pairs["out"])
+    assert sorted(d.safety for d in dets) == ["dynamic", "human", "static"]
+    grid = GridSpec.centred(0.0, 0.0, *size, 0.05)
+    assert obstacles_inside(camera, depth, dets, grid, CostmapParams()) == {
+        "static": 1, "dynamic": 1, "human": 0}
+    assert pick_contrast_frame([pairs["out"]], size=size) is None
+    # In the default 10 m map the same person is inside.
+    assert pick_contrast_frame([pairs["out"]]).stem == "000000"
+
+    choice = pick_contrast_frame([pairs["out"], pairs["in"]], size=size)
+    assert (choice.raw_dir, choice.stem) == pairs["in"]
+    assert choice.counts == {"static": 1, "dynamic": 1, "human": 1}
+    # Two people inside beat one; the third, outside, is not counted.
+    choice = pick_contrast_frame([pairs["out"], pairs["in"], pairs["more"]], size=size)
+    assert choice.stem == pairs["more"][1] and choice.counts["human"] == 2
+    # Without humans required, the first frame with the others inside wins the tie.
+    assert pick_contrast_frame([pairs["out"], pairs["in"]], size=size,
+                               classes=("static", "dynamic")).stem == "000000"
+    with pytest.raises(CostmapParamError, match="unknown class name 'person'"):
+        pick_contrast_frame([pairs["in"]], classes=("person",))
+
+
+def test_figure_has_cost_colour_bar_class_legend_and_class_margins(raw):
+    import matplotlib.pyplot as plt
+
+    from riskmap.costmap.figure import class_colors, comparison_figure
+    from riskmap.costmap.frame import ground_truth_frame
+    from riskmap.costmap.social import Human
+
+    camera, depth, dets = ground_truth_frame(raw, "000001")
+    params = CostmapParams()
+    res = costmap_from_frame(dets, depth, camera, params=params)
+    far = Human(30.0, 30.0)  # a person outside the map must not widen the axes
+    fig = comparison_figure(res.grid, res.classic, res.semantic, res.robot.as_tuple(),
+                            [*res.humans, far], "t", obstacles=res.obstacles, params=params)
+    try:
+        bars = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
+        assert len(bars) == 1
+        assert bars[0].get_ylim() == pytest.approx((0, 252))
+        texts = [t.get_text() for t in fig.legends[0].get_texts()]
+        for name, r in (("static", 0.5), ("dynamic", 1.0), ("human", 2.0)):
+            assert any(t.startswith(f"{name}: margin {r:.1f} m") for t in texts), texts
+        assert {"inscribed (253)", "free (0)", "unknown (255)"} <= set(texts)
+        classic_ax, semantic_ax = fig.axes[0], fig.axes[1]
+        x0, x1, y0, y1 = res.grid.extent
+        for ax in (classic_ax, semantic_ax):
+            assert ax.get_xlim() == pytest.approx((x0, x1))
+            assert ax.get_ylim() == pytest.approx((y0, y1))
+
+        colours = class_colors(res.obstacles.names)
+
+        def reach(ax, name):
+            """Widest x extent of the contours drawn in the class's colour."""
+            spans = [np.ptp(p.vertices[:, 0]) for c in ax.collections
+                     if hasattr(c, "get_edgecolor") and len(c.get_edgecolor())
+                     and np.allclose(c.get_edgecolor()[0][:3], colours[name])
+                     for p in c.get_paths() if len(p.vertices)]
+            assert spans, name
+            return max(spans)
+
+        human = res.obstacles.mask("human")
+        cols = np.nonzero(human.any(axis=0))[0]
+        width = (cols.max() - cols.min() + 1) * res.grid.resolution
+        # The human's line is its margin away from its cells: 2.0 m semantic, 1.0 m classic.
+        assert reach(semantic_ax, "human") == pytest.approx(width + 2 * 2.0, abs=0.15)
+        assert reach(classic_ax, "human") == pytest.approx(width + 2 * 1.0, abs=0.15)
+        rack = res.obstacles.mask("static")
+        cols = np.nonzero(rack.any(axis=0))[0]
+        width = (cols.max() - cols.min() + 1) * res.grid.resolution
+        assert reach(semantic_ax, "static") == pytest.approx(width + 2 * 0.5, abs=0.15)
+    finally:
+        plt.close(fig)

@@ -11,11 +11,13 @@ RGB-D frame end to end).
 
 from riskmap.costmap.frame import (
     Detection,
+    FrameChoice,
     FrameCostmap,
     RobotPose,
     costmap_from_frame,
     detections_from_ground_truth,
     detections_from_run,
+    pick_contrast_frame,
     save_costmaps,
     write_costmap_outputs,
 )
@@ -28,6 +30,7 @@ __all__ = [
     "Camera",
     "CostmapParams",
     "Detection",
+    "FrameChoice",
     "FrameCostmap",
     "GridSpec",
     "Human",
@@ -42,6 +45,7 @@ __all__ = [
     "detections_from_run",
     "load_camera",
     "load_params",
+    "pick_contrast_frame",
     "save_costmaps",
     "semantic_costmap",
     "write_costmap_outputs",

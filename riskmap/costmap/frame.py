@@ -5,7 +5,8 @@ back-projected into the world (metres), kept within the height band above the fl
 as their class's obstacle cells; each human instance also gives a person at the centroid of its
 points (for the proxemic cost). Ground truth comes from a raw dataset folder (contract 1: index
 EXR + scene.json, individual category -> safety class by the class table); a trained run comes
-through :class:`riskmap.predictor.RunPredictor`.
+through :class:`riskmap.predictor.RunPredictor`. :func:`pick_contrast_frame` picks, among
+frames, one with an instance of every safety class inside the map (for the comparison figure).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from riskmap.costmap.geometry import (
 from riskmap.costmap.inflation import translate_to_occupancy
 from riskmap.costmap.io import save_npy, write_map_server
 from riskmap.costmap.layers import ObstacleGrid, classic_costmap, semantic_costmap
-from riskmap.costmap.params import CostmapParams, check_class_name
+from riskmap.costmap.params import CostmapParams, check_class_name, safety_class_names
 from riskmap.costmap.social import Human, HumanTracker, match_motions
 
 
@@ -160,6 +161,15 @@ def detections_from_ground_truth(index_path: str | os.PathLike, scene_path: str 
     return dets
 
 
+def ground_truth_frame(raw_dir: str | os.PathLike, stem: str
+                       ) -> tuple[Camera, np.ndarray, list[Detection]]:
+    """Camera, depth (metres) and ground-truth detections of one raw-dataset frame."""
+    paths = frame_paths(raw_dir, stem)
+    camera = load_camera(paths["camera"])
+    depth = read_depth_file(paths["depth"])
+    return camera, depth, detections_from_ground_truth(paths["index"], paths["scene"])
+
+
 def detections_from_run(predictor, image_bgr: np.ndarray) -> list[Detection]:
     """Detections of a trained run (``RunPredictor``) on a BGR uint8 image.
 
@@ -266,6 +276,67 @@ def costmap_from_frame(detections: list[Detection], depth: np.ndarray, camera: C
     return FrameCostmap(grid, semantic, classic, obstacles, humans, robot, unknown, params)
 
 
+# ---------------------------------------------------------------------------- frame choice
+
+@dataclass(frozen=True)
+class FrameChoice:
+    """A frame picked for the figure: its raw folder and stem, and per safety class how many
+    ground-truth instances lie inside the map."""
+
+    raw_dir: Path
+    stem: str
+    counts: dict[str, int]
+
+
+def obstacles_inside(camera: Camera, depth: np.ndarray, detections: list[Detection],
+                     grid: GridSpec, params: CostmapParams) -> dict[str, int]:
+    """Per safety class, the instances inside ``grid``: the centroid of an instance's points in
+    the height band lies within the grid's extent (instances without such points are out)."""
+    x0, x1, y0, y1 = grid.extent
+    counts = {n: 0 for n in safety_class_names()}
+    for det in detections:
+        if det.safety is None:
+            continue
+        pts = points_in_band(backproject(camera, depth, det.mask), params.min_height,
+                             params.max_height)
+        if len(pts):
+            cx, cy = pts[:, 0].mean(), pts[:, 1].mean()
+            if x0 <= cx < x1 and y0 <= cy < y1:
+                counts[det.safety] = counts.get(det.safety, 0) + 1
+    return counts
+
+
+def pick_contrast_frame(frames, *, classes: tuple[str, ...] | None = None,
+                        params: CostmapParams | None = None,
+                        size: tuple[float, float] = (10.0, 10.0), resolution: float = 0.05
+                        ) -> FrameChoice | None:
+    """The frame, among ``frames`` ((raw folder, stem) pairs, as for
+    :func:`write_costmap_outputs`), in which every class of ``classes`` (default: every safety
+    class) has a ground-truth instance inside the map, or None if no frame has all of them.
+
+    The map is the one :func:`write_costmap_outputs` draws by default: ``size`` metres at
+    ``resolution`` m centred on the camera. Preferred: the most instances of the rarest class,
+    then the most in all; ties go to the earlier frame.
+    """
+    params = CostmapParams() if params is None else params
+    classes = tuple(safety_class_names() if classes is None else classes)
+    for name in classes:
+        check_class_name(name, "classes")
+    best, best_key = None, None
+    for raw_dir, stem in frames:
+        camera, depth, dets = ground_truth_frame(raw_dir, stem)
+        grid = GridSpec.centred(float(camera.position[0]), float(camera.position[1]), size[0],
+                                size[1], resolution)
+        counts = obstacles_inside(camera, depth, dets, grid, params)
+        if not all(counts.get(c, 0) for c in classes):
+            continue
+        key = (min(counts[c] for c in classes), sum(counts[c] for c in classes))
+        if best_key is None or key > best_key:
+            best = FrameChoice(frame_paths(raw_dir, stem)["raw"], stem, counts)
+            best_key = key
+    return best
+
+
 def save_costmaps(result: FrameCostmap, out_dir: str | os.PathLike, name: str,
                   title: str = "") -> dict[str, Path]:
     """Write both costmaps (map_server PGM+YAML, raw ``.npy``, OccupancyGrid int8 ``.npy``)
@@ -281,7 +352,8 @@ def save_costmaps(result: FrameCostmap, out_dir: str | os.PathLike, name: str,
         paths[f"{kind}_pgm"] = paths[f"{kind}_yaml"].with_suffix(".pgm")
     paths["figure"] = write_comparison_figure(
         out / f"{name}_comparison.png", result.grid, result.classic, result.semantic,
-        result.robot.as_tuple(), result.humans, title)
+        result.robot.as_tuple(), result.humans, title, obstacles=result.obstacles,
+        params=result.params)
     return paths
 
 
@@ -301,19 +373,13 @@ def write_costmap_outputs(raw_dir: str | os.PathLike, stem: str, out_dir: str | 
     params = CostmapParams() if params is None else params
     tracker = HumanTracker() if previous_stems else None
     for i, prev in enumerate(previous_stems):
-        paths = frame_paths(raw_dir, prev)
-        camera = load_camera(paths["camera"])
-        depth = read_depth_file(paths["depth"])
-        dets = detections_from_ground_truth(paths["index"], paths["scene"])
+        camera, depth, dets = ground_truth_frame(raw_dir, prev)
         # People's positions do not depend on the grid: any grid around the camera serves.
         grid_prev = grid or GridSpec.centred(float(camera.position[0]), float(camera.position[1]),
                                              size[0], size[1], resolution)
         _, humans = obstacles_from_detections(dets, depth, camera, grid_prev, params)
         tracker.update(i * frame_dt, [(h.x, h.y) for h in humans])
-    paths = frame_paths(raw_dir, stem)
-    camera = load_camera(paths["camera"])
-    depth = read_depth_file(paths["depth"])
-    dets = detections_from_ground_truth(paths["index"], paths["scene"])
+    camera, depth, dets = ground_truth_frame(raw_dir, stem)
     result = costmap_from_frame(dets, depth, camera, params=params, grid=grid, robot=robot,
                                 size=size, resolution=resolution, laser_xy=laser_xy,
                                 human_motions=human_motions, tracker=tracker,
