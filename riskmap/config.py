@@ -143,6 +143,9 @@ def check_config(cfg: CN) -> None:
     if cfg.RISKMAP.OPTIMIZER not in OPTIMIZERS:
         raise ConfigError(f"unknown RISKMAP.OPTIMIZER {cfg.RISKMAP.OPTIMIZER!r}; valid: "
                           + ", ".join(OPTIMIZERS))
+    if cfg.TEST.EVAL_PERIOD < 0:
+        raise ConfigError(f"TEST.EVAL_PERIOD must be >= 0 (0 = no periodic evaluation), got "
+                          f"{cfg.TEST.EVAL_PERIOD}")
     mode = cfg.RISKMAP.WANDB.MODE
     if mode not in ("", "online", "offline"):
         raise ConfigError(f"unknown RISKMAP.WANDB.MODE {mode!r}; valid: '', online, offline")
