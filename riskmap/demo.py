@@ -62,6 +62,9 @@ class DemoSettings:
     readme_png: Path | None = None
     # Sweep preset of the six runs (riskmap.sweep.PRESETS).
     preset: str = PRESET
+    # Held-out evaluations during training, for the learning curves (TEST.EVAL_PERIOD,
+    # counted over both stages; 0 = only the final one). Each costs one pass over the test set.
+    eval_period: int = 100
 
 
 # ``tools/demo.py --preset NAME``: the demo (about 20 minutes) and the CPU-scale experiment
@@ -137,7 +140,8 @@ def sweep_phase(s: DemoSettings, datasets: Path):
 
     # The jobs inherit this environment; the demo's data never touches ./datasets.
     os.environ["DETECTRON2_DATASETS"] = str(datasets.absolute())
-    plan = sweep.plan_sweep(s.out.name, s.out.parent, s.preset, opts=s.sweep_opts,
+    opts = [*(["TEST.EVAL_PERIOD", str(s.eval_period)] if s.eval_period else []), *s.sweep_opts]
+    plan = sweep.plan_sweep(s.out.name, s.out.parent, s.preset, opts=opts,
                             gpus_per_run=0, cpus_per_run=s.cpus_per_run)
     res = sweep.Resources(gpus_per_run=0, cpus_per_run=s.cpus_per_run, timeout_min=120)
     sweep.submit_sweep(plan, "local", res)
@@ -201,13 +205,33 @@ def write_small_png(src: Path, dst: Path, colours: int = 256) -> None:
 
 
 def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path) -> dict:
-    """Classic vs semantic costmap of the first held-out render (from its ground truth)."""
-    from riskmap.costmap import write_costmap_outputs
+    """Classic vs semantic costmap of a held-out render (from its ground truth) in which
+    static, dynamic and human obstacles all lie inside the map; the first one if none does."""
+    from riskmap.costmap import pick_contrast_frame, write_costmap_outputs
 
-    image = held_out_images(dataset_dir, limit=1)[0]
-    stem = image.stem
-    raw_dir = next(d for d in sorted(raw.glob("layout_*")) if (d / "images" / image.name).is_file())
+    layouts = {p.name: p.parent.parent for p in raw.glob("layout_*/images/*.png")}
+    frames = [(layouts[img.name], img.stem) for img in held_out_images(dataset_dir)]
+    choice = pick_contrast_frame(frames)
+    if choice is None:
+        print("costmap: no held-out render has static, dynamic and human obstacles inside the "
+              "map; drawing the first one", file=sys.stderr)
+        raw_dir, stem = frames[0]
+    else:
+        raw_dir, stem = choice.raw_dir, choice.stem
+        counts = ", ".join(f"{n} {c}" for c, n in choice.counts.items())
+        print(f"costmap: held-out render {stem} ({counts} inside the map)")
     return write_costmap_outputs(raw_dir, stem, s.out / "costmap")
+
+
+def curves_phase(s: DemoSettings) -> Path | None:
+    """Loss and held-out AP50 against iteration of the six runs (``<out>/curves.png``)."""
+    from riskmap.curves import CurvesError, write_curves
+
+    try:
+        return write_curves(s.out, threads_per_run=s.cpus_per_run or 1)["png"]
+    except CurvesError as e:
+        print(f"curves: {e}", file=sys.stderr)
+        return None
 
 
 def run_demo(s: DemoSettings | None = None) -> dict:
@@ -225,8 +249,11 @@ def run_demo(s: DemoSettings | None = None) -> dict:
     with phases.phase("3/6 sweep: six CPU runs (local executor)"):
         plan = sweep_phase(s, datasets)
         outputs["runs"] = plan.folder
-    with phases.phase("4/6 Table 2 (tex, md, csv)"):
+    with phases.phase("4/6 Table 2 (tex, md, csv), learning curves"):
         tables = table_phase(s)
+        curves = curves_phase(s)
+        if curves:
+            outputs["curves"] = curves
         outputs.update(table_tex=tables["tex"], table_md=tables["md"], table_csv=tables["csv"])
     with phases.phase("5/6 galleries: renders, predictions on held-out renders"):
         outputs["render_gallery"] = render_gallery_phase(s, raw)
