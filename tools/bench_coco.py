@@ -1,12 +1,15 @@
 #!/usr/bin/env python
-"""Benchmark of the EXR -> COCO builder against a pycococreator-style polygon conversion.
+"""Benchmark of the EXR -> COCO builder against two per-instance-mask baselines.
 
-Makes synthetic 1280x720 index EXRs with ~30 instances (real files), then measures in
-one run: (1) the polygon path the paper used (per-instance binary mask -> skimage
-contours -> polygons, bbox and area from the mask; one process, like pycococreator),
-(2) bare EXR decode, (3) our builder's per-image work (decode + RLE + bbox), each on one
-core, and (4) the whole build (JSON for all groupings included) and (5) bare decode
-with all cores. Prints images/s and the ratios.
+Makes synthetic index EXRs (1280x720 with ~30 instances by default; real files), then
+measures in one run, every path on the same images after one untimed warm-up image (imports
+done at start-up): (1) the polygon path the paper used (per-instance binary mask -> skimage
+contours -> polygons, bbox and area from the mask's RLE; one process, like pycococreator),
+(2) per-instance binary masks RLE-encoded by ``pycocotools.mask.encode`` (no polygons),
+(3) bare EXR decode, (4) our builder's per-image work (decode + RLE of all instances in one
+pass + bbox), each on one core, then (5) the whole build (JSON for all groupings included)
+and (6) bare decode with all cores. Every path starts from the EXR file. Prints ms/image and
+images/s of each path and the ratios.
 
 Example:
     python tools/bench_coco.py --images 40
@@ -23,6 +26,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np  # noqa: E402
+from pycocotools import mask as mask_utils  # noqa: E402
+from skimage import measure  # noqa: E402
 
 from riskmap.coco_builder import build_coco, list_images, load_scene_mapping, process_image  # noqa: E402,E501
 from riskmap.exr import read_index  # noqa: E402
@@ -31,9 +36,6 @@ from riskmap.synthetic import write_raw_dataset  # noqa: E402
 
 def polygon_annotations(index: np.ndarray) -> list[dict]:
     """pycococreator's path: one binary mask per instance, polygons from contours."""
-    from pycocotools import mask as mask_utils
-    from skimage import measure
-
     anns = []
     for value in np.unique(index):
         if value == 0:
@@ -54,64 +56,89 @@ def polygon_annotations(index: np.ndarray) -> list[dict]:
     return anns
 
 
+def mask_encode_annotations(index: np.ndarray) -> list[dict]:
+    """One binary mask per instance, RLE by ``pycocotools.mask.encode``, area and bbox."""
+    anns = []
+    for value in np.unique(index):
+        if value == 0:
+            continue
+        rle = mask_utils.encode(np.asfortranarray(index == value, dtype=np.uint8))
+        anns.append({"segmentation": rle, "area": int(mask_utils.area(rle)),
+                     "bbox": mask_utils.toBbox(rle).tolist()})
+    return anns
+
+
 def _decode(path):
     return read_index(path).shape
 
 
 def timed(fn, items) -> float:
+    """Seconds per item of ``fn`` over ``items``, after one untimed call on the first item."""
+    fn(items[0])
     t = time.perf_counter()
     for it in items:
         fn(it)
-    return time.perf_counter() - t
+    return (time.perf_counter() - t) / len(items)
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--images", type=int, default=40)
-    p.add_argument("--polygon-images", type=int, default=8,
-                   help="images for the (slow) polygon baseline")
+    p.add_argument("--images", type=int, default=40, help="images, the same for every path")
+    p.add_argument("--width", type=int, default=1280)
+    p.add_argument("--height", type=int, default=720)
     p.add_argument("--workers", type=int, default=os.cpu_count())
     args = p.parse_args(argv)
+    if args.images < 1 or args.workers < 1 or args.width < 16 or args.height < 16:
+        p.error("--images and --workers must be >= 1, --width and --height >= 16")
+    size = f"{args.width}x{args.height}"
 
     with tempfile.TemporaryDirectory() as tmp:
         raw = Path(tmp) / "raw"
-        print(f"writing {args.images} synthetic 1280x720 EXRs with ~30 instances ...")
-        write_raw_dataset(raw, args.images, 1280, 720, seed=0, instances_per_image=(26, 34),
-                          with_depth=False)
+        print(f"writing {args.images} synthetic {size} EXRs with ~30 instances ...")
+        write_raw_dataset(raw, args.images, args.width, args.height, seed=0,
+                          instances_per_image=(26, 34), with_depth=False)
         images = list_images([raw])
         mapping = load_scene_mapping(raw)
-        n_inst = np.mean([len(np.unique(read_index(i.exr))) - 1 for i in images[:8]])
-        print(f"instances per image (visible): {n_inst:.1f}")
+        n_inst = np.mean([len(np.unique(read_index(i.exr))) - 1 for i in images])
+        print(f"instances per image (visible): {n_inst:.1f}; every path on the same "
+              f"{len(images)} images, one untimed warm-up image first")
 
-        poly = timed(lambda i: polygon_annotations(read_index(i.exr)),
-                     images[: args.polygon_images]) / args.polygon_images
-        dec1 = timed(lambda i: read_index(i.exr), images) / len(images)
-        ours1 = timed(lambda i: process_image(i, mapping, 10), images) / len(images)
+        poly = timed(lambda i: polygon_annotations(read_index(i.exr)), images)
+        enc = timed(lambda i: mask_encode_annotations(read_index(i.exr)), images)
+        dec1 = timed(lambda i: read_index(i.exr), images)
+        ours1 = timed(lambda i: process_image(i, mapping, 10), images)
 
         with get_context("fork").Pool(args.workers) as pool:
+            list(pool.imap(_decode, [i.exr for i in images[: args.workers]]))  # warm up
             t = time.perf_counter()
             list(pool.imap(_decode, [i.exr for i in images], chunksize=4))
             dec_all = (time.perf_counter() - t) / len(images)
         t = time.perf_counter()
-        build_coco(raw, Path(tmp) / "ds", split="1.0,0,0", workers=args.workers,
+        build_coco(raw, Path(tmp) / "ds", split="1.0,0.0,0.0", workers=args.workers,
                    progress=False)
         build_all = (time.perf_counter() - t) / len(images)
 
-    print(f"\n{'path':52s} {'ms/img':>8s} {'img/s':>8s}")
+    print(f"\n{'path (every one from the EXR file)':58s} {'ms/img':>8s} {'img/s':>8s}")
     rows = [
-        ("polygon baseline (pycococreator-style, 1 core)", poly),
+        ("baseline: polygons (pycococreator-style), 1 core", poly),
+        ("baseline: pycocotools.mask.encode per instance, 1 core", enc),
         ("bare EXR decode, 1 core", dec1),
-        ("builder per image (decode+RLE+bbox), 1 core", ours1),
+        ("ours: builder per image (decode+RLE+bbox), 1 core", ours1),
         (f"bare EXR decode, {args.workers} workers", dec_all),
-        (f"whole build (all groupings, JSON), {args.workers} workers", build_all),
+        (f"ours: whole build (all groupings, JSON), {args.workers} workers", build_all),
     ]
     for name, s in rows:
-        print(f"{name:52s} {s * 1e3:8.1f} {1 / s:8.1f}")
-    print(f"\nspeed-up vs polygon path, 1 core:            {poly / ours1:6.1f}x  (target >= 25x)")
-    print(f"speed-up vs polygon path, whole build:       {poly / build_all:6.1f}x")
-    print(f"builder / bare decode, 1 core:               {ours1 / dec1:6.2f}x  (target <= 3x)")
-    print(f"whole build / bare decode, {args.workers} workers:      "
-          f"{build_all / dec_all:6.2f}x  (target <= 3x)")
+        print(f"{name:58s} {s * 1e3:8.1f} {1 / s:8.1f}")
+    print()
+    for name, value in [
+        ("ours vs polygon baseline, 1 core", f"{poly / ours1:6.1f}x faster (target >= 25x)"),
+        ("ours vs pycocotools.mask.encode baseline, 1 core", f"{enc / ours1:6.1f}x faster"),
+        ("ours vs polygon baseline, whole build", f"{poly / build_all:6.1f}x faster"),
+        ("ours / bare decode, 1 core", f"{ours1 / dec1:6.2f}x (target <= 3x)"),
+        (f"whole build / bare decode, {args.workers} workers",
+         f"{build_all / dec_all:6.2f}x (target <= 3x)"),
+    ]:
+        print(f"{name + ':':50s} {value}")
     return 0
 
 

@@ -1,4 +1,5 @@
-"""costmap_2d inflation of obstacle layers: a fast banded exact EDT and a scipy reference.
+"""costmap_2d inflation of obstacle layers: a fast banded exact EDT, a scipy reference and an
+OpenCV baseline (exact EDT over the whole grid + a cost table, Nav2's algorithm family).
 
 Distance d is measured from a cell's centre to the nearest obstacle cell's centre (exact
 Euclidean, as costmap_2d's cached cell distances), in metres. The cost of one layer is
@@ -410,6 +411,33 @@ def reference_inflate_layers(bits: np.ndarray, layers: list[tuple[int, float, fl
             continue
         d = distance_transform_edt(~mask) * resolution
         np.maximum(out, cost_of_distance(d, inscribed_radius, radius, k), out=out)
+    return out
+
+
+def opencv_inflate_layers(bits: np.ndarray, kernels: list[LayerKernel],
+                          out: np.ndarray | None = None) -> np.ndarray:
+    """Baseline of the new Nav2 inflation layer's family: exact EDT + cost table per layer.
+
+    One ``cv2.distanceTransform(DIST_L2, DIST_MASK_PRECISE)`` (exact Euclidean, float32
+    cells) per layer over the whole grid, then the layer's own table ``lut[d²]``. Distances
+    are capped just beyond the radius first, so d² <= (rc + 1)² and float32 squares back to
+    within 1e-3 of the integer d²: the costs equal :func:`inflate_layers` exactly. Uses
+    OpenCV's thread pool as set (``cv2.setNumThreads``).
+    """
+    import cv2
+
+    bits = np.ascontiguousarray(bits, dtype=np.uint8)
+    if out is None:
+        out = np.zeros(bits.shape, np.uint8)
+    for k in kernels:
+        free = (bits & np.uint8(1 << k.bit)) == 0
+        if free.all():
+            continue
+        d = cv2.distanceTransform(free.view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        np.minimum(d, np.float32(k.radius_cells + 1), out=d)
+        np.multiply(d, d, out=d)
+        d += np.float32(0.5)
+        np.maximum(out, k.lut.take(d.astype(np.int16)), out=out)
     return out
 
 

@@ -18,6 +18,7 @@ from riskmap.costmap.inflation import (
     apply_unknown,
     inflate_layers,
     layer_kernel,
+    opencv_inflate_layers,
     reference_inflate_layers,
 )
 from riskmap.costmap.params import DEFAULT_CLASS, CostmapParams, check_class_name, valid_class_names
@@ -65,20 +66,26 @@ def _layers(params: CostmapParams, names: tuple[str, ...]):
 
 
 def semantic_costmap(obstacles: ObstacleGrid, params: CostmapParams, humans=(),
-                     unknown: np.ndarray | None = None, reference: bool = False) -> np.ndarray:
+                     unknown: np.ndarray | None = None, reference: bool = False,
+                     method: str = "fast") -> np.ndarray:
     """The semantic master costmap (H, W) uint8 of an obstacle grid.
 
     ``humans``: :class:`~riskmap.costmap.social.Human` list (those with known motion get the
-    proxemic cost); ``unknown``: bool grid of unobserved cells, or None. ``reference=True``
-    uses the straightforward scipy implementation (same result, slow).
+    proxemic cost); ``unknown``: bool grid of unobserved cells, or None. ``method`` picks the
+    class-layer inflation, all with the same result: "fast" (windowed numba), "scipy" (the
+    straightforward reference, also ``reference=True``) or "opencv" (one exact OpenCV EDT +
+    cost table per class over the whole grid: the Nav2-family speed baseline).
     """
+    if method not in ("fast", "scipy", "opencv"):
+        raise ValueError(f"method must be 'fast', 'scipy' or 'opencv', got {method!r}")
     res = obstacles.grid.resolution
     layers = _layers(params, obstacles.names)
-    if reference:
+    if reference or method == "scipy":
         out = reference_inflate_layers(obstacles.bits, layers, params.inscribed_radius, res)
     else:
         kernels = [layer_kernel(b, params.inscribed_radius, r, k, res) for b, r, k in layers]
-        out = inflate_layers(obstacles.bits, kernels)
+        inflate = opencv_inflate_layers if method == "opencv" else inflate_layers
+        out = inflate(obstacles.bits, kernels)
     add_social_costs(obstacles.grid, humans, params.social, out)
     return apply_unknown(obstacles.bits, unknown, out)
 

@@ -1,0 +1,111 @@
+"""The benchmarks' baselines: OpenCV's EDT + cost table gives our costs, and each bench script
+prints its baselines (tiny sizes; no timing is asserted)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from riskmap.costmap.geometry import GridSpec
+from riskmap.costmap.inflation import inflate_layers, layer_kernel, opencv_inflate_layers
+from riskmap.costmap.layers import ObstacleGrid, semantic_costmap
+from riskmap.costmap.params import CostmapParams
+from riskmap.costmap.social import Human
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run_tool(name: str, *args) -> subprocess.CompletedProcess:
+    p = subprocess.run([sys.executable, str(ROOT / "tools" / name), *map(str, args)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert p.returncode == 0, f"{name} failed ({p.returncode}):\n{p.stderr[-3000:]}"
+    return p
+
+
+def test_opencv_baseline_equals_fast_inflation_on_random_maps():
+    rng = np.random.default_rng(5)
+    for trial in range(20):
+        h, w = (int(v) for v in rng.integers(1, 200, 2))
+        res = float(rng.choice([0.02, 0.05, 0.1]))
+        inscribed = float(rng.uniform(0.0, 0.4))
+        # Radii on whole cells put cells exactly on the radius (3-4-5 offsets among others).
+        layers = [(b, float(rng.choice([rng.uniform(0.0, 2.0), res * rng.integers(1, 20)])),
+                   float(rng.uniform(0.0, 10.0))) for b in range(int(rng.integers(1, 5)))]
+        bits = np.zeros((h, w), np.uint8)
+        for b, _, _ in layers:
+            bits[rng.random((h, w)) < rng.choice([0.0, 0.001, 0.01, 0.3])] |= np.uint8(1 << b)
+        kernels = [layer_kernel(b, inscribed, r, k, res) for b, r, k in layers]
+        assert np.array_equal(opencv_inflate_layers(bits, kernels),
+                              inflate_layers(bits, kernels)), (trial, h, w, res, layers)
+
+
+def test_opencv_baseline_at_exact_radius_and_far_from_obstacles():
+    # One obstacle in a large grid: cells exactly 2 m away (40 cells; 24-32-40 offsets) keep
+    # the last cost, 40.01 cells get 0, and distances far beyond the table stay free.
+    bits = np.zeros((1500, 1500), np.uint8)
+    bits[50, 50] = 1
+    kern = [layer_kernel(0, 0.3, 2.0, 3.0, 0.05)]
+    costs = opencv_inflate_layers(bits, kern)
+    assert np.array_equal(costs, inflate_layers(bits, kern))
+    assert costs[50, 90] == costs[50 + 24, 50 + 32] == kern[0].lut[1600] > 0
+    assert costs[50 + 1, 90] == 0 and costs[1499, 1499] == 0
+
+
+def test_semantic_opencv_method_equals_fast_and_rejects_unknown_method():
+    rng = np.random.default_rng(9)
+    params = CostmapParams()
+    grid = GridSpec(260, 210, 0.05, -1.0, 2.0)
+    obs = ObstacleGrid.empty(grid)
+    for cls in ("static", "dynamic", "human", "default"):
+        obs.add_mask(cls, rng.random(grid.shape) < 0.003)
+    unknown = np.zeros(grid.shape, bool)
+    unknown[:40] = True
+    humans = [Human(3.0, 5.0, 1.0, -0.5), Human(8.0, 4.0)]
+    fast = semantic_costmap(obs, params, humans, unknown)
+    assert np.array_equal(semantic_costmap(obs, params, humans, unknown, method="opencv"), fast)
+    assert np.array_equal(semantic_costmap(obs, params, humans, unknown, method="scipy"), fast)
+    with pytest.raises(ValueError, match="method must be"):
+        semantic_costmap(obs, params, method="nav2")
+
+
+def test_bench_costmap_prints_opencv_baseline_for_both_updates():
+    out = run_tool("bench_costmap.py", "--cells", 200, "--resolution", 0.5, "--repeat", 2).stdout
+    assert "2 rounds (2 with scipy)" in out  # the reference gets as many rounds by default
+    assert "published for another machine" in out
+    for scene in ("[hall]", "[clutter]"):
+        part = out.split(scene)[1].split("\n[")[0]
+        semantic, single = part.split(" one 2 m layer, all obstacles:")
+        for block in (semantic, single):
+            assert "opencv EDT + cost table (baseline)" in block
+            assert "scipy EDT + formula (reference)" in block
+            assert "speed-up vs opencv:" in block and "speed-up vs scipy:" in block
+            assert block.count("costs equal: yes") == 2
+        assert " semantic update:" in semantic
+        assert "0 cells differ from ours" in single
+
+
+def test_bench_coco_times_both_baselines_on_the_same_images():
+    out = run_tool("bench_coco.py", "--images", 2, "--width", 160, "--height", 90,
+                   "--workers", 1).stdout
+    assert "every path on the same 2 images, one untimed warm-up image first" in out
+    for line in ("baseline: polygons (pycococreator-style), 1 core",
+                 "baseline: pycocotools.mask.encode per instance, 1 core",
+                 "ours: builder per image (decode+RLE+bbox), 1 core",
+                 "ours vs polygon baseline, 1 core:",
+                 "ours vs pycocotools.mask.encode baseline, 1 core:"):
+        assert line in out, line
+
+
+def test_bench_render_separates_fixed_and_per_pixel_cost(tmp_path):
+    report = tmp_path / "render.json"
+    out = run_tool("bench_render.py", "--large-crop", 4, "--large-samples", 1,
+                   "--large-resolution", "160x90", "--json", report).stdout
+    assert "= fixed " in out and " + per pixel " in out
+    (res,) = json.loads(report.read_text())
+    assert res["tiny_crop_pixels"] == [16, 9] and res["crop_pixels"] == [40, 22]
+    est = res["fixed_seconds_per_render"] + res["per_pixel_microseconds"] * 1e-6 * 160 * 90
+    assert res["estimated_seconds_per_image"] == pytest.approx(est, abs=0.1)
+    assert res["fixed_seconds_per_render"] <= res["tiny_crop_seconds"]
