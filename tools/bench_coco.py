@@ -8,8 +8,9 @@ contours -> polygons, bbox and area from the mask's RLE; one process, like pycoc
 (2) per-instance binary masks RLE-encoded by ``pycocotools.mask.encode`` (no polygons),
 (3) bare EXR decode, (4) our builder's per-image work (decode + RLE of all instances in one
 pass + bbox), each on one core, then (5) the whole build (JSON for all groupings included)
-and (6) bare decode with all cores. Every path starts from the EXR file. Prints ms/image and
-images/s of each path and the ratios.
+and (6) bare decode with all cores. Every path starts from the EXR file. Prints ms/image
+(wall, and CPU time for the one-core paths: steadier on a shared machine), images/s and the
+ratios.
 
 Example:
     python tools/bench_coco.py --images 40
@@ -72,13 +73,13 @@ def _decode(path):
     return read_index(path).shape
 
 
-def timed(fn, items) -> float:
-    """Seconds per item of ``fn`` over ``items``, after one untimed call on the first item."""
+def timed(fn, items) -> tuple[float, float]:
+    """(wall, CPU) seconds per item of ``fn`` over ``items``, after one untimed warm-up call."""
     fn(items[0])
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for it in items:
         fn(it)
-    return (time.perf_counter() - t) / len(items)
+    return (time.perf_counter() - t) / len(items), (time.process_time() - c) / len(items)
 
 
 def main(argv=None) -> int:
@@ -103,10 +104,10 @@ def main(argv=None) -> int:
         print(f"instances per image (visible): {n_inst:.1f}; every path on the same "
               f"{len(images)} images, one untimed warm-up image first")
 
-        poly = timed(lambda i: polygon_annotations(read_index(i.exr)), images)
-        enc = timed(lambda i: mask_encode_annotations(read_index(i.exr)), images)
-        dec1 = timed(lambda i: read_index(i.exr), images)
-        ours1 = timed(lambda i: process_image(i, mapping, 10), images)
+        poly, poly_c = timed(lambda i: polygon_annotations(read_index(i.exr)), images)
+        enc, enc_c = timed(lambda i: mask_encode_annotations(read_index(i.exr)), images)
+        dec1, dec1_c = timed(lambda i: read_index(i.exr), images)
+        ours1, ours1_c = timed(lambda i: process_image(i, mapping, 10), images)
 
         with get_context("fork").Pool(args.workers) as pool:
             list(pool.imap(_decode, [i.exr for i in images[: args.workers]]))  # warm up
@@ -118,23 +119,28 @@ def main(argv=None) -> int:
                    progress=False)
         build_all = (time.perf_counter() - t) / len(images)
 
-    print(f"\n{'path (every one from the EXR file)':58s} {'ms/img':>8s} {'img/s':>8s}")
+    print(f"\n{'path (every one from the EXR file)':58s} {'ms/img':>8s} {'img/s':>8s} "
+          f"{'CPU ms/img':>10s}")
     rows = [
-        ("baseline: polygons (pycococreator-style), 1 core", poly),
-        ("baseline: pycocotools.mask.encode per instance, 1 core", enc),
-        ("bare EXR decode, 1 core", dec1),
-        ("ours: builder per image (decode+RLE+bbox), 1 core", ours1),
-        (f"bare EXR decode, {args.workers} workers", dec_all),
-        (f"ours: whole build (all groupings, JSON), {args.workers} workers", build_all),
+        ("baseline: polygons (pycococreator-style), 1 core", poly, poly_c),
+        ("baseline: pycocotools.mask.encode per instance, 1 core", enc, enc_c),
+        ("bare EXR decode, 1 core", dec1, dec1_c),
+        ("ours: builder per image (decode+RLE+bbox), 1 core", ours1, ours1_c),
+        (f"bare EXR decode, {args.workers} workers", dec_all, None),
+        (f"ours: whole build (all groupings, JSON), {args.workers} workers", build_all, None),
     ]
-    for name, s in rows:
-        print(f"{name:58s} {s * 1e3:8.1f} {1 / s:8.1f}")
-    print()
+    for name, s, c in rows:
+        cpu = f"{c * 1e3:10.1f}" if c is not None else f"{'-':>10s}"
+        print(f"{name:58s} {s * 1e3:8.1f} {1 / s:8.1f} {cpu}")
+    print("\nratios: wall (CPU time of this process)")
     for name, value in [
-        ("ours vs polygon baseline, 1 core", f"{poly / ours1:6.1f}x faster (target >= 25x)"),
-        ("ours vs pycocotools.mask.encode baseline, 1 core", f"{enc / ours1:6.1f}x faster"),
+        ("ours vs polygon baseline, 1 core",
+         f"{poly / ours1:6.1f}x faster ({poly_c / ours1_c:.1f}x) (target >= 25x)"),
+        ("ours vs pycocotools.mask.encode baseline, 1 core",
+         f"{enc / ours1:6.1f}x faster ({enc_c / ours1_c:.1f}x)"),
         ("ours vs polygon baseline, whole build", f"{poly / build_all:6.1f}x faster"),
-        ("ours / bare decode, 1 core", f"{ours1 / dec1:6.2f}x (target <= 3x)"),
+        ("ours / bare decode, 1 core",
+         f"{ours1 / dec1:6.2f}x ({ours1_c / dec1_c:.2f}x) (target <= 3x)"),
         (f"whole build / bare decode, {args.workers} workers",
          f"{build_all / dec_all:6.2f}x (target <= 3x)"),
     ]:
