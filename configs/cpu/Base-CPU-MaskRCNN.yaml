@@ -1,10 +1,14 @@
-# Small Mask R-CNN for CPU (demo, tests): trains from scratch in minutes on small
-# synthetic images. Same schedule shape as the paper (heads, then all) with few epochs.
+# Small Mask R-CNN for CPU (demo, tests), fine-tuned in minutes from the in-domain base weights
+# (weights/base_object_r18.md: a class-agnostic detector the project pretrains on its own
+# renders with `make base-weights`; no COCO weights can be had offline). Same schedule shape
+# as the paper (heads, then all) with few epochs; MODEL.WEIGHTS "" trains from scratch.
 # The six files beside it set only RISKMAP.GROUPING and RISKMAP.AUGMENT.ENABLED.
+# What each choice gave is in docs/cpu_recipe.md.
 _BASE_: "../Base-Industrial-MaskRCNN.yaml"
 MODEL:
   DEVICE: "cpu"
-  WEIGHTS: ""
+  # Relative to the repository (riskmap.config.resolve_weights_path).
+  WEIGHTS: "weights/base_object_r18.pth"
   BACKBONE:
     # ResNet up to res4 + FPN with p5 max-pooled from p4 (riskmap/backbone.py): res5 would
     # hold 3/4 of the parameters for a 4x6-pixel map at 128 px, and cost 1.5x the step time.
@@ -53,7 +57,13 @@ SOLVER:
   IMS_PER_BATCH: 4
   BASE_LR: 0.02
   WARMUP_ITERS: 20
+  # Each stage decays to zero over its own iterations: a fixed budget, no steps to tune.
+  LR_SCHEDULER_NAME: "WarmupCosineLR"
   CHECKPOINT_PERIOD: 20
+  # bfloat16 autocast on CPU (riskmap.training.CPUAutocastTrainer): 1.6x faster steps on
+  # AVX-512 bf16 / AMX processors (tools/bench_train_step.py).
+  AMP:
+    ENABLED: True
 TEST:
   DETECTIONS_PER_IMAGE: 50
   # Evaluate on the held-out split every N iterations over both stages (learning curves,
@@ -61,9 +71,9 @@ TEST:
   EVAL_PERIOD: 0
 RISKMAP:
   DATASET: "cpu_demo"
-  # From scratch a frozen random ResNet has little to offer the heads: a short stage
-  # "heads", then most of the budget on every layer (about 11 minutes for the demo's sweep).
-  HEADS_EPOCHS: 2.0
-  ALL_EPOCHS: 20.0
+  # From the base weights: one epoch with the ResNet frozen (the new class heads settle),
+  # then every layer. At the demo's 192 training images: 48 + 240 iterations of batch 4.
+  HEADS_EPOCHS: 1.0
+  ALL_EPOCHS: 5.0
   WANDB:
     PROJECT: "riskmap-cpu"
