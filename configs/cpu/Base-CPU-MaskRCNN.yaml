@@ -38,6 +38,9 @@ MODEL:
   ROI_HEADS:
     IN_FEATURES: ["p2", "p3", "p4"]
     BATCH_SIZE_PER_IMAGE: 64
+    # AP counts low-score detections too: detectron2's 0.05 cut hides under-confident classes
+    # (human: AP50 9.4 -> 10.1 on the demo's held-out renders).
+    SCORE_THRESH_TEST: 0.001
   ROI_BOX_HEAD:
     FC_DIM: 256
     # Fixed bilinear samples per bin: torchvision's CPU ROIAlign backward is slow otherwise.
@@ -53,6 +56,10 @@ INPUT:
   MAX_SIZE_TEST: 256
 DATALOADER:
   NUM_WORKERS: 1
+  # Images holding rare classes are drawn more often (detectron2's LVIS sampler): a person is
+  # in 35 % of the demo's images and 2.5 % of its instances.
+  SAMPLER_TRAIN: "RepeatFactorTrainingSampler"
+  REPEAT_THRESHOLD: 0.8
 SOLVER:
   IMS_PER_BATCH: 4
   BASE_LR: 0.02
@@ -72,8 +79,8 @@ TEST:
 RISKMAP:
   DATASET: "cpu_demo"
   # From the base weights: one epoch with the ResNet frozen (the new class heads settle),
-  # then every layer. At the demo's 192 training images: 48 + 240 iterations of batch 4.
+  # then every layer. At the demo's 192 training images: 48 + 288 iterations of batch 4.
   HEADS_EPOCHS: 1.0
-  ALL_EPOCHS: 5.0
+  ALL_EPOCHS: 6.0
   WANDB:
     PROJECT: "riskmap-cpu"
