@@ -42,6 +42,11 @@ def add_riskmap_config(cfg: CN) -> CN:
     # Epochs of stage "all" (every layer, FREEZE_AT 0), started from the heads' final weights.
     # One epoch = ceil(len(train set) / SOLVER.IMS_PER_BATCH) iterations; 0 skips a stage.
     _C.RISKMAP.ALL_EPOCHS = 5.0
+    # Lookup (b) of the individual/type runs: IoU threshold of the class-wise NMS applied to
+    # the detections after relabelling them to safety classes (one object seen as "rack"
+    # and "shelf" would otherwise count once right and once wrong); 0.5 as detectron2's
+    # MODEL.ROI_HEADS.NMS_THRESH_TEST. 0 or negative: no NMS.
+    _C.RISKMAP.LOOKUP_NMS_THRESH = 0.5
     # Testing aid: SIGKILL the process right after this many iterations of stage
     # KILL_STAGE (-1 = never), to exercise --resume exactly as a killed job would.
     _C.RISKMAP.KILL_AFTER_ITER = -1
@@ -131,6 +136,9 @@ def check_config(cfg: CN) -> None:
     if cfg.RISKMAP.EVAL_SPLIT not in SPLITS:
         raise ConfigError(f"unknown RISKMAP.EVAL_SPLIT {cfg.RISKMAP.EVAL_SPLIT!r}; valid: "
                           + ", ".join(SPLITS))
+    if cfg.RISKMAP.LOOKUP_NMS_THRESH > 1:
+        raise ConfigError(f"RISKMAP.LOOKUP_NMS_THRESH is an IoU (<= 1; 0 or negative: no NMS), "
+                          f"got {cfg.RISKMAP.LOOKUP_NMS_THRESH}")
     lo, hi = cfg.RISKMAP.AUGMENT.SOME_OF
     if not 0 <= lo <= hi <= 5:
         raise ConfigError(f"RISKMAP.AUGMENT.SOME_OF must be (min, max) with 0<=min<=max<=5, "

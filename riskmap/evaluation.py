@@ -8,7 +8,13 @@ last maxDets (100): the mean over the 101 recall thresholds, as COCO does for AP
 (a) ``lookup_mean``: per safety class, the mean of its member classes' AP50 (the paper's
     Table 2 rows); (b) ``RiskmapEvaluator(safety_dataset=...)``: predictions relabelled to
     safety classes through the class table and evaluated against the safety ground truth of
-    the same images (what a robot gets).
+    the same images (what a robot gets). Relabelling can turn one object seen as two
+    member classes (a "rack" and a "shelf" box) into two detections of one safety class, one
+    of them a false positive; class-wise NMS over the relabelled detections
+    (``lookup_nms_thresh``, box IoU, as the model's own test-time NMS) keeps the best one.
+
+With an ``output_dir`` the evaluator also writes ``evaldata.npz`` there: the per-image
+evaluation that riskmap.bootstrap resamples for confidence intervals.
 """
 
 from __future__ import annotations
@@ -20,15 +26,24 @@ import itertools
 import logging
 import math
 import os
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 from detectron2.data import MetadataCatalog
 from detectron2.evaluation import COCOEvaluator
+from detectron2.utils import comm
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
 from riskmap.atomic import write_json
+from riskmap.bootstrap import (
+    EVAL_DATA_FILE,
+    INFERENCE_DIR,  # noqa: F401 (re-exported for riskmap.training)
+    PerImageEval,
+    check_layout,
+    write_eval_data,
+)
 from riskmap.classes import SAFETY, load_class_table
 
 logger = logging.getLogger(__name__)
@@ -42,7 +57,12 @@ REMAPPED_PREFIX = "safety_"
 
 
 def per_class_ap50(coco_eval: COCOeval) -> dict[str, float]:
-    """Class name -> AP50 in percent (NaN where the class has no ground truth)."""
+    """Class name -> AP50 in percent (NaN where the class has no ground truth).
+
+    Raises riskmap.bootstrap.LayoutError if IoU 0.5, area "all" or maxDets 100 are not at
+    the indices read here.
+    """
+    check_layout(coco_eval.params)
     precision = coco_eval.eval["precision"]  # [IoU, recall, class, area, maxDets]
     cats = coco_eval.cocoGt.cats
     out = {}
@@ -121,6 +141,38 @@ def remap_to_safety(results: list[dict], grouping: str, class_names: list[str],
     return out
 
 
+def class_nms(results: list[dict], iou_thresh: float) -> list[dict]:
+    """COCO-format ``results`` after NMS per image and ``category_id`` (box IoU, xywh boxes).
+
+    A detection overlapping a higher-scored one of the same class by IoU > ``iou_thresh`` is
+    dropped (torchvision's batched_nms, as detectron2's test-time NMS); ``iou_thresh`` <= 0
+    keeps everything. The kept detections keep their order.
+    """
+    if iou_thresh <= 0 or not results:
+        return list(results)
+    import torch
+    from torchvision.ops import batched_nms
+
+    by_image: dict[int, list[int]] = defaultdict(list)
+    for j, r in enumerate(results):
+        by_image[r["image_id"]].append(j)
+    keep: list[int] = []
+    for idx in by_image.values():
+        boxes = torch.tensor([results[j]["bbox"] for j in idx], dtype=torch.float32)
+        boxes[:, 2:] += boxes[:, :2]
+        scores = torch.tensor([results[j]["score"] for j in idx], dtype=torch.float32)
+        classes = torch.tensor([results[j]["category_id"] for j in idx])
+        keep.extend(idx[i] for i in batched_nms(boxes, scores, classes, iou_thresh).tolist())
+    return [results[j] for j in sorted(keep)]
+
+
+def safety_dataset_name(dataset_name: str, dataset: str, grouping: str) -> str | None:
+    """The safety dataset holding the same images as ``dataset_name`` (None for safety)."""
+    if grouping == SAFETY:
+        return None
+    return f"{dataset}_{SAFETY}_{dataset_name.rpartition('_')[2]}"
+
+
 def image_id_map_by_file(src: COCO, dst: COCO) -> dict[int, int]:
     """Image id in ``src`` -> id of the image with the same file_name in ``dst``."""
     by_name = {im["file_name"]: im["id"] for im in dst.dataset["images"]}
@@ -144,15 +196,34 @@ class RiskmapEvaluator(COCOEvaluator):
     """
 
     def __init__(self, dataset_name: str, output_dir: str | None = None,
-                 safety_dataset: str | None = None, distributed: bool = True):
+                 safety_dataset: str | None = None, distributed: bool = True,
+                 lookup_nms_thresh: float = 0.5):
         super().__init__(dataset_name, tasks=TASKS, distributed=distributed,
                          output_dir=output_dir, use_fast_impl=False)
         self._safety_dataset = safety_dataset
+        self.lookup_nms_thresh = float(lookup_nms_thresh)
+        # Evaluation key (bbox, segm, safety_bbox, safety_segm) -> per-image evaluation.
+        self.eval_data: dict[str, PerImageEval] = {}
+
+    def evaluate(self, img_ids=None):
+        self.eval_data = {}
+        res = super().evaluate(img_ids)
+        if self._output_dir and comm.is_main_process():
+            # Also without predictions: an old file must not outlive its evaluation.
+            write_eval_data(Path(self._output_dir) / EVAL_DATA_FILE, self.eval_data)
+        return res
+
+    def evaluate_predictions(self, predictions: list[dict]) -> dict:
+        """Evaluate saved ``predictions`` (detectron2's instances_predictions.pth content)."""
+        self._predictions = copy.deepcopy(predictions)  # evaluation relabels them in place
+        return self.evaluate()
 
     def _derive_coco_results(self, coco_eval, iou_type, class_names=None):
         res = super()._derive_coco_results(coco_eval, iou_type, class_names=class_names)
         res.update({k: v for k, v in summary(coco_eval, class_names or []).items()
                     if k.startswith(AP50_PREFIX)})
+        if coco_eval is not None:
+            self.eval_data[iou_type] = PerImageEval.from_cocoeval(coco_eval)
         return res
 
     def _eval_predictions(self, predictions, img_ids=None):
@@ -169,10 +240,13 @@ class RiskmapEvaluator(COCOEvaluator):
         id_map = image_id_map_by_file(self._coco_api, safety_gt)
         remapped = remap_to_safety(results, self._metadata.grouping,
                                    list(self._metadata.thing_classes), safety_gt, id_map)
+        remapped = class_nms(remapped, self.lookup_nms_thresh)
         safety_names = [c["name"] for c in safety_gt.loadCats(safety_gt.getCatIds())]
         for task in TASKS:
             ev = run_cocoeval(safety_gt, remapped, task, img_ids=sorted(id_map.values()))
             self._results[REMAPPED_PREFIX + task] = summary(ev, safety_names)
+            if ev is not None:
+                self.eval_data[REMAPPED_PREFIX + task] = PerImageEval.from_cocoeval(ev)
 
 
 def _task_entry(flat: dict[str, float]) -> dict:
@@ -196,14 +270,18 @@ def _nan_to_none(obj):
 
 
 def build_results(eval_results: dict, *, run: str, grouping: str, augment: bool, dataset: str,
-                  iterations: dict[str, int]) -> dict:
-    """The results.json document (contract 5) from RiskmapEvaluator's results."""
+                  iterations: dict[str, int], lookup_nms_thresh: float | None = None) -> dict:
+    """The results.json document (contract 5) from RiskmapEvaluator's results.
+
+    ``lookup_nms_thresh``: the IoU threshold of lookup (b)'s class-wise NMS (<= 0: off),
+    recorded as ``lookup_remapped.nms_thresh``.
+    """
     doc = {"run": run, "grouping": grouping, "augment": bool(augment), "dataset": dataset}
     for task in TASKS:
         doc[task] = _task_entry(eval_results.get(task, {}))
     if grouping != SAFETY:
         doc["lookup_mean"] = lookup_mean(doc["bbox"]["per_class_AP50"], grouping)
-        remapped = {}
+        remapped: dict = {"nms_thresh": lookup_nms_thresh}
         for task in TASKS:
             entry = _task_entry(eval_results.get(REMAPPED_PREFIX + task, {}))
             remapped[task] = {"AP50": entry["AP50"], "per_class_AP50": entry["per_class_AP50"]}

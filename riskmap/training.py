@@ -37,9 +37,15 @@ from detectron2.utils.logger import setup_logger
 from torch.nn.parallel import DistributedDataParallel
 
 from riskmap.augmentation import RiskmapDatasetMapper
-from riskmap.classes import SAFETY
 from riskmap.config import STAGES, ConfigError, load_config
-from riskmap.evaluation import RESULTS_FILE, RiskmapEvaluator, build_results, write_results
+from riskmap.evaluation import (
+    INFERENCE_DIR,
+    RESULTS_FILE,
+    RiskmapEvaluator,
+    build_results,
+    safety_dataset_name,
+    write_results,
+)
 from riskmap.weights import RiskmapCheckpointer, check_weights
 
 logger = logging.getLogger("riskmap.training")
@@ -175,20 +181,19 @@ class Trainer(DefaultTrainer):
 
 def build_evaluator(cfg, dataset_name: str, output_dir: str | None = None) -> RiskmapEvaluator:
     """RiskmapEvaluator with lookup (b) for the individual/type groupings."""
-    safety = None
-    if cfg.RISKMAP.GROUPING != SAFETY:
-        split = dataset_name.rpartition("_")[2]
-        safety = f"{cfg.RISKMAP.DATASET}_{SAFETY}_{split}"
+    safety = safety_dataset_name(dataset_name, cfg.RISKMAP.DATASET, cfg.RISKMAP.GROUPING)
+    if safety is not None:
         from riskmap.datasets import check_registered
 
         check_registered([safety])
-    return RiskmapEvaluator(dataset_name, output_dir=output_dir, safety_dataset=safety)
+    return RiskmapEvaluator(dataset_name, output_dir=output_dir, safety_dataset=safety,
+                            lookup_nms_thresh=cfg.RISKMAP.LOOKUP_NMS_THRESH)
 
 
 def evaluate(cfg, model) -> dict:
     """Evaluate ``model`` on cfg.DATASETS.TEST[0]; detectron2-style results (main process)."""
     name = cfg.DATASETS.TEST[0]
-    out_dir = str(Path(cfg.OUTPUT_DIR) / "inference")
+    out_dir = str(Path(cfg.OUTPUT_DIR) / INFERENCE_DIR)
     evaluator = build_evaluator(cfg, name, out_dir)
     loader = Trainer.build_test_loader(cfg, name)
     results = inference_on_dataset(model, loader, evaluator)
@@ -234,7 +239,8 @@ def _write_run_results(cfg, eval_results: dict, iterations: dict[str, int]) -> N
         return
     doc = build_results(eval_results, run=cfg.RISKMAP.RUN_NAME, grouping=cfg.RISKMAP.GROUPING,
                         augment=cfg.RISKMAP.AUGMENT.ENABLED, dataset=cfg.DATASETS.TEST[0],
-                        iterations=iterations)
+                        iterations=iterations,
+                        lookup_nms_thresh=cfg.RISKMAP.LOOKUP_NMS_THRESH)
     path = write_results(cfg.OUTPUT_DIR, doc)
     logger.info("Results written to %s", path)
 

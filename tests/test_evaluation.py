@@ -14,10 +14,12 @@ from detectron2.data import DatasetCatalog, MetadataCatalog
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
+from riskmap.bootstrap import ap50, read_eval_data
 from riskmap.classes import load_class_table
 from riskmap.evaluation import (
     RiskmapEvaluator,
     build_results,
+    class_nms,
     lookup_mean,
     per_class_ap50,
     remap_to_safety,
@@ -186,6 +188,43 @@ def test_remap_to_safety_on_constructed_case(tmp_path):
     assert per["human"] == pytest.approx(100 * 2 / 3)
 
 
+def test_nms_after_relabelling_drops_the_second_box_of_one_object(tmp_path):
+    """One rack seen as "rack" and as "shelf": both are "static" after relabelling."""
+    objects = [(1, "rack", (30, 5, 55, 35)), (1, "human", (2, 2, 20, 30)),
+               (2, "rack", (5, 5, 25, 30))]
+    saf = _coco_doc("safety", [(i, load_class_table().to_safety("individual")[c], b)
+                               for i, c, b in objects])
+    saf_gt, _ = _coco(saf, tmp_path, "saf")
+    classes = list(load_class_table().grouping("individual").classes)
+    preds = [  # contiguous ids; the shelf box overlaps the rack of image 1 (IoU ~0.8)
+        {"image_id": 1, "category_id": classes.index("rack"), "bbox": [30, 5, 25, 30],
+         "score": 0.9},
+        {"image_id": 1, "category_id": classes.index("shelf"), "bbox": [31, 7, 24, 27],
+         "score": 0.8},
+        # A human overlapping that rack is another safety class: NMS keeps it.
+        {"image_id": 1, "category_id": classes.index("human"), "bbox": [30, 5, 25, 30],
+         "score": 0.7},
+        {"image_id": 1, "category_id": classes.index("human"), "bbox": [2, 2, 18, 28],
+         "score": 0.95},
+        # The rack of image 2, found with a lower score than image 1's shelf duplicate.
+        {"image_id": 2, "category_id": classes.index("rack"), "bbox": [5, 5, 20, 25],
+         "score": 0.6},
+    ]
+    remapped = remap_to_safety(preds, "individual", classes, saf_gt, {1: 1, 2: 2})
+    assert [r["category_id"] for r in remapped[:2]] == [remapped[0]["category_id"]] * 2
+    kept = class_nms(remapped, 0.5)
+    assert len(kept) == 4 and remapped[1] not in kept  # the lower-scored static box
+    assert [r["score"] for r in kept] == [0.9, 0.7, 0.95, 0.6]  # order kept
+    assert class_nms(remapped, 0.0) == remapped and class_nms(remapped, -1) == remapped
+    assert len(class_nms(remapped, 0.9)) == 5  # IoU 0.8 is below this threshold
+    without = per_class_ap50(run_cocoeval(saf_gt, remapped, "bbox"))
+    with_nms = per_class_ap50(run_cocoeval(saf_gt, kept, "bbox"))
+    # Without NMS: TP (0.9), FP (0.8), TP (0.6): precision 2/3 at recall 1.
+    assert without["static"] == pytest.approx(100 * (51 + 50 * 2 / 3) / 101)
+    assert with_nms["static"] == pytest.approx(100.0)
+    assert with_nms["human"] == without["human"]
+
+
 def test_evaluator_and_results_json(tmp_path):
     """RiskmapEvaluator end to end on registered datasets, then results.json."""
     import torch
@@ -210,7 +249,7 @@ def test_evaluator_and_results_json(tmp_path):
             grouping=grouping, json_file=str(path), evaluator_type="coco")
     DatasetCatalog.get("evaltest_individual_test")  # sets the id mapping in the metadata
     ev = RiskmapEvaluator("evaltest_individual_test", safety_dataset="evaltest_safety_test",
-                          distributed=False)
+                          distributed=False, output_dir=str(tmp_path / "inference"))
     ev.reset()
     for img in ind["images"]:
         objs = [a for a in ind["annotations"] if a["image_id"] == img["id"]]
@@ -227,8 +266,19 @@ def test_evaluator_and_results_json(tmp_path):
     assert res["bbox"]["AP50-human"] == pytest.approx(100.0)
     assert res["segm"]["AP50-rack"] == pytest.approx(100.0)
     assert res["safety_bbox"]["AP50-static"] == pytest.approx(100.0)
+    # The per-image evaluation beside detectron2's predictions reproduces every AP50.
+    assert (tmp_path / "inference" / "instances_predictions.pth").is_file()
+    data = read_eval_data(tmp_path / "inference" / "evaldata.npz")
+    assert set(data) == {"bbox", "segm", "safety_bbox", "safety_segm"}
+    for key, task in (("bbox", "bbox"), ("segm", "segm"), ("safety_bbox", "safety_bbox")):
+        full = ap50(data[key])[0]
+        for k, cls in enumerate(data[key].classes.tolist()):
+            want = res[task]["AP50-" + cls]
+            assert (math.isnan(want) and math.isnan(full[k])) or full[k] == want, (key, cls)
+    assert sorted(data["bbox"].img_files.tolist()) == [im["file_name"] for im in ind["images"]]
     doc = build_results(res, run="individual_plain", grouping="individual", augment=False,
-                        dataset="evaltest_individual_test", iterations={"heads": 3, "all": 2})
+                        dataset="evaltest_individual_test", iterations={"heads": 3, "all": 2},
+                        lookup_nms_thresh=ev.lookup_nms_thresh)
     path = write_results(tmp_path, doc)
     back = json.loads(path.read_text())
     assert back["run"] == "individual_plain" and back["augment"] is False
@@ -237,8 +287,83 @@ def test_evaluator_and_results_json(tmp_path):
     assert set(back["bbox"]) == {"AP", "AP50", "AP75", "per_class_AP50"}
     assert back["lookup_mean"]["static"] == pytest.approx(100.0)
     assert back["lookup_remapped"]["bbox"]["per_class_AP50"]["dynamic"] == pytest.approx(100.0)
-    assert set(back["lookup_remapped"]) == {"bbox", "segm"}
+    assert set(back["lookup_remapped"]) == {"nms_thresh", "bbox", "segm"}
+    assert back["lookup_remapped"]["nms_thresh"] == 0.5  # the default: NMS on
     assert back["iterations"] == {"heads": 3, "all": 2}
     safety_doc = build_results(res, run="safety_plain", grouping="safety", augment=True,
                                dataset="x", iterations={"heads": 1, "all": 1})
     assert "lookup_mean" not in safety_doc and "lookup_remapped" not in safety_doc
+
+
+def test_reevaluate_tool_compares_nms_and_rewrites_the_run(tmp_path, monkeypatch, capsys):
+    """tools/reevaluate.py on a run folder with saved predictions of a built dataset."""
+    import importlib.util
+    from pathlib import Path
+
+    import torch
+
+    from riskmap.coco_builder import build_coco
+    from riskmap.config import load_config
+    from riskmap.synthetic import write_raw_dataset
+
+    repo = Path(__file__).resolve().parent.parent
+    spec = importlib.util.spec_from_file_location("reevaluate_tool",
+                                                  repo / "tools" / "reevaluate.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    root = tmp_path / "datasets"
+    raw = write_raw_dataset(tmp_path / "raw", 6, width=96, height=64, seed=3,
+                            instances_per_image=(2, 3), categories=["rack", "human", "door"],
+                            with_depth=False)
+    build_coco(raw, root / "reeval", split=(2, 0, 4), seed=0, workers=1, progress=False)
+    monkeypatch.setenv("DETECTRON2_DATASETS", str(root))
+    gt = json.loads((root / "reeval" / "annotations" / "individual_test.json").read_text())
+    classes = list(load_class_table().grouping("individual").classes)
+    names = {c["id"]: c["name"] for c in gt["categories"]}
+    assert sum(names[a["category_id"]] == "rack" for a in gt["annotations"]) >= 2
+    # Every object found; each rack also as a "shelf" scored just above it, so without NMS
+    # its relabelled "static" twin is a false positive ranked above later objects.
+    per_image = {im["id"]: [] for im in gt["images"]}
+    for j, a in enumerate(gt["annotations"]):
+        name = names[a["category_id"]]
+        det = {"image_id": a["image_id"], "category_id": classes.index(name),
+               "bbox": a["bbox"], "score": 0.9 - 0.05 * j, "segmentation": a["segmentation"]}
+        per_image[a["image_id"]].append(det)
+        if name == "rack":
+            per_image[a["image_id"]].append(dict(det, category_id=classes.index("shelf"),
+                                                 score=det["score"] + 0.02))
+    run = tmp_path / "sweep" / "individual_plain"
+    (run / "inference").mkdir(parents=True)
+    predictions = run / "inference" / "instances_predictions.pth"
+    torch.save([{"image_id": i, "instances": d} for i, d in per_image.items()], predictions)
+    cfg = load_config(str(repo / "configs" / "cpu" / "individual_plain.yaml"),
+                      ["RISKMAP.DATASET", "reeval"])
+    (run / "config.yaml").write_text(cfg.dump())
+
+    assert tool.main([str(run)]) == 0
+    out = capsys.readouterr().out
+    assert "no NMS" in out and "NMS IoU>0.5" in out
+    static = next(ln for ln in out.splitlines() if ln.startswith("static")).split()
+    off, on = float(static[1]), float(static[2])
+    assert on == 100.0 and off < 100.0
+    human = next(ln for ln in out.splitlines() if ln.startswith("human")).split()
+    assert human[1] == human[2] == "100.00"
+    assert not (run / "results.json").exists()  # only printed
+
+    assert tool.main([str(run), "--write"]) == 0
+    doc = json.loads((run / "results.json").read_text())
+    assert doc["grouping"] == "individual" and doc["lookup_remapped"]["nms_thresh"] == 0.5
+    assert doc["lookup_remapped"]["bbox"]["per_class_AP50"]["static"] == pytest.approx(100.0)
+    assert doc["bbox"]["per_class_AP50"]["rack"] == pytest.approx(100.0)
+    data = read_eval_data(run / "inference" / "evaldata.npz")
+    assert ap50(data["safety_bbox"])[0].tolist() == pytest.approx(
+        [doc["lookup_remapped"]["bbox"]["per_class_AP50"][c] for c in data["safety_bbox"].classes])
+
+    saved = torch.load(predictions, weights_only=True)
+    torch.save(saved[1:], predictions)  # one image short: not this dataset's evaluation
+    capsys.readouterr()
+    assert tool.main([str(run)]) == 2
+    assert "predictions for 3 images" in capsys.readouterr().err
+    predictions.unlink()
+    assert tool.main([str(run)]) == 2
+    assert "instances_predictions.pth not found" in capsys.readouterr().err
