@@ -9,6 +9,10 @@ requeued (``scontrol requeue``, preemption, node failure) or that times out and 
 A run is finished when its ``results.json`` exists; submitting the sweep again skips finished
 runs, skips runs whose job is still queued or running, and resumes the others.
 
+``seeds`` (``tools/sweep.py --seeds 0,1,2``) trains every config once per seed: seed 0 in
+the run's usual folder, seed s > 0 in ``<run>_s<s>/``, each with ``SEED <s>`` (and
+``RISKMAP.RUN_NAME <run>_s<s>``); without ``seeds`` no SEED is set (detectron2's random one).
+
 Presets choose the config folder: ``paper`` (alias ``default``) = ``configs/<run>.yaml``,
 ``cpu`` = ``configs/cpu/<run>.yaml`` (tiny CPU runs for the demo and the tests); any other
 value is taken as a folder holding ``<run>.yaml`` files.
@@ -48,6 +52,23 @@ class SweepError(ValueError):
     """Bad sweep input (unknown run, missing config, bad option); the message names the fix."""
 
 
+def seed_run_name(run: str, seed: int) -> str:
+    """Folder of ``run`` trained with ``seed``: ``run`` itself for seed 0, else ``run_s<seed>``."""
+    return run if seed == 0 else f"{run}_s{seed}"
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0,1,2"`` -> [0, 1, 2]; SweepError for anything but distinct integers >= 0."""
+    try:
+        seeds = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise SweepError(f"--seeds takes comma-separated integers >= 0, e.g. 0,1,2; got {text!r}"
+                         ) from None
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise SweepError(f"--seeds takes distinct integers >= 0, e.g. 0,1,2; got {text!r}")
+    return seeds
+
+
 def run_names() -> list[str]:
     """``<grouping>_<variant>`` for every grouping of the class table and each variant."""
     from riskmap.classes import load_class_table
@@ -85,6 +106,8 @@ class RunSpec:
     num_gpus: int = 1
     cpus: int | None = None
     workdir: str = "."
+
+    seed: int | None = None
 
     def train_argv(self) -> list[str]:
         """Arguments for detectron2's ``default_argument_parser`` (always resuming)."""
@@ -168,6 +191,8 @@ class Sweep:
     folder: Path
     preset: str
     runs: list[RunSpec]
+    opts: list[str] = field(default_factory=list)  # the overrides common to every run
+    seeds: list[int] | None = None
 
     @property
     def log_folder(self) -> Path:
@@ -182,11 +207,13 @@ def plan_sweep(
     opts: Sequence[str] = (),
     gpus_per_run: int = 1,
     cpus_per_run: int | None = None,
+    seeds: Sequence[int] | None = None,
 ) -> Sweep:
     """The runs of sweep ``name`` in ``<runs_dir>/<name>/`` (no side effects).
 
     ``opts`` are ``KEY VALUE`` config overrides given to every run; ``gpus_per_run`` = 0 means
-    CPU training (one process).
+    CPU training (one process); ``seeds``: one run per config and seed (folders
+    :func:`seed_run_name`), None: one run per config without a SEED override.
     """
     if not name or "/" in name or name.startswith("."):
         raise SweepError(f"bad sweep name {name!r}: use a plain folder name such as 'paper'")
@@ -195,6 +222,13 @@ def plan_sweep(
     keys = [k for k in opts[::2] if k in ("OUTPUT_DIR", "RISKMAP.WANDB.GROUP")]
     if keys:
         raise SweepError(f"{keys} are set by the sweep (run folder, sweep name); drop them")
+    if seeds is not None:
+        seeds = list(seeds)
+        if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+            raise SweepError(f"seeds must be distinct integers >= 0, got {seeds}")
+        keys = [k for k in opts[::2] if k in ("SEED", "RISKMAP.RUN_NAME")]
+        if keys:
+            raise SweepError(f"{keys} are set per seed by --seeds; drop them")
     names = run_names()
     if only:
         unknown = [n for n in only if n not in names]
@@ -208,12 +242,19 @@ def plan_sweep(
         config = configs / f"{run}.yaml"
         if not config.is_file():
             raise SweepError(f"preset {preset!r}: config {config} for run {run!r} not found")
-        runs.append(RunSpec(
-            name=run, sweep=name, config_file=str(config), output_dir=str(folder / run),
-            opts=list(opts), num_gpus=max(1, gpus_per_run), cpus=cpus_per_run,
-            workdir=str(Path.cwd()),
-        ))
-    return Sweep(name=name, folder=folder, preset=preset, runs=runs)
+        for seed in seeds if seeds is not None else [None]:
+            folder_name = run if seed is None else seed_run_name(run, seed)
+            extra = [] if seed is None else ["SEED", str(seed)]
+            if seed:
+                extra += ["RISKMAP.RUN_NAME", folder_name]
+            runs.append(RunSpec(
+                name=folder_name, sweep=name, config_file=str(config),
+                output_dir=str(folder / folder_name), opts=[*opts, *extra],
+                num_gpus=max(1, gpus_per_run), cpus=cpus_per_run, workdir=str(Path.cwd()),
+                seed=seed,
+            ))
+    return Sweep(name=name, folder=folder, preset=preset, runs=runs, opts=list(opts),
+                 seeds=seeds)
 
 
 def resolved_config(spec: RunSpec):
@@ -238,6 +279,7 @@ def check_configs(sweep: Sweep) -> dict:
 
 
 DRY_RUN_KEYS = (
+    "SEED",
     "MODEL.DEVICE", "MODEL.WEIGHTS", "DATASETS.TRAIN", "DATASETS.TEST", "SOLVER.IMS_PER_BATCH",
     "SOLVER.BASE_LR", "SOLVER.MAX_ITER", "INPUT.MIN_SIZE_TRAIN", "DATALOADER.NUM_WORKERS",
 )
@@ -396,7 +438,7 @@ def submit_sweep(sweep: Sweep, cluster: str, res: Resources, stream=sys.stdout) 
     sweep.folder.mkdir(parents=True, exist_ok=True)
     write_json(sweep.folder / SWEEP_FILE, {
         "name": sweep.name, "preset": sweep.preset, "cluster": cluster,
-        "runs": [s.name for s in sweep.runs], "opts": sweep.runs[0].opts if sweep.runs else [],
+        "runs": [s.name for s in sweep.runs], "opts": sweep.opts, "seeds": sweep.seeds,
     }, indent=1)
     todo = []
     records = {s.name: job_record(s) for s in sweep.runs}

@@ -133,24 +133,86 @@ def test_dry_run_prints_configs_and_commands_and_submits_nothing(tmp_path, datas
     assert bad.returncode == 2 and "nosuch" in bad.stderr
 
 
+def test_seeds_plan_distinct_runs(tmp_path, dataset_root):
+    plain = sweep.plan_sweep("s", tmp_path, "cpu", only=["type_aug"])
+    seeded = sweep.plan_sweep("s", tmp_path, "cpu", only=["type_aug"], seeds=[0, 1, 2],
+                              opts=["SOLVER.BASE_LR", "0.01"])
+    assert [r.name for r in plain.runs] == ["type_aug"] and "SEED" not in plain.runs[0].opts
+    assert [r.name for r in seeded.runs] == ["type_aug", "type_aug_s1", "type_aug_s2"]
+    assert seeded.runs[0].output_dir == plain.runs[0].output_dir  # seed 0 keeps its folder
+    assert len({r.output_dir for r in seeded.runs}) == 3
+    cfgs = sweep.check_configs(seeded)
+    for seed, spec in enumerate(seeded.runs):
+        cfg = cfgs[spec.name]
+        assert cfg.SEED == seed and cfg.OUTPUT_DIR == spec.output_dir
+        assert cfg.RISKMAP.RUN_NAME == spec.name and cfg.SOLVER.BASE_LR == 0.01
+    assert len(sweep.plan_sweep("s", tmp_path, "cpu", seeds=[0, 1]).runs) == 12
+    with pytest.raises(sweep.SweepError, match="SEED"):
+        sweep.plan_sweep("s", tmp_path, "cpu", seeds=[0, 1], opts=["SEED", "3"])
+    for bad in ("1,1", "0,-1", "a,b", ""):
+        with pytest.raises(sweep.SweepError, match="--seeds"):
+            sweep.parse_seeds(bad)
+
+    env = _env(dataset_root)
+    res = _cli(["--preset", "cpu", "--name", "dry", "--runs-dir", str(tmp_path / "runs"),
+                "--dry-run", "--seeds", "0,1", "--only", "safety_aug"], env, tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "== safety_aug\n" in res.stdout and "== safety_aug_s1\n" in res.stdout
+    assert re.search(r"OUTPUT_DIR \S*runs/dry/safety_aug_s1\b", res.stdout)
+    assert "SEED = 0" in res.stdout and "SEED = 1" in res.stdout
+    assert "2 runs of sweep" in res.stdout
+    bad = _cli(["--preset", "cpu", "--dry-run", "--seeds", "0,x"], env, tmp_path)
+    assert bad.returncode == 2 and "--seeds" in bad.stderr and "Traceback" not in bad.stderr
+
+
 def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):
+    """One run; then --seeds 0,1 adds only seed 1; Table 2 from both: mean, std, intervals."""
     env = _env(dataset_root)
     args = ["--cluster", "local", "--preset", "cpu", "--name", "loc", "--runs-dir",
             str(tmp_path / "runs"), "--only", "safety_plain", *TINY]
     res = _cli(args, env, tmp_path)
     assert res.returncode == 0, res.stdout + res.stderr
-    run = tmp_path / "runs" / "loc" / "safety_plain"
+    folder = tmp_path / "runs" / "loc"
+    run = folder / "safety_plain"
     results = json.loads((run / "results.json").read_text())
     assert results["grouping"] == "safety" and results["augment"] is False
     assert "safety_plain: finished" in res.stdout
-    assert (tmp_path / "runs" / "loc" / "submitit").is_dir()
+    assert (folder / "submitit").is_dir()
     # The run's config as trained: the wandb group is the sweep's name (wandb runs offline).
     assert re.search(r"^\s+GROUP: loc$", (run / "config.yaml").read_text(), re.M)
+    assert (run / "inference" / "evaldata.npz").is_file()
 
-    again = _cli(args, env, tmp_path)
+    # Seed 0 is the run above (same folder, skipped); seed 1 trains beside it.
+    seeded = [*args[:-len(TINY)], "--seeds", "0,1", *TINY]
+    res = _cli(seeded, env, tmp_path)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "safety_plain: finished" in res.stdout and "skipped" in res.stdout
+    assert "safety_plain_s1: started" in res.stdout
+    seed1 = folder / "safety_plain_s1"
+    assert json.loads((seed1 / "results.json").read_text())["run"] == "safety_plain_s1"
+    assert re.search(r"^SEED: 1$", (seed1 / "config.yaml").read_text(), re.M)
+    first = [json.loads((r / "heads" / "metrics.json").read_text().splitlines()[0])
+             for r in (run, seed1)]
+    assert first[0]["total_loss"] != first[1]["total_loss"]  # two distinct trainings
+
+    table = subprocess.run([sys.executable, str(REPO / "tools" / "make_tables.py"), str(folder),
+                            "--quiet", "--bootstrap", "200"], env=env, cwd=tmp_path,
+                           capture_output=True, text=True, timeout=300)
+    assert table.returncode == 0, table.stderr
+    assert "does not match" not in table.stderr and "evaldata" not in table.stderr
+    csv = (folder / "table2.csv").read_text().splitlines()
+    header = csv[0].split(",")
+    rows = [dict(zip(header, line.split(","))) for line in csv[1:]]
+    valued = [r for r in rows if r["grouping"] == "safety" and r["plain"] != "\u2013"]
+    assert valued and any(r["section"] == "class" for r in valued)
+    for r in valued:  # every value of the two-seed run: an interval and mean +- std
+        assert r["plain_seeds_n"] == "2" and r["plain_lo"] != "\u2013", r
+        assert float(r["plain_lo"]) <= float(r["plain_hi"])
+    assert "\u00b1" in (folder / "table2.md").read_text()
+
+    again = _cli(seeded, env, tmp_path)
     assert again.returncode == 0, again.stderr
-    assert "safety_plain: finished" in again.stdout and "skipped" in again.stdout
-    assert "started" not in again.stdout
+    assert again.stdout.count("skipped") == 2 and "started" not in again.stdout
 
 
 def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_root, slurm):

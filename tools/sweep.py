@@ -6,6 +6,7 @@ Examples:
     python tools/sweep.py --name cpu --preset cpu --cluster local  # tiny CPU runs here
     python tools/sweep.py --name paper --dry-run SOLVER.BASE_LR 0.01
     python tools/sweep.py --name paper --status
+    python tools/sweep.py --name cpu --preset cpu --seeds 0,1,2    # each run with three seeds
 
 Runs go to <runs-dir>/<name>/<run>/, submitit's logs to <runs-dir>/<name>/submitit/.
 Submitting again skips finished runs and resumes unfinished ones from their last checkpoint.
@@ -34,6 +35,9 @@ def parse_args(argv=None):
     p.add_argument("--only", action="extend", type=lambda v: [x for x in v.split(",") if x],
                    metavar="NAMES", help="subset of runs, comma-separated or repeated, "
                    "e.g. --only safety_plain,safety_aug")
+    p.add_argument("--seeds", default=None, metavar="S,S,...",
+                   help="train every run once per seed (config key SEED), e.g. 0,1,2; seed 0 "
+                   "keeps the run's folder, seed s goes to <run>_s<s> (default: one run, no SEED)")
     p.add_argument("--partition", default=None, help="SLURM partition")
     p.add_argument("--gpus-per-run", type=int, default=None,
                    help="GPUs per run (default 1; 0 with --preset cpu); >1 uses detectron2 launch")
@@ -67,8 +71,9 @@ def main(argv=None) -> int:
             rows = sweep.sweep_status(Path(args.runs_dir) / args.name)
             print(sweep.format_status(rows))
             return 0
+        seeds = sweep.parse_seeds(args.seeds) if args.seeds is not None else None
         plan = sweep.plan_sweep(args.name, args.runs_dir, args.preset, args.only, args.opts,
-                                args.gpus_per_run, args.cpus_per_run)
+                                args.gpus_per_run, args.cpus_per_run, seeds=seeds)
         configs = sweep.check_configs(plan)
         if args.dry_run:
             for spec in plan.runs:
