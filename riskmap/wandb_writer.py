@@ -36,12 +36,17 @@ def has_api_key() -> bool:
         return False
 
 
-def wandb_mode(cfg) -> str:
-    """cfg.RISKMAP.WANDB.MODE, else $WANDB_MODE, else online with an API key, else offline."""
-    mode = cfg.RISKMAP.WANDB.MODE or os.environ.get("WANDB_MODE", "")
+def resolve_mode(configured: str = "") -> str:
+    """``configured``, else $WANDB_MODE, else online with an API key, else offline."""
+    mode = configured or os.environ.get("WANDB_MODE", "")
     if mode in ("online", "offline", "disabled"):
         return mode
     return "online" if has_api_key() else "offline"
+
+
+def wandb_mode(cfg) -> str:
+    """cfg.RISKMAP.WANDB.MODE, else $WANDB_MODE, else online with an API key, else offline."""
+    return resolve_mode(cfg.RISKMAP.WANDB.MODE)
 
 
 def run_id(output_dir: str | os.PathLike, name: str) -> str:
@@ -142,3 +147,57 @@ def log_evaluation(run, results: dict, step: int) -> None:
     for k, v in row.items():
         if k.startswith("eval/") and isinstance(v, float):
             run.summary[k] = v
+
+
+def sweep_wandb_settings(sweep_dir: str | os.PathLike) -> dict:
+    """PROJECT, ENTITY, GROUP and MODE of RISKMAP.WANDB in the sweep's first run config.yaml.
+
+    GROUP defaults to the sweep folder's name (what tools/sweep.py sets), PROJECT to riskmap.
+    """
+    import yaml
+
+    sweep_dir = Path(sweep_dir)
+    out = {"PROJECT": "riskmap", "ENTITY": "", "GROUP": "", "MODE": ""}
+    for config in sorted(sweep_dir.glob("*/config.yaml")):
+        try:
+            w = ((yaml.safe_load(config.read_text()) or {}).get("RISKMAP") or {}).get("WANDB")
+        except (OSError, yaml.YAMLError):
+            continue
+        if isinstance(w, dict):
+            out.update({k: w[k] for k in out if isinstance(w.get(k), str)})
+            break
+    out["GROUP"] = out["GROUP"] or sweep_dir.resolve().name
+    return out
+
+
+def init_summary_run(sweep_dir: str | os.PathLike):
+    """Start or resume the sweep's summary run: job type "summary" in the sweep's group.
+
+    Offline without an API key, like the training runs; files go to ``$WANDB_DIR`` if set,
+    else into the sweep folder. Its id is derived from the sweep folder (one per sweep).
+    """
+    import wandb
+
+    sweep_dir = Path(sweep_dir)
+    w = sweep_wandb_settings(sweep_dir)
+    wandb_dir = Path(os.environ.get("WANDB_DIR") or sweep_dir)
+    wandb_dir.mkdir(parents=True, exist_ok=True)
+    name = f"{w['GROUP']}-summary"
+    return wandb.init(project=w["PROJECT"] or None, entity=w["ENTITY"] or None,
+                      group=w["GROUP"], name=name, id=run_id(sweep_dir, name), resume="allow",
+                      dir=str(wandb_dir), mode=resolve_mode(w["MODE"]), job_type="summary",
+                      config={"sweep": str(sweep_dir.resolve().name)}, allow_val_change=True)
+
+
+def log_table2(run, frame) -> None:
+    """Log Table 2's long DataFrame (values, intervals, seed statistics) as ``table2``."""
+    import wandb
+
+    def cell(v):
+        if isinstance(v, float) and math.isnan(v):
+            return None
+        return v.item() if hasattr(v, "item") else v
+
+    data = [[cell(v) for v in row] for row in frame.itertuples(index=False)]
+    run.log({"table2": wandb.Table(columns=[str(c) for c in frame.columns], data=data)})
+    run.summary["table2_note"] = frame.attrs.get("note", "")

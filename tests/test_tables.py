@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -183,3 +185,259 @@ def test_values_missing_inside_a_finished_run(tmp_path, paper):
             if c != "tools"]
     assert value(csv, "type", "average", "average", "plain") == pytest.approx(
         sum(rest) / len(rest), abs=5e-3)
+
+
+# -- intervals, differences, seeds, bad input, wandb ---------------------------------------------
+N_IMAGES = 12
+USED = ["human", "rack", "shelf", "door", "trolley", "carton", "scooter"]
+
+
+def _scene(rng) -> list:
+    """Objects (image, individual class, box) of N_IMAGES 60x40 test images."""
+    objects = []
+    for img in range(1, N_IMAGES + 1):
+        for _ in range(rng.integers(2, 5)):
+            x0, y0 = int(rng.integers(0, 40)), int(rng.integers(0, 22))
+            objects.append((img, USED[rng.integers(0, len(USED))],
+                            (x0, y0, x0 + int(rng.integers(8, 20)), y0 + int(rng.integers(8, 18)))))
+    return objects
+
+
+def _predict(gt_doc, rng) -> list:
+    """Contiguous-id COCO results: most objects found (jittered), some missed, false alarms."""
+    n_cls = len(gt_doc["categories"])
+    out = []
+    for a in gt_doc["annotations"]:
+        if rng.random() < 0.2:
+            continue
+        x, y, w, h = a["bbox"]
+        cat = a["category_id"] - 1 if rng.random() < 0.85 else int(rng.integers(0, n_cls))
+        out.append({"image_id": a["image_id"], "category_id": cat, "score": float(rng.random()),
+                    "bbox": [x + float(rng.normal(0, 1.5)), y + float(rng.normal(0, 1.5)), w, h]})
+    for img in range(1, N_IMAGES + 1):
+        out.append({"image_id": img, "category_id": int(rng.integers(0, n_cls)),
+                    "score": float(rng.random()) * 0.8,
+                    "bbox": [float(rng.uniform(0, 45)), float(rng.uniform(0, 25)), 10, 10]})
+    return out
+
+
+def _write_run(run_dir: Path, grouping: str, augment: bool, objects, rng, preds=None) -> list:
+    """A finished run through the real evaluation functions: results.json + evaldata.npz.
+
+    ``preds``: contiguous-id results to use instead of random ones. Returns the predictions
+    relabelled to safety classes after NMS (lookup (b)), as safety-grouping results.
+    """
+    from test_evaluation import _coco, _coco_doc
+
+    from riskmap.bootstrap import PerImageEval, write_eval_data
+    from riskmap.evaluation import (
+        build_results,
+        class_nms,
+        remap_to_safety,
+        run_cocoeval,
+        summary,
+    )
+
+    table = load_class_table()
+    to_g = {c: c for c in USED} if grouping == "individual" else table.mapping("individual",
+                                                                                grouping)
+    doc = _coco_doc(grouping, [(i, to_g[c], b) for i, c, b in objects if to_g[c]],
+                    n_images=N_IMAGES)
+    run_dir.mkdir(parents=True)
+    gt, _ = _coco(doc, run_dir, "gt")
+    classes = list(table.grouping(grouping).classes)
+    preds = _predict(doc, rng) if preds is None else preds
+    dataset_ids = [dict(p, category_id=p["category_id"] + 1) for p in preds]
+    ev = run_cocoeval(gt, dataset_ids, "bbox")
+    flat = {"bbox": summary(ev, classes)}
+    evals = {"bbox": PerImageEval.from_cocoeval(ev)}
+    remapped = None
+    if grouping != "safety":
+        to_s = table.to_safety("individual")
+        saf_doc = _coco_doc("safety", [(i, to_s[c], b) for i, c, b in objects if to_s[c]],
+                            n_images=N_IMAGES)
+        saf_gt, _ = _coco(saf_doc, run_dir, "saf")
+        remapped = class_nms(remap_to_safety(preds, grouping, classes, saf_gt,
+                                             {i: i for i in range(1, N_IMAGES + 1)}), 0.5)
+        ev_s = run_cocoeval(saf_gt, remapped, "bbox")
+        flat["safety_bbox"] = summary(ev_s, list(table.grouping("safety").classes))
+        evals["safety_bbox"] = PerImageEval.from_cocoeval(ev_s)
+        remapped = [dict(r, category_id=r["category_id"] - 1) for r in remapped]
+    results = build_results(flat, run=run_dir.name, grouping=grouping, augment=augment,
+                            dataset="synthetic_test", iterations={"heads": 1, "all": 1},
+                            lookup_nms_thresh=0.5)
+    (run_dir / "results.json").write_text(json.dumps(results))
+    write_eval_data(run_dir / "inference" / "evaldata.npz", evals)
+    return remapped
+
+
+@pytest.fixture(scope="module")
+def eval_sweep(tmp_path_factory) -> Path:
+    """Six evaluated runs plus safety_plain seeds 1 and 2. safety_plain's predictions are
+    individual_plain's relabelled ones, so their paired difference is exactly zero."""
+    rng = np.random.default_rng(0)
+    sweep = tmp_path_factory.mktemp("evalsweep") / "sweep"
+    objects = _scene(rng)
+    relabelled = {}
+    for grouping in ("individual", "type", "safety"):
+        for variant, augment in (("plain", False), ("aug", True)):
+            preds = relabelled.get(variant) if grouping == "safety" and variant == "plain" \
+                else None
+            out = _write_run(sweep / f"{grouping}_{variant}", grouping, augment, objects, rng,
+                             preds)
+            if grouping == "individual":
+                relabelled[variant] = out
+    for seed in (1, 2):
+        _write_run(sweep / f"safety_plain_s{seed}", "safety", False, objects, rng)
+    return sweep
+
+
+def _results(sweep: Path, name: str) -> dict:
+    return json.loads((sweep / name / "results.json").read_text())
+
+
+def test_intervals_paired_differences_and_seeds(tmp_path, eval_sweep):
+    from riskmap.bootstrap import ap50, interval, read_eval_data, resample_counts
+
+    out = tmp_path / "t" / "table2.tex"
+    proc = run_tool(eval_sweep, "--out", out, "--bootstrap", "400", "--bootstrap-seed", "3")
+    assert proc.returncode == 0, proc.stderr
+    assert "does not match" not in proc.stderr and "no inference" not in proc.stderr
+    csv = read_csv(out.with_suffix(".csv"))
+    row = lambda g, sec, c: csv[(csv.grouping == g) & (csv.section == sec) & (csv["class"] == c)]
+
+    # Point estimates are pycocotools' values from results.json.
+    for name in ("individual_plain", "type_aug", "safety_plain"):
+        grouping, variant = name.rsplit("_", 1)
+        for cls, ap in _results(eval_sweep, name)["bbox"]["per_class_AP50"].items():
+            if ap is not None:
+                assert value(csv, grouping, "class", cls, variant) == pytest.approx(ap, abs=5e-3)
+    # Every value has an interval; recomputed by hand for one cell.
+    valued = csv[csv.plain.notna() & csv.section.isin(["class", "average", "lookup",
+                                                       "lookup_remapped"])]
+    assert len(valued) > 20 and valued.plain_lo.notna().all() and valued.plain_hi.notna().all()
+    assert (valued.plain_lo <= valued.plain_hi).all() and (valued.plain_lo < valued.plain_hi).any()
+    data = read_eval_data(eval_sweep / "safety_aug" / "inference" / "evaldata.npz")["bbox"]
+    files = sorted(data.img_files.tolist())
+    counts = resample_counts(len(files), 400, 3)[:, data.image_order(files)]
+    k = data.classes.tolist().index("human")
+    lo, hi = interval(ap50(data, counts)[:, k])
+    got = row("safety", "class", "human")
+    assert float(got.aug_lo.iloc[0]) == pytest.approx(lo, abs=5e-3)
+    assert float(got.aug_hi.iloc[0]) == pytest.approx(hi, abs=5e-3)
+
+    # Paired differences: safety_plain holds individual_plain's relabelled detections, so
+    # "trained - lookup (b)" is zero in every resample; lookup (a) differs.
+    for s in ("dynamic", "human", "static"):
+        d = row("individual", "diff_lookup_remapped", s)
+        assert float(d.plain.iloc[0]) == 0 and float(d.plain_lo.iloc[0]) == 0
+        assert float(d.plain_hi.iloc[0]) == 0
+        trained = _results(eval_sweep, "safety_plain")["bbox"]["per_class_AP50"][s]
+        lookup = _results(eval_sweep, "individual_plain")["lookup_mean"][s]
+        da = row("individual", "diff_lookup", s)
+        assert float(da.plain.iloc[0]) == pytest.approx(trained - lookup, abs=5e-3)
+    widths = csv[csv.section == "diff_lookup"].eval("plain_hi - plain_lo")
+    assert (widths > 0).any()
+    widths = csv[(csv.section == "diff_lookup_remapped") & (csv.grouping == "individual")]
+    assert (widths.aug_hi - widths.aug_lo > 0).any()
+    assert csv[csv.grouping == "safety"].section.isin(["class", "average"]).all()
+
+    # Seeds: safety_plain has three, the other runs one.
+    for cls in ("dynamic", "human", "static"):
+        vals = [_results(eval_sweep, n)["bbox"]["per_class_AP50"][cls]
+                for n in ("safety_plain", "safety_plain_s1", "safety_plain_s2")]
+        r = row("safety", "class", cls)
+        assert int(r.plain_seeds_n.iloc[0]) == 3
+        assert float(r.plain_seeds_mean.iloc[0]) == pytest.approx(np.mean(vals), abs=5e-3)
+        assert float(r.plain_seeds_std.iloc[0]) == pytest.approx(np.std(vals, ddof=1), abs=5e-3)
+        assert math.isnan(float(r.aug_seeds_n.iloc[0]))
+        assert float(r.plain.iloc[0]) == pytest.approx(vals[0], abs=5e-3)  # seed 0's value
+    assert csv[csv.grouping != "safety"].plain_seeds_n.isna().all()
+
+    md = out.with_suffix(".md").read_text()
+    assert "| 95% lo | 95% hi |" in md and "seeds mean \u00b1 std (n)" in md
+    mean = float(row("safety", "class", "human").plain_seeds_mean.iloc[0])
+    assert f"{mean:.2f} \u00b1 " in md and "(3) |" in md
+    assert "bootstrap interval over the 12 test images (400 resamples" in md
+    assert "class-wise NMS" in md and "IoU > 0.5" in md
+    assert "trained on safety" in md
+    tex = out.read_text()
+    assert r"{\tiny [" in tex and r"$\pm$" in tex and r"\resizebox" in tex
+    pdflatex(out)
+
+    again = tmp_path / "again" / "table2.tex"
+    assert run_tool(eval_sweep, "--out", again, "--bootstrap", "400", "--bootstrap-seed",
+                    "3", "--quiet").returncode == 0
+    assert again.with_suffix(".csv").read_text() == out.with_suffix(".csv").read_text()
+
+    none = tmp_path / "none" / "table2.tex"
+    assert run_tool(eval_sweep, "--out", none, "--bootstrap", "0", "--quiet").returncode == 0
+    plain = read_csv(none.with_suffix(".csv"))
+    assert plain[["plain_lo", "plain_hi", "aug_lo", "aug_hi"]].isna().all().all()
+    assert "95% lo" not in none.with_suffix(".md").read_text()
+
+
+def test_eval_data_that_does_not_match_gives_no_interval(tmp_path, eval_sweep):
+    sweep = tmp_path / "sweep"
+    shutil.copytree(eval_sweep, sweep)
+    path = sweep / "type_plain" / "results.json"
+    doc = json.loads(path.read_text())
+    cls = next(c for c, v in doc["bbox"]["per_class_AP50"].items() if v is not None)
+    doc["bbox"]["per_class_AP50"][cls] += 1.0
+    path.write_text(json.dumps(doc))
+    (sweep / "type_aug" / "inference" / "evaldata.npz").unlink()
+    proc = run_tool(sweep, "--quiet", "--bootstrap", "50")
+    assert proc.returncode == 0, proc.stderr
+    assert "type_plain: " in proc.stderr and "does not match its results.json" in proc.stderr
+    assert "type_aug: no inference/evaldata.npz" in proc.stderr
+    csv = read_csv(sweep / "table2.csv")
+    typ = csv[csv.grouping == "type"]
+    assert typ[["plain_lo", "aug_lo"]].isna().all().all()
+    assert csv[csv.grouping == "individual"].plain_lo.notna().any()
+
+
+def test_results_without_grouping_are_an_error_naming_the_file(tmp_path, paper):
+    sweep = write_sweep(tmp_path, paper)
+    path = sweep / "type_aug" / "results.json"
+    doc = json.loads(path.read_text())
+    del doc["grouping"]
+    path.write_text(json.dumps(doc))
+    out = tmp_path / "out" / "table2.tex"
+    proc = run_tool(sweep, "--out", out)
+    assert proc.returncode == 2
+    assert str(path) in proc.stderr and "grouping" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not out.parent.exists()
+
+
+def test_wandb_summary_run_holds_table2(tmp_path, eval_sweep):
+    from test_training import read_wandb_records
+
+    env = {k: v for k, v in os.environ.items() if k not in ("WANDB_API_KEY", "WANDB_SERVICE")}
+    env.update(WANDB_MODE="offline", WANDB_DIR=str(tmp_path / "wandb"))
+    out = tmp_path / "w" / "table2.tex"
+    proc = subprocess.run([sys.executable, str(TOOL), str(eval_sweep), "--out", str(out),
+                           "--bootstrap", "100", "--quiet", "--wandb"], capture_output=True,
+                          text=True, cwd=REPO, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert "wandb: table2 logged" in proc.stderr
+    runs = list((tmp_path / "wandb").glob("wandb/offline-run-*/run-*.wandb"))
+    assert len(runs) == 1
+    group = [r.run.run_group for r in read_wandb_records(runs[0])
+             if r.WhichOneof("record_type") == "run"]
+    assert group and group[0] == eval_sweep.name
+    tables = list(runs[0].parent.glob("files/media/table/table2_*.table.json"))
+    assert len(tables) == 1
+    logged = json.loads(tables[0].read_text())
+    csv = read_csv(out.with_suffix(".csv"))
+    assert logged["columns"] == list(csv.columns) and len(logged["data"]) == len(csv)
+    cols = logged["columns"]
+    for r in logged["data"]:
+        if r[:3] == ["safety", "class", "human"]:
+            assert r[cols.index("plain")] == pytest.approx(value(csv, "safety", "class",
+                                                                 "human", "plain"), abs=5e-3)
+            assert r[cols.index("plain_lo")] is not None
+            assert r[cols.index("plain_seeds_n")] == 3
+            break
+    else:
+        raise AssertionError("no safety/human row in the logged table")

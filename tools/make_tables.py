@@ -2,7 +2,11 @@
 """Table 2 of a sweep: ``python tools/make_tables.py runs/<sweep> --out runs/<sweep>/table2.tex``.
 
 Writes the LaTeX table and a Markdown and CSV table beside it, prints the Markdown table, and
-names every missing or unfinished run on stderr (exit 0: a partial sweep is fine).
+names every missing or unfinished run on stderr (exit 0: a partial sweep is fine; exit 2 for
+a missing sweep folder or a results.json without its grouping). Every value gets a 95%
+bootstrap interval over the test images where the run has inference/evaldata.npz
+(--bootstrap N resamples, --bootstrap-seed S), runs of other seeds (<run>_s<seed>) a
+mean +- std; --wandb logs the table into the sweep's wandb summary run.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from riskmap.classes import ClassTableError  # noqa: E402
-from riskmap.tables import DASH, write_tables  # noqa: E402
+from riskmap.tables import DASH, Bootstrap, ResultsError, write_tables  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -26,10 +30,20 @@ def main(argv=None) -> int:
     p.add_argument("--fragment", action="store_true",
                    help="write only the table environment (for \\input), not a whole document")
     p.add_argument("--quiet", action="store_true", help="do not print the Markdown table")
+    p.add_argument("--bootstrap", type=int, default=Bootstrap.resamples, metavar="N",
+                   help="image resamples of the 95%% intervals (default %(default)s; 0: none)")
+    p.add_argument("--bootstrap-seed", type=int, default=Bootstrap.seed, metavar="S",
+                   help="numpy seed of the resamples (default %(default)s)")
+    p.add_argument("--wandb", action="store_true",
+                   help="also log the table into the sweep's wandb summary run (offline "
+                   "without an API key, as the training runs)")
     args = p.parse_args(argv)
+    if args.bootstrap < 0:
+        p.error("--bootstrap must be >= 0")
     try:
-        out = write_tables(args.sweep, args.out, standalone=not args.fragment)
-    except (FileNotFoundError, ClassTableError) as e:
+        out = write_tables(args.sweep, args.out, standalone=not args.fragment,
+                           bootstrap=Bootstrap(args.bootstrap, args.bootstrap_seed))
+    except (FileNotFoundError, ClassTableError, ResultsError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     if not args.quiet:
@@ -39,6 +53,16 @@ def main(argv=None) -> int:
     for note in out["notes"]:
         print(f"note: {note}", file=sys.stderr)
     print(f"wrote {out['tex']}, {out['md']}, {out['csv']}", file=sys.stderr)
+    if args.wandb:
+        from riskmap.wandb_writer import init_summary_run, log_table2
+
+        run = init_summary_run(args.sweep)
+        try:
+            log_table2(run, out["frame"])
+            print(f"wandb: table2 logged into run {run.id} of group {run.group} "
+                  f"({run.settings.mode}; files in {Path(run.dir).parent})", file=sys.stderr)
+        finally:
+            run.finish()
     return 0
 
 
