@@ -416,11 +416,16 @@ def test_wandb_summary_run_holds_table2(tmp_path, eval_sweep):
     env = {k: v for k, v in os.environ.items() if k not in ("WANDB_API_KEY", "WANDB_SERVICE")}
     env.update(WANDB_MODE="offline", WANDB_DIR=str(tmp_path / "wandb"))
     out = tmp_path / "w" / "table2.tex"
+    # One run's stage metrics in detectron2's format: the learning curves go along.
+    metrics = eval_sweep / "safety_aug" / "heads" / "metrics.json"
+    metrics.parent.mkdir(exist_ok=True)
+    metrics.write_text("".join(json.dumps({"iteration": i, "total_loss": 3.0 - i / 10,
+                                           "time": 0.5}) + "\n" for i in (19, 39)))
     proc = subprocess.run([sys.executable, str(TOOL), str(eval_sweep), "--out", str(out),
                            "--bootstrap", "100", "--quiet", "--wandb"], capture_output=True,
                           text=True, cwd=REPO, timeout=300, env=env)
     assert proc.returncode == 0, proc.stderr
-    assert "wandb: table2 logged" in proc.stderr
+    assert "wandb: table2 logged" in proc.stderr and "learning curves" in proc.stderr
     runs = list((tmp_path / "wandb").glob("wandb/offline-run-*/run-*.wandb"))
     assert len(runs) == 1
     group = [r.run.run_group for r in read_wandb_records(runs[0])
@@ -428,6 +433,7 @@ def test_wandb_summary_run_holds_table2(tmp_path, eval_sweep):
     assert group and group[0] == eval_sweep.name
     tables = list(runs[0].parent.glob("files/media/table/table2_*.table.json"))
     assert len(tables) == 1
+    assert list(runs[0].parent.glob("files/media/images/curves_*.png"))
     logged = json.loads(tables[0].read_text())
     csv = read_csv(out.with_suffix(".csv"))
     assert logged["columns"] == list(csv.columns) and len(logged["data"]) == len(csv)

@@ -58,6 +58,7 @@ def main(argv=None) -> int:
         print(f"note: {note}", file=sys.stderr)
     print(f"wrote {out['tex']}, {out['md']}, {out['csv']}", file=sys.stderr)
     if args.wandb:
+        from riskmap.curves import CurvesError, log_curves, write_curves
         from riskmap.wandb_writer import init_summary_run, log_table2
 
         run = init_summary_run(args.sweep)
@@ -65,6 +66,13 @@ def main(argv=None) -> int:
             log_table2(run, out["frame"])
             print(f"wandb: table2 logged into run {run.id} of group {run.group} "
                   f"({run.settings.mode}; files in {Path(run.dir).parent})", file=sys.stderr)
+            try:
+                curves = write_curves(args.sweep)
+            except CurvesError as e:
+                print(f"note: no learning curves for wandb: {e}", file=sys.stderr)
+            else:
+                log_curves(run, curves["png"], curves["csv"])
+                print(f"wandb: learning curves {curves['png']} logged", file=sys.stderr)
         finally:
             run.finish()
     return 0
