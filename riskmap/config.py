@@ -8,6 +8,7 @@ errors into a message that names the key, the file and the valid choices.
 from __future__ import annotations
 
 import difflib
+import logging
 import re
 from pathlib import Path
 
@@ -18,6 +19,14 @@ from riskmap.classes import ClassTableError, load_class_table
 
 STAGES = ("heads", "all")
 SPLITS = ("train", "val", "test")
+# detectron2's per-parameter clip types, and "full_model": one norm over all gradients
+# (riskmap.training builds that one; detectron2 itself has only the first two).
+CLIP_TYPES = ("value", "norm", "full_model")
+# Norms that hold statistics learned elsewhere: random weights give them nothing to freeze.
+FROZEN_NORMS = ("FrozenBN",)
+SCRATCH_NORM = "GN"
+
+logger = logging.getLogger(__name__)
 
 
 class ConfigError(ValueError):
@@ -40,8 +49,12 @@ def add_riskmap_config(cfg: CN) -> CN:
     # Epochs of stage "heads" (ResNet frozen, FREEZE_AT 5: FPN, RPN and ROI heads train).
     _C.RISKMAP.HEADS_EPOCHS = 10.0
     # Epochs of stage "all" (every layer, FREEZE_AT 0), started from the heads' final weights.
-    # One epoch = ceil(len(train set) / SOLVER.IMS_PER_BATCH) iterations; 0 skips a stage.
+    # 0 skips a stage; a stage runs ceil(epochs * STEPS_PER_EPOCH) iterations.
     _C.RISKMAP.ALL_EPOCHS = 5.0
+    # Iterations (batches of SOLVER.IMS_PER_BATCH images) of one epoch. 0 = one full pass
+    # over the training set: ceil(images / IMS_PER_BATCH), counting the images detectron2's
+    # loader trains on (without those that DATALOADER.FILTER_EMPTY_ANNOTATIONS drops).
+    _C.RISKMAP.STEPS_PER_EPOCH = 0
     # Testing aid: SIGKILL the process right after this many iterations of stage
     # KILL_STAGE (-1 = never), to exercise --resume exactly as a killed job would.
     _C.RISKMAP.KILL_AFTER_ITER = -1
@@ -121,9 +134,13 @@ def check_config(cfg: CN) -> None:
             f"unknown RISKMAP.GROUPING {cfg.RISKMAP.GROUPING!r}; valid choices: "
             + ", ".join(table.names)
         ) from None
-    for key in ("HEADS_EPOCHS", "ALL_EPOCHS"):
+    for key in ("HEADS_EPOCHS", "ALL_EPOCHS", "STEPS_PER_EPOCH"):
         if cfg.RISKMAP[key] < 0:
             raise ConfigError(f"RISKMAP.{key} must be >= 0, got {cfg.RISKMAP[key]}")
+    clip = cfg.SOLVER.CLIP_GRADIENTS
+    if clip.ENABLED and clip.CLIP_TYPE not in CLIP_TYPES:
+        raise ConfigError(f"unknown SOLVER.CLIP_GRADIENTS.CLIP_TYPE {clip.CLIP_TYPE!r}; valid: "
+                          + ", ".join(CLIP_TYPES))
     if cfg.RISKMAP.KILL_STAGE not in STAGES:
         raise ConfigError(
             f"unknown RISKMAP.KILL_STAGE {cfg.RISKMAP.KILL_STAGE!r}; valid: {', '.join(STAGES)}"
@@ -138,6 +155,30 @@ def check_config(cfg: CN) -> None:
     mode = cfg.RISKMAP.WANDB.MODE
     if mode not in ("", "online", "offline"):
         raise ConfigError(f"unknown RISKMAP.WANDB.MODE {mode!r}; valid: '', online, offline")
+
+
+def scratch_norms(cfg: CN) -> str | None:
+    """Switch frozen BatchNorm to GroupNorm when training from scratch; the notice, or None.
+
+    With ``MODEL.WEIGHTS ""`` a frozen BatchNorm holds the initial statistics (mean 0, var 1):
+    it normalizes nothing, activations grow through the ResNet and the losses diverge at once
+    (paper preset at 64 px: total loss about 100 at the first iteration, about 3 with
+    GroupNorm). GroupNorm needs no learned statistics. MODEL.RESNETS.NORM becomes "GN", and
+    MODEL.FPN.NORM too where it is unset (""), as in the CPU preset. Changes ``cfg`` in
+    place (it must not be frozen).
+    """
+    if cfg.MODEL.WEIGHTS or cfg.MODEL.RESNETS.NORM not in FROZEN_NORMS:
+        return None
+    frozen = cfg.MODEL.RESNETS.NORM
+    cfg.MODEL.RESNETS.NORM = SCRATCH_NORM
+    keys = ["MODEL.RESNETS.NORM"]
+    if not cfg.MODEL.FPN.NORM:
+        cfg.MODEL.FPN.NORM = SCRATCH_NORM
+        keys.append("MODEL.FPN.NORM")
+    return (f'training from scratch (MODEL.WEIGHTS ""): {" and ".join(keys)} set to '
+            f'"{SCRATCH_NORM}" (GroupNorm) instead of "{frozen}", whose frozen statistics of '
+            "random weights make the losses diverge; set MODEL.RESNETS.NORM to another "
+            'trainable norm ("BN", "SyncBN") to override')
 
 
 def dataset_names(cfg: CN) -> tuple[str, str]:
@@ -172,7 +213,9 @@ def load_config(config_file: str | None, opts: list[str] | None = None) -> CN:
     """detectron2 defaults + RISKMAP keys + ``config_file`` + ``opts``, derived keys set.
 
     Derived: DATASETS.TRAIN/TEST from RISKMAP.DATASET/GROUPING, ROI_HEADS.NUM_CLASSES from
-    the class table, RISKMAP.RUN_NAME from the file name. Errors are ConfigError.
+    the class table, RISKMAP.RUN_NAME from the file name, GroupNorm for a from-scratch
+    training of a frozen-BatchNorm config (:func:`scratch_norms`, logged). Errors are
+    ConfigError.
     """
     cfg = get_cfg()
     add_riskmap_config(cfg)
@@ -200,6 +243,9 @@ def load_config(config_file: str | None, opts: list[str] | None = None) -> CN:
         except ValueError as e:
             raise ConfigError(f"command-line overrides: {e}") from e
     check_config(cfg)
+    notice = scratch_norms(cfg)
+    if notice:
+        logger.warning(notice)
     if not cfg.RISKMAP.RUN_NAME:
         cfg.RISKMAP.RUN_NAME = Path(config_file).stem if config_file else "run"
     if not cfg.OUTPUT_DIR:

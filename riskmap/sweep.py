@@ -238,13 +238,15 @@ def check_configs(sweep: Sweep) -> dict:
 
 
 DRY_RUN_KEYS = (
-    "MODEL.DEVICE", "MODEL.WEIGHTS", "DATASETS.TRAIN", "DATASETS.TEST", "SOLVER.IMS_PER_BATCH",
-    "SOLVER.BASE_LR", "SOLVER.MAX_ITER", "INPUT.MIN_SIZE_TRAIN", "DATALOADER.NUM_WORKERS",
+    "MODEL.DEVICE", "MODEL.WEIGHTS", "MODEL.RESNETS.NORM", "MODEL.FPN.NORM", "DATASETS.TRAIN",
+    "DATASETS.TEST", "SOLVER.IMS_PER_BATCH", "SOLVER.BASE_LR", "INPUT.MIN_SIZE_TRAIN",
+    "DATALOADER.NUM_WORKERS",
 )
 
 
 def describe_run(spec: RunSpec, cfg=None) -> str:
-    """The run's config (file, overrides and the merged key settings) and its command."""
+    """The run's config (file, overrides, the merged key settings and the resolved schedule
+    of its stages, see :func:`riskmap.training.describe_schedule`) and its command."""
     lines = [f"== {spec.name}", f"config:   {_relative(spec.config_file)}",
              f"output:   {_relative(spec.output_dir)}",
              f"override: {' '.join(spec.train_argv()[spec.train_argv().index('OUTPUT_DIR'):])}"]
@@ -257,6 +259,9 @@ def describe_run(spec: RunSpec, cfg=None) -> str:
                 lines.append(f"  {key} = {node}")
         for key, value in sorted(_flatten(cfg.RISKMAP, "RISKMAP").items()):
             lines.append(f"  {key} = {value}")
+        from riskmap.training import describe_schedule
+
+        lines.extend(describe_schedule(cfg))
     lines.append(f"command:  {spec.command()}")
     return "\n".join(lines)
 

@@ -8,9 +8,10 @@ break resume (detectron2 issue 2465).
 
 Stage "heads": the ResNet frozen (FREEZE_AT 5), stage "all": every layer (FREEZE_AT 0),
 initialized from heads' ``model_final.pth``. Epochs become iterations as
-``ceil(epochs * len(train set) / SOLVER.IMS_PER_BATCH)``, the same on any number of
-processes. ``--resume`` skips a stage whose ``model_final.pth`` exists and continues an
-interrupted one from its ``last_checkpoint``.
+``ceil(epochs * RISKMAP.STEPS_PER_EPOCH)`` (matterport's epochs of a fixed number of steps),
+or with STEPS_PER_EPOCH 0 as ``ceil(epochs * images / SOLVER.IMS_PER_BATCH)`` over the
+images detectron2 trains on; the same on any number of processes. ``--resume`` skips a stage
+whose ``model_final.pth`` exists and continues an interrupted one from its ``last_checkpoint``.
 """
 
 from __future__ import annotations
@@ -64,23 +65,55 @@ def epochs_to_iterations(epochs: float, num_images: int, ims_per_batch: int) -> 
     return int(math.ceil(epochs * num_images / ims_per_batch - 1e-9))
 
 
-def plan_iterations(cfg) -> OrderedDict[str, int]:
-    """Stage name -> planned iterations, from the registered training set's size."""
+def count_training_images(cfg) -> int:
+    """Images of cfg.DATASETS.TRAIN that detectron2's train loader uses.
+
+    As ``detectron2.data.get_detection_dataset_dicts``: with DATALOADER.FILTER_EMPTY_ANNOTATIONS
+    (the default) images without a non-crowd annotation are dropped before training.
+    """
+    from detectron2.data.build import filter_images_with_only_crowd_annotations
+
     from riskmap.datasets import check_registered
 
-    train = cfg.DATASETS.TRAIN[0]
-    check_registered([train])
-    n = len(DatasetCatalog.get(train))
-    if n == 0:
-        raise ConfigError(f"training set {train} is empty")
+    names = list(cfg.DATASETS.TRAIN)
+    check_registered(names)
+    dicts = [d for name in names for d in DatasetCatalog.get(name)]
+    if cfg.DATALOADER.FILTER_EMPTY_ANNOTATIONS:
+        dicts = filter_images_with_only_crowd_annotations(dicts)
+    return len(dicts)
+
+
+def stage_iterations(cfg, num_images: int | None) -> OrderedDict[str, int]:
+    """Stage name -> iterations: ``ceil(epochs * RISKMAP.STEPS_PER_EPOCH)``, or with
+    STEPS_PER_EPOCH 0 a full pass over ``num_images`` per epoch (then ``num_images`` is needed).
+    """
     epochs = {"heads": cfg.RISKMAP.HEADS_EPOCHS, "all": cfg.RISKMAP.ALL_EPOCHS}
+    steps = cfg.RISKMAP.STEPS_PER_EPOCH
+    if steps > 0:
+        return OrderedDict((s, epochs_to_iterations(epochs[s], steps, 1)) for s in STAGES)
+    if num_images is None:
+        raise ValueError("RISKMAP.STEPS_PER_EPOCH 0 needs the number of training images")
     return OrderedDict(
-        (s, epochs_to_iterations(epochs[s], n, cfg.SOLVER.IMS_PER_BATCH)) for s in STAGES
+        (s, epochs_to_iterations(epochs[s], num_images, cfg.SOLVER.IMS_PER_BATCH)) for s in STAGES
     )
 
 
+def plan_iterations(cfg) -> OrderedDict[str, int]:
+    """Stage name -> planned iterations; the training set must be registered and hold images
+    with annotations (counted as the train loader counts them)."""
+    n = count_training_images(cfg)
+    if n == 0:
+        raise ConfigError(f"training set {', '.join(cfg.DATASETS.TRAIN)} has no image with an "
+                          "annotation (DATALOADER.FILTER_EMPTY_ANNOTATIONS drops the others)")
+    return stage_iterations(cfg, n)
+
+
 def stage_config(cfg, stage: str, iterations: int, weights: str):
-    """The detectron2 config of one stage: its folder, FREEZE_AT, MAX_ITER and init weights."""
+    """The detectron2 config of one stage: its folder, FREEZE_AT, MAX_ITER and init weights.
+
+    Everything else (learning rate, warm-up, gradient clipping) is the run's config; the
+    warm-up and the LR steps are cut to the stage's length.
+    """
     c = cfg.clone()
     c.defrost()
     c.OUTPUT_DIR = str(Path(cfg.OUTPUT_DIR) / stage)
@@ -93,12 +126,104 @@ def stage_config(cfg, stage: str, iterations: int, weights: str):
     return c
 
 
+def _lr_text(c) -> str:
+    """The learning-rate schedule of a stage config (after its warm-up)."""
+    name = c.SOLVER.LR_SCHEDULER_NAME
+    if name == "WarmupMultiStepLR":
+        if not c.SOLVER.STEPS:
+            return f"lr {c.SOLVER.BASE_LR:g} constant"
+        return (f"lr {c.SOLVER.BASE_LR:g}, x{c.SOLVER.GAMMA:g} at iterations "
+                f"{', '.join(map(str, c.SOLVER.STEPS))}")
+    if name == "WarmupCosineLR":
+        return f"lr {c.SOLVER.BASE_LR:g} cosine to {c.SOLVER.BASE_LR_END:g}"
+    return f"lr {c.SOLVER.BASE_LR:g} ({name})"
+
+
+def _warmup_text(c, known: bool) -> str:
+    n = c.SOLVER.WARMUP_ITERS
+    if n == 0:
+        return "no warm-up"
+    return (f"warm-up {'' if known else 'min(iterations, '}{n}{'' if known else ')'} "
+            f"iterations ({c.SOLVER.WARMUP_METHOD} from {c.SOLVER.WARMUP_FACTOR:g} x lr)")
+
+
+def _clip_text(c) -> str:
+    clip = c.SOLVER.CLIP_GRADIENTS
+    if not clip.ENABLED:
+        return "no gradient clipping"
+    if clip.CLIP_TYPE == "value":
+        return f"gradients clipped to +-{clip.CLIP_VALUE:g} per element (value)"
+    where = "of all gradients together" if clip.CLIP_TYPE == "full_model" else "per parameter"
+    return (f"gradient clipping: L{clip.NORM_TYPE:g} norm {where} <= {clip.CLIP_VALUE:g} "
+            f"({clip.CLIP_TYPE})")
+
+
+def describe_schedule(cfg) -> list[str]:
+    """The resolved schedule as text lines: per stage its iterations, FREEZE_AT, initial
+    weights, learning rate, warm-up and gradient clipping, from the stage configs training
+    uses. With STEPS_PER_EPOCH 0 and no registered training set the iterations are unknown.
+    """
+    steps = cfg.RISKMAP.STEPS_PER_EPOCH
+    iterations = None
+    if steps:
+        epoch = f"RISKMAP.STEPS_PER_EPOCH {steps} iterations per epoch"
+        iterations = stage_iterations(cfg, None)
+    else:
+        epoch = "RISKMAP.STEPS_PER_EPOCH 0: an epoch is a full pass over the training set"
+        try:
+            images = count_training_images(cfg)
+        except KeyError:
+            epoch += (f"; iterations unknown: training set {', '.join(cfg.DATASETS.TRAIN)} is "
+                      "not registered (build it with tools/build_coco.py or set "
+                      "DETECTRON2_DATASETS)")
+        else:
+            epoch += f" ({images} images with annotations)"
+            iterations = stage_iterations(cfg, images)
+    lines = [f"schedule: SOLVER.IMS_PER_BATCH {cfg.SOLVER.IMS_PER_BATCH}, {epoch}"]
+    epochs = {"heads": cfg.RISKMAP.HEADS_EPOCHS, "all": cfg.RISKMAP.ALL_EPOCHS}
+    init = cfg.MODEL.WEIGHTS or "(random)"
+    for stage in STAGES:
+        n = None if iterations is None else iterations[stage]
+        if n == 0:
+            lines.append(f"  stage {stage}: 0 epochs, skipped")
+            continue
+        # The stage config as training builds it; unknown length: the run's own settings.
+        c = cfg if n is None else stage_config(cfg, stage, n, cfg.MODEL.WEIGHTS)
+        its = "unknown iterations" if n is None else f"{n} iterations"
+        lines.append(f"  stage {stage}: {epochs[stage]:g} epochs = {its}, FREEZE_AT "
+                     f"{FREEZE_AT[stage]}, init {init}")
+        lines.append(f"    {_lr_text(c)}, {_warmup_text(c, n is not None)}, {_clip_text(c)}")
+        init = f"{stage}/{FINAL_MODEL}"
+    return lines
+
+
 def _create_ddp_model(model, device: str):
     """detectron2's create_ddp_model, but without device_ids for CPU processes (gloo)."""
     if comm.get_world_size() == 1:
         return model
     device_ids = None if device == "cpu" else [comm.get_local_rank()]
     return DistributedDataParallel(model, device_ids=device_ids, broadcast_buffers=False)
+
+
+def clip_full_model(optimizer: torch.optim.Optimizer, max_norm: float,
+                    norm_type: float = 2.0) -> torch.optim.Optimizer:
+    """Make ``optimizer.step`` first scale all its gradients to one global norm <= max_norm.
+
+    SOLVER.CLIP_GRADIENTS.CLIP_TYPE "full_model": the norm is taken over the gradients of
+    every parameter together (``torch.nn.utils.clip_grad_norm_``), as Keras' ``clipnorm``
+    in matterport's Mask R-CNN (there the L2 penalty is part of the clipped gradient, here
+    SGD adds the weight decay after clipping); detectron2's "norm" clips each parameter on
+    its own. Changes the optimizer's class in place (as detectron2 does for its clip types).
+    """
+    base = type(optimizer)
+
+    def step(self, closure=None):
+        params = [p for group in self.param_groups for p in group["params"]]
+        torch.nn.utils.clip_grad_norm_(params, max_norm, norm_type)
+        return base.step(self, closure)
+
+    optimizer.__class__ = type(f"{base.__name__}FullModelClip", (base,), {"step": step})
+    return optimizer
 
 
 class _KillHook(HookBase):
@@ -137,6 +262,17 @@ class Trainer(DefaultTrainer):
         self.max_iter = cfg.SOLVER.MAX_ITER
         self.cfg = cfg
         self.register_hooks(self.build_hooks())
+
+    @classmethod
+    def build_optimizer(cls, cfg, model):
+        clip = cfg.SOLVER.CLIP_GRADIENTS
+        if not (clip.ENABLED and clip.CLIP_TYPE == "full_model"):
+            return super().build_optimizer(cfg, model)
+        plain = cfg.clone()
+        plain.defrost()
+        plain.SOLVER.CLIP_GRADIENTS.ENABLED = False
+        return clip_full_model(super().build_optimizer(plain, model), clip.CLIP_VALUE,
+                               clip.NORM_TYPE)
 
     @classmethod
     def build_train_loader(cls, cfg):
@@ -225,8 +361,12 @@ def final_weights(run_dir: str | os.PathLike) -> Path | None:
 
 
 def _explicit_weights(args) -> bool:
+    """MODEL.WEIGHTS names weights on the command line. ``MODEL.WEIGHTS ""`` does not: with
+    --eval-only it repeats the from-scratch training's command line, whose final weights
+    (built with the same from-scratch norms) are meant, not a random model."""
     opts = list(args.opts or [])
-    return "MODEL.WEIGHTS" in opts[0::2]
+    return any(k == "MODEL.WEIGHTS" and v not in ("", '""', "''")
+               for k, v in zip(opts[0::2], opts[1::2]))
 
 
 def _write_run_results(cfg, eval_results: dict, iterations: dict[str, int]) -> None:
@@ -254,8 +394,9 @@ def _run_stages(cfg, args, iterations, wandb_run) -> str:
             logger.info("Stage %s: finished earlier (%s), skipped", stage, final)
         else:
             scfg = stage_config(cfg, stage, n, weights)
-            logger.info("Stage %s: %d iterations, FREEZE_AT %d, init %s", stage, n,
-                        FREEZE_AT[stage], weights or "(random)")
+            logger.info("Stage %s: %d iterations, FREEZE_AT %d, init %s; %s, %s, %s", stage, n,
+                        FREEZE_AT[stage], weights or "(random)", _lr_text(scfg),
+                        _warmup_text(scfg, True), _clip_text(scfg))
             if wandb_run is not None:
                 wandb_run.config.update({"stage": stage}, allow_val_change=True)
             trainer = Trainer(scfg, stage=stage, wandb_run=wandb_run, step_offset=done_iters)

@@ -26,6 +26,11 @@ logger = logging.getLogger(__name__)
 _D2_PREFIX = "detectron2://"
 _D2_BASE = "https://dl.fbaipublicfiles.com/detectron2/"
 PROBE_TIMEOUT_S = 3.0
+# What training from scratch does to a frozen-BatchNorm config (riskmap.config.scratch_norms).
+SCRATCH_HINT = (
+    'MODEL.WEIGHTS "" to train from scratch (a config with frozen BatchNorm then trains with '
+    'GroupNorm: MODEL.RESNETS.NORM and MODEL.FPN.NORM become "GN")'
+)
 
 
 class WeightsUnavailableError(RuntimeError):
@@ -69,7 +74,7 @@ def check_weights(weights: str, timeout: float = PROBE_TIMEOUT_S) -> None:
         if not Path(weights).is_file():
             raise WeightsUnavailableError(
                 f"MODEL.WEIGHTS file {weights} does not exist; pass MODEL.WEIGHTS /path/to/file "
-                'or MODEL.WEIGHTS "" to train from scratch'
+                f"or {SCRATCH_HINT}"
             )
         return
     cached = cached_path(weights)
@@ -81,8 +86,7 @@ def check_weights(weights: str, timeout: float = PROBE_TIMEOUT_S) -> None:
             f"cannot download MODEL.WEIGHTS {weights} (host unreachable within {timeout:g} s) "
             f"and it is not cached at {cached}. Fetch {_as_http(weights)} ({name}) on a "
             f"machine with network, then either put it at {cached} or pass "
-            f"MODEL.WEIGHTS /path/to/{name} on the command line "
-            '(MODEL.WEIGHTS "" trains from scratch)'
+            f"MODEL.WEIGHTS /path/to/{name} on the command line, or {SCRATCH_HINT}"
         )
 
 

@@ -123,6 +123,18 @@ def test_dry_run_prints_configs_and_commands_and_submits_nothing(tmp_path, datas
     assert res.stdout.count("--resume") == 6
     assert res.stdout.count("SOLVER.BASE_LR = 0.0123") == 6
     assert res.stdout.count("RISKMAP.WANDB.GROUP = dry") == 6
+    # The resolved schedule: full passes over the training images that have annotations.
+    for name in names:
+        grouping = name.rsplit("_", 1)[0]
+        coco = json.loads((dataset_root / "cpu_demo" / "annotations" / f"{grouping}_train.json")
+                          .read_text())
+        images = len({a["image_id"] for a in coco["annotations"]})
+        per_epoch = -(-images // 4)  # ceil over the CPU preset's batch of 4
+        block = res.stdout.split(f"== {name}\n")[1].split("\n== ")[0]
+        assert f"an epoch is a full pass over the training set ({images} images" in block
+        assert f"stage heads: 2 epochs = {2 * per_epoch} iterations, FREEZE_AT 5" in block
+        assert f"stage all: 20 epochs = {20 * per_epoch} iterations, FREEZE_AT 0" in block
+        assert block.count("no gradient clipping") == 2
     assert not (tmp_path / "runs").exists()
 
     bad = _cli(["--preset", "cpu", "--dry-run", "--only", "nosuch_run"], env, tmp_path)
@@ -131,6 +143,38 @@ def test_dry_run_prints_configs_and_commands_and_submits_nothing(tmp_path, datas
     assert bad.returncode == 2 and "SOLVER.NO_SUCH_KEY" in bad.stderr
     bad = _cli(["--preset", "nosuch", "--dry-run"], env, tmp_path)
     assert bad.returncode == 2 and "nosuch" in bad.stderr
+
+
+def test_dry_run_prints_the_paper_schedule_without_datasets(tmp_path):
+    """The paper preset's schedule needs no dataset; the CPU preset's says it is unknown."""
+    env = _env(tmp_path / "no_datasets")
+    res = _cli(["--dry-run", "--only", "safety_aug", "--runs-dir", str(tmp_path / "runs")], env,
+               tmp_path, timeout=300)
+    assert res.returncode == 0, res.stderr
+    sched = res.stdout[res.stdout.index("schedule:"):res.stdout.index("command:")].splitlines()
+    assert sched == [
+        "schedule: SOLVER.IMS_PER_BATCH 2, RISKMAP.STEPS_PER_EPOCH 1000 iterations per epoch",
+        "  stage heads: 10 epochs = 10000 iterations, FREEZE_AT 5, init "
+        "https://dl.fbaipublicfiles.com/detectron2/COCO-InstanceSegmentation/"
+        "mask_rcnn_R_50_FPN_3x/137849600/model_final_f10217.pkl",
+        "    lr 0.001 constant, no warm-up, gradient clipping: L2 norm of all gradients "
+        "together <= 5 (full_model)",
+        "  stage all: 5 epochs = 5000 iterations, FREEZE_AT 0, init heads/model_final.pth",
+        "    lr 0.001 constant, no warm-up, gradient clipping: L2 norm of all gradients "
+        "together <= 5 (full_model)",
+    ]
+    # The config's header comment states the same schedule.
+    header = (REPO / "configs" / "Base-Industrial-MaskRCNN.yaml").read_text()
+    assert "heads: 10 epochs x 1000 = 10000 iterations, all: 5 epochs x 1000 = 5000" in header
+    assert "lr 0.001 constant, no warm-up, gradients clipped to a global L2 norm of 5.0" in header
+
+    res = _cli(["--dry-run", "--preset", "cpu", "--only", "safety_plain", "--runs-dir",
+                str(tmp_path / "runs")], env, tmp_path, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert "iterations unknown: training set cpu_demo_safety_train is not registered" in res.stdout
+    assert "stage heads: 2 epochs = unknown iterations" in res.stdout
+    assert "warm-up min(iterations, 20) iterations" in res.stdout
+    assert "Traceback" not in res.stderr
 
 
 def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):

@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from riskmap.config import ConfigError, load_config
-from riskmap.training import epochs_to_iterations
+from riskmap.training import epochs_to_iterations, stage_iterations
 
 REPO = Path(__file__).resolve().parent.parent
 CPU_CONFIG = REPO / "configs" / "cpu" / "individual_plain.yaml"
@@ -108,6 +108,194 @@ def test_epochs_to_iterations():
     assert epochs_to_iterations(0, 100, 2) == 0
 
 
+PAPER_CONFIG = REPO / "configs" / "safety_aug.yaml"
+
+
+def test_iterations_from_steps_per_epoch():
+    paper = load_config(str(PAPER_CONFIG))
+    # matterport: an epoch is STEPS_PER_EPOCH batches, whatever the training set's size.
+    assert paper.RISKMAP.STEPS_PER_EPOCH == 1000
+    assert stage_iterations(paper, None) == {"heads": 10000, "all": 5000}
+    assert stage_iterations(paper, 7500) == {"heads": 10000, "all": 5000}
+    odd = load_config(str(PAPER_CONFIG), ["RISKMAP.STEPS_PER_EPOCH", "7",
+                                          "RISKMAP.HEADS_EPOCHS", "1.5", "RISKMAP.ALL_EPOCHS", "0"])
+    assert stage_iterations(odd, None) == {"heads": 11, "all": 0}
+    # 0 = a full pass: ceil(epochs * images / IMS_PER_BATCH), and then the count is needed.
+    cpu = load_config(str(CPU_CONFIG))
+    assert cpu.RISKMAP.STEPS_PER_EPOCH == 0 and cpu.SOLVER.IMS_PER_BATCH == 4
+    assert stage_iterations(cpu, 10) == {"heads": 5, "all": 50}
+    with pytest.raises(ValueError, match="STEPS_PER_EPOCH 0"):
+        stage_iterations(cpu, None)
+    with pytest.raises(ConfigError, match="STEPS_PER_EPOCH must be >= 0"):
+        load_config(str(CPU_CONFIG), ["RISKMAP.STEPS_PER_EPOCH", "-1"])
+
+
+def test_images_without_annotations_are_not_counted(tmp_path, monkeypatch):
+    """An epoch of STEPS_PER_EPOCH 0 passes over the images detectron2 trains on."""
+    from riskmap.coco_builder import build_coco
+    from riskmap.datasets import register_all
+    from riskmap.synthetic import write_raw_dataset
+    from riskmap.training import count_training_images, plan_iterations
+
+    # One object per image, a laptop or a human: laptops are background in "safety", so
+    # there those images have no annotation, in "individual" every image has one.
+    raw = write_raw_dataset(tmp_path / "raw", 12, width=32, height=32, seed=1,
+                            instances_per_image=(1, 1), categories=["laptop", "human"],
+                            with_depth=False)
+    build_coco(raw, tmp_path / "ds" / "emptysynth", split=(12, 0, 0), seed=0, workers=1,
+               progress=False)
+    monkeypatch.setenv("DETECTRON2_DATASETS", str(tmp_path / "ds"))
+    register_all(tmp_path / "ds")
+    coco = json.loads((tmp_path / "ds" / "emptysynth" / "annotations" / "safety_train.json")
+                      .read_text())
+    annotated = {a["image_id"] for a in coco["annotations"]}
+    assert len(coco["images"]) == 12 and 0 < len(annotated) < 12, len(annotated)
+    opts = ["RISKMAP.DATASET", "emptysynth", "RISKMAP.STEPS_PER_EPOCH", "0",
+            "SOLVER.IMS_PER_BATCH", "1", "RISKMAP.HEADS_EPOCHS", "1", "RISKMAP.ALL_EPOCHS", "2"]
+    safety = load_config(str(REPO / "configs" / "cpu" / "safety_plain.yaml"), opts)
+    assert count_training_images(safety) == len(annotated)
+    assert plan_iterations(safety) == {"heads": len(annotated), "all": 2 * len(annotated)}
+    individual = load_config(str(CPU_CONFIG), opts)
+    assert plan_iterations(individual) == {"heads": 12, "all": 24}
+    unfiltered = load_config(str(REPO / "configs" / "cpu" / "safety_plain.yaml"),
+                             [*opts, "DATALOADER.FILTER_EMPTY_ANNOTATIONS", "False"])
+    assert count_training_images(unfiltered) == 12
+
+
+def test_paper_preset_stage_configs_follow_matterport():
+    """Clipping at global norm 5, a constant lr 1e-3 from the first iteration of each stage."""
+    from detectron2.solver import build_lr_scheduler
+
+    from riskmap.training import Trainer, stage_config
+
+    paper = load_config(str(PAPER_CONFIG))
+    iterations = stage_iterations(paper, None)
+    for stage, freeze in (("heads", 5), ("all", 0)):
+        c = stage_config(paper, stage, iterations[stage], "weights.pth")
+        assert c.MODEL.BACKBONE.FREEZE_AT == freeze and c.SOLVER.MAX_ITER == iterations[stage]
+        clip = c.SOLVER.CLIP_GRADIENTS
+        assert (clip.ENABLED, clip.CLIP_TYPE, clip.CLIP_VALUE, clip.NORM_TYPE) == (
+            True, "full_model", 5.0, 2.0)
+        assert c.SOLVER.WARMUP_ITERS == 0 and c.SOLVER.STEPS == ()
+        model = torch.nn.Linear(2, 2)
+        optimizer = Trainer.build_optimizer(c, model)
+        scheduler = build_lr_scheduler(c, optimizer)
+        lrs = []
+        for _ in range(3):
+            lrs.append(optimizer.param_groups[0]["lr"])
+            optimizer.step()
+            scheduler.step()
+        assert lrs == [0.001] * 3, (stage, lrs)
+    # The CPU preset keeps its own schedule: full passes, warm-up, no clipping.
+    cpu = stage_config(load_config(str(CPU_CONFIG)), "all", 50, "")
+    assert cpu.RISKMAP.STEPS_PER_EPOCH == 0 and cpu.SOLVER.WARMUP_ITERS == 20
+    assert not cpu.SOLVER.CLIP_GRADIENTS.ENABLED
+
+
+def test_full_model_clipping_scales_all_gradients_by_one_global_norm():
+    from riskmap.training import Trainer, stage_config
+
+    c = stage_config(load_config(str(PAPER_CONFIG), ["SOLVER.WEIGHT_DECAY", "0.0",
+                                                     "SOLVER.MOMENTUM", "0.0"]), "all", 10, "")
+    model = torch.nn.Module()
+    model.a = torch.nn.Parameter(torch.zeros(1))
+    model.b = torch.nn.Parameter(torch.zeros(1))
+    optimizer = Trainer.build_optimizer(c, model)
+    # Gradients 30 and 40: global norm 50 -> both scaled by 5/50 (per-parameter norm
+    # clipping would give 5 and 5, none at all 30 and 40).
+    model.a.grad = torch.tensor([30.0])
+    model.b.grad = torch.tensor([40.0])
+    optimizer.step()
+    lr = c.SOLVER.BASE_LR
+    assert model.a.item() == pytest.approx(-3.0 * lr) and model.b.item() == pytest.approx(-4.0 * lr)
+    # Within the norm nothing changes.
+    model.a.grad = torch.tensor([3.0])
+    model.b.grad = torch.tensor([0.0])
+    optimizer.step()
+    assert model.a.item() == pytest.approx(-6.0 * lr)
+    with pytest.raises(ConfigError, match="CLIP_TYPE 'global'.*full_model"):
+        load_config(str(PAPER_CONFIG), ["SOLVER.CLIP_GRADIENTS.CLIP_TYPE", "global"])
+
+
+def test_dry_run_schedule_of_the_paper_preset():
+    from riskmap.training import describe_schedule
+
+    text = "\n".join(describe_schedule(load_config(str(PAPER_CONFIG))))
+    assert "RISKMAP.STEPS_PER_EPOCH 1000 iterations per epoch" in text
+    assert "stage heads: 10 epochs = 10000 iterations, FREEZE_AT 5, init https://" in text
+    assert "stage all: 5 epochs = 5000 iterations, FREEZE_AT 0, init heads/model_final.pth" in text
+    assert text.count("lr 0.001 constant, no warm-up, gradient clipping: L2 norm of all "
+                      "gradients together <= 5 (full_model)") == 2
+
+
+def _scratch_batch(h=64, w=96):
+    from detectron2.structures import BitMasks, Boxes, Instances
+
+    inst = Instances((h, w))
+    inst.gt_boxes = Boxes(torch.tensor([[10.0, 10.0, 40.0, 50.0]]))
+    inst.gt_classes = torch.tensor([1])
+    m = torch.zeros(1, h, w, dtype=torch.bool)
+    m[0, 10:50, 10:40] = True
+    inst.gt_masks = BitMasks(m)
+    g = torch.Generator().manual_seed(0)
+    return [{"image": torch.randint(0, 255, (3, h, w), generator=g).float(), "instances": inst,
+             "height": h, "width": w}]
+
+
+def test_from_scratch_switches_frozen_bn_to_group_norm_and_trains():
+    """MODEL.WEIGHTS "" on the paper preset: GroupNorm (logged), a frozen stem still builds, and
+    the first iterations give sane finite losses (frozen BN of random weights: total ~100 at
+    64 px)."""
+    import logging
+
+    from detectron2.layers import FrozenBatchNorm2d
+    from detectron2.modeling import build_model
+    from detectron2.utils.events import EventStorage
+
+    from riskmap.training import Trainer, stage_config
+
+    records = []
+    handler = logging.Handler()
+    handler.emit = records.append
+    log = logging.getLogger("riskmap.config")
+    log.addHandler(handler)
+    try:
+        cfg = load_config(str(PAPER_CONFIG), ["MODEL.WEIGHTS", "", "MODEL.DEVICE", "cpu"])
+        pretrained = load_config(str(PAPER_CONFIG), ["MODEL.DEVICE", "cpu"])
+    finally:
+        log.removeHandler(handler)
+    assert (cfg.MODEL.RESNETS.NORM, cfg.MODEL.FPN.NORM) == ("GN", "GN")
+    assert (pretrained.MODEL.RESNETS.NORM, pretrained.MODEL.FPN.NORM) == ("FrozenBN", "")
+    (notice,) = [r.getMessage() for r in records]
+    assert "MODEL.RESNETS.NORM and MODEL.FPN.NORM" in notice and '"GN"' in notice
+    # An explicit trainable norm is kept.
+    bn = load_config(str(PAPER_CONFIG), ["MODEL.WEIGHTS", "", "MODEL.RESNETS.NORM", "BN"])
+    assert (bn.MODEL.RESNETS.NORM, bn.MODEL.FPN.NORM) == ("BN", "")
+
+    heads = stage_config(cfg, "heads", 2, "")
+    torch.manual_seed(0)
+    model = build_model(heads)
+    bottom_up = model.backbone.bottom_up
+    assert not any(isinstance(m, FrozenBatchNorm2d) for m in model.modules())
+    assert any(isinstance(m, torch.nn.GroupNorm) for m in bottom_up.modules())
+    assert any(isinstance(m, torch.nn.GroupNorm) for m in model.backbone.modules()
+               if m not in set(bottom_up.modules()))
+    assert not any(p.requires_grad for p in bottom_up.parameters())  # FREEZE_AT 5
+    model.train()
+    optimizer = Trainer.build_optimizer(heads, model)
+    totals = []
+    with EventStorage(0):
+        for _ in range(2):
+            losses = model(_scratch_batch())
+            total = sum(losses.values())
+            assert all(torch.isfinite(v) for v in losses.values()), losses
+            totals.append(total.item())
+            optimizer.zero_grad()
+            total.backward()
+            optimizer.step()
+    assert max(totals) < 10, totals
+
+
 def test_misspelt_key_and_unknown_grouping_fail_clearly(tmp_path):
     with pytest.raises(ConfigError, match=r"RISKMAP\.GROUPNG.*did you mean RISKMAP\.GROUPING"):
         load_config(str(CPU_CONFIG), ["RISKMAP.GROUPNG", "type"])
@@ -146,6 +334,9 @@ def test_offline_model_zoo_weights_fail_fast_with_the_override(env, tmp_path):
     assert p.returncode != 0
     assert "model_final_f10217.pkl" in p.stderr
     assert "MODEL.WEIGHTS /path/to/model_final_f10217.pkl" in p.stderr
+    # Training from scratch is suggested as it works: with GroupNorm, not frozen BatchNorm.
+    assert 'MODEL.WEIGHTS "" to train from scratch' in p.stderr
+    assert 'MODEL.RESNETS.NORM and MODEL.FPN.NORM become "GN"' in p.stderr
     assert "Traceback" not in p.stderr
 
 
@@ -248,7 +439,11 @@ def test_resume_after_kill_in_stage_all(env, tmp_path):
     p = _train_net(["--resume", *common], env)
     assert "Stage heads: finished earlier" in p.stderr + p.stdout
     assert {p.name: p.stat().st_mtime_ns for p in (out / "heads").iterdir()} == heads_state
-    assert "Resuming from" in p.stderr + p.stdout or "Loading from" in p.stderr + p.stdout
+    # This process loaded stage all's last checkpoint (iteration index 5) and went on at 6.
+    text = p.stderr + p.stdout
+    assert f"Loading from {out / 'all' / 'model_0000005.pth'}" in text, text[-3000:]
+    assert "Starting training from iteration 6" in text
+    assert "Starting training from iteration 0" not in text
     planned = json.loads((out / "results.json").read_text())["iterations"]
     assert planned == {"heads": 4, "all": 12}
     final = torch.load(out / "all" / "model_final.pth", map_location="cpu", weights_only=False)
@@ -264,6 +459,58 @@ def test_resume_after_kill_in_stage_all(env, tmp_path):
     folders = [d.name for d in (tmp_path / "wandb").glob("wandb/offline-run-*")]
     assert len(folders) == 2, folders
     assert all(f.endswith("-" + run_id(out, "individual_plain")) for f in folders), folders
+
+
+def test_stage_all_starts_from_heads_and_heads_keeps_the_resnet_frozen(env, tmp_path,
+                                                                        monkeypatch):
+    """The model at iteration 0 of each stage: "all" holds heads' final weights, and during
+    "heads" (FREEZE_AT 5) every ResNet parameter stays put while FPN, RPN and ROI heads learn."""
+    from detectron2.engine import default_argument_parser
+
+    from riskmap import training
+
+    starts = {}
+
+    class StartRecorder(training.Trainer):
+        def train(self):
+            starts[self.stage] = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+            return super().train()
+
+    monkeypatch.setattr(training, "Trainer", StartRecorder)
+    out = tmp_path / "stages"
+    training.main(default_argument_parser().parse_args([
+        "--config-file", str(CPU_CONFIG), *FAST, "RISKMAP.HEADS_EPOCHS", "0.5",
+        "RISKMAP.ALL_EPOCHS", "0.25", "RISKMAP.WANDB.ENABLED", "False",
+        "SOLVER.CHECKPOINT_PERIOD", "1000", "OUTPUT_DIR", str(out)]))
+    assert json.loads((out / "results.json").read_text())["iterations"] == {"heads": 2, "all": 1}
+    heads_final = torch.load(out / "heads" / "model_final.pth", map_location="cpu",
+                             weights_only=False)["model"]
+    assert set(starts) == {"heads", "all"}
+    assert set(starts["all"]) == set(heads_final)
+    for k, v in heads_final.items():
+        assert torch.equal(starts["all"][k], v), k
+
+    params = {n for n, _ in StartRecorder.build_model(load_config(str(CPU_CONFIG)))
+              .named_parameters()}
+    groups = {"backbone.bottom_up.": [], "backbone.fpn_": [], "proposal_generator.": [],
+              "roi_heads.": []}
+    for name in params:
+        prefix = next((g for g in groups if name.startswith(g)), None)
+        assert prefix is not None, name  # every parameter is in one of the four parts
+        groups[prefix].append(name)
+    assert all(groups.values()), {g: len(v) for g, v in groups.items()}
+    for name in groups["backbone.bottom_up."]:
+        assert torch.equal(starts["heads"][name], heads_final[name]), name
+    for prefix in ("backbone.fpn_", "proposal_generator.", "roi_heads."):
+        for name in groups[prefix]:
+            assert not torch.equal(starts["heads"][name], heads_final[name]), name
+
+    # --eval-only with the from-scratch command line (MODEL.WEIGHTS "") evaluates the run's
+    # final weights, not a random model.
+    training.main(default_argument_parser().parse_args([
+        "--eval-only", "--config-file", str(CPU_CONFIG), *FAST, "MODEL.WEIGHTS", "",
+        "RISKMAP.WANDB.ENABLED", "False", "OUTPUT_DIR", str(out)]))
+    assert f"Evaluating weights {out / 'all' / 'model_final.pth'}" in (out / "log.txt").read_text()
 
 
 def test_two_cpu_processes_over_gloo(env, tmp_path):

@@ -45,7 +45,11 @@ DATALOADER:
 SOLVER:
   IMS_PER_BATCH: 4
   BASE_LR: 0.02
+  # Its own schedule: a warm-up at the start of each stage (from scratch, lr 0.02) and no
+  # gradient clipping.
   WARMUP_ITERS: 20
+  CLIP_GRADIENTS:
+    ENABLED: False
   CHECKPOINT_PERIOD: 20
 TEST:
   DETECTIONS_PER_IMAGE: 50
@@ -55,5 +59,7 @@ RISKMAP:
   # "heads", then most of the budget on every layer (about 11 minutes for the demo's sweep).
   HEADS_EPOCHS: 2.0
   ALL_EPOCHS: 20.0
+  # An epoch is a full pass over the (small) training set.
+  STEPS_PER_EPOCH: 0
   WANDB:
     PROJECT: "riskmap-cpu"
