@@ -19,7 +19,6 @@ from riskmap.costmap.params import (
     CostmapParams,
     apply_overrides,
     load_params,
-    safety_class_names,
 )
 from riskmap.costmap.social import Human, HumanTracker
 
@@ -46,33 +45,72 @@ def single_obstacle(params, class_name, n=121):
     return obs
 
 
-# (dy, dx) offsets in cells: on the axes, diagonals and a 3-4-5 triangle, none on a radius.
+# (dy, dx) offsets in cells: on the axes, diagonals and a 3-4-5 triangle (the radii
+# themselves: test_costs_on_and_around_the_radii_follow_the_formula).
 OFFSETS = [(0, 1), (0, 3), (0, 5), (0, 7), (0, 9), (0, 13), (0, 19), (0, 21), (0, 30), (0, 39),
            (0, 41), (0, 50), (3, 4), (6, 8), (12, 16), (24, 32), (7, 7), (20, 20), (30, 30)]
 
 
-@pytest.mark.parametrize("cls", [*safety_class_names(), "default"])
-def test_costs_at_known_distances_follow_the_formula_per_class(cls):
-    params = CostmapParams()
+def exact_cost(d2_cells: int, resolution: str, inscribed: str, radius: str, k: float) -> int:
+    """Cost at squared distance ``d2_cells`` (cells², centre to centre), written out here.
+
+    The radii are compared in exact decimal arithmetic (a cell exactly on a radius is inside
+    it), then costmap_2d's 254 lethal, 253 inscribed, floor(252·exp(−k·(d − r_inscribed))),
+    0 beyond the inflation radius.
+    """
+    from fractions import Fraction
+
+    res2 = Fraction(resolution) ** 2
+    if d2_cells == 0:
+        return 254
+    if d2_cells * res2 > Fraction(radius) ** 2:
+        return 0
+    if d2_cells * res2 <= Fraction(inscribed) ** 2:
+        return 253
+    d = math.sqrt(d2_cells) * float(resolution)
+    value = 252 * math.exp(-k * (d - float(inscribed)))
+    assert abs(value - round(value)) > 1e-6, (d2_cells, value)  # floor must not be ambiguous
+    return int(math.floor(value))
+
+
+# (class, override of its radius or None, the inscribed radius), all in metres; the default
+# radii (0.5, 1.0, 2.0 m) and the inscribed 0.3 m lie on cell centres at 0.05 m, 0.52 m not.
+BOUNDARY_CASES = [("static", None, "0.3"), ("dynamic", None, "0.3"), ("human", None, "0.3"),
+                  ("default", None, "0.3"), ("static", "0.52", "0.3"), ("dynamic", "0.3", "0.3"),
+                  ("human", "1.0", "0.25")]
+
+
+@pytest.mark.parametrize("reference", [False, True], ids=["fast", "scipy"])
+@pytest.mark.parametrize("cls,radius,inscribed", BOUNDARY_CASES)
+def test_costs_on_and_around_the_radii_follow_the_formula(cls, radius, inscribed, reference):
+    """Every cell around one obstacle, including those exactly on the inscribed and the
+    inflation radius and the nearest ones inside and outside, against :func:`exact_cost`."""
+    overrides = [f"inscribed_radius={inscribed}"]
+    if radius is not None:
+        overrides.append(f"{cls}.inflation_radius={radius}")
+    params = apply_overrides(CostmapParams(), overrides)
     inf = params.classes[cls]
-    costs = semantic_costmap(single_obstacle(params, cls), params)
-    c = costs.shape[0] // 2
+    radius = radius or repr(inf.inflation_radius)
+    rc = int(math.ceil(float(radius) / RES)) + 2
+    costs = semantic_costmap(single_obstacle(params, cls, n=2 * rc + 1), params,
+                             reference=reference)
+    c = rc
+    off = np.arange(-rc, rc + 1)
+    d2 = off[:, None] ** 2 + off[None, :] ** 2
+    want = np.vectorize(lambda v: exact_cost(int(v), "0.05", inscribed, radius,
+                                             inf.cost_scaling_factor))(d2)
+    bad = np.argwhere(costs != want)
+    assert len(bad) == 0, [(int(d2[y, x]), int(costs[y, x]), int(want[y, x])) for y, x in bad[:5]]
+    # The boundary cells are really there: on the inscribed radius 253, on the inflation
+    # radius (when it falls on a cell centre) a positive cost, the next cells out 0.
+    r_in = float(inscribed) / RES
+    if r_in == round(r_in):
+        assert costs[c, c + round(r_in)] == 253 and costs[c + round(r_in), c] == 253
+    r_out = float(radius) / RES
+    if r_out == round(r_out) and float(radius) > float(inscribed):
+        assert 0 < costs[c, c + round(r_out)] < 253
+        assert costs[c + 1, c + round(r_out)] == 0  # sqrt(r² + 1) cells: just outside
     assert costs[c, c] == 254
-    seen = set()
-    for dy, dx in OFFSETS:
-        d = math.hypot(dy, dx) * RES
-        want = nav2_cost(d, params.inscribed_radius, inf.inflation_radius, inf.cost_scaling_factor)
-        for sy, sx in ((1, 1), (-1, 1), (1, -1), (-1, -1)):
-            assert costs[c + sy * dy, c + sx * dx] == want, (cls, dy, dx, d)
-            assert costs[c + sx * dx, c + sy * dy] == want, (cls, dx, dy, d)
-        seen.add(want)
-    assert 253 in seen and 0 in seen and any(0 < v < 253 for v in seen)
-    # Inscribed ring: every cell within the inscribed radius but the obstacle is 253.
-    yy, xx = np.mgrid[: costs.shape[0], : costs.shape[1]]
-    dist = np.hypot(yy - c, xx - c) * RES
-    ring = (dist > 0) & (dist <= params.inscribed_radius)
-    assert ring.sum() > 50 and np.all(costs[ring] == 253)
-    assert np.all(costs[dist > inf.inflation_radius + 1e-9] == 0)
 
 
 def test_class_margins_order_static_dynamic_human():

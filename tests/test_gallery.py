@@ -228,37 +228,93 @@ def tiny_sweep(tmp_path_factory):
 
 
 def test_model_gallery_cells_are_each_runs_predictions(tmp_path, tiny_sweep):
+    """A cell shows the run's detection in its safety colour (from the class table and the
+    palette), checked pixel by pixel against the input: the mask blended half and half with
+    the colour, the box's side edges in the colour, the image unchanged away from both."""
     from riskmap.predictor import RunPredictor
 
-    cli = _load_tool(TOOL)
+    table = load_class_table()
+    run = tiny_sweep["sweep"] / MODEL_RUNS[0]
+    image = sorted(tiny_sweep["images"].glob("*.png"))[0]
+    rgb = read_rgb(image)
+    bgr = np.ascontiguousarray(rgb[:, :, ::-1])
+    # Only the most confident detection of the barely trained model: alone in the cell, its
+    # pixels can be told apart. The threshold lies between the best two scores.
+    scores = sorted(RunPredictor(run, score_thresh=0.0)(bgr).scores.tolist(), reverse=True)
+    assert len(scores) >= 2 and scores[0] > scores[1], scores[:3]
+    thresh = (scores[0] + scores[1]) / 2
+    pred = RunPredictor(run, score_thresh=thresh)
+    inst = pred(bgr)
+    assert len(inst) == 1
+    cls = pred.classes[int(inst.pred_classes[0])]
+    safety = table.to_safety("individual")[cls]
+    colour = 255 * np.asarray(gallery.BACKGROUND_COLOR if safety is None else
+                              gallery.SAFETY_PALETTE[table.grouping("safety").index(safety)])
+
     out = tmp_path / "gallery.png"
-    runs = [tiny_sweep["sweep"] / n for n in MODEL_RUNS]
-    # Threshold 0: a model trained for one iteration is not confident, keep every detection.
-    rc = cli.main(["--images", str(tiny_sweep["images"]), "--runs", *map(str, runs),
-                   "--out", str(out), "--max-images", "1", "--score-thresh", "0",
-                   "--cell-width", "128", "--input-column"])
+    rc = _load_tool(TOOL).main(["--images", str(tiny_sweep["images"]), "--runs", str(run),
+                                "--out", str(out), "--max-images", "1", "--score-thresh",
+                                repr(thresh), "--cell-width", "128", "--input-column"])
     assert rc == 0
     grid = read_rgb(out)
-    assert grid.shape[1] == gallery.PAD + (1 + len(runs)) * (128 + gallery.PAD)  # input + runs
+    assert grid.shape[1] == gallery.PAD + 2 * (128 + gallery.PAD)  # input + the run
     assert grid.shape[0] == gallery.HEADER + 1 * (gallery.CAPTION + 128 + gallery.PAD) \
         + gallery.LEGEND
     page = out.with_suffix(".html")
     assert all(p.is_file() for p in html_links(page))
     text = page.read_text()
-    assert all(n in text for n in MODEL_RUNS) and "000000.png" in text
-    files = out.parent / "gallery_files"
-    images = sorted(tiny_sweep["images"].glob("*.png"))[:1]
-    drawn_any = 0
-    for j, name in enumerate(MODEL_RUNS, start=1):
-        pred = RunPredictor(tiny_sweep["sweep"] / name, score_thresh=0.0)
-        for i, path in enumerate(images):
-            rgb = read_rgb(path)
-            inst = pred(np.ascontiguousarray(rgb[:, :, ::-1]))
-            want = gallery.draw_instances(rgb, inst, pred.classes, pred.safety_of,
-                                          scale=gallery.draw_scale(rgb, 128))
-            (cell,) = files.glob(f"row{i:03d}_{j}_*.png")
-            got = read_rgb(cell)
-            assert got.shape == want.shape == (128, 128, 3)
-            assert np.abs(got.astype(int) - want).mean() < 1.0, (name, path.name)
-            drawn_any += len(inst)
-    assert drawn_any > 0, "no detections at all: nothing was drawn"
+    assert MODEL_RUNS[0] in text and image.name in text
+    (cell,) = (out.parent / "gallery_files").glob("row000_1_*.png")
+    cell = read_rgb(cell).astype(float)
+    s = 128 // rgb.shape[1]
+    assert cell.shape == (rgb.shape[0] * s, 128, 3)
+    base = np.repeat(np.repeat(rgb, s, axis=0), s, axis=1).astype(float)  # the input, scaled
+
+    h, w = cell.shape[:2]
+    x0, y0, x1, y1 = (inst.pred_boxes.tensor[0].numpy() * s).tolist()
+    yy, xx = np.mgrid[:h, :w]
+    mask = np.repeat(np.repeat(inst.pred_masks[0].numpy(), s, axis=0), s, axis=1)
+
+    def near_box(margin):
+        outer = (xx > x0 - margin) & (xx < x1 + margin) & (yy > y0 - margin) & (yy < y1 + margin)
+        inner = (xx > x0 + margin) & (xx < x1 - margin) & (yy > y0 + margin) & (yy < y1 - margin)
+        return outer & ~inner
+
+    # detectron2's Visualizer hangs the label right and down from a box corner: the top left
+    # one for large boxes, else the bottom left one (top right one at the image's bottom).
+    anchors = [(x0, y1), (x1, y0)]
+    if (y1 - y0) / s >= 40 and (x1 - x0) * (y1 - y0) / s**2 >= 1000:
+        anchors.append((x0, y0))
+    label = np.zeros((h, w), bool)
+    for ax, ay in anchors:
+        label |= (xx > ax - 4) & (yy > ay - 4) & (yy < ay + 30)
+    grown = cv2.dilate(mask.astype(np.uint8), np.ones((9, 9))) > 0
+    away = ~grown & ~near_box(6) & ~label
+    assert away.sum() > 0.2 * h * w
+    assert np.abs(cell[away] - base[away]).max() <= 2
+
+    checked = []
+    inside = (cv2.erode(mask.astype(np.uint8), np.ones((7, 7))) > 0) & ~near_box(6) & ~label
+    if inside.sum() >= 20:
+        want = 0.5 * base[inside] + 0.5 * colour
+        assert np.median(np.abs(cell[inside] - want).max(axis=1)) < 4
+        checked.append(f"mask {inside.sum()} px")
+
+    # The top and left edges (away from the label and the other corners): pulled at least
+    # half way from the input to the colour.
+    top = np.arange(int(x0 + 3), int(x1 - 3))
+    left = np.arange(int(y0 + 3), int(y1 - 3))
+    edges = {"top": (np.full(len(top), round(y0)), top),
+             "left": (left, np.full(len(left), round(x0)))}
+    for side, (ys_, xs_) in edges.items():
+        keep = (ys_ >= 0) & (ys_ < h) & (xs_ >= 0) & (xs_ < w)
+        keep[keep] &= ~label[ys_[keep], xs_[keep]]
+        ys_, xs_ = ys_[keep], xs_[keep]
+        if len(ys_) < 4:
+            continue
+        got, under = cell[ys_, xs_], base[ys_, xs_]
+        closer = (np.linalg.norm(got - colour, axis=1)
+                  <= 0.6 * np.linalg.norm(under - colour, axis=1) + 8)
+        assert closer.mean() > 0.9, (side, got[:3], under[:3], colour)
+        checked.append(f"{side} edge {len(ys_)} px")
+    assert checked, ("nothing but the background was checked", (x0, y0, x1, y1), mask.sum())
