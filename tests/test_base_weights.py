@@ -93,10 +93,12 @@ def test_cpu_configs_load_tiny_base(tiny_base, grouping):
     _assert_loads(tiny_base, grouping)
 
 
-def test_committed_base_weights():
-    """The CPU configs point at the committed file; it fits every grouping and has its card."""
+def test_committed_base_weights(tmp_path, monkeypatch):
+    """The CPU configs point at the committed file (from any folder); it fits every grouping
+    and has its card."""
     weights = REPO / DEFAULT_WEIGHTS
     assert weights.is_file() and weights.stat().st_size <= 25e6
+    monkeypatch.chdir(tmp_path)  # the relative path resolves against the repository
     for grouping in GROUPINGS:
         cfg = load_config(str(REPO / "configs" / "cpu" / f"{grouping}_aug.yaml"))
         assert Path(cfg.MODEL.WEIGHTS) == weights

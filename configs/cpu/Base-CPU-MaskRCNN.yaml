@@ -63,9 +63,13 @@ DATALOADER:
 SOLVER:
   IMS_PER_BATCH: 4
   BASE_LR: 0.02
+  # Its own schedule: a warm-up at the start of each stage (from scratch, lr 0.02) and no
+  # gradient clipping.
   WARMUP_ITERS: 20
   # Each stage decays to zero over its own iterations: a fixed budget, no steps to tune.
   LR_SCHEDULER_NAME: "WarmupCosineLR"
+  CLIP_GRADIENTS:
+    ENABLED: False
   CHECKPOINT_PERIOD: 20
   # bfloat16 autocast on CPU (riskmap.training.CPUAutocastTrainer): 1.6x faster steps on
   # AVX-512 bf16 / AMX processors (tools/bench_train_step.py).
@@ -82,5 +86,7 @@ RISKMAP:
   # then every layer. At the demo's 192 training images: 48 + 288 iterations of batch 4.
   HEADS_EPOCHS: 1.0
   ALL_EPOCHS: 6.0
+  # An epoch is a full pass over the (small) training set.
+  STEPS_PER_EPOCH: 0
   WANDB:
     PROJECT: "riskmap-cpu"
