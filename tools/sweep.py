@@ -34,7 +34,7 @@ def parse_args(argv=None):
                    "(default: the preset's name)")
     p.add_argument("--preset", default="paper",
                    help="paper|default: configs/<run>.yaml; cpu: configs/cpu/<run>.yaml; "
-                   "or a folder of <run>.yaml files")
+                   "cpu-long: configs/cpu_long/<run>.yaml; or a folder of <run>.yaml files")
     p.add_argument("--runs-dir", default="runs", help="parent folder of sweeps (default runs/)")
     p.add_argument("--only", action="extend", type=lambda v: [x for x in v.split(",") if x],
                    metavar="NAMES", help="subset of runs, comma-separated or repeated, "
@@ -44,7 +44,8 @@ def parse_args(argv=None):
                    "keeps the run's folder, seed s goes to <run>_s<s> (default: one run, no SEED)")
     p.add_argument("--partition", default=None, help="SLURM partition")
     p.add_argument("--gpus-per-run", type=int, default=None,
-                   help="GPUs per run (default 1; 0 with --preset cpu); >1 uses detectron2 launch")
+                   help="GPUs per run (default 1; 0 with --preset cpu or cpu-long); >1 uses "
+                   "detectron2 launch")
     p.add_argument("--cpus-per-run", type=int, default=None,
                    help="CPU cores per run (SLURM cpus-per-task; torch threads)")
     p.add_argument("--mem-gb", type=float, default=None, help="memory per run in GB")
@@ -63,7 +64,7 @@ def parse_args(argv=None):
     if args.name is None:
         args.name = Path(args.preset).name if args.preset not in sweep.PRESETS else args.preset
     if args.gpus_per_run is None:
-        args.gpus_per_run = 0 if args.preset == "cpu" else 1
+        args.gpus_per_run = 0 if args.preset in ("cpu", "cpu-long") else 1
     return args
 
 
