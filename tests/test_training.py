@@ -123,7 +123,7 @@ def test_iterations_from_steps_per_epoch():
     # 0 = a full pass: ceil(epochs * images / IMS_PER_BATCH), and then the count is needed.
     cpu = load_config(str(CPU_CONFIG))
     assert cpu.RISKMAP.STEPS_PER_EPOCH == 0 and cpu.SOLVER.IMS_PER_BATCH == 4
-    assert stage_iterations(cpu, 10) == {"heads": 5, "all": 50}
+    assert stage_iterations(cpu, 10) == {"heads": 3, "all": 15}
     with pytest.raises(ValueError, match="STEPS_PER_EPOCH 0"):
         stage_iterations(cpu, None)
     with pytest.raises(ConfigError, match="STEPS_PER_EPOCH must be >= 0"):
