@@ -140,11 +140,13 @@ def _lr_text(c) -> str:
 
 
 def _warmup_text(c, known: bool) -> str:
+    """The warm-up of a stage config; ``known``: its length is cut to the stage's already."""
     n = c.SOLVER.WARMUP_ITERS
     if n == 0:
         return "no warm-up"
-    return (f"warm-up {'' if known else 'min(iterations, '}{n}{'' if known else ')'} "
-            f"iterations ({c.SOLVER.WARMUP_METHOD} from {c.SOLVER.WARMUP_FACTOR:g} x lr)")
+    length = str(n) if known else f"min(iterations, {n})"
+    return (f"warm-up {length} iterations ({c.SOLVER.WARMUP_METHOD} from "
+            f"{c.SOLVER.WARMUP_FACTOR:g} x lr)")
 
 
 def _clip_text(c) -> str:
