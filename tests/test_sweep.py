@@ -168,8 +168,11 @@ def test_seeds_plan_distinct_runs(tmp_path, dataset_root):
 def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):
     """One run; then --seeds 0,1 adds only seed 1; Table 2 from both: mean, std, intervals."""
     env = _env(dataset_root)
-    args = ["--cluster", "local", "--preset", "cpu", "--name", "loc", "--runs-dir",
-            str(tmp_path / "runs"), "--only", "safety_plain", *TINY]
+    base = ["--cluster", "local", "--preset", "cpu", "--name", "loc", "--runs-dir",
+            str(tmp_path / "runs"), "--only", "safety_plain"]
+    # Score threshold 0: even a barely trained model detects something, so AP has values.
+    opts = [*TINY, "MODEL.ROI_HEADS.SCORE_THRESH_TEST", "0.0"]
+    args = [*base, *opts]
     res = _cli(args, env, tmp_path)
     assert res.returncode == 0, res.stdout + res.stderr
     folder = tmp_path / "runs" / "loc"
@@ -183,7 +186,7 @@ def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):
     assert (run / "inference" / "evaldata.npz").is_file()
 
     # Seed 0 is the run above (same folder, skipped); seed 1 trains beside it.
-    seeded = [*args[:-len(TINY)], "--seeds", "0,1", *TINY]
+    seeded = [*base, "--seeds", "0,1", *opts]
     res = _cli(seeded, env, tmp_path)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "safety_plain: finished" in res.stdout and "skipped" in res.stdout
@@ -194,6 +197,10 @@ def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):
     first = [json.loads((r / "heads" / "metrics.json").read_text().splitlines()[0])
              for r in (run, seed1)]
     assert first[0]["total_loss"] != first[1]["total_loss"]  # two distinct trainings
+    both = [json.loads((r / "results.json").read_text())["bbox"]["per_class_AP50"]
+            for r in (run, seed1)]
+    with_values = {c for c, v in both[0].items() if v is not None and both[1][c] is not None}
+    assert with_values, both
 
     table = subprocess.run([sys.executable, str(REPO / "tools" / "make_tables.py"), str(folder),
                             "--quiet", "--bootstrap", "200"], env=env, cwd=tmp_path,
@@ -204,10 +211,12 @@ def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):
     header = csv[0].split(",")
     rows = [dict(zip(header, line.split(","))) for line in csv[1:]]
     valued = [r for r in rows if r["grouping"] == "safety" and r["plain"] != "\u2013"]
-    assert valued and any(r["section"] == "class" for r in valued)
-    for r in valued:  # every value of the two-seed run: an interval and mean +- std
-        assert r["plain_seeds_n"] == "2" and r["plain_lo"] != "\u2013", r
-        assert float(r["plain_lo"]) <= float(r["plain_hi"])
+    assert {r["class"] for r in valued if r["section"] == "class"} == set(both[0]) & {
+        c for c, v in both[0].items() if v is not None}
+    for r in valued:  # every value: an interval; where both seeds have one: mean +- std
+        assert r["plain_lo"] != "\u2013" and float(r["plain_lo"]) <= float(r["plain_hi"]), r
+        if r["section"] == "average" or r["class"] in with_values:
+            assert r["plain_seeds_n"] == "2", r
     assert "\u00b1" in (folder / "table2.md").read_text()
 
     again = _cli(seeded, env, tmp_path)
