@@ -87,8 +87,8 @@ def test_mask_rcnn_forward_backward_cpu():
     from detectron2 import model_zoo
     from detectron2.config import get_cfg
     from detectron2.modeling import build_model
-    from detectron2.structures import BitMasks, Boxes, Instances
     from detectron2.utils.events import EventStorage
+    from test_training import _scratch_batch
 
     cfg = get_cfg()
     cfg.merge_from_file(model_zoo.get_config_file(
@@ -103,15 +103,7 @@ def test_mask_rcnn_forward_backward_cpu():
     torch.manual_seed(0)
     model = build_model(cfg)
     model.train()
-    h, w = 64, 96
-    inst = Instances((h, w))
-    inst.gt_boxes = Boxes(torch.tensor([[10.0, 10.0, 40.0, 50.0]]))
-    inst.gt_classes = torch.tensor([1])
-    m = torch.zeros(1, h, w, dtype=torch.bool)
-    m[0, 10:50, 10:40] = True
-    inst.gt_masks = BitMasks(m)
-    batch = [{"image": torch.randint(0, 255, (3, h, w), dtype=torch.uint8).float(),
-              "instances": inst, "height": h, "width": w}]
+    batch = _scratch_batch(64, 96)  # one 30x40-px box and its mask
     with EventStorage(0):
         losses = model(batch)
     assert set(losses) == {"loss_cls", "loss_box_reg", "loss_mask", "loss_rpn_cls",
