@@ -32,6 +32,10 @@ TINY = [
     "SOLVER.CHECKPOINT_PERIOD", "2", "SOLVER.WARMUP_ITERS", "1", "INPUT.MIN_SIZE_TRAIN", "(64,)",
     "INPUT.MAX_SIZE_TRAIN", "64", "INPUT.MIN_SIZE_TEST", "64", "INPUT.MAX_SIZE_TEST", "64",
 ]
+# The SLURM test interrupts a run between its first checkpoint of stage "all" and its end. At
+# about 0.2 s an iteration, 6 iterations leave under a second for that (a race CI lost once);
+# 40 iterations leave about 7 s, for about 20 s more in the whole sweep.
+TINY_INTERRUPTIBLE = [*TINY, "RISKMAP.ALL_EPOCHS", "10"]
 
 
 @pytest.fixture(scope="module")
@@ -107,6 +111,24 @@ def _final_iterations(run_dir: Path) -> dict[str, int]:
         if its:
             out[metrics.parent.name] = max(its) + 1
     return out
+
+
+def _diagnostics(folder: Path, env: dict, lines: int = 8) -> str:
+    """The queue and each run's files and log tail, for a failure message."""
+    queue = subprocess.run(["squeue", "-h", "-o", "%i %T %R"], env=env, capture_output=True,
+                           text=True)
+    out = [f"squeue: {queue.stdout.strip() or queue.stderr.strip() or '(empty)'}"]
+    for name in sweep.run_names():
+        run = folder / name
+        files = sorted(str(p.relative_to(run)) for p in run.rglob("*") if p.is_file()
+                       and p.suffix != ".txt") if run.is_dir() else []
+        tail = _log_text(run).splitlines()[-lines:] if run.is_dir() else []
+        job = run / "job.json"
+        if job.is_file():  # submitit's stderr holds what killed a job before its log began
+            err = Path(json.loads(job.read_text())["stderr"])
+            tail += err.read_text(errors="replace").splitlines()[-lines:] if err.is_file() else []
+        out.append(f"--- {name}: {files}\n" + "\n".join(tail))
+    return "\n".join(out)
 
 
 def test_dry_run_prints_configs_and_commands_and_submits_nothing(tmp_path, dataset_root):
@@ -272,8 +294,8 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
     env = _env(dataset_root, {"SLURM_CONF": str(slurm.conf)})
     runs_dir = tmp_path / "runs"
     args = ["--cluster", "slurm", "--preset", "cpu", "--name", "slurmtest", "--runs-dir",
-            str(runs_dir), "--cpus-per-run", "1", "--mem-gb", "3", "--timeout-min", "60", *TINY,
-            "RISKMAP.WANDB.ENABLED", "False"]
+            str(runs_dir), "--cpus-per-run", "1", "--mem-gb", "3", "--timeout-min", "60",
+            *TINY_INTERRUPTIBLE, "RISKMAP.WANDB.ENABLED", "False"]
     res = _cli(args, env, tmp_path, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
     folder = runs_dir / "slurmtest"
@@ -294,7 +316,13 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
     errors = []
 
     def interrupt_after_checkpoint():
-        for name in [n for n in interrupt if _checkpoints(folder / n)]:
+        for name in list(interrupt):
+            stage_all = folder / name / sweep.STAGES[-1]
+            if (stage_all / "model_final.pth").is_file():
+                raise AssertionError(f"{name} finished stage all before it could be interrupted;"
+                                     f" widen TINY_INTERRUPTIBLE\n{_diagnostics(folder, env)}")
+            if not _checkpoints(folder / name):
+                continue
             done = subprocess.run(interrupt[name], env=env, capture_output=True, text=True)
             # SLURM refuses signals while a job changes state; the next poll tries again.
             if done.returncode == 0:
@@ -303,8 +331,12 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
                 errors.append(done.stderr)
         return not interrupt
 
-    _wait(interrupt_after_checkpoint, 300,
-          f"checkpoints of {requeued} and {signalled} and their interruption {errors}")
+    try:
+        _wait(interrupt_after_checkpoint, 300, f"checkpoints of {requeued} and {signalled}",
+              poll_s=0.1)
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}; still to interrupt {sorted(interrupt)}, refusals {errors}"
+                             f"\n{_diagnostics(folder, env)}\n{slurm.log_tails()}") from None
 
     ids = [j["job_id"] for j in jobs.values()]
 
