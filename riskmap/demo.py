@@ -71,8 +71,10 @@ class DemoSettings:
 # (configs/cpu_long/: 1056 renders, about 2 hours on 2 cores).
 DEMO_PRESETS = {
     "cpu": DemoSettings(),
+    # 2592 iterations a run: a held-out evaluation every 2 epochs (432) keeps the curves at
+    # 6 points, so evaluation costs a few minutes of the 2 hours rather than half an hour.
     "cpu-long": DemoSettings(out=Path("runs/cpu_long"), images=1056, split="864,0,192",
-                             preset="cpu-long"),
+                             preset="cpu-long", eval_period=432),
 }
 
 
