@@ -5,13 +5,13 @@
         [--eval-only] [KEY VALUE ...]
 
 Stages "heads" then "all" in OUTPUT_DIR/heads and OUTPUT_DIR/all; results.json in
-OUTPUT_DIR at the end (see riskmap.training). Without CUDA, --num-gpus N runs N CPU
+OUTPUT_DIR at the end (see riskmap.engine.training). Without CUDA, --num-gpus N runs N CPU
 processes over gloo.
 """
 
 import sys
 
-from riskmap.warnings_filter import filter_third_party_warnings
+from riskmap.utils.warnings_filter import filter_third_party_warnings
 
 # Before detectron2 is imported; at module level, so spawned --num-gpus workers run it too.
 filter_third_party_warnings()
@@ -19,8 +19,8 @@ filter_third_party_warnings()
 from detectron2.engine import default_argument_parser  # noqa: E402
 
 from riskmap.config import ConfigError  # noqa: E402
-from riskmap.training import launch_training  # noqa: E402
-from riskmap.weights import WeightsUnavailableError  # noqa: E402
+from riskmap.engine.training import launch_training  # noqa: E402
+from riskmap.engine.weights import WeightsUnavailableError  # noqa: E402
 
 
 def cli(argv=None) -> int:
@@ -30,7 +30,7 @@ def cli(argv=None) -> int:
     except (ConfigError, WeightsUnavailableError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except KeyError as e:  # unknown dataset name: riskmap.datasets adds a hint
+    except KeyError as e:  # unknown dataset name: riskmap.data.datasets adds a hint
         print(f"error: {e.args[0] if e.args else e}", file=sys.stderr)
         return 2
     return 0

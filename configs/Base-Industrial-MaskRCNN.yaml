@@ -17,7 +17,7 @@ MODEL:
   PIXEL_STD: [1.0, 1.0, 1.0]
   BACKBONE:
     NAME: "build_resnet_fpn_backbone"
-    # Set per stage by riskmap.training (heads: 5, all: 0).
+    # Set per stage by riskmap.engine.training (heads: 5, all: 0).
     FREEZE_AT: 5
   RESNETS:
     DEPTH: 50
@@ -69,13 +69,13 @@ SOLVER:
   STEPS: ()
   WARMUP_ITERS: 0
   # GRADIENT_CLIP_NORM 5.0, given to keras SGD as clipnorm, which (Keras 2) scales all
-  # gradients together to a global L2 norm of at most 5.0: "full_model" (riskmap.training).
+  # gradients together to a global L2 norm of at most 5.0: "full_model" (riskmap.engine.training).
   CLIP_GRADIENTS:
     ENABLED: True
     CLIP_TYPE: "full_model"
     CLIP_VALUE: 5.0
     NORM_TYPE: 2.0
-  # Set per stage from the epochs by riskmap.training.
+  # Set per stage from the epochs by riskmap.engine.training.
   MAX_ITER: 1
   CHECKPOINT_PERIOD: 1000
 TEST:

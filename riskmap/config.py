@@ -15,14 +15,13 @@ from pathlib import Path
 from detectron2.config import CfgNode as CN
 from detectron2.config import get_cfg
 
-import riskmap.backbone  # noqa: F401  (registers the CPU preset's backbone)
+import riskmap.modeling.backbone  # noqa: F401  (registers the CPU preset's backbone)
 from riskmap.classes import REPO_ROOT, ClassTableError, load_class_table
 
-STAGES = ("heads", "all")
 SPLITS = ("train", "val", "test")
 OPTIMIZERS = ("SGD", "AdamW")
 # detectron2's per-parameter clip types, and "full_model": one norm over all gradients
-# (riskmap.training builds that one; detectron2 itself has only the first two).
+# (riskmap.engine.training builds that one; detectron2 itself has only the first two).
 CLIP_TYPES = ("value", "norm", "full_model")
 # Norms that hold statistics learned elsewhere: random weights give them nothing to freeze.
 FROZEN_NORMS = ("FrozenBN",)
@@ -40,7 +39,7 @@ def add_riskmap_config(cfg: CN) -> CN:
     _C = cfg
     _C.RISKMAP = CN()
     # Dataset prefix: DATASETS.TRAIN/TEST become "<DATASET>_<GROUPING>_train" / "_test"
-    # (registered by riskmap.datasets.register_all from $DETECTRON2_DATASETS/<DATASET>/).
+    # (registered by riskmap.data.datasets.register_all from $DETECTRON2_DATASETS/<DATASET>/).
     _C.RISKMAP.DATASET = "industrial"
     # Class grouping to train on: a grouping of datasets/classes.csv (individual, type, safety).
     _C.RISKMAP.GROUPING = "safety"
@@ -65,10 +64,6 @@ def add_riskmap_config(cfg: CN) -> CN:
     # over the training set: ceil(images / IMS_PER_BATCH), counting the images detectron2's
     # loader trains on (without those that DATALOADER.FILTER_EMPTY_ANNOTATIONS drops).
     _C.RISKMAP.STEPS_PER_EPOCH = 0
-    # Testing aid: SIGKILL the process right after this many iterations of stage
-    # KILL_STAGE (-1 = never), to exercise --resume exactly as a killed job would.
-    _C.RISKMAP.KILL_AFTER_ITER = -1
-    _C.RISKMAP.KILL_STAGE = "all"
 
     # Live imgaug augmentation of training images (never of test images).
     _C.RISKMAP.AUGMENT = CN()
@@ -151,10 +146,6 @@ def check_config(cfg: CN) -> None:
     if clip.ENABLED and clip.CLIP_TYPE not in CLIP_TYPES:
         raise ConfigError(f"unknown SOLVER.CLIP_GRADIENTS.CLIP_TYPE {clip.CLIP_TYPE!r}; valid: "
                           + ", ".join(CLIP_TYPES))
-    if cfg.RISKMAP.KILL_STAGE not in STAGES:
-        raise ConfigError(
-            f"unknown RISKMAP.KILL_STAGE {cfg.RISKMAP.KILL_STAGE!r}; valid: {', '.join(STAGES)}"
-        )
     if cfg.RISKMAP.EVAL_SPLIT not in SPLITS:
         raise ConfigError(f"unknown RISKMAP.EVAL_SPLIT {cfg.RISKMAP.EVAL_SPLIT!r}; valid: "
                           + ", ".join(SPLITS))

@@ -13,13 +13,13 @@ from detectron2.structures import BoxMode
 from PIL import Image
 from scipy.ndimage import binary_erosion
 
-from riskmap.augmentation import (
+from riskmap.config import load_config
+from riskmap.data.mapper import (
     RiskmapDatasetMapper,
     build_augmenter,
     pack_masks,
     unpack_boxes_and_masks,
 )
-from riskmap.config import load_config
 
 H, W = 90, 160
 COLOURS = [(230, 40, 40), (40, 230, 40), (40, 40, 230), (230, 230, 40)]
@@ -162,8 +162,8 @@ def test_show_augmentations_draws_the_grid(tmp_path):
     import sys
     from pathlib import Path
 
-    from riskmap.coco_builder import build_coco
-    from riskmap.synthetic import write_raw_dataset
+    from riskmap.data.coco_builder import build_coco
+    from riskmap.data.synthetic import write_raw_dataset
 
     repo = Path(__file__).resolve().parent.parent
     raw = write_raw_dataset(tmp_path / "raw", 3, width=W, height=H, seed=1, with_depth=False)
@@ -192,7 +192,7 @@ def test_show_augmentations_draws_the_grid(tmp_path):
 
 def test_rle_decoded_into_the_packed_map_equals_full_masks():
     """pack_annotations (compressed RLE painted straight into bits) == decode + pack_masks."""
-    from riskmap.augmentation import annotation_mask, pack_annotations
+    from riskmap.data.mapper import annotation_mask, pack_annotations
 
     rng = np.random.default_rng(0)
     h, w = 37, 53
@@ -211,7 +211,7 @@ def test_rle_decoded_into_the_packed_map_equals_full_masks():
 
 def test_dropout_and_noise_distributions():
     """DropoutAndNoise: drop fraction p, noise std as configured, the same on all channels."""
-    from riskmap.augmentation import DropoutAndNoise
+    from riskmap.data.mapper import DropoutAndNoise
 
     flat = np.full((400, 500, 3), 128, np.uint8)
     out = DropoutAndNoise((0.1, 0.1), (0.0, 0.0), seed=1)(image=flat).astype(int)

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from riskmap.base_weights import BASE_SEED, DEFAULT_WEIGHTS, OBJECT_CLASS, object_coco
 from riskmap.config import load_config
+from riskmap.experiments.base_weights import BASE_SEED, DEFAULT_WEIGHTS, OBJECT_CLASS, object_coco
 
 REPO = Path(__file__).resolve().parent.parent
 SMALL = ["INPUT.MIN_SIZE_TRAIN", "(72,)", "INPUT.MAX_SIZE_TRAIN", "96", "INPUT.MIN_SIZE_TEST",
@@ -26,7 +26,7 @@ def _class_specific(key: str) -> bool:
 def _loaded_model(weights: str, grouping: str):
     from detectron2.modeling import build_model
 
-    from riskmap.weights import RiskmapCheckpointer
+    from riskmap.engine.weights import RiskmapCheckpointer
 
     cfg = load_config(str(REPO / "configs" / "cpu" / f"{grouping}_plain.yaml"),
                       ["MODEL.WEIGHTS", weights])

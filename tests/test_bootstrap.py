@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from test_evaluation import _coco, _coco_doc
 
-from riskmap.bootstrap import (
+from riskmap.engine.bootstrap import (
     LayoutError,
     PerImageEval,
     ap50,
@@ -17,7 +17,7 @@ from riskmap.bootstrap import (
     resample_counts,
     write_eval_data,
 )
-from riskmap.evaluation import per_class_ap50, run_cocoeval
+from riskmap.engine.evaluation import per_class_ap50, run_cocoeval
 
 CLASSES = ["human", "rack", "door", "shelf"]
 

@@ -12,14 +12,14 @@ from PIL import Image
 from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 
-from riskmap.coco_builder import (
+from riskmap.data.coco_builder import (
     DatasetBuildError,
     build_coco,
     encode_instances,
     parse_split,
     split_counts,
 )
-from riskmap.exr import ExrError, read_index, write_exr
+from riskmap.data.exr import ExrError, read_index, write_exr
 
 ROOT = Path(__file__).resolve().parent.parent
 H, W = 40, 60
@@ -133,7 +133,7 @@ def test_groupings_merge_and_drop(simple_raw):
 
 
 def test_splits_disjoint_deterministic_and_shared(tmp_path):
-    from riskmap.synthetic import write_raw_dataset
+    from riskmap.data.synthetic import write_raw_dataset
 
     write_raw_dataset(tmp_path / "raw" / "layout_0000", 12, 32, 24, seed=0)
     write_raw_dataset(tmp_path / "raw" / "layout_0001", 8, 32, 24, seed=1, first_stem=12)
@@ -166,7 +166,7 @@ def test_splits_disjoint_deterministic_and_shared(tmp_path):
 
 
 def test_stats_figure(tmp_path):
-    from riskmap.synthetic import write_raw_dataset
+    from riskmap.data.synthetic import write_raw_dataset
 
     write_raw_dataset(tmp_path / "raw", 10, 32, 24, seed=0)
     build_coco(tmp_path / "raw", tmp_path / "ds", split="6,2,2", progress=False)
@@ -269,13 +269,13 @@ def test_encode_matches_pycocotools_on_random_labels():
 
 
 def test_interrupted_build_leaves_no_partial_file_and_resumes(tmp_path):
-    from riskmap.synthetic import write_raw_dataset
+    from riskmap.data.synthetic import write_raw_dataset
 
     write_raw_dataset(tmp_path / "raw", 30, 48, 32, seed=2)
     out = tmp_path / "ds"
     code = (
         "import os, sys; sys.path.insert(0, {!r})\n"
-        "import riskmap.coco_builder as b\n"
+        "import riskmap.data.coco_builder as b\n"
         "orig = b.process_image; n = [0]\n"
         "def boom(*a):\n"
         "    n[0] += 1\n"

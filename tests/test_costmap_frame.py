@@ -22,7 +22,7 @@ from riskmap.costmap.geometry import GeometryError, GridSpec, load_camera
 from riskmap.costmap.io import read_map_server
 from riskmap.costmap.params import CostmapParamError, CostmapParams
 from riskmap.costmap.social import HumanTracker
-from riskmap.exr import write_exr
+from riskmap.data.exr import write_exr
 
 REPO = Path(__file__).resolve().parent.parent
 W, H, F = 160, 120, 80.0

@@ -14,8 +14,8 @@ REPO = Path(__file__).resolve().parent.parent
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     """A synthetic raw dataset, its COCO files and a Mask R-CNN trained on it for a moment."""
-    from riskmap.coco_builder import build_coco
-    from riskmap.synthetic import write_raw_dataset
+    from riskmap.data.coco_builder import build_coco
+    from riskmap.data.synthetic import write_raw_dataset
 
     root = tmp_path_factory.mktemp("costmap_run")
     raw = write_raw_dataset(root / "raw", 8, 96, 96, seed=0)

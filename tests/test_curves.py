@@ -92,7 +92,7 @@ def test_cli_writes_plot_and_csv_with_the_right_points(sweep, tmp_path):
 def test_figure_axes_and_threads(sweep):
     import matplotlib.pyplot as plt
 
-    from riskmap.curves import collect_curves, curve_rows, curves_figure
+    from riskmap.experiments.curves import collect_curves, curve_rows, curves_figure
 
     curves = collect_curves(sweep)
     fig = curves_figure(curves, threads_per_run=2)
@@ -115,7 +115,7 @@ def test_figure_axes_and_threads(sweep):
 
 
 def test_resumed_stage_truncated_line_and_eval_in_metrics(tmp_path):
-    from riskmap.curves import run_curves
+    from riskmap.experiments.curves import run_curves
 
     run = tmp_path / "s" / "safety_plain"
     (run / "heads").mkdir(parents=True)
@@ -154,7 +154,7 @@ def test_bad_input_exits_2_without_output(tmp_path, sweep):
 def test_log_curves_to_an_offline_wandb_run(sweep, tmp_path, monkeypatch):
     import wandb
 
-    from riskmap.curves import log_curves, write_curves
+    from riskmap.experiments.curves import log_curves, write_curves
 
     monkeypatch.delenv("WANDB_API_KEY", raising=False)
     out = write_curves(sweep, tmp_path / "c.png")

@@ -2,8 +2,8 @@
 
 import pytest
 
-from riskmap.coco_builder import build_coco
-from riskmap.synthetic import write_raw_dataset
+from riskmap.data.coco_builder import build_coco
+from riskmap.data.synthetic import write_raw_dataset
 
 
 @pytest.fixture()
@@ -16,7 +16,7 @@ def built_root(tmp_path):
 def test_registered_names_counts_and_metadata(built_root):
     from detectron2.data import DatasetCatalog, MetadataCatalog
 
-    from riskmap.datasets import register_all
+    from riskmap.data.datasets import register_all
 
     names = register_all(built_root)
     assert sorted(names) == sorted(f"mini_{g}_{s}" for g in ("individual", "type", "safety")
@@ -44,7 +44,7 @@ def test_registered_names_counts_and_metadata(built_root):
 
 
 def test_unknown_name_hint(built_root):
-    from riskmap.datasets import get_dataset_dicts
+    from riskmap.data.datasets import get_dataset_dicts
 
     with pytest.raises(KeyError) as e:
         get_dataset_dicts("mini_safety_tran", built_root)
@@ -54,12 +54,12 @@ def test_unknown_name_hint(built_root):
 
 
 def test_registration_in_a_fresh_process(built_root):
-    """Import of riskmap.datasets registers under DETECTRON2_DATASETS (as workers see it)."""
+    """Import of riskmap.data.datasets registers under DETECTRON2_DATASETS (as workers see it)."""
     import os
     import subprocess
     import sys
 
-    code = ("import riskmap.datasets\nfrom detectron2.data import DatasetCatalog\n"
+    code = ("import riskmap.data.datasets\nfrom detectron2.data import DatasetCatalog\n"
             "print(len(DatasetCatalog.get('mini_safety_train')))")
     env = dict(os.environ, DETECTRON2_DATASETS=str(built_root))
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)

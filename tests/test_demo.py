@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 from PIL import Image
 
-from riskmap import demo
+from riskmap.experiments import demo
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -35,13 +35,13 @@ def test_readme_png_is_opt_in(monkeypatch):
 
 def test_gallery_phase_copies_for_the_readme_only_on_request(tmp_path, monkeypatch):
     """gallery_phase with default settings leaves docs/ alone; --readme-png writes the copy."""
-    import riskmap.gallery
+    import riskmap.experiments.gallery
 
     def fake_gallery(images, runs, out, **kw):  # stands in for the model inference
         out.parent.mkdir(parents=True, exist_ok=True)
         Image.fromarray(np.full((20, 30, 3), 120, np.uint8)).save(out)
 
-    monkeypatch.setattr(riskmap.gallery, "make_gallery", fake_gallery)
+    monkeypatch.setattr(riskmap.experiments.gallery, "make_gallery", fake_gallery)
     monkeypatch.setattr(demo, "held_out_images", lambda *a, **k: [])
     monkeypatch.chdir(tmp_path)  # docs/ relative to the working folder, as in a clone
     plan = SimpleNamespace(runs=[SimpleNamespace(name="safety_aug", finished=True,

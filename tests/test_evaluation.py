@@ -14,9 +14,9 @@ from detectron2.data import DatasetCatalog, MetadataCatalog
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-from riskmap.bootstrap import ap50, read_eval_data
 from riskmap.classes import load_class_table
-from riskmap.evaluation import (
+from riskmap.engine.bootstrap import ap50, read_eval_data
+from riskmap.engine.evaluation import (
     RiskmapEvaluator,
     build_results,
     class_nms,
@@ -302,9 +302,9 @@ def test_reevaluate_tool_compares_nms_and_rewrites_the_run(tmp_path, monkeypatch
 
     import torch
 
-    from riskmap.coco_builder import build_coco
     from riskmap.config import load_config
-    from riskmap.synthetic import write_raw_dataset
+    from riskmap.data.coco_builder import build_coco
+    from riskmap.data.synthetic import write_raw_dataset
 
     repo = Path(__file__).resolve().parent.parent
     spec = importlib.util.spec_from_file_location("reevaluate_tool",

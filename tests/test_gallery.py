@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 import torch
 
-from riskmap import gallery
 from riskmap.classes import load_class_table
-from riskmap.synthetic import write_raw_dataset
+from riskmap.data.synthetic import write_raw_dataset
+from riskmap.experiments import gallery
 
 REPO = Path(__file__).resolve().parent.parent
 TOOL = REPO / "tools" / "gallery.py"
@@ -200,7 +200,7 @@ MODEL_RUNS = ("individual_plain",)
 @pytest.fixture(scope="module")
 def tiny_sweep(tmp_path_factory):
     """A CPU run trained for one iteration with train_net.py on synthetic data."""
-    from riskmap.coco_builder import build_coco
+    from riskmap.data.coco_builder import build_coco
 
     root = tmp_path_factory.mktemp("tiny_sweep")
     raw = write_raw_dataset(root / "raw", 10, width=64, height=64, seed=0)
@@ -231,7 +231,7 @@ def test_model_gallery_cells_are_each_runs_predictions(tmp_path, tiny_sweep):
     """A cell shows the run's detection in its safety colour (from the class table and the
     palette), checked pixel by pixel against the input: the mask blended half and half with
     the colour, the box's side edges in the colour, the image unchanged away from both."""
-    from riskmap.predictor import RunPredictor
+    from riskmap.engine.predictor import RunPredictor
 
     table = load_class_table()
     run = tiny_sweep["sweep"] / MODEL_RUNS[0]

@@ -27,7 +27,7 @@ COMMON = ["RISKMAP.DATASET", DATASET, "DATALOADER.NUM_WORKERS", "0",
 def renders(tmp_path_factory) -> Path:
     """24 renders of 256x192 (16 train, 8 held out), COCO in every grouping."""
     from riskmap import render
-    from riskmap.coco_builder import build_coco
+    from riskmap.data.coco_builder import build_coco
 
     root = tmp_path_factory.mktemp("learn")
     raw = root / "raw"

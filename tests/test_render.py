@@ -13,8 +13,8 @@ import pytest
 from PIL import Image
 from pycocotools.coco import COCO
 
-from riskmap import exr
 from riskmap.classes import load_class_table
+from riskmap.data import exr
 from riskmap.render import RenderError, render_dataset
 from riskmap.render.dataset import is_complete, layout_dir, stem_of
 from riskmap.render.visibility import index_stats

@@ -16,12 +16,12 @@ import time
 from pathlib import Path
 
 import pytest
+from slurm_local import LocalSlurmCluster
 
-from riskmap import sweep
-from riskmap.coco_builder import build_coco
 from riskmap.config import load_config
-from riskmap.slurm_local import LocalSlurmCluster
-from riskmap.synthetic import write_raw_dataset
+from riskmap.data.coco_builder import build_coco
+from riskmap.data.synthetic import write_raw_dataset
+from riskmap.experiments import sweep
 
 REPO = Path(__file__).resolve().parent.parent
 SWEEP_CLI = [sys.executable, str(REPO / "tools" / "sweep.py")]

@@ -15,8 +15,8 @@ import pandas as pd
 import pytest
 
 from riskmap.classes import load_class_table
-from riskmap.evaluation import lookup_mean
-from riskmap.tables import DASH
+from riskmap.engine.evaluation import lookup_mean
+from riskmap.experiments.tables import DASH
 
 REPO = Path(__file__).resolve().parent.parent
 FIXTURE = REPO / "tests" / "data" / "paper_table2.json"
@@ -229,8 +229,8 @@ def _write_run(run_dir: Path, grouping: str, augment: bool, objects, rng, preds=
     """
     from test_evaluation import _coco, _coco_doc
 
-    from riskmap.bootstrap import PerImageEval, write_eval_data
-    from riskmap.evaluation import (
+    from riskmap.engine.bootstrap import PerImageEval, write_eval_data
+    from riskmap.engine.evaluation import (
         build_results,
         class_nms,
         remap_to_safety,
@@ -297,7 +297,7 @@ def _results(sweep: Path, name: str) -> dict:
 
 
 def test_intervals_paired_differences_and_seeds(tmp_path, eval_sweep):
-    from riskmap.bootstrap import ap50, interval, read_eval_data, resample_counts
+    from riskmap.engine.bootstrap import ap50, interval, read_eval_data, resample_counts
 
     out = tmp_path / "t" / "table2.tex"
     proc = run_tool(eval_sweep, "--out", out, "--bootstrap", "400", "--bootstrap-seed", "3")

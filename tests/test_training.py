@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from riskmap.config import ConfigError, load_config
-from riskmap.training import epochs_to_iterations, stage_iterations
+from riskmap.engine.training import epochs_to_iterations, stage_iterations
 
 REPO = Path(__file__).resolve().parent.parent
 CPU_CONFIG = REPO / "configs" / "cpu" / "individual_plain.yaml"
@@ -29,8 +29,8 @@ FAST = ["RISKMAP.DATASET", DATASET, "INPUT.MIN_SIZE_TRAIN", "(64,)", "INPUT.MAX_
 @pytest.fixture(scope="module")
 def datasets_root(tmp_path_factory):
     """A synthetic dataset (8 train, 2 test images of 96x64 px) in every grouping."""
-    from riskmap.coco_builder import build_coco
-    from riskmap.synthetic import write_raw_dataset
+    from riskmap.data.coco_builder import build_coco
+    from riskmap.data.synthetic import write_raw_dataset
 
     root = tmp_path_factory.mktemp("datasets")
     raw = write_raw_dataset(root.parent / "raw", 10, width=96, height=64, seed=3,
@@ -42,7 +42,7 @@ def datasets_root(tmp_path_factory):
 @pytest.fixture()
 def env(datasets_root, tmp_path, monkeypatch):
     """Process environment of a training: our datasets, wandb files in tmp, no API key."""
-    from riskmap.datasets import register_all
+    from riskmap.data.datasets import register_all
 
     monkeypatch.setenv("DETECTRON2_DATASETS", str(datasets_root))
     monkeypatch.setenv("WANDB_DIR", str(tmp_path / "wandb"))
@@ -132,10 +132,10 @@ def test_iterations_from_steps_per_epoch():
 
 def test_images_without_annotations_are_not_counted(tmp_path, monkeypatch):
     """An epoch of STEPS_PER_EPOCH 0 passes over the images detectron2 trains on."""
-    from riskmap.coco_builder import build_coco
-    from riskmap.datasets import register_all
-    from riskmap.synthetic import write_raw_dataset
-    from riskmap.training import count_training_images, plan_iterations
+    from riskmap.data.coco_builder import build_coco
+    from riskmap.data.datasets import register_all
+    from riskmap.data.synthetic import write_raw_dataset
+    from riskmap.engine.training import count_training_images, plan_iterations
 
     # One object per image, a laptop or a human: laptops are background in "safety", so
     # there those images have no annotation, in "individual" every image has one.
@@ -166,7 +166,7 @@ def test_paper_preset_stage_configs_follow_matterport():
     """Clipping at global norm 5, a constant lr 1e-3 from the first iteration of each stage."""
     from detectron2.solver import build_lr_scheduler
 
-    from riskmap.training import Trainer, stage_config
+    from riskmap.engine.training import Trainer, stage_config
 
     paper = load_config(str(PAPER_CONFIG))
     iterations = stage_iterations(paper, None)
@@ -193,7 +193,7 @@ def test_paper_preset_stage_configs_follow_matterport():
 
 
 def test_full_model_clipping_scales_all_gradients_by_one_global_norm():
-    from riskmap.training import Trainer, stage_config
+    from riskmap.engine.training import Trainer, stage_config
 
     c = stage_config(load_config(str(PAPER_CONFIG), ["SOLVER.WEIGHT_DECAY", "0.0",
                                                      "SOLVER.MOMENTUM", "0.0"]), "all", 10, "")
@@ -218,7 +218,7 @@ def test_full_model_clipping_scales_all_gradients_by_one_global_norm():
 
 
 def test_dry_run_schedule_of_the_paper_preset():
-    from riskmap.training import describe_schedule
+    from riskmap.engine.training import describe_schedule
 
     text = "\n".join(describe_schedule(load_config(str(PAPER_CONFIG))))
     assert "RISKMAP.STEPS_PER_EPOCH 1000 iterations per epoch" in text
@@ -252,7 +252,7 @@ def test_from_scratch_switches_frozen_bn_to_group_norm_and_trains():
     from detectron2.modeling import build_model
     from detectron2.utils.events import EventStorage
 
-    from riskmap.training import Trainer, stage_config
+    from riskmap.engine.training import Trainer, stage_config
 
     records = []
     handler = logging.Handler()
@@ -343,7 +343,7 @@ def test_offline_model_zoo_weights_fail_fast_with_the_override(env, tmp_path):
 def test_coco_heads_are_reinitialized_for_our_class_count(tmp_path):
     from detectron2.modeling import build_model
 
-    from riskmap.weights import RiskmapCheckpointer
+    from riskmap.engine.weights import RiskmapCheckpointer
 
     coco = load_config(str(CPU_CONFIG), ["MODEL.ROI_HEADS.NUM_CLASSES", "80"])
     coco.MODEL.ROI_HEADS.NUM_CLASSES = 80
@@ -367,7 +367,7 @@ def test_learns_from_scratch_and_logs_to_wandb(env, tmp_path):
     """Data, masks, losses and evaluation are wired right: AP50 >= 50 on the training images."""
     from detectron2.engine import default_argument_parser
 
-    from riskmap.training import main
+    from riskmap.engine.training import main
 
     out = tmp_path / "learn"
     args = default_argument_parser().parse_args([
@@ -427,7 +427,10 @@ def test_resume_after_kill_in_stage_all(env, tmp_path):
     common = ["--config-file", str(CPU_CONFIG), *FAST, "RISKMAP.HEADS_EPOCHS", "1",
               "RISKMAP.ALL_EPOCHS", "3", "SOLVER.CHECKPOINT_PERIOD", "3",
               "OUTPUT_DIR", str(out)]
-    p = _train_net([*common, "RISKMAP.KILL_AFTER_ITER", "7"], env, check=False)
+    # A test-only hook (tests/fault_injection.py) kills the process after iteration 7 of "all".
+    p = subprocess.run([sys.executable, str(REPO / "tests" / "fault_injection.py"),
+                        "--kill-after-iter", "7", "--kill-stage", "all", "--", *common], env=env,
+                       capture_output=True, text=True, timeout=600, cwd=REPO)
     assert p.returncode == -9, p.stderr[-3000:]  # SIGKILL inside stage "all"
     heads_final = out / "heads" / "model_final.pth"
     assert heads_final.is_file() and not (out / "all" / "model_final.pth").exists()
@@ -454,7 +457,7 @@ def test_resume_after_kill_in_stage_all(env, tmp_path):
     log = (out / "log.txt").read_text()
     assert "Starting training from iteration 6" in log
     # Both processes logged into one wandb run (stable id, resume="allow").
-    from riskmap.wandb_writer import run_id
+    from riskmap.engine.wandb_writer import run_id
 
     folders = [d.name for d in (tmp_path / "wandb").glob("wandb/offline-run-*")]
     assert len(folders) == 2, folders
@@ -467,7 +470,7 @@ def test_stage_all_starts_from_heads_and_heads_keeps_the_resnet_frozen(env, tmp_
     "heads" (FREEZE_AT 5) every ResNet parameter stays put while FPN, RPN and ROI heads learn."""
     from detectron2.engine import default_argument_parser
 
-    from riskmap import training
+    from riskmap.engine import training
 
     starts = {}
 
@@ -532,8 +535,8 @@ def test_eval_period_writes_periodic_ap50_for_the_curves(env, tmp_path):
     after 6 (the final evaluation, results.json, covers it); the curves read all three."""
     from detectron2.engine import default_argument_parser
 
-    from riskmap.curves import run_curves
-    from riskmap.training import main
+    from riskmap.engine.training import main
+    from riskmap.experiments.curves import run_curves
 
     out = tmp_path / "sweep" / "individual_plain"
     main(default_argument_parser().parse_args([

@@ -19,7 +19,7 @@ SCRIPT = """
 import logging, sys, warnings
 sys.path.insert(0, {root!r})
 if {install}:
-    from riskmap.warnings_filter import filter_third_party_warnings
+    from riskmap.utils.warnings_filter import filter_third_party_warnings
     filter_third_party_warnings()
 import torch
 import detectron2.engine  # fvcore.nn.focal_loss scripts a function at import

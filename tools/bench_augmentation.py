@@ -22,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
@@ -32,8 +32,8 @@ TARGET = 20.0
 def _dataset(workdir: Path, images: int, instances: int, width: int, height: int) -> list:
     from detectron2.data.datasets import load_coco_json
 
-    from riskmap.coco_builder import build_coco
-    from riskmap.synthetic import write_raw_dataset
+    from riskmap.data.coco_builder import build_coco
+    from riskmap.data.synthetic import write_raw_dataset
 
     ann = workdir / "dataset" / "annotations" / "safety_train.json"
     if not ann.is_file():
@@ -71,8 +71,8 @@ def main(argv=None) -> int:
     import torch
     from detectron2.data import DatasetMapper
 
-    from riskmap.augmentation import RiskmapDatasetMapper
     from riskmap.config import load_config
+    from riskmap.data.mapper import RiskmapDatasetMapper
 
     torch.set_num_threads(1)  # a data-loader worker is one process doing its own work
     torch.manual_seed(0)  # the mapper seeds imgaug from it: same draws in every run

@@ -26,7 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
@@ -34,9 +34,9 @@ import numpy as np  # noqa: E402
 from pycocotools import mask as mask_utils  # noqa: E402
 from skimage import measure  # noqa: E402
 
-from riskmap.coco_builder import build_coco, list_images, load_scene_mapping, process_image  # noqa: E402,E501
-from riskmap.exr import read_index  # noqa: E402
-from riskmap.synthetic import write_raw_dataset  # noqa: E402
+from riskmap.data.coco_builder import build_coco, list_images, load_scene_mapping, process_image  # noqa: E402,E501
+from riskmap.data.exr import read_index  # noqa: E402
+from riskmap.data.synthetic import write_raw_dataset  # noqa: E402
 
 
 def polygon_annotations(index: np.ndarray) -> list[dict]:

@@ -40,7 +40,7 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 

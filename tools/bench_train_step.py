@@ -3,7 +3,7 @@
 
 Compares, in one process and interleaved (so machine noise hits every variant alike): the
 float32 step against bfloat16 autocast (SOLVER.AMP.ENABLED on CPU), and the preset's ResNet-18
-up to res4 (riskmap/backbone.py) against the same network with res5 and detectron2's
+up to res4 (riskmap/modeling/backbone.py) against the same network with res5 and detectron2's
 ResNet-FPN. Prints the median seconds per step and the ratios against the float32 res5 model.
 
 Example:
@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 

@@ -13,11 +13,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
-from riskmap.coco_builder import DEFAULT_MIN_AREA, DatasetBuildError, build_coco  # noqa: E402
+from riskmap.data.coco_builder import DEFAULT_MIN_AREA, DatasetBuildError, build_coco  # noqa: E402
 
 
 def main(argv=None) -> int:

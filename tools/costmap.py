@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
@@ -43,7 +43,7 @@ from riskmap.costmap.params import (  # noqa: E402
     valid_class_names,
 )
 from riskmap.costmap.social import Human, HumanTracker  # noqa: E402
-from riskmap.exr import ExrError  # noqa: E402
+from riskmap.data.exr import ExrError  # noqa: E402
 
 log = logging.getLogger("costmap")
 
@@ -116,7 +116,7 @@ def run(args) -> dict:
         return write_costmap_outputs(args.ground_truth, args.stem, args.out, name=args.name,
                                      previous_stems=tuple(args.prev), frame_dt=args.dt,
                                      **common)
-    from riskmap.predictor import RunPredictor
+    from riskmap.engine.predictor import RunPredictor
 
     predictor = RunPredictor(args.run, score_thresh=args.score_thresh)
     tracker = HumanTracker() if args.prev_frame else None

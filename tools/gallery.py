@@ -17,13 +17,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
 from riskmap.classes import ClassTableError  # noqa: E402
-from riskmap.exr import ExrError  # noqa: E402
-from riskmap.gallery import (  # noqa: E402
+from riskmap.data.exr import ExrError  # noqa: E402
+from riskmap.experiments.gallery import (  # noqa: E402
     GalleryError,
     log_to_wandb,
     make_gallery,

@@ -17,12 +17,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
 from riskmap.classes import ClassTableError  # noqa: E402
-from riskmap.tables import DASH, Bootstrap, ResultsError, write_tables  # noqa: E402
+from riskmap.experiments.tables import DASH, Bootstrap, ResultsError, write_tables  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -58,8 +58,8 @@ def main(argv=None) -> int:
         print(f"note: {note}", file=sys.stderr)
     print(f"wrote {out['tex']}, {out['md']}, {out['csv']}", file=sys.stderr)
     if args.wandb:
-        from riskmap.curves import CurvesError, log_curves, write_curves
-        from riskmap.wandb_writer import init_summary_run, log_table2
+        from riskmap.engine.wandb_writer import init_summary_run, log_table2
+        from riskmap.experiments.curves import CurvesError, log_curves, write_curves
 
         run = init_summary_run(args.sweep)
         try:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from riskmap.curves import CurvesError, write_curves  # noqa: E402
+from riskmap.experiments.curves import CurvesError, write_curves  # noqa: E402
 
 
 def main(argv=None) -> int:

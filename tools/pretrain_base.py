@@ -17,12 +17,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
-from riskmap.base_weights import BaseSettings, pretrain_base  # noqa: E402
 from riskmap.config import ConfigError  # noqa: E402
+from riskmap.experiments.base_weights import BaseSettings, pretrain_base  # noqa: E402
 
 
 def _size(text: str) -> tuple[int, int]:

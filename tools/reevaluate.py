@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     from riskmap.classes import SAFETY
-    from riskmap.reevaluate import (
+    from riskmap.experiments.reevaluate import (
         RunFolderError,
         evaluate_saved,
         lookup_comparison,
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
         except RunFolderError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
-        except KeyError as e:  # dataset not registered: riskmap.datasets adds a hint
+        except KeyError as e:  # dataset not registered: riskmap.data.datasets adds a hint
             print(f"error: {run}: {e.args[0] if e.args else e}", file=sys.stderr)
             return 2
     return 0

@@ -16,12 +16,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from riskmap.warnings_filter import filter_third_party_warnings  # noqa: E402
+from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
-from riskmap.augmentation import render_augmentation_grid  # noqa: E402
 from riskmap.config import ConfigError, load_config  # noqa: E402
+from riskmap.data.mapper import render_augmentation_grid  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -10,7 +10,7 @@ MODEL:
   # Relative to the repository (riskmap.config.resolve_weights_path).
   WEIGHTS: "weights/base_object_r18.pth"
   BACKBONE:
-    # ResNet up to res4 + FPN with p5 max-pooled from p4 (riskmap/backbone.py): res5 would
+    # ResNet up to res4 + FPN with p5 max-pooled from p4 (riskmap/modeling/backbone.py): res5 would
     # hold 3/4 of the parameters for a 4x6-pixel map at 128 px, and cost 1.5x the step time.
     NAME: "build_resnet_fpn_p4_backbone"
     FREEZE_AT: 5
@@ -71,7 +71,7 @@ SOLVER:
   CLIP_GRADIENTS:
     ENABLED: False
   CHECKPOINT_PERIOD: 20
-  # bfloat16 autocast on CPU (riskmap.training.CPUAutocastTrainer): 1.6x faster steps on
+  # bfloat16 autocast on CPU (riskmap.engine.training.CPUAutocastTrainer): 1.6x faster steps on
   # AVX-512 bf16 / AMX processors (tools/bench_train_step.py).
   AMP:
     ENABLED: True

@@ -2,8 +2,8 @@
 
 Costs use one colour scale in both panels (colour bar: the inflation decay 1..252, free white,
 inscribed dark red, unknown grey). Obstacle cells are filled with their safety class's colour
-(the gallery's, :func:`riskmap.gallery.safety_colors`) and outlined in black; a line of the
-same colour marks how far each class's margin reaches (its inflation radius in the semantic
+(:func:`riskmap.utils.visualizer.safety_colors`) and outlined in black; a line of the same
+colour marks how far each class's margin reaches (its inflation radius in the semantic
 map, the single classic radius in the classic map), so the class-dependent margins can be
 told apart at a glance.
 """
@@ -45,7 +45,7 @@ def _rgb(costs: np.ndarray) -> np.ndarray:
 
 def class_colors(names) -> dict[str, tuple[float, float, float]]:
     """Obstacle class -> RGB (0-1): the gallery's safety colours; ``default`` stays black."""
-    from riskmap.gallery import safety_colors
+    from riskmap.experiments.gallery import safety_colors
 
     colors = safety_colors()
     return {n: tuple(colors.get(n, LETHAL_RGB)) for n in names}

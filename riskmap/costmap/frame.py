@@ -5,7 +5,7 @@ back-projected into the world (metres), kept within the height band above the fl
 as their class's obstacle cells; each human instance also gives a person at the centroid of its
 points (for the proxemic cost). Ground truth comes from a raw dataset folder (contract 1: index
 EXR + scene.json, individual category -> safety class by the class table); a trained run comes
-through :class:`riskmap.predictor.RunPredictor`. :func:`pick_contrast_frame` picks, among
+through :class:`riskmap.engine.predictor.RunPredictor`. :func:`pick_contrast_frame` picks, among
 frames, one with an instance of every safety class inside the map (for the comparison figure).
 """
 
@@ -113,7 +113,7 @@ def frame_paths(raw_dir: str | os.PathLike, stem: str) -> dict[str, Path]:
 
 def read_depth_file(path: str | os.PathLike) -> np.ndarray:
     """Depth (H, W) metres from an EXR (channel ``depth``) or ``.npy``; clear errors."""
-    from riskmap.exr import ExrError, read_depth
+    from riskmap.data.exr import ExrError, read_depth
 
     path = Path(path)
     if not path.is_file():
@@ -132,7 +132,7 @@ def detections_from_ground_truth(index_path: str | os.PathLike, scene_path: str 
     Each instance's individual category (scene.json) maps to its safety class by the class
     table; instances whose category is background in the safety grouping are dropped.
     """
-    from riskmap.exr import read_index
+    from riskmap.data.exr import read_index
 
     scene_path = Path(scene_path)
     if not scene_path.is_file():

@@ -8,7 +8,8 @@ pass index (one instance); all other objects are background (pass index 0).
 
 from __future__ import annotations
 
-from ..classes import load_class_table
+from riskmap.classes import load_class_table
+
 from .settings import RenderError
 
 # Object.pass_index is a signed 16-bit RNA int in Blender.

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import exr
+from riskmap.data import exr
+
 from . import cameras, engine
 from .annotations import annotate
 from .settings import RenderError, RenderSettings

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import exr
+from riskmap.data import exr
+
 from .settings import RenderError, RenderSettings
 
 # Cycles writes about 1e10 metres where a ray hits nothing.

@@ -14,7 +14,7 @@ import os
 from pathlib import Path
 
 from riskmap.classes import SAFETY, load_class_table
-from riskmap.coco_builder import SPLITS
+from riskmap.data.coco_builder import SPLITS
 
 logger = logging.getLogger(__name__)
 

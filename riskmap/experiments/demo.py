@@ -21,7 +21,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from riskmap.atomic import write_json
+from riskmap.utils.atomic import write_json
 
 PRESET = "cpu"
 
@@ -29,7 +29,7 @@ PRESET = "cpu"
 def preset_dataset(preset: str = PRESET) -> str:
     """The dataset name a sweep preset trains on (``RISKMAP.DATASET`` of its configs)."""
     from riskmap.config import load_config
-    from riskmap.sweep import preset_dir, run_names
+    from riskmap.experiments.sweep import preset_dir, run_names
 
     return load_config(str(preset_dir(preset) / f"{run_names()[0]}.yaml")).RISKMAP.DATASET
 
@@ -60,7 +60,7 @@ class DemoSettings:
     # A palette copy of the gallery for the README (maintainers: docs/demo_gallery.png, a
     # tracked file); None by default so that a user's run leaves the working tree clean.
     readme_png: Path | None = None
-    # Sweep preset of the six runs (riskmap.sweep.PRESETS).
+    # Sweep preset of the six runs (riskmap.experiments.sweep.PRESETS).
     preset: str = PRESET
     # Held-out evaluations during training, for the learning curves (TEST.EVAL_PERIOD,
     # counted over both stages; 0 = only the final one). Each costs one pass over the test set.
@@ -128,7 +128,7 @@ def build_phase(s: DemoSettings, raw: Path, datasets: Path) -> Path:
     if marker.is_file():
         print(f"annotations already in {target}/annotations, skipped")
         return target
-    from riskmap.coco_builder import build_coco
+    from riskmap.data.coco_builder import build_coco
 
     summary = build_coco(raw, target, split=s.split, seed=s.seed, min_area=s.min_area)
     write_json(marker, {"split": s.split, "min_area": s.min_area})
@@ -138,7 +138,7 @@ def build_phase(s: DemoSettings, raw: Path, datasets: Path) -> Path:
 
 def sweep_phase(s: DemoSettings, datasets: Path):
     """The six CPU runs on the local executor; returns the planned sweep."""
-    from riskmap import sweep
+    from riskmap.experiments import sweep
 
     # The jobs inherit this environment; the demo's data never touches ./datasets.
     os.environ["DETECTRON2_DATASETS"] = str(datasets.absolute())
@@ -152,7 +152,7 @@ def sweep_phase(s: DemoSettings, datasets: Path):
 
 
 def table_phase(s: DemoSettings) -> dict:
-    from riskmap.tables import write_tables
+    from riskmap.experiments.tables import write_tables
 
     out = write_tables(s.out, s.out / "table2.tex")
     for run, why in out["problems"].items():
@@ -171,7 +171,7 @@ def held_out_images(dataset_dir: Path, grouping: str = "safety", limit: int | No
 
 def render_gallery_phase(s: DemoSettings, raw: Path) -> Path:
     """The first renders with their ground truth by safety class (the paper's Fig. 5)."""
-    from riskmap.gallery import make_render_gallery
+    from riskmap.experiments.gallery import make_render_gallery
 
     out = s.out / "gallery" / "renders.png"
     make_render_gallery(raw, out, max_images=s.gallery_images, cell_width=256)
@@ -180,7 +180,7 @@ def render_gallery_phase(s: DemoSettings, raw: Path) -> Path:
 
 def gallery_phase(s: DemoSettings, dataset_dir: Path, plan) -> Path | None:
     """The augmented runs' predictions on held-out renders (the paper's Fig. 1)."""
-    from riskmap.gallery import make_gallery
+    from riskmap.experiments.gallery import make_gallery
 
     runs = [Path(r.output_dir) for r in plan.runs if r.name.endswith("_aug") and r.finished]
     if not runs:
@@ -199,7 +199,7 @@ def write_small_png(src: Path, dst: Path, colours: int = 256) -> None:
     """A palette copy of ``src`` (a few hundred kB instead of about 1 MB) for the README."""
     from PIL import Image
 
-    from riskmap.atomic import atomic_path
+    from riskmap.utils.atomic import atomic_path
 
     with Image.open(src) as im, atomic_path(dst) as tmp:
         im.convert("RGB").quantize(colours, method=Image.Quantize.FASTOCTREE).save(
@@ -227,7 +227,7 @@ def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path) -> dict:
 
 def curves_phase(s: DemoSettings) -> Path | None:
     """Loss and held-out AP50 against iteration of the six runs (``<out>/curves.png``)."""
-    from riskmap.curves import CurvesError, write_curves
+    from riskmap.experiments.curves import CurvesError, write_curves
 
     try:
         return write_curves(s.out, threads_per_run=s.cpus_per_run or 1)["png"]

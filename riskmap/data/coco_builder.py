@@ -33,9 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
-from riskmap.atomic import atomic_path, write_json
 from riskmap.classes import ClassTableError, load_class_table
-from riskmap.exr import ExrError, read_index
+from riskmap.data.exr import ExrError, read_index
+from riskmap.utils.atomic import atomic_path, write_json
 
 logger = logging.getLogger(__name__)
 

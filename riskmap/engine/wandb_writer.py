@@ -21,7 +21,7 @@ from pathlib import Path
 
 from detectron2.utils.events import EventWriter, get_event_storage
 
-from riskmap.evaluation import AP50_PREFIX, REMAPPED_PREFIX
+from riskmap.engine.evaluation import AP50_PREFIX, REMAPPED_PREFIX
 
 STEP_KEY = "global_iter"
 

@@ -14,8 +14,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from riskmap.bootstrap import EVAL_DATA_FILE, INFERENCE_DIR, PerImageEval, write_eval_data
 from riskmap.config import ConfigError, load_config
+from riskmap.engine.bootstrap import EVAL_DATA_FILE, INFERENCE_DIR, PerImageEval, write_eval_data
 
 PREDICTIONS_FILE = "instances_predictions.pth"
 CONFIG_FILE = "config.yaml"
@@ -72,8 +72,8 @@ def evaluate_saved(run_dir: str | os.PathLike, nms_threshs: list[float],
     Datasets are registered from ``$DETECTRON2_DATASETS`` (KeyError with a hint if the
     run's test set or its safety counterpart is not there).
     """
-    from riskmap.datasets import get_dataset_dicts
-    from riskmap.training import build_evaluator
+    from riskmap.data.datasets import get_dataset_dicts
+    from riskmap.engine.training import build_evaluator
 
     cfg = run_config(run_dir)
     preds = saved_predictions(run_dir) if predictions is None else predictions
@@ -99,7 +99,7 @@ def evaluate_saved(run_dir: str | os.PathLike, nms_threshs: list[float],
 
 def rewrite_run(run_dir: str | os.PathLike, evaluation: Evaluation) -> Path:
     """Write ``evaluation`` as the run's evaldata.npz and results.json (other keys kept)."""
-    from riskmap.evaluation import RESULTS_FILE, build_results, write_results
+    from riskmap.engine.evaluation import RESULTS_FILE, build_results, write_results
 
     cfg = run_config(run_dir)
     old_path = Path(run_dir) / RESULTS_FILE
@@ -116,7 +116,7 @@ def rewrite_run(run_dir: str | os.PathLike, evaluation: Evaluation) -> Path:
 def lookup_comparison(evaluations: list[Evaluation]) -> list[list]:
     """Rows [label, AP50 per evaluation...] of lookup (b) (bbox): safety classes, their mean,
     pycocotools' AP50 over all classes and the number of relabelled detections evaluated."""
-    from riskmap.evaluation import AP50_PREFIX, REMAPPED_PREFIX
+    from riskmap.engine.evaluation import AP50_PREFIX, REMAPPED_PREFIX
 
     per = [e.results.get(REMAPPED_PREFIX + "bbox", {}) for e in evaluations]
     classes = sorted({k[len(AP50_PREFIX):] for r in per for k in r if k.startswith(AP50_PREFIX)})

@@ -9,7 +9,7 @@ AP50 (``lookup_mean``) and our remapped evaluation (``lookup_remapped``), then p
 class the differences "trained on safety - looked up". Rows are sorted alphabetically within
 each grouping, as in the paper's Table 2.
 
-Statistics (see riskmap.bootstrap): every value gets a 95% percentile bootstrap interval over
+Statistics (see riskmap.engine.bootstrap): every value gets a 95% percentile bootstrap interval over
 the test images from the run's ``inference/evaldata.npz`` (the per-image evaluation written at
 evaluation time; the model is not run again). All runs share the same image resamples, so the
 differences are paired. Runs trained with other seeds (``<run>_s<seed>/`` beside ``<run>/``,
@@ -35,8 +35,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from riskmap.atomic import write_text
-from riskmap.bootstrap import (
+from riskmap.classes import SAFETY, ClassTable, load_class_table
+from riskmap.engine.bootstrap import (
     EVAL_DATA_FILE,
     INFERENCE_DIR,
     ap50,
@@ -45,11 +45,10 @@ from riskmap.bootstrap import (
     read_eval_data,
     resample_counts,
 )
-from riskmap.classes import SAFETY, ClassTable, load_class_table
-from riskmap.sweep import seed_run_name
+from riskmap.engine.run_files import RESULTS_FILE, VARIANTS, run_name, seed_run_name
+from riskmap.utils.atomic import write_text
 
 DASH = "\u2013"  # en dash: no value (missing/unfinished run, or no test instances)
-VARIANTS = (("plain", False), ("aug", True))  # run-name suffix, results.json "augment"
 COLUMN_TITLES = {"plain": "plain", "aug": "augm."}
 
 SECTION_CLASS = "class"
@@ -69,7 +68,7 @@ SECTION_TITLES = {
 # Per variant v: v (the value), v_lo/v_hi (interval), v_seeds_mean/_std/_n (over seeds).
 STAT_SUFFIXES = ("lo", "hi", "seeds_mean", "seeds_std", "seeds_n")
 COLUMNS = ["grouping", "section", "class", "plain", "aug",
-           *[f"{v}_{s}" for v, _ in VARIANTS for s in STAT_SUFFIXES]]
+           *[f"{v}_{s}" for v in VARIANTS for s in STAT_SUFFIXES]]
 
 METRIC_NOTE = (
     "Class AP50 [%] on bounding boxes over the test split. Values are COCO-style AP50 computed "
@@ -93,11 +92,6 @@ class Bootstrap:
     resamples: int = 1000
     seed: int = 0
     level: float = 0.95
-
-
-def run_name(grouping: str, variant: str) -> str:
-    """Run folder name of a grouping and variant ("plain" or "aug"), e.g. ``type_aug``."""
-    return f"{grouping}_{variant}"
 
 
 @dataclass
@@ -159,7 +153,7 @@ def _seed_folders(sweep_dir: Path, name: str) -> dict[int, Path]:
 
 def _read_run(run_dir: Path, grouping: str, augment: bool) -> tuple[dict | None, str | None]:
     """(results, None) of a finished run folder, else (None, why)."""
-    path = run_dir / "results.json"
+    path = run_dir / RESULTS_FILE
     if not run_dir.is_dir():
         return None, f"{run_dir}: run folder missing (run not started)"
     if not path.is_file():
@@ -183,7 +177,7 @@ def collect_results(sweep_dir: str | os.PathLike, table: ClassTable | None = Non
     sweep_dir = Path(sweep_dir)
     out = SweepResults(sweep_dir, table.names, {})
     for grouping in table.names:
-        for variant, augment in VARIANTS:
+        for variant, augment in VARIANTS.items():
             name = run_name(grouping, variant)
             out.results[name] = None
             out.seeds[name], out.run_dirs[name] = {}, {}
@@ -441,7 +435,7 @@ def table2_frame(sweep: SweepResults, table: ClassTable | None = None,
     records: list[dict] = []
     for grouping in sweep.groupings:
         classes = sorted(table.grouping(grouping).classes)
-        runs = {v: sweep.results.get(run_name(grouping, v)) for v, _ in VARIANTS}
+        runs = {v: sweep.results.get(run_name(grouping, v)) for v in VARIANTS}
         for variant, data in runs.items():
             if data is None:
                 continue
@@ -486,7 +480,7 @@ def table2_frame(sweep: SweepResults, table: ClassTable | None = None,
                  f"{bootstrap.seed}; pycocotools' per-image matching re-accumulated, the model "
                  "not re-run); the differences are paired (the same image resamples for both "
                  "runs). ")
-    if frame[[f"{v}_seeds_n" for v, _ in VARIANTS]].notna().any().any():
+    if frame[[f"{v}_seeds_n" for v in VARIANTS]].notna().any().any():
         note += ("mean \u00b1 std (n): over n training seeds (run folders <run> = seed 0, "
                  "<run>_s<seed>); values and intervals are those of the lowest seed. ")
     frame.attrs["note"] = note.strip()
@@ -516,7 +510,7 @@ def _note(frame: pd.DataFrame) -> str:
 
 
 def _has(frame: pd.DataFrame, suffix: str) -> bool:
-    cols = [f"{v}_{suffix}" for v, _ in VARIANTS]
+    cols = [f"{v}_{suffix}" for v in VARIANTS]
     return all(c in frame for c in cols) and frame[cols].notna().any().any()
 
 
@@ -566,7 +560,7 @@ def to_markdown(frame: pd.DataFrame) -> str:
     for g in groups:
         header.append(g)
         align.append(":--")
-        for v, _ in VARIANTS:
+        for v in VARIANTS:
             header.append(COLUMN_TITLES[v])
             if ci:
                 header += ["95% lo", "95% hi"]
@@ -586,7 +580,7 @@ def to_markdown(frame: pd.DataFrame) -> str:
                 row += [""] * (1 + 2 * per_variant)
                 continue
             row.append(c["class"])
-            for v, _ in VARIANTS:
+            for v in VARIANTS:
                 value = _fmt(c[v])
                 if kind == SECTION_AVERAGE and value != DASH:
                     value = f"**{value}**"

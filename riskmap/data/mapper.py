@@ -337,7 +337,7 @@ def render_augmentation_grid(cfg, out_path, index: int = 0, draws: int = 7, seed
                              columns: int = 4):
     """Fig. 6-style PNG: training image ``index`` plain, then ``draws`` augmented draws.
 
-    Uses cfg's training set (registered by riskmap.datasets) and cfg.RISKMAP.AUGMENT; each
+    Uses cfg's training set (registered by riskmap.data.datasets) and cfg.RISKMAP.AUGMENT; each
     tile shows the mapper's masks and boxes coloured by safety class, as in the galleries.
     """
     from pathlib import Path
@@ -345,9 +345,9 @@ def render_augmentation_grid(cfg, out_path, index: int = 0, draws: int = 7, seed
     from detectron2.data import MetadataCatalog
     from PIL import Image
 
-    from riskmap.atomic import atomic_path
-    from riskmap.datasets import get_dataset_dicts
-    from riskmap.gallery import draw_safety
+    from riskmap.data.datasets import get_dataset_dicts
+    from riskmap.experiments.gallery import draw_safety
+    from riskmap.utils.atomic import atomic_path
 
     dicts = get_dataset_dicts(cfg.DATASETS.TRAIN[0])
     if not 0 <= index < len(dicts):

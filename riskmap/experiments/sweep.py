@@ -34,7 +34,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from riskmap.atomic import write_json
+from riskmap.utils.atomic import write_json
 
 logger = logging.getLogger(__name__)
 
@@ -160,7 +160,7 @@ class TrainingJob:
             # A job requeued just as it finished: nothing left to do.
             return json.loads(results.read_text())
         os.chdir(spec.workdir)
-        from riskmap.warnings_filter import filter_third_party_warnings
+        from riskmap.utils.warnings_filter import filter_third_party_warnings
 
         filter_third_party_warnings()  # the job process is an entry point of its own
         if spec.cpus:
@@ -169,7 +169,7 @@ class TrainingJob:
             torch.set_num_threads(spec.cpus)
         from detectron2.engine import default_argument_parser
 
-        from riskmap import training
+        from riskmap.engine import training
 
         args = default_argument_parser().parse_args(spec.train_argv())
         print(f"[sweep {spec.sweep}] run {spec.name}: {spec.command()}", flush=True)
@@ -292,7 +292,7 @@ DRY_RUN_KEYS = (
 
 def describe_run(spec: RunSpec, cfg=None) -> str:
     """The run's config (file, overrides, the merged key settings and the resolved schedule
-    of its stages, see :func:`riskmap.training.describe_schedule`) and its command."""
+    of its stages, see :func:`riskmap.engine.training.describe_schedule`) and its command."""
     lines = [f"== {spec.name}", f"config:   {_relative(spec.config_file)}",
              f"output:   {_relative(spec.output_dir)}",
              f"override: {' '.join(spec.train_argv()[spec.train_argv().index('OUTPUT_DIR'):])}"]
@@ -305,7 +305,7 @@ def describe_run(spec: RunSpec, cfg=None) -> str:
                 lines.append(f"  {key} = {node}")
         for key, value in sorted(_flatten(cfg.RISKMAP, "RISKMAP").items()):
             lines.append(f"  {key} = {value}")
-        from riskmap.training import describe_schedule
+        from riskmap.engine.training import describe_schedule
 
         lines.extend(describe_schedule(cfg))
     lines.append(f"command:  {spec.command()}")
@@ -355,7 +355,7 @@ def make_executor(cluster: str, sweep: Sweep, res: Resources):
     import submitit
 
     sweep.log_folder.mkdir(parents=True, exist_ok=True)
-    # Jobs unpickle riskmap.sweep.TrainingJob: they must import riskmap from any folder.
+    # Jobs unpickle riskmap.experiments.sweep.TrainingJob: they must import riskmap from any folder.
     # Local jobs and sbatch (--export=ALL by default) inherit this environment.
     paths = os.environ.get("PYTHONPATH", "").split(os.pathsep)
     if str(REPO_ROOT) not in paths:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from riskmap.atomic import atomic_path
+from riskmap.utils.atomic import atomic_path
 
 
 def plot_stats(stats_csv: str | os.PathLike, out_png: str | os.PathLike, title: str = "") -> Path:

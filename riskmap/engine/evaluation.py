@@ -14,7 +14,7 @@ last maxDets (100): the mean over the 101 recall thresholds, as COCO does for AP
     (``lookup_nms_thresh``, box IoU, as the model's own test-time NMS) keeps the best one.
 
 With an ``output_dir`` the evaluator also writes ``evaldata.npz`` there: the per-image
-evaluation that riskmap.bootstrap resamples for confidence intervals.
+evaluation that riskmap.engine.bootstrap resamples for confidence intervals.
 """
 
 from __future__ import annotations
@@ -36,15 +36,15 @@ from detectron2.utils import comm
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-from riskmap.atomic import write_json
-from riskmap.bootstrap import (
+from riskmap.classes import SAFETY, load_class_table
+from riskmap.engine.bootstrap import (
     EVAL_DATA_FILE,
-    INFERENCE_DIR,  # noqa: F401 (re-exported for riskmap.training)
+    INFERENCE_DIR,  # noqa: F401 (re-exported for riskmap.engine.training)
     PerImageEval,
     check_layout,
     write_eval_data,
 )
-from riskmap.classes import SAFETY, load_class_table
+from riskmap.utils.atomic import write_json
 
 logger = logging.getLogger(__name__)
 
@@ -59,7 +59,7 @@ REMAPPED_PREFIX = "safety_"
 def per_class_ap50(coco_eval: COCOeval) -> dict[str, float]:
     """Class name -> AP50 in percent (NaN where the class has no ground truth).
 
-    Raises riskmap.bootstrap.LayoutError if IoU 0.5, area "all" or maxDets 100 are not at
+    Raises riskmap.engine.bootstrap.LayoutError if IoU 0.5, area "all" or maxDets 100 are not at
     the indices read here.
     """
     check_layout(coco_eval.params)

@@ -26,7 +26,6 @@ import json
 import logging
 import math
 import os
-import signal
 import weakref
 from collections import OrderedDict
 from pathlib import Path
@@ -37,39 +36,51 @@ from detectron2.data import (
     build_detection_test_loader,
     build_detection_train_loader,
 )
-from detectron2.engine import DefaultTrainer, HookBase, SimpleTrainer, default_setup, hooks, launch
+from detectron2.engine import (
+    AMPTrainer,
+    DefaultTrainer,
+    HookBase,
+    SimpleTrainer,
+    create_ddp_model,
+    default_setup,
+    hooks,
+    launch,
+)
 from detectron2.engine.defaults import TrainerBase
 from detectron2.evaluation import inference_on_dataset, print_csv_format
 from detectron2.evaluation.testing import flatten_results_dict
 from detectron2.utils import comm
 from detectron2.utils.logger import setup_logger
-from torch.nn.parallel import DistributedDataParallel
 
-from riskmap.atomic import write_text
-from riskmap.augmentation import RiskmapDatasetMapper
-from riskmap.config import STAGES, ConfigError, load_config
-from riskmap.curves import EVALUATIONS_FILE
-from riskmap.evaluation import (
+from riskmap.config import ConfigError, load_config
+from riskmap.data.mapper import RiskmapDatasetMapper
+from riskmap.engine.evaluation import (
     INFERENCE_DIR,
-    RESULTS_FILE,
     RiskmapEvaluator,
     build_results,
     safety_dataset_name,
     write_results,
 )
-from riskmap.weights import RiskmapCheckpointer, check_weights
+from riskmap.engine.run_files import (
+    EVALUATIONS_FILE,
+    FINAL_MODEL,
+    RESULTS_FILE,
+    STAGES,
+    final_weights,
+)
+from riskmap.engine.weights import RiskmapCheckpointer, check_weights
+from riskmap.utils.atomic import write_text
 
-logger = logging.getLogger("riskmap.training")
+logger = logging.getLogger("riskmap.engine.training")
 
 FREEZE_AT = {"heads": 5, "all": 0}
-FINAL_MODEL = "model_final.pth"
 # Checkpoints kept per stage besides model_final.pth (older ones are deleted).
 KEEP_CHECKPOINTS = 2
 
 
 def register_datasets() -> None:
     """Register the built datasets (in every process: launch workers start fresh)."""
-    from riskmap.datasets import register_all
+    from riskmap.data.datasets import register_all
 
     register_all()
 
@@ -89,7 +100,7 @@ def count_training_images(cfg) -> int:
     """
     from detectron2.data.build import filter_images_with_only_crowd_annotations
 
-    from riskmap.datasets import check_registered
+    from riskmap.data.datasets import check_registered
 
     names = list(cfg.DATASETS.TRAIN)
     check_registered(names)
@@ -215,14 +226,6 @@ def describe_schedule(cfg) -> list[str]:
     return lines
 
 
-def _create_ddp_model(model, device: str):
-    """detectron2's create_ddp_model, but without device_ids for CPU processes (gloo)."""
-    if comm.get_world_size() == 1:
-        return model
-    device_ids = None if device == "cpu" else [comm.get_local_rank()]
-    return DistributedDataParallel(model, device_ids=device_ids, broadcast_buffers=False)
-
-
 class CPUAutocastTrainer(SimpleTrainer):
     """SimpleTrainer whose steps run under CPU autocast (bfloat16): SOLVER.AMP.ENABLED on CPU.
 
@@ -241,8 +244,6 @@ def build_step_trainer(cfg, model, data_loader, optimizer) -> SimpleTrainer:
         return SimpleTrainer(model, data_loader, optimizer)
     if cfg.MODEL.DEVICE == "cpu":
         return CPUAutocastTrainer(model, data_loader, optimizer)
-    from detectron2.engine import AMPTrainer
-
     return AMPTrainer(model, data_loader, optimizer)
 
 
@@ -279,20 +280,6 @@ def _optimizer(cfg, model) -> torch.optim.Optimizer:
                     bias_lr_factor=s.BIAS_LR_FACTOR, weight_decay_bias=s.WEIGHT_DECAY_BIAS)
     adamw = maybe_add_gradient_clipping(cfg, torch.optim.AdamW)
     return adamw(params, lr=s.BASE_LR, weight_decay=s.WEIGHT_DECAY)
-
-
-class _KillHook(HookBase):
-    """SIGKILL this process after iteration ``after`` (1-based): a job killed mid-stage."""
-
-    def __init__(self, after: int):
-        self.after = after
-
-    def after_step(self):
-        if self.trainer.iter + 1 == self.after:
-            logger.warning("RISKMAP.KILL_AFTER_ITER: killing the process after iteration %d",
-                           self.after)
-            logging.shutdown()
-            os.kill(os.getpid(), signal.SIGKILL)
 
 
 def _finite_or_none(v: float) -> float | None:
@@ -369,7 +356,9 @@ class Trainer(DefaultTrainer):
         model = self.build_model(cfg)
         optimizer = self.build_optimizer(cfg, model)
         data_loader = self.build_train_loader(cfg)
-        model = _create_ddp_model(model, cfg.MODEL.DEVICE)
+        # CPU processes (gloo) take no device_ids; on CUDA, detectron2's default (local rank).
+        ddp = {"device_ids": None} if cfg.MODEL.DEVICE == "cpu" else {}
+        model = create_ddp_model(model, broadcast_buffers=False, **ddp)
         self._trainer = build_step_trainer(cfg, model, data_loader, optimizer)
         self.scheduler = self.build_lr_scheduler(cfg, optimizer)
         self.checkpointer = RiskmapCheckpointer(model, cfg.OUTPUT_DIR, trainer=weakref.proxy(self))
@@ -414,9 +403,6 @@ class Trainer(DefaultTrainer):
                                           self.total_iters))
         if comm.is_main_process():
             ret.append(hooks.PeriodicWriter(self.build_writers(), period=20))
-        r = self.cfg.RISKMAP
-        if r.KILL_AFTER_ITER > 0 and r.KILL_STAGE == self.stage:
-            ret.append(_KillHook(r.KILL_AFTER_ITER))
         return ret
 
     def build_writers(self):
@@ -424,7 +410,7 @@ class Trainer(DefaultTrainer):
 
         writers = default_writers(self.cfg.OUTPUT_DIR, self.max_iter)
         if self.wandb_run is not None:
-            from riskmap.wandb_writer import WandbWriter
+            from riskmap.engine.wandb_writer import WandbWriter
 
             writers.append(WandbWriter(self.wandb_run, step_offset=self.step_offset))
         return writers
@@ -434,7 +420,7 @@ def build_evaluator(cfg, dataset_name: str, output_dir: str | None = None) -> Ri
     """RiskmapEvaluator with lookup (b) for the individual/type groupings."""
     safety = safety_dataset_name(dataset_name, cfg.RISKMAP.DATASET, cfg.RISKMAP.GROUPING)
     if safety is not None:
-        from riskmap.datasets import check_registered
+        from riskmap.data.datasets import check_registered
 
         check_registered([safety])
     return RiskmapEvaluator(dataset_name, output_dir=output_dir, safety_dataset=safety,
@@ -470,14 +456,6 @@ def _load_model(cfg, weights: str):
     model.eval()
     return model
 
-
-def final_weights(run_dir: str | os.PathLike) -> Path | None:
-    """The last finished stage's model_final.pth of a run folder, or None."""
-    for stage in reversed(STAGES):
-        p = Path(run_dir) / stage / FINAL_MODEL
-        if p.is_file():
-            return p
-    return None
 
 
 def _explicit_weights(args) -> bool:
@@ -539,7 +517,7 @@ def main(args):
     iterations = plan_iterations(cfg) if not args.eval_only else _planned_or_zero(cfg)
     wandb_run = None
     if cfg.RISKMAP.WANDB.ENABLED and comm.is_main_process():
-        from riskmap.wandb_writer import init_wandb
+        from riskmap.engine.wandb_writer import init_wandb
 
         wandb_run = init_wandb(cfg, job_type="eval" if args.eval_only else "train")
     try:
@@ -561,7 +539,7 @@ def main(args):
             results = evaluate(cfg, model)
         _write_run_results(cfg, results, iterations)
         if wandb_run is not None and results:
-            from riskmap.wandb_writer import log_evaluation
+            from riskmap.engine.wandb_writer import log_evaluation
 
             log_evaluation(wandb_run, results, step=sum(iterations.values()))
         comm.synchronize()

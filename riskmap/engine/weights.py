@@ -18,7 +18,7 @@ import torch
 from detectron2.checkpoint import DetectionCheckpointer
 from iopath.common.file_io import get_cache_dir
 
-from riskmap.atomic import atomic_path, write_text
+from riskmap.utils.atomic import atomic_path, write_text
 
 logger = logging.getLogger(__name__)
 

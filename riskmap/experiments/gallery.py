@@ -5,7 +5,7 @@ every grouping, so columns of models trained on different groupings compare at a
 classes that are background in the safety grouping are drawn in a neutral grey. Two kinds:
 
 - model gallery (the paper's Fig. 1): rows are images of a folder, columns are finished runs,
-  each cell that run's predictions (``riskmap.predictor.RunPredictor``);
+  each cell that run's predictions (``riskmap.engine.predictor.RunPredictor``);
 - render gallery (the paper's Fig. 5): rows are dataset renders of the raw format, columns are
   the render and its ground truth from the index EXR and ``scene.json``.
 
@@ -27,8 +27,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from riskmap.atomic import atomic_path, write_text
 from riskmap.classes import BACKGROUND, INDIVIDUAL, SAFETY, ClassTable, load_class_table
+from riskmap.utils.atomic import atomic_path, write_text
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 # One colour per safety class, in the class table's safety id order (static, dynamic, human):
@@ -189,7 +189,7 @@ def load_ground_truth(raw_dir: str | os.PathLike, stem: str,
     Pass indices present in the index EXR but missing from ``scene.json``, and objects of
     category ``background``, are not objects and are skipped.
     """
-    from riskmap.exr import read_index
+    from riskmap.data.exr import read_index
 
     table = table or load_class_table()
     raw_dir = Path(raw_dir)
@@ -424,7 +424,7 @@ the whole grid: <a href="{html.escape(rel(out_png))}">{html.escape(out_png.name)
 
 def wandb_mode(mode: str | None = None) -> str:
     """``mode``, else ``$WANDB_MODE``, else online with an API key, else offline."""
-    from riskmap.wandb_writer import has_api_key
+    from riskmap.engine.wandb_writer import has_api_key
 
     mode = mode or os.environ.get("WANDB_MODE", "")
     if mode in ("online", "offline", "disabled"):
@@ -488,7 +488,7 @@ def make_gallery(images: str | os.PathLike | Sequence[str | os.PathLike],
         if not (d / "results.json").is_file():
             raise GalleryError(f"{d}: not a finished run (no results.json); wait for it or "
                                "leave it out of --runs")
-    from riskmap.predictor import RunPredictor
+    from riskmap.engine.predictor import RunPredictor
 
     predictors = []
     for d in map(Path, run_dirs):

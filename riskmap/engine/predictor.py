@@ -26,7 +26,7 @@ class RunPredictor:
     """Mask R-CNN of a finished run (``run_dir`` = its OUTPUT_DIR) on the CPU."""
 
     def __init__(self, run_dir: str | os.PathLike, score_thresh: float = 0.5):
-        from riskmap.training import final_weights
+        from riskmap.engine.training import final_weights
 
         self.run_dir = Path(run_dir)
         cfg_file = self.run_dir / "config.yaml"

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from riskmap.atomic import atomic_path
+from riskmap.utils.atomic import atomic_path
 
 INDEX_NAMES = ("index", "indexob", "object index")
 DEPTH_NAMES = ("depth", "z")

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from riskmap.atomic import atomic_path
+from riskmap.utils.atomic import atomic_path
 
 # The evaluator's folder inside a run folder (detectron2's instances_predictions.pth and
 # coco_instances_results.json) and our per-image evaluation file there.

@@ -23,8 +23,8 @@ from pathlib import Path
 
 import torch
 
-from riskmap.atomic import atomic_path, write_json, write_text
 from riskmap.classes import REPO_ROOT
+from riskmap.utils.atomic import atomic_path, write_json, write_text
 
 logger = logging.getLogger(__name__)
 
@@ -77,7 +77,7 @@ def build_object_dataset(raw: Path, out: Path, test_images: int, seed: int,
 
     Built from the ``individual`` grouping (every class of the table is an object there).
     """
-    from riskmap.coco_builder import build_coco
+    from riskmap.data.coco_builder import build_coco
 
     anns = out / "annotations"
     paths = {s: anns / f"{OBJECT_CLASS}_{s}.json" for s in ("train", "test")}
@@ -141,7 +141,7 @@ def evaluate_object_model(cfg, model) -> dict[str, float]:
     """COCO box and mask AP/AP50 (percent) of ``model`` on cfg.DATASETS.TEST[0]."""
     from detectron2.evaluation import COCOEvaluator, inference_on_dataset
 
-    from riskmap.training import Trainer
+    from riskmap.engine.training import Trainer
 
     name = cfg.DATASETS.TEST[0]
     evaluator = COCOEvaluator(name, tasks=("bbox", "segm"), distributed=False,
@@ -196,7 +196,7 @@ def pretrain_base(s: BaseSettings, command: str = "python tools/pretrain_base.py
     the training (detectron2 checkpoints in ``s.work/train``).
     """
     from riskmap import render
-    from riskmap.training import Trainer, _load_model
+    from riskmap.engine.training import Trainer, _load_model
 
     s.work.mkdir(parents=True, exist_ok=True)
     raw = s.work / "raw"

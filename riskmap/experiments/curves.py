@@ -2,7 +2,7 @@
 
 Inputs per run folder (``<sweep>/<run>/``): detectron2's ``metrics.json`` in each stage folder
 (``heads/``, ``all/``: JSON lines, losses as medians over 20 iterations), the stage's
-``evaluations.json`` written by ``TEST.EVAL_PERIOD`` (see :mod:`riskmap.training`; AP50 keys
+``evaluations.json`` written by ``TEST.EVAL_PERIOD`` (see :mod:`riskmap.engine.training`; AP50 keys
 ``bbox/AP50`` in metrics.json are read too) and ``results.json``, whose bbox AP50 is the
 final point. Iterations are counted over both stages and as iterations done (detectron2's
 0-based ``iteration`` + 1), so stage "all" continues where "heads" ended.
@@ -26,13 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from riskmap.atomic import atomic_path, write_text
-from riskmap.sweep import STAGES
+from riskmap.engine.run_files import EVALUATIONS_FILE, METRICS_FILE, RESULTS_FILE, STAGES, run_names
+from riskmap.utils.atomic import atomic_path, write_text
 
-METRICS_FILE = "metrics.json"
-# Per stage folder: one JSON line per periodic evaluation (TEST.EVAL_PERIOD, riskmap.training).
-EVALUATIONS_FILE = "evaluations.json"
-RESULTS_FILE = "results.json"
 LOSS_KEY = "total_loss"
 AP50_KEY = "bbox/AP50"
 CSV_COLUMNS = ("run", "stage", "iteration", "metric", "value", "wall_minutes", "cpu_minutes")
@@ -165,10 +161,7 @@ def run_curves(run_dir: str | os.PathLike, name: str | None = None) -> RunCurves
 
 
 def _run_order(name: str) -> tuple:
-    from riskmap.classes import load_class_table
-    from riskmap.sweep import VARIANTS
-
-    known = [f"{g}_{v}" for g in load_class_table().names for v in VARIANTS]
+    known = run_names()
     for i, k in enumerate(known):
         if name == k or name.startswith(k + "_"):
             return (i, name)
@@ -342,7 +335,7 @@ def log_curves(run, png: str | os.PathLike, csv_path: str | os.PathLike | None =
     """
     import wandb
 
-    from riskmap.wandb_writer import STEP_KEY
+    from riskmap.engine.wandb_writer import STEP_KEY
 
     row = {key: wandb.Image(str(png))}
     if csv_path is not None:

@@ -1,6 +1,6 @@
 """Synthetic raw datasets (no Blender) for tests, benchmarks and quick experiments.
 
-Writes exactly the raw format the renderer writes (see ``riskmap.coco_builder``):
+Writes exactly the raw format the renderer writes (see ``riskmap.data.coco_builder``):
 coloured shapes on a plain background, an object-index EXR, a planar depth EXR and a
 camera file. Each individual class has a fixed colour and shape so that a small model
 can learn them from a handful of images. Shapes include rings (holes) and split
@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from riskmap.atomic import atomic_path, write_json
 from riskmap.classes import load_class_table
-from riskmap.exr import write_exr
+from riskmap.data.exr import write_exr
+from riskmap.utils.atomic import atomic_path, write_json
 
 CAMERA_HEIGHT_M = 1.0
 FLOOR_DEPTH_M = 6.0

@@ -1,0 +1,65 @@
+"""train_net.py with a fault that only the tests install: SIGKILL after an iteration of a stage.
+
+    python tests/fault_injection.py --kill-after-iter 7 --kill-stage all -- <train_net.py args>
+
+The process kills itself right after iteration ``--kill-after-iter`` (1-based) of
+``--kill-stage``, as a job killed by its scheduler would be, so ``--resume`` can be tested on
+the real checkpoints. Single-process trainings only (``--num-gpus 1``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import runpy
+import signal
+import sys
+from pathlib import Path
+
+from detectron2.engine import HookBase
+
+from riskmap.engine import training
+
+TRAIN_NET = Path(__file__).resolve().parent.parent / "train_net.py"
+
+
+class KillHook(HookBase):
+    """SIGKILL this process after iteration ``after`` (1-based) of the trainer's stage."""
+
+    def __init__(self, after: int):
+        self.after = after
+
+    def after_step(self):
+        if self.trainer.iter + 1 == self.after:
+            logging.getLogger(__name__).warning("fault injection: SIGKILL after iteration %d",
+                                                self.after)
+            logging.shutdown()
+            os.kill(os.getpid(), signal.SIGKILL)
+
+
+def install(after: int, stage: str) -> None:
+    """Adds a :class:`KillHook` to every trainer of ``stage`` built from now on."""
+    build_hooks = training.Trainer.build_hooks
+
+    def with_kill(self):
+        hooks = build_hooks(self)
+        return [*hooks, KillHook(after)] if self.stage == stage else hooks
+
+    training.Trainer.build_hooks = with_kill
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--kill-after-iter", type=int, required=True)
+    p.add_argument("--kill-stage", choices=training.STAGES, default=training.STAGES[-1])
+    p.add_argument("train_net_args", nargs=argparse.REMAINDER)
+    args = p.parse_args()
+    install(args.kill_after_iter, args.kill_stage)
+    rest = args.train_net_args[1:] if args.train_net_args[:1] == ["--"] else args.train_net_args
+    sys.argv = [str(TRAIN_NET), *rest]
+    runpy.run_path(str(TRAIN_NET), run_name="__main__")
+
+
+if __name__ == "__main__":
+    main()
