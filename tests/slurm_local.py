@@ -19,6 +19,8 @@ import subprocess
 import time
 from pathlib import Path
 
+from riskmap.utils.atomic import write_text
+
 DAEMONS = ("munged", "slurmctld", "slurmd")
 
 
@@ -130,9 +132,7 @@ class LocalSlurmCluster:
             f"NodeName=localhost NodeAddr=127.0.0.1 {node} RealMemory={memory} State=UNKNOWN",
             f"PartitionName={self.partition} Nodes=localhost Default=YES MaxTime=INFINITE State=UP",
         ]
-        tmp = self.conf.with_suffix(".tmp")
-        tmp.write_text("\n".join(lines) + "\n")
-        os.replace(tmp, self.conf)
+        write_text(self.conf, "\n".join(lines) + "\n")
 
     def _spawn(self, name: str, argv: list[str]) -> None:
         log = open(self.root / "log" / f"{name}.stdout", "ab")
