@@ -8,10 +8,12 @@ DETECTRON2_WHEEL := sal-detectron2==0.7.2
 
 setup: $(VENV)/.installed
 
-$(VENV)/.installed: requirements.txt Makefile
+$(VENV)/.installed: requirements.txt pyproject.toml Makefile
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip
 	$(PY) -m pip install -r requirements.txt
+	@# The project itself, editable: scripts and jobs import riskmap from this checkout.
+	$(PY) -m pip install --no-deps --no-build-isolation -e .
 	@# Keep a detectron2 that already imports (e.g. built from source with CUDA ops);
 	@# otherwise take upstream's Python code from the cp310 wheel (its _C is never used).
 	@$(PY) -c "import detectron2" 2>/dev/null && echo "detectron2 already importable: kept" || \
@@ -28,8 +30,10 @@ system-deps:
 test: setup system-deps
 	@$(PY) -m pytest $(PYTEST_ARGS); rc=$$?; echo $$rc > .pytest-exit; exit $$rc
 
+# ruff, then the import layers of pyproject.toml (import-linter).
 lint: setup
 	$(PY) -m ruff check .
+	$(VENV)/bin/lint-imports
 
 demo: setup
 	$(PY) tools/demo.py

@@ -17,8 +17,8 @@ from detectron2.config import get_cfg
 
 import riskmap.modeling.backbone  # noqa: F401  (registers the CPU preset's backbone)
 from riskmap.classes import REPO_ROOT, ClassTableError, load_class_table
+from riskmap.data.coco_builder import SPLITS
 
-SPLITS = ("train", "val", "test")
 OPTIMIZERS = ("SGD", "AdamW")
 # detectron2's per-parameter clip types, and "full_model": one norm over all gradients
 # (riskmap.engine.training builds that one; detectron2 itself has only the first two).

@@ -14,12 +14,8 @@ from PIL import Image
 from scipy.ndimage import binary_erosion
 
 from riskmap.config import load_config
-from riskmap.data.mapper import (
-    RiskmapDatasetMapper,
-    build_augmenter,
-    pack_masks,
-    unpack_boxes_and_masks,
-)
+from riskmap.data.mapper import RiskmapDatasetMapper, build_augmenter
+from riskmap.data.mask_packing import pack_masks, unpack_boxes_and_masks
 
 H, W = 90, 160
 COLOURS = [(230, 40, 40), (40, 230, 40), (40, 40, 230), (230, 230, 40)]
@@ -169,8 +165,7 @@ def test_show_augmentations_draws_the_grid(tmp_path):
     raw = write_raw_dataset(tmp_path / "raw", 3, width=W, height=H, seed=1, with_depth=False)
     build_coco(raw, tmp_path / "datasets" / "augshow", split=(3, 0, 0), seed=0, workers=1,
                progress=False)
-    env = dict(os.environ, DETECTRON2_DATASETS=str(tmp_path / "datasets"),
-               PYTHONPATH=str(repo))
+    env = dict(os.environ, DETECTRON2_DATASETS=str(tmp_path / "datasets"))
     out = tmp_path / "grid.png"
     cmd = [sys.executable, str(repo / "tools" / "show_augmentations.py"), "--config-file",
            str(repo / "configs" / "cpu" / "safety_aug.yaml"), "--out", str(out), "--draws", "5",
@@ -192,7 +187,7 @@ def test_show_augmentations_draws_the_grid(tmp_path):
 
 def test_rle_decoded_into_the_packed_map_equals_full_masks():
     """pack_annotations (compressed RLE painted straight into bits) == decode + pack_masks."""
-    from riskmap.data.mapper import annotation_mask, pack_annotations
+    from riskmap.data.mask_packing import annotation_mask, pack_annotations
 
     rng = np.random.default_rng(0)
     h, w = 37, 53

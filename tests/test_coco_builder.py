@@ -274,7 +274,7 @@ def test_interrupted_build_leaves_no_partial_file_and_resumes(tmp_path):
     write_raw_dataset(tmp_path / "raw", 30, 48, 32, seed=2)
     out = tmp_path / "ds"
     code = (
-        "import os, sys; sys.path.insert(0, {!r})\n"
+        "import os\n"
         "import riskmap.data.coco_builder as b\n"
         "orig = b.process_image; n = [0]\n"
         "def boom(*a):\n"
@@ -283,7 +283,7 @@ def test_interrupted_build_leaves_no_partial_file_and_resumes(tmp_path):
         "    return orig(*a)\n"
         "b.process_image = boom\n"
         "b.build_coco({!r}, {!r}, split='20,5,5', workers=1, progress=False)\n"
-    ).format(str(ROOT), str(tmp_path / "raw"), str(out))
+    ).format(str(tmp_path / "raw"), str(out))
     r = subprocess.run([sys.executable, "-c", code])
     assert r.returncode == 9
     assert not (out / "annotations").exists()

@@ -14,8 +14,9 @@ import pytest
 import torch
 
 from riskmap.classes import load_class_table
+from riskmap.data.ground_truth import load_ground_truth
 from riskmap.data.synthetic import write_raw_dataset
-from riskmap.experiments import gallery
+from riskmap.utils import visualizer
 
 REPO = Path(__file__).resolve().parent.parent
 TOOL = REPO / "tools" / "gallery.py"
@@ -70,9 +71,9 @@ def test_render_gallery_grid_html_and_wandb(tmp_path, raw_renders, monkeypatch):
     assert rc == 0
     grid = read_rgb(out)
     # 3 rows (renders) x 2 columns (render, ground truth); 96x72 cells scaled to 192x144.
-    assert grid.shape[1] == gallery.PAD + 2 * (192 + gallery.PAD)
-    assert grid.shape[0] == gallery.HEADER + 3 * (gallery.CAPTION + 144 + gallery.PAD) \
-        + gallery.LEGEND
+    assert grid.shape[1] == visualizer.PAD + 2 * (192 + visualizer.PAD)
+    assert grid.shape[0] == visualizer.HEADER + 3 * (visualizer.CAPTION + 144 + visualizer.PAD) \
+        + visualizer.LEGEND
     page = out.with_suffix(".html")
     links = html_links(page)
     assert all(p.is_file() for p in links), [p for p in links if not p.is_file()]
@@ -96,15 +97,15 @@ def test_ground_truth_drawn_in_safety_colours(raw_renders):
     """Inside each ground-truth mask the drawn pixel is the blend of the render and the
     instance's safety colour (grey for classes that are background in safety)."""
     table = load_class_table()
-    colors = gallery.safety_colors(table)
+    colors = visualizer.safety_colors(table)
     raw = raw_renders / "layout_0000"
     seen = set()
     for stem in ("000000", "000001"):
         rgb = read_rgb(raw / "images" / f"{stem}.png")
-        gt = gallery.load_ground_truth(raw, stem, table)
+        gt = load_ground_truth(raw, stem, table)
         assert gt["labels"], stem
         # No label text: it would cover small masks (the Instances test below draws labels).
-        drawn = gallery.draw_safety(rgb, gt["masks"], gt["boxes"], None, gt["safety"], table)
+        drawn = visualizer.draw_safety(rgb, gt["masks"], gt["boxes"], None, gt["safety"], table)
         assert drawn.shape == rgb.shape
         # Masks are drawn largest first, so later (smaller) ones overlap: test visible pixels
         # owned by a single instance, away from outlines and boxes.
@@ -140,7 +141,7 @@ def test_instances_coloured_by_safety_class_in_every_grouping(grouping):
     table = load_class_table()
     classes = list(table.grouping(grouping).classes)
     safety_of = table.to_safety(grouping)
-    colors = gallery.safety_colors(table)
+    colors = visualizer.safety_colors(table)
     h, w = 240, 80 * len(classes)
     masks, boxes = [], []
     for k in range(len(classes)):
@@ -154,7 +155,7 @@ def test_instances_coloured_by_safety_class_in_every_grouping(grouping):
     inst.scores = torch.full((len(classes),), 0.9)
     inst.pred_masks = torch.from_numpy(np.stack(masks))
     background = np.full((h, w, 3), 40, np.uint8)
-    drawn = gallery.draw_instances(background, inst, classes, safety_of, table)
+    drawn = visualizer.draw_instances(background, inst, classes, safety_of, table)
     assert drawn.shape == background.shape
     for k, cls in enumerate(classes):
         # Lower half of the mask: below the label drawn at the box's top corner.
@@ -162,8 +163,8 @@ def test_instances_coloured_by_safety_class_in_every_grouping(grouping):
         want = 0.5 * 40 + 0.5 * 255 * np.asarray(colors[safety_of[cls]])
         assert np.abs(np.median(patch, axis=0) - want).max() < 4, (grouping, cls)
     # One colour per safety class, the same in every grouping, and grey for non-safety classes.
-    assert colors["human"] == gallery.SAFETY_PALETTE[table.grouping("safety").index("human")]
-    assert colors[None] == gallery.BACKGROUND_COLOR
+    assert colors["human"] == visualizer.SAFETY_PALETTE[table.grouping("safety").index("human")]
+    assert colors[None] == visualizer.BACKGROUND_COLOR
     assert len(set(colors.values())) == len(colors)
 
 
@@ -248,8 +249,8 @@ def test_model_gallery_cells_are_each_runs_predictions(tmp_path, tiny_sweep):
     assert len(inst) == 1
     cls = pred.classes[int(inst.pred_classes[0])]
     safety = table.to_safety("individual")[cls]
-    colour = 255 * np.asarray(gallery.BACKGROUND_COLOR if safety is None else
-                              gallery.SAFETY_PALETTE[table.grouping("safety").index(safety)])
+    colour = 255 * np.asarray(visualizer.BACKGROUND_COLOR if safety is None else
+                              visualizer.SAFETY_PALETTE[table.grouping("safety").index(safety)])
 
     out = tmp_path / "gallery.png"
     rc = _load_tool(TOOL).main(["--images", str(tiny_sweep["images"]), "--runs", str(run),
@@ -257,9 +258,9 @@ def test_model_gallery_cells_are_each_runs_predictions(tmp_path, tiny_sweep):
                                 repr(thresh), "--cell-width", "128", "--input-column"])
     assert rc == 0
     grid = read_rgb(out)
-    assert grid.shape[1] == gallery.PAD + 2 * (128 + gallery.PAD)  # input + the run
-    assert grid.shape[0] == gallery.HEADER + 1 * (gallery.CAPTION + 128 + gallery.PAD) \
-        + gallery.LEGEND
+    assert grid.shape[1] == visualizer.PAD + 2 * (128 + visualizer.PAD)  # input + the run
+    assert grid.shape[0] == visualizer.HEADER + 1 * (visualizer.CAPTION + 128 + visualizer.PAD) \
+        + visualizer.LEGEND
     page = out.with_suffix(".html")
     assert all(p.is_file() for p in html_links(page))
     text = page.read_text()

@@ -54,7 +54,6 @@ def env(datasets_root, tmp_path, monkeypatch):
     # wandb.init in this process leaves its service address here; a training subprocess
     # must start its own service, as it would outside the tests.
     e.pop("WANDB_SERVICE", None)
-    e["PYTHONPATH"] = str(REPO) + os.pathsep + e.get("PYTHONPATH", "")
     return e
 
 

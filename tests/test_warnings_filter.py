@@ -16,8 +16,7 @@ THIRD_PARTY = ("`torch.jit.script` is deprecated", "torch.meshgrid: in an upcomi
 # Triggers each known warning through the real third-party code path where the machine
 # allows it (the CUDA_HOME notice depends on the machine, so it is logged as torch does).
 SCRIPT = """
-import logging, sys, warnings
-sys.path.insert(0, {root!r})
+import logging, warnings
 if {install}:
     from riskmap.utils.warnings_filter import filter_third_party_warnings
     filter_third_party_warnings()
@@ -38,7 +37,7 @@ warnings.warn("a future warning of our own", FutureWarning)
 
 @pytest.mark.parametrize("install", [False, True])
 def test_filter_hides_third_party_warnings_only(install):
-    r = subprocess.run([sys.executable, "-c", SCRIPT.format(root=str(ROOT), install=install)],
+    r = subprocess.run([sys.executable, "-c", SCRIPT.format(install=install)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     for msg in THIRD_PARTY:

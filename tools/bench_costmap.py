@@ -33,12 +33,10 @@ import functools
 import os
 import sys
 import time
-from pathlib import Path
 
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ[var] = "1"
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 

@@ -9,9 +9,6 @@ Example:
 import argparse
 import logging
 import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 

@@ -15,20 +15,21 @@ import argparse
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
 from riskmap.classes import ClassTableError  # noqa: E402
 from riskmap.data.exr import ExrError  # noqa: E402
+from riskmap.data.ground_truth import GroundTruthError  # noqa: E402
 from riskmap.experiments.gallery import (  # noqa: E402
     GalleryError,
     log_to_wandb,
     make_gallery,
     make_render_gallery,
 )
+from riskmap.utils.image import ImageReadError  # noqa: E402
+from riskmap.utils.visualizer import VisualizerError  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -81,7 +82,8 @@ def main(argv=None) -> int:
                                    entity=args.wandb_entity, group=group, mode=args.wandb_mode,
                                    name=Path(args.out).stem)
             print(f"logged to wandb: {run_dir}")
-    except (GalleryError, ClassTableError, ExrError, FileNotFoundError) as e:
+    except (GalleryError, GroundTruthError, VisualizerError, ImageReadError, ClassTableError,
+            ExrError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     return 0

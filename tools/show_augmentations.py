@@ -12,16 +12,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
 from riskmap.config import ConfigError, load_config  # noqa: E402
-from riskmap.data.mapper import render_augmentation_grid  # noqa: E402
+from riskmap.experiments.augmentations import render_augmentation_grid  # noqa: E402
 
 
 def main(argv=None) -> int:

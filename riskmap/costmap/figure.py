@@ -15,10 +15,21 @@ import math
 import os
 from pathlib import Path
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib import colormaps, patheffects
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import Normalize
+from matplotlib.legend_handler import HandlerTuple
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+from scipy.ndimage import distance_transform_edt
 
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.io import atomic_write_bytes
+from riskmap.costmap.params import DEFAULT_CLASS
+from riskmap.utils.visualizer import safety_colors
 
 COST_CMAP = "YlOrRd"
 FREE_RGB = (1.0, 1.0, 1.0)
@@ -32,8 +43,6 @@ PERSON_COLOR = "tab:purple"
 def _rgb(costs: np.ndarray) -> np.ndarray:
     """costmap_2d costs -> RGB float image: free white, decay via the colour map, lethal black,
     inscribed dark red, unknown grey."""
-    from matplotlib import colormaps
-
     cmap = colormaps[COST_CMAP]
     rgb = cmap(np.clip(costs.astype(np.float64) / 252.0, 0, 1))[..., :3]
     rgb[costs == 0] = FREE_RGB
@@ -45,16 +54,12 @@ def _rgb(costs: np.ndarray) -> np.ndarray:
 
 def class_colors(names) -> dict[str, tuple[float, float, float]]:
     """Obstacle class -> RGB (0-1): the gallery's safety colours; ``default`` stays black."""
-    from riskmap.experiments.gallery import safety_colors
-
     colors = safety_colors()
     return {n: tuple(colors.get(n, LETHAL_RGB)) for n in names}
 
 
 def margin_region(mask: np.ndarray, radius: float, resolution: float) -> np.ndarray:
     """Cells whose centre is at most ``radius`` metres from a cell of ``mask`` (bool grid)."""
-    from scipy.ndimage import distance_transform_edt
-
     if not mask.any():
         return np.zeros_like(mask, dtype=bool)
     return distance_transform_edt(~mask) * resolution <= radius + 1e-9
@@ -78,21 +83,10 @@ def comparison_figure(grid: GridSpec, classic: np.ndarray, semantic: np.ndarray,
     coloured by class (None: obstacles stay black); ``params``: the CostmapParams whose margins
     the legend names. Both panels show exactly the map's extent.
     """
-    import matplotlib
-
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib import colormaps, patheffects
-    from matplotlib.cm import ScalarMappable
-    from matplotlib.colors import Normalize
-    from matplotlib.legend_handler import HandlerTuple
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
 
     safety = [n for n in (obstacles.names if obstacles is not None else ()) if n != "default"]
     if obstacles is not None:
-        from riskmap.costmap.params import DEFAULT_CLASS
-
         colors = class_colors(obstacles.names)
         masks = {n: obstacles.mask(n) for n in obstacles.names}
         has_default = bool(masks[DEFAULT_CLASS].any())
@@ -179,8 +173,6 @@ def write_comparison_figure(path: str | os.PathLike, grid: GridSpec, classic: np
                             semantic: np.ndarray, robot=None, humans=(), title: str = "",
                             obstacles=None, params=None) -> Path:
     """PNG of :func:`comparison_figure` (same arguments), written atomically."""
-    import matplotlib.pyplot as plt
-
     fig = comparison_figure(grid, classic, semantic, robot, humans, title, obstacles, params)
     buf = io.BytesIO()
     try:

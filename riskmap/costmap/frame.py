@@ -17,6 +17,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from riskmap.classes import INDIVIDUAL, load_class_table
@@ -36,6 +37,7 @@ from riskmap.costmap.io import save_npy, write_map_server
 from riskmap.costmap.layers import ObstacleGrid, classic_costmap, semantic_costmap
 from riskmap.costmap.params import CostmapParams, check_class_name, safety_class_names
 from riskmap.costmap.social import Human, HumanTracker, match_motions
+from riskmap.data.exr import ExrError, read_depth, read_index
 
 
 class FrameError(ValueError):
@@ -113,8 +115,6 @@ def frame_paths(raw_dir: str | os.PathLike, stem: str) -> dict[str, Path]:
 
 def read_depth_file(path: str | os.PathLike) -> np.ndarray:
     """Depth (H, W) metres from an EXR (channel ``depth``) or ``.npy``; clear errors."""
-    from riskmap.data.exr import ExrError, read_depth
-
     path = Path(path)
     if not path.is_file():
         raise FrameError(f"depth file {path} not found")
@@ -132,8 +132,6 @@ def detections_from_ground_truth(index_path: str | os.PathLike, scene_path: str 
     Each instance's individual category (scene.json) maps to its safety class by the class
     table; instances whose category is background in the safety grouping are dropped.
     """
-    from riskmap.data.exr import read_index
-
     scene_path = Path(scene_path)
     if not scene_path.is_file():
         raise FrameError(f"scene file {scene_path} not found")
@@ -193,8 +191,6 @@ def detections_from_run(predictor, image_bgr: np.ndarray) -> list[Detection]:
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """BGR uint8 image (OpenCV order, as detectron2's predictors expect)."""
-    import cv2
-
     path = Path(path)
     if not path.is_file():
         raise FrameError(f"image file {path} not found")

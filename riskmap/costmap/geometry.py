@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d
 
 
 class GeometryError(ValueError):
@@ -204,7 +205,6 @@ def observed_cells(grid: GridSpec, camera: Camera, depth: np.ndarray, max_rays: 
     np.maximum.at(reach, bins, rng)
     # Readings sparser than the bins leave bins empty or short of the true reach: each bin
     # takes the farthest reading within two bins either side.
-    from scipy.ndimage import maximum_filter1d
 
     reach = maximum_filter1d(reach, size=5, mode="wrap")
     # Only cells within the readings' reach of the camera can be seen.

@@ -23,8 +23,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numba import njit
+from scipy.ndimage import distance_transform_edt
 
 LETHAL = 254
 INSCRIBED = 253
@@ -401,8 +403,6 @@ def reference_inflate_layers(bits: np.ndarray, layers: list[tuple[int, float, fl
 
     ``layers``: (bit, inflation_radius m, cost_scaling_factor) per layer.
     """
-    from scipy.ndimage import distance_transform_edt
-
     if out is None:
         out = np.zeros(bits.shape, np.uint8)
     for bit, radius, k in layers:
@@ -424,8 +424,6 @@ def opencv_inflate_layers(bits: np.ndarray, kernels: list[LayerKernel],
     within 1e-3 of the integer d²: the costs equal :func:`inflate_layers` exactly. Uses
     OpenCV's thread pool as set (``cv2.setNumThreads``).
     """
-    import cv2
-
     bits = np.ascontiguousarray(bits, dtype=np.uint8)
     if out is None:
         out = np.zeros(bits.shape, np.uint8)

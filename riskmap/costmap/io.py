@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from riskmap.costmap.geometry import GridSpec
 
@@ -113,8 +114,6 @@ def read_map_server(yaml_path: str | os.PathLike) -> tuple[np.ndarray, GridSpec]
     else unknown (−1); ``negate: 1`` inverts pixels first. ``trinary``/``scale`` are not the
     format this package writes and are refused.
     """
-    import yaml
-
     yaml_path = Path(yaml_path)
     if not yaml_path.is_file():
         raise MapFileError(f"map YAML {yaml_path} not found")

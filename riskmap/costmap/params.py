@@ -14,6 +14,8 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import yaml
+
 from riskmap.classes import SAFETY, load_class_table
 
 DEFAULT_CLASS = "default"
@@ -219,7 +221,6 @@ def load_params(path: str | os.PathLike | None = None) -> CostmapParams:
     """Parameters from a YAML file (keys as :class:`CostmapParams`), or the defaults."""
     if path is None:
         return CostmapParams()
-    import yaml
 
     path = Path(path)
     if not path.is_file():

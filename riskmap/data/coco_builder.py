@@ -32,6 +32,9 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
+from pycocotools import mask as mask_utils
+from tqdm import tqdm
 
 from riskmap.classes import ClassTableError, load_class_table
 from riskmap.data.exr import ExrError, read_index
@@ -154,7 +157,6 @@ def png_size(path: Path) -> tuple[int, int]:
         head = f.read(24)
     if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n":
         raise DatasetBuildError(f"{path}: not a PNG file; re-render it")
-    from PIL import Image
 
     try:
         with Image.open(path) as im:
@@ -226,8 +228,6 @@ def encode_instances(index: np.ndarray, min_area: int = 0) -> list[dict]:
 
 def compress_counts(counts: list[int], h: int, w: int) -> str:
     """Uncompressed RLE counts -> COCO compressed RLE string (pycocotools)."""
-    from pycocotools import mask as mask_utils
-
     rle = mask_utils.frPyObjects({"counts": counts, "size": [h, w]}, h, w)
     return rle["counts"].decode("ascii")
 
@@ -507,8 +507,6 @@ def build_coco(
 
 
 def _progress(total: int, done: int, enabled: bool):
-    from tqdm import tqdm
-
     return tqdm(total=total, initial=done, desc="EXR -> COCO", unit="img", disable=not enabled,
                 dynamic_ncols=True)
 

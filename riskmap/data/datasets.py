@@ -13,6 +13,9 @@ import logging
 import os
 from pathlib import Path
 
+from detectron2.data import DatasetCatalog, MetadataCatalog
+from detectron2.data.datasets import load_coco_json
+
 from riskmap.classes import SAFETY, load_class_table
 from riskmap.data.coco_builder import SPLITS
 
@@ -55,9 +58,6 @@ def register_all(root: str | os.PathLike | None = None) -> list[str]:
     Safe to call repeatedly (in every worker process too): names already registered for
     the same json file are kept.
     """
-    from detectron2.data import DatasetCatalog, MetadataCatalog
-    from detectron2.data.datasets import load_coco_json
-
     table = load_class_table()
     names = []
     for name, info in discover(root).items():
@@ -100,8 +100,6 @@ def registered_hint(root: str | os.PathLike | None = None) -> str:
 
 def check_registered(names, root: str | os.PathLike | None = None) -> None:
     """Raise detectron2's KeyError plus the hint if one of ``names`` is not registered."""
-    from detectron2.data import DatasetCatalog
-
     register_all(root)
     known = set(DatasetCatalog.list())
     for n in names:
@@ -115,8 +113,6 @@ def check_registered(names, root: str | os.PathLike | None = None) -> None:
 
 def get_dataset_dicts(name: str, root: str | os.PathLike | None = None) -> list[dict]:
     """``DatasetCatalog.get(name)`` after registration, with the hint on unknown names."""
-    from detectron2.data import DatasetCatalog
-
     check_registered([name], root)
     return DatasetCatalog.get(name)
 

@@ -12,6 +12,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import OpenEXR
 
 from riskmap.utils.atomic import atomic_path
 
@@ -27,8 +28,6 @@ class ExrError(ValueError):
 
 def read_channels(path: str | os.PathLike, threads: int = 1) -> dict[str, np.ndarray]:
     """All channels of an EXR as 2D arrays (H, W), keyed by full channel name."""
-    import OpenEXR
-
     path = Path(path)
     if not path.is_file():
         raise ExrError(f"{path}: EXR file not found (re-render it or remove its PNG)")
@@ -107,8 +106,6 @@ def read_depth(path: str | os.PathLike, threads: int = 1) -> np.ndarray:
 
 def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray]) -> None:
     """Write float32 channels to ``path`` atomically (temp file, then rename)."""
-    import OpenEXR
-
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     chans = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in channels.items()}
     with atomic_path(path) as tmp, OpenEXR.File(header, chans) as f:

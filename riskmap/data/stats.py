@@ -5,16 +5,16 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import matplotlib
+import matplotlib.pyplot as plt
+import pandas as pd
+
 from riskmap.utils.atomic import atomic_path
 
 
 def plot_stats(stats_csv: str | os.PathLike, out_png: str | os.PathLike, title: str = "") -> Path:
     """Stacked horizontal bars (train/val/test) per class from ``stats.csv``; writes a PNG."""
-    import matplotlib
-
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import pandas as pd
 
     stats_csv = Path(stats_csv)
     if not stats_csv.is_file():

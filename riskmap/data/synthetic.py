@@ -9,10 +9,12 @@ objects (two disconnected parts); later shapes occlude earlier ones.
 
 from __future__ import annotations
 
+import colorsys
 import os
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from riskmap.classes import load_class_table
 from riskmap.data.exr import write_exr
@@ -26,7 +28,6 @@ OBJECT_DEPTH_M = 3.0
 def class_colour(index: int) -> tuple[int, int, int]:
     """A fixed, well separated RGB colour for the 0-based individual class ``index``."""
     hue = (index * 0.61803398875) % 1.0
-    import colorsys
 
     r, g, b = colorsys.hsv_to_rgb(hue, 0.85, 0.95)
     return int(r * 255), int(g * 255), int(b * 255)
@@ -88,8 +89,6 @@ def write_raw_dataset(
     Stems are ``f"{first_stem + i:06d}"``. Pass indices are unique within the folder.
     Returns ``raw_dir``.
     """
-    from PIL import Image
-
     raw = Path(raw_dir)
     for sub in ("images", "index", "depth", "cameras"):
         (raw / sub).mkdir(parents=True, exist_ok=True)

@@ -30,11 +30,13 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+import torch
 from detectron2.data import MetadataCatalog
 from detectron2.evaluation import COCOEvaluator
 from detectron2.utils import comm
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
+from torchvision.ops import batched_nms
 
 from riskmap.classes import SAFETY, load_class_table
 from riskmap.engine.bootstrap import (
@@ -150,8 +152,6 @@ def class_nms(results: list[dict], iou_thresh: float) -> list[dict]:
     """
     if iou_thresh <= 0 or not results:
         return list(results)
-    import torch
-    from torchvision.ops import batched_nms
 
     by_image: dict[int, list[int]] = defaultdict(list)
     for j, r in enumerate(results):

@@ -20,14 +20,13 @@ from detectron2.modeling import build_model
 
 from riskmap.classes import load_class_table
 from riskmap.config import add_riskmap_config
+from riskmap.engine.training import final_weights
 
 
 class RunPredictor:
     """Mask R-CNN of a finished run (``run_dir`` = its OUTPUT_DIR) on the CPU."""
 
     def __init__(self, run_dir: str | os.PathLike, score_thresh: float = 0.5):
-        from riskmap.engine.training import final_weights
-
         self.run_dir = Path(run_dir)
         cfg_file = self.run_dir / "config.yaml"
         if not cfg_file.is_file():

@@ -36,6 +36,7 @@ from detectron2.data import (
     build_detection_test_loader,
     build_detection_train_loader,
 )
+from detectron2.data.build import filter_images_with_only_crowd_annotations
 from detectron2.engine import (
     AMPTrainer,
     DefaultTrainer,
@@ -46,13 +47,16 @@ from detectron2.engine import (
     hooks,
     launch,
 )
-from detectron2.engine.defaults import TrainerBase
+from detectron2.engine.defaults import TrainerBase, default_writers
 from detectron2.evaluation import inference_on_dataset, print_csv_format
 from detectron2.evaluation.testing import flatten_results_dict
+from detectron2.solver.build import get_default_optimizer_params as groups
+from detectron2.solver.build import maybe_add_gradient_clipping
 from detectron2.utils import comm
 from detectron2.utils.logger import setup_logger
 
 from riskmap.config import ConfigError, load_config
+from riskmap.data.datasets import check_registered, register_all
 from riskmap.data.mapper import RiskmapDatasetMapper
 from riskmap.engine.evaluation import (
     INFERENCE_DIR,
@@ -68,6 +72,7 @@ from riskmap.engine.run_files import (
     STAGES,
     final_weights,
 )
+from riskmap.engine.wandb_writer import WandbWriter, init_wandb, log_evaluation
 from riskmap.engine.weights import RiskmapCheckpointer, check_weights
 from riskmap.utils.atomic import write_text
 
@@ -80,8 +85,6 @@ KEEP_CHECKPOINTS = 2
 
 def register_datasets() -> None:
     """Register the built datasets (in every process: launch workers start fresh)."""
-    from riskmap.data.datasets import register_all
-
     register_all()
 
 
@@ -98,10 +101,6 @@ def count_training_images(cfg) -> int:
     As ``detectron2.data.get_detection_dataset_dicts``: with DATALOADER.FILTER_EMPTY_ANNOTATIONS
     (the default) images without a non-crowd annotation are dropped before training.
     """
-    from detectron2.data.build import filter_images_with_only_crowd_annotations
-
-    from riskmap.data.datasets import check_registered
-
     names = list(cfg.DATASETS.TRAIN)
     check_registered(names)
     dicts = [d for name in names for d in DatasetCatalog.get(name)]
@@ -272,8 +271,6 @@ def _optimizer(cfg, model) -> torch.optim.Optimizer:
     """RISKMAP.OPTIMIZER with detectron2's parameter groups and its per-parameter clipping."""
     if cfg.RISKMAP.OPTIMIZER == "SGD":
         return DefaultTrainer.build_optimizer(cfg, model)
-    from detectron2.solver.build import get_default_optimizer_params as groups
-    from detectron2.solver.build import maybe_add_gradient_clipping
 
     s = cfg.SOLVER
     params = groups(model, base_lr=s.BASE_LR, weight_decay_norm=s.WEIGHT_DECAY_NORM,
@@ -406,12 +403,8 @@ class Trainer(DefaultTrainer):
         return ret
 
     def build_writers(self):
-        from detectron2.engine.defaults import default_writers
-
         writers = default_writers(self.cfg.OUTPUT_DIR, self.max_iter)
         if self.wandb_run is not None:
-            from riskmap.engine.wandb_writer import WandbWriter
-
             writers.append(WandbWriter(self.wandb_run, step_offset=self.step_offset))
         return writers
 
@@ -420,8 +413,6 @@ def build_evaluator(cfg, dataset_name: str, output_dir: str | None = None) -> Ri
     """RiskmapEvaluator with lookup (b) for the individual/type groupings."""
     safety = safety_dataset_name(dataset_name, cfg.RISKMAP.DATASET, cfg.RISKMAP.GROUPING)
     if safety is not None:
-        from riskmap.data.datasets import check_registered
-
         check_registered([safety])
     return RiskmapEvaluator(dataset_name, output_dir=output_dir, safety_dataset=safety,
                             lookup_nms_thresh=cfg.RISKMAP.LOOKUP_NMS_THRESH)
@@ -517,8 +508,6 @@ def main(args):
     iterations = plan_iterations(cfg) if not args.eval_only else _planned_or_zero(cfg)
     wandb_run = None
     if cfg.RISKMAP.WANDB.ENABLED and comm.is_main_process():
-        from riskmap.engine.wandb_writer import init_wandb
-
         wandb_run = init_wandb(cfg, job_type="eval" if args.eval_only else "train")
     try:
         if args.eval_only:
@@ -539,8 +528,6 @@ def main(args):
             results = evaluate(cfg, model)
         _write_run_results(cfg, results, iterations)
         if wandb_run is not None and results:
-            from riskmap.engine.wandb_writer import log_evaluation
-
             log_evaluation(wandb_run, results, step=sum(iterations.values()))
         comm.synchronize()
         return results

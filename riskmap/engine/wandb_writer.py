@@ -19,6 +19,7 @@ import os
 import re
 from pathlib import Path
 
+import yaml
 from detectron2.utils.events import EventWriter, get_event_storage
 
 from riskmap.engine.evaluation import AP50_PREFIX, REMAPPED_PREFIX
@@ -36,17 +37,13 @@ def has_api_key() -> bool:
         return False
 
 
-def resolve_mode(configured: str = "") -> str:
+def wandb_mode(configured: str | None = None) -> str:
     """``configured``, else $WANDB_MODE, else online with an API key, else offline."""
     mode = configured or os.environ.get("WANDB_MODE", "")
     if mode in ("online", "offline", "disabled"):
         return mode
     return "online" if has_api_key() else "offline"
 
-
-def wandb_mode(cfg) -> str:
-    """cfg.RISKMAP.WANDB.MODE, else $WANDB_MODE, else online with an API key, else offline."""
-    return resolve_mode(cfg.RISKMAP.WANDB.MODE)
 
 
 def run_id(output_dir: str | os.PathLike, name: str) -> str:
@@ -83,7 +80,7 @@ def init_wandb(cfg, job_type: str = "train"):
         id=run_id(cfg.OUTPUT_DIR, cfg.RISKMAP.RUN_NAME),
         resume="allow",
         dir=str(wandb_dir),
-        mode=wandb_mode(cfg),
+        mode=wandb_mode(cfg.RISKMAP.WANDB.MODE),
         job_type=job_type,
         config=config,
         allow_val_change=True,
@@ -154,8 +151,6 @@ def sweep_wandb_settings(sweep_dir: str | os.PathLike) -> dict:
 
     GROUP defaults to the sweep folder's name (what tools/sweep.py sets), PROJECT to riskmap.
     """
-    import yaml
-
     sweep_dir = Path(sweep_dir)
     out = {"PROJECT": "riskmap", "ENTITY": "", "GROUP": "", "MODE": ""}
     for config in sorted(sweep_dir.glob("*/config.yaml")):
@@ -185,7 +180,7 @@ def init_summary_run(sweep_dir: str | os.PathLike):
     name = f"{w['GROUP']}-summary"
     return wandb.init(project=w["PROJECT"] or None, entity=w["ENTITY"] or None,
                       group=w["GROUP"], name=name, id=run_id(sweep_dir, name), resume="allow",
-                      dir=str(wandb_dir), mode=resolve_mode(w["MODE"]), job_type="summary",
+                      dir=str(wandb_dir), mode=wandb_mode(w["MODE"]), job_type="summary",
                       config={"sweep": str(sweep_dir.resolve().name)}, allow_val_change=True)
 
 

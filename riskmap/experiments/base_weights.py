@@ -22,8 +22,15 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
+from detectron2.data import DatasetCatalog, MetadataCatalog
+from detectron2.data.datasets import register_coco_instances
+from detectron2.evaluation import COCOEvaluator, inference_on_dataset
 
+from riskmap import render
 from riskmap.classes import REPO_ROOT
+from riskmap.config import load_config
+from riskmap.data.coco_builder import build_coco
+from riskmap.engine.training import Trainer, _load_model
 from riskmap.utils.atomic import atomic_path, write_json, write_text
 
 logger = logging.getLogger(__name__)
@@ -77,8 +84,6 @@ def build_object_dataset(raw: Path, out: Path, test_images: int, seed: int,
 
     Built from the ``individual`` grouping (every class of the table is an object there).
     """
-    from riskmap.data.coco_builder import build_coco
-
     anns = out / "annotations"
     paths = {s: anns / f"{OBJECT_CLASS}_{s}.json" for s in ("train", "test")}
     if all(p.is_file() for p in paths.values()):
@@ -96,9 +101,6 @@ def build_object_dataset(raw: Path, out: Path, test_images: int, seed: int,
 
 def register_object_dataset(paths: dict[str, Path]) -> dict[str, str]:
     """Register ``riskmap_base_object_{train,test}`` with detectron2; returns split -> name."""
-    from detectron2.data import DatasetCatalog, MetadataCatalog
-    from detectron2.data.datasets import register_coco_instances
-
     names = {}
     for split, path in paths.items():
         name = f"{DATASET_PREFIX}_{split}"
@@ -112,8 +114,6 @@ def register_object_dataset(paths: dict[str, Path]) -> dict[str, str]:
 
 def base_config(s: BaseSettings, names: dict[str, str], output_dir: Path):
     """The CPU preset's model as a one-class detector trained from scratch on every layer."""
-    from riskmap.config import load_config
-
     cfg = load_config(str(REPO_ROOT / BASE_CONFIG), list(s.opts))
     cfg.MODEL.WEIGHTS = ""
     cfg.MODEL.BACKBONE.FREEZE_AT = 0
@@ -139,10 +139,6 @@ def base_config(s: BaseSettings, names: dict[str, str], output_dir: Path):
 
 def evaluate_object_model(cfg, model) -> dict[str, float]:
     """COCO box and mask AP/AP50 (percent) of ``model`` on cfg.DATASETS.TEST[0]."""
-    from detectron2.evaluation import COCOEvaluator, inference_on_dataset
-
-    from riskmap.engine.training import Trainer
-
     name = cfg.DATASETS.TEST[0]
     evaluator = COCOEvaluator(name, tasks=("bbox", "segm"), distributed=False,
                               use_fast_impl=False)
@@ -195,9 +191,6 @@ def pretrain_base(s: BaseSettings, command: str = "python tools/pretrain_base.py
     Every step is skipped or resumed when its output exists: the renders, the annotations,
     the training (detectron2 checkpoints in ``s.work/train``).
     """
-    from riskmap import render
-    from riskmap.engine.training import Trainer, _load_model
-
     s.work.mkdir(parents=True, exist_ok=True)
     raw = s.work / "raw"
     t0 = time.monotonic()
@@ -224,7 +217,6 @@ def pretrain_base(s: BaseSettings, command: str = "python tools/pretrain_base.py
     model = _load_model(cfg, str(final))
     with torch.no_grad():
         metrics = evaluate_object_model(cfg, model)
-    from detectron2.data import DatasetCatalog
 
     record = {
         "command": command,

@@ -24,9 +24,14 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib import colormaps
 
+from riskmap.classes import load_class_table
 from riskmap.engine.run_files import EVALUATIONS_FILE, METRICS_FILE, RESULTS_FILE, STAGES, run_names
+from riskmap.engine.wandb_writer import STEP_KEY
 from riskmap.utils.atomic import atomic_path, write_text
 
 LOSS_KEY = "total_loss"
@@ -184,10 +189,6 @@ def collect_curves(sweep_dir: str | os.PathLike) -> list[RunCurves]:
 
 def _style(name: str, i: int) -> dict:
     """Colour by grouping, solid for plain and dashed for augmented runs."""
-    from matplotlib import colormaps
-
-    from riskmap.classes import load_class_table
-
     groupings = list(load_class_table().names)
     grouping, _, rest = name.partition("_")
     colours = colormaps["tab10"].colors
@@ -203,10 +204,7 @@ def curves_figure(curves: list[RunCurves], threads_per_run: int = 1, title: str 
     ``threads_per_run``), averaged over the runs: the runs of a sweep share one config, so
     their paces differ little. Without any ``time`` in the metrics the axis is left out.
     """
-    import matplotlib
-
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     fig, (ax_loss, ax_ap) = plt.subplots(2, 1, sharex=True, figsize=(8.5, 7.5),
                                          constrained_layout=True)
@@ -316,7 +314,6 @@ def write_curves(sweep_dir: str | os.PathLike, out_png: str | os.PathLike | None
     w.writerows(rows)
     fig = curves_figure(curves, threads_per_run,
                         f"learning curves: {sweep_dir.name}" if title is None else title)
-    import matplotlib.pyplot as plt
 
     try:
         with atomic_path(png) as tmp:
@@ -334,8 +331,6 @@ def log_curves(run, png: str | os.PathLike, csv_path: str | os.PathLike | None =
     ``step``: the run's ``global_iter`` to log at (None: no step key, e.g. a summary run).
     """
     import wandb
-
-    from riskmap.engine.wandb_writer import STEP_KEY
 
     row = {key: wandb.Image(str(png))}
     if csv_path is not None:

@@ -21,17 +21,24 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from riskmap.utils.atomic import write_json
+from PIL import Image
+
+from riskmap import render
+from riskmap.config import load_config
+from riskmap.costmap import pick_contrast_frame, write_costmap_outputs
+from riskmap.data.coco_builder import build_coco
+from riskmap.engine.run_files import run_names
+from riskmap.experiments import gallery, sweep
+from riskmap.experiments.curves import CurvesError, write_curves
+from riskmap.experiments.tables import write_tables
+from riskmap.utils.atomic import atomic_path, write_json
 
 PRESET = "cpu"
 
 
 def preset_dataset(preset: str = PRESET) -> str:
     """The dataset name a sweep preset trains on (``RISKMAP.DATASET`` of its configs)."""
-    from riskmap.config import load_config
-    from riskmap.experiments.sweep import preset_dir, run_names
-
-    return load_config(str(preset_dir(preset) / f"{run_names()[0]}.yaml")).RISKMAP.DATASET
+    return load_config(str(sweep.preset_dir(preset) / f"{run_names()[0]}.yaml")).RISKMAP.DATASET
 
 
 @dataclass
@@ -110,7 +117,6 @@ def render_phase(s: DemoSettings, raw: Path) -> Path:
     if marker.is_file():
         print(f"renders already in {raw}, skipped")
         return raw
-    from riskmap import render
 
     # Few samples + denoising: clean enough and a few seconds per image on 2 cores.
     render.render_dataset(raw, num_images=s.images, resolution=(s.width, s.height),
@@ -128,7 +134,6 @@ def build_phase(s: DemoSettings, raw: Path, datasets: Path) -> Path:
     if marker.is_file():
         print(f"annotations already in {target}/annotations, skipped")
         return target
-    from riskmap.data.coco_builder import build_coco
 
     summary = build_coco(raw, target, split=s.split, seed=s.seed, min_area=s.min_area)
     write_json(marker, {"split": s.split, "min_area": s.min_area})
@@ -138,8 +143,6 @@ def build_phase(s: DemoSettings, raw: Path, datasets: Path) -> Path:
 
 def sweep_phase(s: DemoSettings, datasets: Path):
     """The six CPU runs on the local executor; returns the planned sweep."""
-    from riskmap.experiments import sweep
-
     # The jobs inherit this environment; the demo's data never touches ./datasets.
     os.environ["DETECTRON2_DATASETS"] = str(datasets.absolute())
     opts = [*(["TEST.EVAL_PERIOD", str(s.eval_period)] if s.eval_period else []), *s.sweep_opts]
@@ -152,8 +155,6 @@ def sweep_phase(s: DemoSettings, datasets: Path):
 
 
 def table_phase(s: DemoSettings) -> dict:
-    from riskmap.experiments.tables import write_tables
-
     out = write_tables(s.out, s.out / "table2.tex")
     for run, why in out["problems"].items():
         print(f"table: {run}: {why}", file=sys.stderr)
@@ -171,24 +172,20 @@ def held_out_images(dataset_dir: Path, grouping: str = "safety", limit: int | No
 
 def render_gallery_phase(s: DemoSettings, raw: Path) -> Path:
     """The first renders with their ground truth by safety class (the paper's Fig. 5)."""
-    from riskmap.experiments.gallery import make_render_gallery
-
     out = s.out / "gallery" / "renders.png"
-    make_render_gallery(raw, out, max_images=s.gallery_images, cell_width=256)
+    gallery.make_render_gallery(raw, out, max_images=s.gallery_images, cell_width=256)
     return out
 
 
 def gallery_phase(s: DemoSettings, dataset_dir: Path, plan) -> Path | None:
     """The augmented runs' predictions on held-out renders (the paper's Fig. 1)."""
-    from riskmap.experiments.gallery import make_gallery
-
     runs = [Path(r.output_dir) for r in plan.runs if r.name.endswith("_aug") and r.finished]
     if not runs:
         print("gallery: no finished augmented run, skipped", file=sys.stderr)
         return None
     out = s.out / "gallery" / "gallery.png"
     # Tiny CPU models are unsure of themselves: a lower threshold still shows what they see.
-    make_gallery(held_out_images(dataset_dir, limit=s.gallery_images), runs, out,
+    gallery.make_gallery(held_out_images(dataset_dir, limit=s.gallery_images), runs, out,
                  score_thresh=s.score_thresh, cell_width=240, input_column=True)
     if s.readme_png is not None:
         write_small_png(out, s.readme_png)
@@ -197,10 +194,6 @@ def gallery_phase(s: DemoSettings, dataset_dir: Path, plan) -> Path | None:
 
 def write_small_png(src: Path, dst: Path, colours: int = 256) -> None:
     """A palette copy of ``src`` (a few hundred kB instead of about 1 MB) for the README."""
-    from PIL import Image
-
-    from riskmap.utils.atomic import atomic_path
-
     with Image.open(src) as im, atomic_path(dst) as tmp:
         im.convert("RGB").quantize(colours, method=Image.Quantize.FASTOCTREE).save(
             tmp, format="PNG", optimize=True)
@@ -209,8 +202,6 @@ def write_small_png(src: Path, dst: Path, colours: int = 256) -> None:
 def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path) -> dict:
     """Classic vs semantic costmap of a held-out render (from its ground truth) in which
     static, dynamic and human obstacles all lie inside the map; the first one if none does."""
-    from riskmap.costmap import pick_contrast_frame, write_costmap_outputs
-
     layouts = {p.name: p.parent.parent for p in raw.glob("layout_*/images/*.png")}
     frames = [(layouts[img.name], img.stem) for img in held_out_images(dataset_dir)]
     choice = pick_contrast_frame(frames)
@@ -227,8 +218,6 @@ def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path) -> dict:
 
 def curves_phase(s: DemoSettings) -> Path | None:
     """Loss and held-out AP50 against iteration of the six runs (``<out>/curves.png``)."""
-    from riskmap.experiments.curves import CurvesError, write_curves
-
     try:
         return write_curves(s.out, threads_per_run=s.cpus_per_run or 1)["png"]
     except CurvesError as e:

@@ -14,8 +14,19 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import torch
+
 from riskmap.config import ConfigError, load_config
+from riskmap.data.datasets import get_dataset_dicts
 from riskmap.engine.bootstrap import EVAL_DATA_FILE, INFERENCE_DIR, PerImageEval, write_eval_data
+from riskmap.engine.evaluation import (
+    AP50_PREFIX,
+    REMAPPED_PREFIX,
+    RESULTS_FILE,
+    build_results,
+    write_results,
+)
+from riskmap.engine.training import build_evaluator
 
 PREDICTIONS_FILE = "instances_predictions.pth"
 CONFIG_FILE = "config.yaml"
@@ -49,8 +60,6 @@ def run_config(run_dir: str | os.PathLike):
 
 def saved_predictions(run_dir: str | os.PathLike) -> list[dict]:
     """The test predictions detectron2 saved in ``<run>/inference/instances_predictions.pth``."""
-    import torch
-
     path = Path(run_dir) / INFERENCE_DIR / PREDICTIONS_FILE
     if not path.is_file():
         raise RunFolderError(f"{path} not found: evaluate the run first (train_net.py "
@@ -72,9 +81,6 @@ def evaluate_saved(run_dir: str | os.PathLike, nms_threshs: list[float],
     Datasets are registered from ``$DETECTRON2_DATASETS`` (KeyError with a hint if the
     run's test set or its safety counterpart is not there).
     """
-    from riskmap.data.datasets import get_dataset_dicts
-    from riskmap.engine.training import build_evaluator
-
     cfg = run_config(run_dir)
     preds = saved_predictions(run_dir) if predictions is None else predictions
     dataset = cfg.DATASETS.TEST[0]
@@ -99,8 +105,6 @@ def evaluate_saved(run_dir: str | os.PathLike, nms_threshs: list[float],
 
 def rewrite_run(run_dir: str | os.PathLike, evaluation: Evaluation) -> Path:
     """Write ``evaluation`` as the run's evaldata.npz and results.json (other keys kept)."""
-    from riskmap.engine.evaluation import RESULTS_FILE, build_results, write_results
-
     cfg = run_config(run_dir)
     old_path = Path(run_dir) / RESULTS_FILE
     old = json.loads(old_path.read_text()) if old_path.is_file() else {}
@@ -116,8 +120,6 @@ def rewrite_run(run_dir: str | os.PathLike, evaluation: Evaluation) -> Path:
 def lookup_comparison(evaluations: list[Evaluation]) -> list[list]:
     """Rows [label, AP50 per evaluation...] of lookup (b) (bbox): safety classes, their mean,
     pycocotools' AP50 over all classes and the number of relabelled detections evaluated."""
-    from riskmap.engine.evaluation import AP50_PREFIX, REMAPPED_PREFIX
-
     per = [e.results.get(REMAPPED_PREFIX + "bbox", {}) for e in evaluations]
     classes = sorted({k[len(AP50_PREFIX):] for r in per for k in r if k.startswith(AP50_PREFIX)})
     rows = [[c, *[r.get(AP50_PREFIX + c) for r in per]] for c in classes]

@@ -1,0 +1,280 @@
+"""The project's config keys (``cfg.RISKMAP``) and a start-up check of a whole config.
+
+``add_riskmap_config(cfg)`` adds every key with its default; ``load_config`` merges a
+config file and command-line overrides and turns detectron2's bare "Non-existent key"
+errors into a message that names the key, the file and the valid choices.
+"""
+
+from __future__ import annotations
+
+import difflib
+import logging
+import re
+from pathlib import Path
+
+from detectron2.config import CfgNode as CN
+from detectron2.config import get_cfg
+
+import riskmap.modeling.backbone  # noqa: F401  (registers the CPU preset's backbone)
+from riskmap.classes import REPO_ROOT, ClassTableError, load_class_table
+from riskmap.data.coco_builder import SPLITS
+
+OPTIMIZERS = ("SGD", "AdamW")
+# detectron2's per-parameter clip types, and "full_model": one norm over all gradients
+# (riskmap.engine.training builds that one; detectron2 itself has only the first two).
+CLIP_TYPES = ("value", "norm", "full_model")
+# Norms that hold statistics learned elsewhere: random weights give them nothing to freeze.
+FROZEN_NORMS = ("FrozenBN",)
+SCRATCH_NORM = "GN"
+
+logger = logging.getLogger(__name__)
+
+
+class ConfigError(ValueError):
+    """A config file or override is wrong; the message names the key and the fix."""
+
+
+def add_riskmap_config(cfg: CN) -> CN:
+    """Add the ``RISKMAP`` keys (with defaults) to a detectron2 config, in place."""
+    _C = cfg
+    _C.RISKMAP = CN()
+    # Dataset prefix: DATASETS.TRAIN/TEST become "<DATASET>_<GROUPING>_train" / "_test"
+    # (registered by riskmap.data.datasets.register_all from $DETECTRON2_DATASETS/<DATASET>/).
+    _C.RISKMAP.DATASET = "industrial"
+    # Class grouping to train on: a grouping of datasets/classes.csv (individual, type, safety).
+    _C.RISKMAP.GROUPING = "safety"
+    # Split evaluated at the end of training and by --eval-only (test, val or train).
+    _C.RISKMAP.EVAL_SPLIT = "test"
+    # Name of the run in results.json and wandb; "" = the config file's name without .yaml.
+    _C.RISKMAP.RUN_NAME = ""
+    # Epochs of stage "heads" (ResNet frozen, FREEZE_AT 5: FPN, RPN and ROI heads train).
+    _C.RISKMAP.HEADS_EPOCHS = 10.0
+    # Epochs of stage "all" (every layer, FREEZE_AT 0), started from the heads' final weights.
+    # 0 skips a stage; a stage runs ceil(epochs * STEPS_PER_EPOCH) iterations.
+    _C.RISKMAP.ALL_EPOCHS = 5.0
+    # Optimizer: "SGD" (detectron2's, SOLVER.MOMENTUM) or "AdamW" (betas 0.9/0.999); both
+    # take SOLVER.BASE_LR, WEIGHT_DECAY and CLIP_GRADIENTS.
+    _C.RISKMAP.OPTIMIZER = "SGD"
+    # Lookup (b) of the individual/type runs: IoU threshold of the class-wise NMS applied to
+    # the detections after relabelling them to safety classes (one object seen as "rack"
+    # and "shelf" would otherwise count once right and once wrong); 0.5 as detectron2's
+    # MODEL.ROI_HEADS.NMS_THRESH_TEST. 0 or negative: no NMS.
+    _C.RISKMAP.LOOKUP_NMS_THRESH = 0.5
+    # Iterations (batches of SOLVER.IMS_PER_BATCH images) of one epoch. 0 = one full pass
+    # over the training set: ceil(images / IMS_PER_BATCH), counting the images detectron2's
+    # loader trains on (without those that DATALOADER.FILTER_EMPTY_ANNOTATIONS drops).
+    _C.RISKMAP.STEPS_PER_EPOCH = 0
+
+    # Live imgaug augmentation of training images (never of test images).
+    _C.RISKMAP.AUGMENT = CN()
+    # Off for the paper's "plain" runs, on for its "augm." runs.
+    _C.RISKMAP.AUGMENT.ENABLED = False
+    # imgaug SomeOf: how many of the five augmenters are applied to one image (min, max).
+    _C.RISKMAP.AUGMENT.SOME_OF = (1, 3)
+    # (1) horizontal flip: no parameter; when chosen it always flips.
+    # (2) motion blur: kernel size range in pixels (odd sizes >= 3).
+    _C.RISKMAP.AUGMENT.MOTION_BLUR_KERNEL = (3, 7)
+    # (3) dropout and noise: fraction of pixels set to black (range) ...
+    _C.RISKMAP.AUGMENT.DROPOUT = (0.0, 0.03)
+    # ... and the std of additive Gaussian noise, in 8-bit intensity units (range).
+    _C.RISKMAP.AUGMENT.NOISE_STD = (0.0, 10.0)
+    # (4) hue shift (imgaug hue units, -255..255 = full circle) and saturation shift (range).
+    _C.RISKMAP.AUGMENT.HUE_SHIFT = (-20, 20)
+    _C.RISKMAP.AUGMENT.SATURATION_SHIFT = (-30, 30)
+    # (5) perspective transform: std of the corner jitter, as a fraction of the image size.
+    _C.RISKMAP.AUGMENT.PERSPECTIVE_SCALE = (0.02, 0.08)
+
+    # Weights & Biases logging (offline when no API key is configured).
+    _C.RISKMAP.WANDB = CN()
+    # False: no wandb at all.
+    _C.RISKMAP.WANDB.ENABLED = True
+    _C.RISKMAP.WANDB.PROJECT = "riskmap"
+    # wandb entity (user or team); "" = the default entity of the API key.
+    _C.RISKMAP.WANDB.ENTITY = ""
+    # Groups runs in the wandb UI (e.g. one sweep); "" = none.
+    _C.RISKMAP.WANDB.GROUP = ""
+    # "online", "offline" or "" (= online if an API key is configured, else offline).
+    _C.RISKMAP.WANDB.MODE = ""
+    return cfg
+
+
+def _valid_keys_hint(cfg: CN, full_key: str) -> str:
+    """The valid keys beside a misspelt ``full_key`` (with close matches first)."""
+    parts = full_key.split(".")
+    node = cfg
+    prefix = []
+    for p in parts[:-1]:
+        if isinstance(node, CN) and p in node:
+            node = node[p]
+            prefix.append(p)
+        else:
+            break
+    if not isinstance(node, CN):
+        return ""
+    wrong = parts[len(prefix)]
+    keys = sorted(node.keys())
+    close = difflib.get_close_matches(wrong, keys, n=3)
+    where = ".".join(prefix) or "the top level"
+    hint = f"; valid keys under {where}: {', '.join(keys)}"
+    if close:
+        hint = f"; did you mean {' or '.join('.'.join([*prefix, c]) for c in close)}?" + hint
+    return hint
+
+
+def _unknown_key_error(cfg: CN, err: Exception, source: str) -> ConfigError | None:
+    m = re.search(r"Non-existent (?:config )?key: ([\w.]+)", str(err))
+    if not m:
+        return None
+    key = m.group(1)
+    return ConfigError(f"unknown config key {key} in {source}{_valid_keys_hint(cfg, key)}")
+
+
+def check_config(cfg: CN) -> None:
+    """Raise ConfigError if a RISKMAP value is invalid (grouping, epochs, augment ranges)."""
+    table = load_class_table()
+    try:
+        table.grouping(cfg.RISKMAP.GROUPING)
+    except ClassTableError:
+        raise ConfigError(
+            f"unknown RISKMAP.GROUPING {cfg.RISKMAP.GROUPING!r}; valid choices: "
+            + ", ".join(table.names)
+        ) from None
+    for key in ("HEADS_EPOCHS", "ALL_EPOCHS", "STEPS_PER_EPOCH"):
+        if cfg.RISKMAP[key] < 0:
+            raise ConfigError(f"RISKMAP.{key} must be >= 0, got {cfg.RISKMAP[key]}")
+    clip = cfg.SOLVER.CLIP_GRADIENTS
+    if clip.ENABLED and clip.CLIP_TYPE not in CLIP_TYPES:
+        raise ConfigError(f"unknown SOLVER.CLIP_GRADIENTS.CLIP_TYPE {clip.CLIP_TYPE!r}; valid: "
+                          + ", ".join(CLIP_TYPES))
+    if cfg.RISKMAP.EVAL_SPLIT not in SPLITS:
+        raise ConfigError(f"unknown RISKMAP.EVAL_SPLIT {cfg.RISKMAP.EVAL_SPLIT!r}; valid: "
+                          + ", ".join(SPLITS))
+    if cfg.RISKMAP.LOOKUP_NMS_THRESH > 1:
+        raise ConfigError(f"RISKMAP.LOOKUP_NMS_THRESH is an IoU (<= 1; 0 or negative: no NMS), "
+                          f"got {cfg.RISKMAP.LOOKUP_NMS_THRESH}")
+    lo, hi = cfg.RISKMAP.AUGMENT.SOME_OF
+    if not 0 <= lo <= hi <= 5:
+        raise ConfigError(f"RISKMAP.AUGMENT.SOME_OF must be (min, max) with 0<=min<=max<=5, "
+                          f"got {tuple(cfg.RISKMAP.AUGMENT.SOME_OF)}")
+    if cfg.RISKMAP.OPTIMIZER not in OPTIMIZERS:
+        raise ConfigError(f"unknown RISKMAP.OPTIMIZER {cfg.RISKMAP.OPTIMIZER!r}; valid: "
+                          + ", ".join(OPTIMIZERS))
+    if cfg.TEST.EVAL_PERIOD < 0:
+        raise ConfigError(f"TEST.EVAL_PERIOD must be >= 0 (0 = no periodic evaluation), got "
+                          f"{cfg.TEST.EVAL_PERIOD}")
+    mode = cfg.RISKMAP.WANDB.MODE
+    if mode not in ("", "online", "offline"):
+        raise ConfigError(f"unknown RISKMAP.WANDB.MODE {mode!r}; valid: '', online, offline")
+
+
+def scratch_norms(cfg: CN) -> str | None:
+    """Switch frozen BatchNorm to GroupNorm when training from scratch; the notice, or None.
+
+    With ``MODEL.WEIGHTS ""`` a frozen BatchNorm holds the initial statistics (mean 0, var 1):
+    it normalizes nothing, activations grow through the ResNet and the losses diverge at once
+    (paper preset at 64 px: total loss about 100 at the first iteration, about 3 with
+    GroupNorm). GroupNorm needs no learned statistics. MODEL.RESNETS.NORM becomes "GN", and
+    MODEL.FPN.NORM too where it is unset (""), as in the CPU preset. Changes ``cfg`` in
+    place (it must not be frozen).
+    """
+    if cfg.MODEL.WEIGHTS or cfg.MODEL.RESNETS.NORM not in FROZEN_NORMS:
+        return None
+    frozen = cfg.MODEL.RESNETS.NORM
+    cfg.MODEL.RESNETS.NORM = SCRATCH_NORM
+    keys = ["MODEL.RESNETS.NORM"]
+    if not cfg.MODEL.FPN.NORM:
+        cfg.MODEL.FPN.NORM = SCRATCH_NORM
+        keys.append("MODEL.FPN.NORM")
+    return (f'training from scratch (MODEL.WEIGHTS ""): {" and ".join(keys)} set to '
+            f'"{SCRATCH_NORM}" (GroupNorm) instead of "{frozen}", whose frozen statistics of '
+            "random weights make the losses diverge; set MODEL.RESNETS.NORM to another "
+            'trainable norm ("BN", "SyncBN") to override')
+
+
+def dataset_names(cfg: CN) -> tuple[str, str]:
+    """(train, evaluated) detectron2 dataset names: ``<DATASET>_<GROUPING>_<split>``."""
+    prefix = f"{cfg.RISKMAP.DATASET}_{cfg.RISKMAP.GROUPING}"
+    return f"{prefix}_train", f"{prefix}_{cfg.RISKMAP.EVAL_SPLIT}"
+
+
+def _ints_as_floats(cfg: CN, opts: list[str]) -> list[str]:
+    """Let ``KEY 10`` set a float key (yacs would reject the int as a type mismatch)."""
+    out = list(opts)
+    for i in range(0, len(out), 2):
+        node = cfg
+        for part in out[i].split("."):
+            node = node.get(part) if isinstance(node, CN) else None
+        if isinstance(node, float) and re.fullmatch(r"[+-]?\d+", str(out[i + 1])):
+            out[i + 1] = f"{out[i + 1]}.0"
+    return out
+
+
+def default_output_dir(config_file: str | None, run_name: str) -> str:
+    """``runs/<config path below configs/ without .yaml>`` (e.g. runs/cpu/safety_aug)."""
+    if config_file:
+        parts = Path(config_file).with_suffix("").parts
+        if "configs" in parts:
+            rel = parts[len(parts) - 1 - parts[::-1].index("configs") + 1:]
+            return str(Path("runs", *rel))
+    return str(Path("runs") / run_name)
+
+
+def resolve_weights_path(weights: str) -> str:
+    """A relative MODEL.WEIGHTS that is not found from the current folder but is a file of the
+    repository (the CPU configs' ``weights/base_object_r18.pth``) -> its absolute path.
+
+    URLs, absolute paths, "" and files found from the current folder are returned unchanged.
+    """
+    if not weights or "://" in weights or Path(weights).is_absolute() or Path(weights).exists():
+        return weights
+    in_repo = REPO_ROOT / weights
+    return str(in_repo) if in_repo.is_file() else weights
+
+
+def load_config(config_file: str | None, opts: list[str] | None = None) -> CN:
+    """detectron2 defaults + RISKMAP keys + ``config_file`` + ``opts``, derived keys set.
+
+    Derived: DATASETS.TRAIN/TEST from RISKMAP.DATASET/GROUPING, ROI_HEADS.NUM_CLASSES from
+    the class table, RISKMAP.RUN_NAME from the file name, GroupNorm for a from-scratch
+    training of a frozen-BatchNorm config (:func:`scratch_norms`, logged). Errors are
+    ConfigError.
+    """
+    cfg = get_cfg()
+    add_riskmap_config(cfg)
+    if config_file:
+        path = Path(config_file)
+        if not path.is_file():
+            raise ConfigError(f"config file {config_file} not found")
+        try:
+            cfg.merge_from_file(str(path))
+        except (KeyError, AssertionError) as e:
+            err = _unknown_key_error(cfg, e, f"config file {config_file} (or its _BASE_)")
+            if err is None:
+                raise ConfigError(f"config file {config_file}: {e}") from e
+            raise err from None
+    if opts:
+        if len(opts) % 2:
+            raise ConfigError(f"command-line overrides must be KEY VALUE pairs, got {opts}")
+        try:
+            cfg.merge_from_list(_ints_as_floats(cfg, list(opts)))
+        except (KeyError, AssertionError) as e:
+            err = _unknown_key_error(cfg, e, "the command-line overrides")
+            if err is None:
+                raise ConfigError(f"command-line overrides: {e}") from e
+            raise err from None
+        except ValueError as e:
+            raise ConfigError(f"command-line overrides: {e}") from e
+    check_config(cfg)
+    notice = scratch_norms(cfg)
+    if notice:
+        logger.warning(notice)
+    if not cfg.RISKMAP.RUN_NAME:
+        cfg.RISKMAP.RUN_NAME = Path(config_file).stem if config_file else "run"
+    if not cfg.OUTPUT_DIR:
+        cfg.OUTPUT_DIR = default_output_dir(config_file, cfg.RISKMAP.RUN_NAME)
+    cfg.MODEL.WEIGHTS = resolve_weights_path(cfg.MODEL.WEIGHTS)
+    train, test = dataset_names(cfg)
+    cfg.DATASETS.TRAIN = (train,)
+    cfg.DATASETS.TEST = (test,)
+    cfg.MODEL.ROI_HEADS.NUM_CLASSES = load_class_table().grouping(cfg.RISKMAP.GROUPING).num_classes
+    return cfg

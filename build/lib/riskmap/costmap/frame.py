@@ -1,0 +1,390 @@
+"""One RGB-D frame -> semantic and classic costmaps, from ground truth or a trained run.
+
+Detections are instance masks (image pixels) with a safety class. Their valid-depth pixels are
+back-projected into the world (metres), kept within the height band above the floor and marked
+as their class's obstacle cells; each human instance also gives a person at the centroid of its
+points (for the proxemic cost). Ground truth comes from a raw dataset folder (contract 1: index
+EXR + scene.json, individual category -> safety class by the class table); a trained run comes
+through :class:`riskmap.engine.predictor.RunPredictor`. :func:`pick_contrast_frame` picks, among
+frames, one with an instance of every safety class inside the map (for the comparison figure).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from riskmap.classes import INDIVIDUAL, load_class_table
+from riskmap.costmap.figure import write_comparison_figure
+from riskmap.costmap.geometry import (
+    Camera,
+    GeometryError,
+    GridSpec,
+    backproject,
+    check_depth,
+    load_camera,
+    observed_cells,
+    points_in_band,
+)
+from riskmap.costmap.inflation import translate_to_occupancy
+from riskmap.costmap.io import save_npy, write_map_server
+from riskmap.costmap.layers import ObstacleGrid, classic_costmap, semantic_costmap
+from riskmap.costmap.params import CostmapParams, check_class_name, safety_class_names
+from riskmap.costmap.social import Human, HumanTracker, match_motions
+from riskmap.data.exr import ExrError, read_depth, read_index
+
+
+class FrameError(ValueError):
+    """A frame's files are missing or inconsistent."""
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One instance: ``mask`` (H, W) bool in image pixels, its safety class (None = no class,
+    gets the default margin), a score in 0..1 and the predicted/annotated class name."""
+
+    mask: np.ndarray
+    safety: str | None
+    score: float = 1.0
+    label: str | None = None
+
+
+@dataclass(frozen=True)
+class RobotPose:
+    """Robot position (world m) and heading (rad)."""
+
+    x: float
+    y: float
+    yaw: float = 0.0
+
+    def as_tuple(self) -> tuple[float, float, float]:
+        return (self.x, self.y, self.yaw)
+
+
+@dataclass
+class FrameCostmap:
+    """Both costmaps of one frame (uint8, row 0 = lowest y) and what they were made from."""
+
+    grid: GridSpec
+    semantic: np.ndarray
+    classic: np.ndarray
+    obstacles: ObstacleGrid
+    humans: list[Human]
+    robot: RobotPose
+    unknown: np.ndarray | None
+    params: CostmapParams = field(repr=False, default_factory=CostmapParams)
+
+
+# ---------------------------------------------------------------------------- inputs
+
+def frame_paths(raw_dir: str | os.PathLike, stem: str) -> dict[str, Path]:
+    """The raw dataset files of one frame.
+
+    ``raw_dir`` is a raw (layout) folder with ``scene.json``, or a folder one or two levels
+    above such folders (e.g. ``datasets/industrial/raw`` or ``datasets/industrial``).
+    """
+    raw = Path(raw_dir)
+    if not raw.is_dir():
+        raise FrameError(f"raw dataset folder {raw} not found")
+    if not (raw / "scene.json").is_file():
+        hits = sorted({p.parent.parent for pattern in (f"*/index/{stem}.exr",
+                                                        f"*/*/index/{stem}.exr")
+                       for p in raw.glob(pattern) if (p.parent.parent / "scene.json").is_file()})
+        if not hits:
+            raise FrameError(f"{raw}: no scene.json, and no raw folder one or two levels below "
+                             f"holds index/{stem}.exr; pass the raw folder of the frame")
+        if len(hits) > 1:
+            raise FrameError(f"{raw}: stem {stem} is in several raw folders "
+                             f"({', '.join(str(h) for h in hits)}); pass the one to use")
+        raw = hits[0]
+    return {
+        "raw": raw,
+        "scene": raw / "scene.json",
+        "image": raw / "images" / f"{stem}.png",
+        "index": raw / "index" / f"{stem}.exr",
+        "depth": raw / "depth" / f"{stem}.exr",
+        "camera": raw / "cameras" / f"{stem}.json",
+    }
+
+
+def read_depth_file(path: str | os.PathLike) -> np.ndarray:
+    """Depth (H, W) metres from an EXR (channel ``depth``) or ``.npy``; clear errors."""
+    path = Path(path)
+    if not path.is_file():
+        raise FrameError(f"depth file {path} not found")
+    try:
+        depth = np.load(path) if path.suffix == ".npy" else read_depth(path)
+    except (ExrError, ValueError, OSError) as e:
+        raise FrameError(f"depth file {path} is unreadable: {e}") from None
+    return check_depth(depth, str(path))
+
+
+def detections_from_ground_truth(index_path: str | os.PathLike, scene_path: str | os.PathLike
+                                 ) -> list[Detection]:
+    """Ground-truth instances of a frame: one per object pass index in the index EXR.
+
+    Each instance's individual category (scene.json) maps to its safety class by the class
+    table; instances whose category is background in the safety grouping are dropped.
+    """
+    scene_path = Path(scene_path)
+    if not scene_path.is_file():
+        raise FrameError(f"scene file {scene_path} not found")
+    try:
+        instances = json.loads(scene_path.read_text())["instances"]
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise FrameError(f"{scene_path}: needs an 'instances' mapping ({e})") from None
+    index = read_index(index_path)
+    table = load_class_table()
+    to_safety = table.to_safety(INDIVIDUAL)
+    dets = []
+    for idx in np.unique(index):
+        if idx == 0:
+            continue
+        info = instances.get(str(int(idx)))
+        if info is None or "category" not in info:
+            raise FrameError(f"{index_path}: pass index {idx} has no entry with a 'category' "
+                             f"in {scene_path}")
+        cat = info["category"]
+        table.check_individual(cat, str(scene_path))
+        safety = to_safety[cat]
+        if safety is None:
+            continue
+        dets.append(Detection(index == idx, safety, 1.0, cat))
+    return dets
+
+
+def ground_truth_frame(raw_dir: str | os.PathLike, stem: str
+                       ) -> tuple[Camera, np.ndarray, list[Detection]]:
+    """Camera, depth (metres) and ground-truth detections of one raw-dataset frame."""
+    paths = frame_paths(raw_dir, stem)
+    camera = load_camera(paths["camera"])
+    depth = read_depth_file(paths["depth"])
+    return camera, depth, detections_from_ground_truth(paths["index"], paths["scene"])
+
+
+def detections_from_run(predictor, image_bgr: np.ndarray) -> list[Detection]:
+    """Detections of a trained run (``RunPredictor``) on a BGR uint8 image.
+
+    Predictions whose class is background in the safety grouping (safety None) are dropped;
+    a prediction without mask uses its box.
+    """
+    dets = []
+    h, w = image_bgr.shape[:2]
+    for p in predictor.predict_safety(image_bgr):
+        if p["safety"] is None:
+            continue
+        mask = p.get("mask")
+        if mask is None:  # a model without mask head: its box is the footprint in the image
+            x0, y0, x1, y1 = (int(round(v)) for v in p["box"])
+            mask = np.zeros((h, w), bool)
+            mask[max(0, y0):max(0, y1), max(0, x0):max(0, x1)] = True
+        dets.append(Detection(np.asarray(mask, dtype=bool), p["safety"], float(p["score"]),
+                              p["cls"]))
+    return dets
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """BGR uint8 image (OpenCV order, as detectron2's predictors expect)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FrameError(f"image file {path} not found")
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise FrameError(f"image file {path} is unreadable")
+    return img
+
+
+def read_laser(path: str | os.PathLike) -> np.ndarray:
+    """Class-less obstacle points (N, 2) in world metres from ``.npy`` or ``.csv`` (x,y)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FrameError(f"laser points file {path} not found")
+    arr = np.load(path) if path.suffix == ".npy" else np.loadtxt(path, delimiter=",", ndmin=2)
+    arr = np.asarray(arr, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] < 2:
+        raise FrameError(f"{path}: expected N x 2 world points (x, y in metres)")
+    return arr[:, :2]
+
+
+# ---------------------------------------------------------------------------- costmaps
+
+def obstacles_from_detections(detections: list[Detection], depth: np.ndarray, camera: Camera,
+                              grid: GridSpec, params: CostmapParams,
+                              laser_xy: np.ndarray | None = None
+                              ) -> tuple[ObstacleGrid, list[Human]]:
+    """Obstacle cells per class, and one person per human instance with points in the band."""
+    depth = check_depth(depth)
+    obstacles = ObstacleGrid.empty(grid)
+    humans = []
+    for i, det in enumerate(detections):
+        if det.safety is not None:
+            check_class_name(det.safety, f"detection {i}")
+        if det.mask.shape != depth.shape:
+            raise GeometryError(
+                f"detection {i} ({det.label or det.safety}): mask is {det.mask.shape[1]}x"
+                f"{det.mask.shape[0]} px but depth is {depth.shape[1]}x{depth.shape[0]} px; "
+                "masks and depth must come from the same frame and resolution")
+        pts = points_in_band(backproject(camera, depth, det.mask), params.min_height,
+                             params.max_height)
+        obstacles.add_points(det.safety, pts)
+        if det.safety == params.social.human_class and len(pts):
+            humans.append(Human(float(pts[:, 0].mean()), float(pts[:, 1].mean())))
+    if laser_xy is not None and len(laser_xy):
+        obstacles.add_points(None, laser_xy)
+    return obstacles, humans
+
+
+def costmap_from_frame(detections: list[Detection], depth: np.ndarray, camera: Camera, *,
+                       params: CostmapParams | None = None, grid: GridSpec | None = None,
+                       robot: RobotPose | None = None, size: tuple[float, float] = (10.0, 10.0),
+                       resolution: float = 0.05, laser_xy: np.ndarray | None = None,
+                       human_motions: list[Human] | None = None,
+                       tracker: HumanTracker | None = None, time_s: float = 0.0
+                       ) -> FrameCostmap:
+    """Semantic and classic costmaps of one frame.
+
+    ``robot`` defaults to the camera's floor position and heading; ``grid`` to ``size``
+    metres (x, y) at ``resolution`` m centred on the robot. People get velocities from
+    ``human_motions`` (nearest given person within 1 m) or from ``tracker`` (updated with
+    this frame's people at ``time_s`` seconds).
+    """
+    params = CostmapParams() if params is None else params
+    if robot is None:
+        robot = RobotPose(float(camera.position[0]), float(camera.position[1]), camera.yaw)
+    if grid is None:
+        grid = GridSpec.centred(robot.x, robot.y, size[0], size[1], resolution)
+    depth = check_depth(depth)
+    obstacles, humans = obstacles_from_detections(detections, depth, camera, grid, params,
+                                                  laser_xy)
+    if tracker is not None:
+        humans = tracker.update(time_s, [(h.x, h.y) for h in humans])
+    if human_motions:
+        humans = match_motions(humans, list(human_motions))
+    unknown = ~observed_cells(grid, camera, depth) if params.track_unknown else None
+    semantic = semantic_costmap(obstacles, params, humans, unknown)
+    classic = classic_costmap(obstacles, params, unknown)
+    return FrameCostmap(grid, semantic, classic, obstacles, humans, robot, unknown, params)
+
+
+# ---------------------------------------------------------------------------- frame choice
+
+@dataclass(frozen=True)
+class FrameChoice:
+    """A frame picked for the figure: its raw folder and stem, and per safety class how many
+    ground-truth instances lie inside the map."""
+
+    raw_dir: Path
+    stem: str
+    counts: dict[str, int]
+
+
+def obstacles_inside(camera: Camera, depth: np.ndarray, detections: list[Detection],
+                     grid: GridSpec, params: CostmapParams) -> dict[str, int]:
+    """Per safety class, the instances inside ``grid``: the centroid of an instance's points in
+    the height band lies within the grid's extent (instances without such points are out)."""
+    x0, x1, y0, y1 = grid.extent
+    counts = {n: 0 for n in safety_class_names()}
+    for det in detections:
+        if det.safety is None:
+            continue
+        pts = points_in_band(backproject(camera, depth, det.mask), params.min_height,
+                             params.max_height)
+        if len(pts):
+            cx, cy = pts[:, 0].mean(), pts[:, 1].mean()
+            if x0 <= cx < x1 and y0 <= cy < y1:
+                counts[det.safety] = counts.get(det.safety, 0) + 1
+    return counts
+
+
+def pick_contrast_frame(frames, *, classes: tuple[str, ...] | None = None,
+                        params: CostmapParams | None = None,
+                        size: tuple[float, float] = (10.0, 10.0), resolution: float = 0.05
+                        ) -> FrameChoice | None:
+    """The frame, among ``frames`` ((raw folder, stem) pairs, as for
+    :func:`write_costmap_outputs`), in which every class of ``classes`` (default: every safety
+    class) has a ground-truth instance inside the map, or None if no frame has all of them.
+
+    The map is the one :func:`write_costmap_outputs` draws by default: ``size`` metres at
+    ``resolution`` m centred on the camera. Preferred: the most instances of the rarest class,
+    then the most in all; ties go to the earlier frame.
+    """
+    params = CostmapParams() if params is None else params
+    classes = tuple(safety_class_names() if classes is None else classes)
+    for name in classes:
+        check_class_name(name, "classes")
+    best, best_key = None, None
+    for raw_dir, stem in frames:
+        camera, depth, dets = ground_truth_frame(raw_dir, stem)
+        grid = GridSpec.centred(float(camera.position[0]), float(camera.position[1]), size[0],
+                                size[1], resolution)
+        counts = obstacles_inside(camera, depth, dets, grid, params)
+        if not all(counts.get(c, 0) for c in classes):
+            continue
+        key = (min(counts[c] for c in classes), sum(counts[c] for c in classes))
+        if best_key is None or key > best_key:
+            best = FrameChoice(frame_paths(raw_dir, stem)["raw"], stem, counts)
+            best_key = key
+    return best
+
+
+def save_costmaps(result: FrameCostmap, out_dir: str | os.PathLike, name: str,
+                  title: str = "") -> dict[str, Path]:
+    """Write both costmaps (map_server PGM+YAML, raw ``.npy``, OccupancyGrid int8 ``.npy``)
+    and the comparison figure into ``out_dir``; returns the paths by key."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, Path] = {}
+    for kind, costs in (("semantic", result.semantic), ("classic", result.classic)):
+        occ = translate_to_occupancy(costs)
+        paths[f"{kind}_costs"] = save_npy(out / f"{name}_{kind}_costs.npy", costs)
+        paths[f"{kind}_occupancy"] = save_npy(out / f"{name}_{kind}_occupancy.npy", occ)
+        paths[f"{kind}_yaml"] = write_map_server(out / f"{name}_{kind}.yaml", occ, result.grid)
+        paths[f"{kind}_pgm"] = paths[f"{kind}_yaml"].with_suffix(".pgm")
+    paths["figure"] = write_comparison_figure(
+        out / f"{name}_comparison.png", result.grid, result.classic, result.semantic,
+        result.robot.as_tuple(), result.humans, title, obstacles=result.obstacles,
+        params=result.params)
+    return paths
+
+
+def write_costmap_outputs(raw_dir: str | os.PathLike, stem: str, out_dir: str | os.PathLike, *,
+                          params: CostmapParams | None = None, grid: GridSpec | None = None,
+                          robot: RobotPose | None = None, size: tuple[float, float] = (10.0, 10.0),
+                          resolution: float = 0.05, laser_xy: np.ndarray | None = None,
+                          human_motions: list[Human] | None = None,
+                          previous_stems: tuple[str, ...] = (), frame_dt: float = 0.1,
+                          name: str | None = None) -> dict[str, Path]:
+    """All outputs + the figure of one raw-dataset frame, from its ground truth.
+
+    ``previous_stems``: earlier frames of the same sequence (oldest first, ``frame_dt``
+    seconds apart) whose people feed the tracker for velocities. Files are named
+    ``<name>_...`` (default: the stem).
+    """
+    params = CostmapParams() if params is None else params
+    tracker = HumanTracker() if previous_stems else None
+    for i, prev in enumerate(previous_stems):
+        camera, depth, dets = ground_truth_frame(raw_dir, prev)
+        # People's positions do not depend on the grid: any grid around the camera serves.
+        grid_prev = grid or GridSpec.centred(float(camera.position[0]), float(camera.position[1]),
+                                             size[0], size[1], resolution)
+        _, humans = obstacles_from_detections(dets, depth, camera, grid_prev, params)
+        tracker.update(i * frame_dt, [(h.x, h.y) for h in humans])
+    camera, depth, dets = ground_truth_frame(raw_dir, stem)
+    result = costmap_from_frame(dets, depth, camera, params=params, grid=grid, robot=robot,
+                                size=size, resolution=resolution, laser_xy=laser_xy,
+                                human_motions=human_motions, tracker=tracker,
+                                time_s=len(previous_stems) * frame_dt)
+    return save_costmaps(result, out_dir, name or stem, title=f"frame {stem} (ground truth)")
+
+
+def robot_from_args(values: list[float] | None) -> RobotPose | None:
+    """``[x, y, yaw_degrees]`` -> RobotPose, None passes through."""
+    if values is None:
+        return None
+    return RobotPose(float(values[0]), float(values[1]), math.radians(float(values[2])))

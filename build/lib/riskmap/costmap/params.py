@@ -1,0 +1,264 @@
+"""Costmap parameters: per-safety-class inflation, the robot, the height band, social costs.
+
+Units: metres, metres per second, cost values 0..255 (costmap_2d convention). The class
+names are the safety classes of the class table (``datasets/classes.csv``) plus
+``default``, the margin of obstacles that have no class (e.g. laser points). Parameters
+come from the dataclass defaults, a YAML file (:func:`load_params`) and
+``CLASS.KEY=VALUE`` overrides (:func:`apply_overrides`), in that order.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from riskmap.classes import SAFETY, load_class_table
+
+DEFAULT_CLASS = "default"
+
+# Margins of the paper's Fig. 2b: static things small, dynamic larger, humans large.
+# Keyed by safety class name; a class table with other safety names gets DEFAULT_CLASS's.
+_CLASS_DEFAULTS = {
+    "static": (0.5, 8.0),
+    "dynamic": (1.0, 3.0),
+    "human": (2.0, 1.5),
+}
+
+
+class CostmapParamError(ValueError):
+    """A costmap parameter, class name or parameter file is invalid."""
+
+
+@dataclass(frozen=True)
+class Inflation:
+    """costmap_2d inflation of one class: cost 252·exp(−k·(d − r_inscribed)) for d ≤ radius.
+
+    ``inflation_radius`` in metres (cells whose centre is at most this far from an obstacle
+    cell centre get a cost); ``cost_scaling_factor`` k in 1/m.
+    """
+
+    inflation_radius: float
+    cost_scaling_factor: float
+
+    def check(self, name: str) -> None:
+        if not (self.inflation_radius >= 0 and self.cost_scaling_factor >= 0):
+            raise CostmapParamError(
+                f"class {name!r}: inflation_radius ({self.inflation_radius}) and "
+                f"cost_scaling_factor ({self.cost_scaling_factor}) must be >= 0"
+            )
+
+
+@dataclass(frozen=True)
+class SocialParams:
+    """Asymmetric proxemic cost around humans (ROS social_navigation_layers style).
+
+    cost = amplitude · exp(−a²/(2σa²) − l²/(2σl²)) with a the distance ahead of the person
+    along its heading and l the lateral distance (metres); σl² = σa² = ``covariance`` (m²)
+    behind, and σa² = covariance · (1 + |v| · ``velocity_factor``) ahead. Costs below
+    ``cutoff`` are dropped. ``assumed_speed`` (m/s) is used for a person whose heading is
+    known but not its speed. ``human_class``: the safety class whose instances are people.
+    """
+
+    amplitude: float = 200.0
+    covariance: float = 0.5
+    velocity_factor: float = 1.5
+    cutoff: float = 10.0
+    assumed_speed: float = 1.0
+    enabled: bool = True
+    human_class: str = "human"
+
+    def check(self) -> None:
+        if not 0 <= self.amplitude <= 252:
+            raise CostmapParamError(f"social.amplitude must be in 0..252, got {self.amplitude}")
+        check_class_name(self.human_class, "social.human_class")
+        if self.covariance <= 0 or self.velocity_factor < 0 or self.cutoff <= 0:
+            raise CostmapParamError(
+                "social.covariance and social.cutoff must be > 0, social.velocity_factor >= 0"
+            )
+
+
+def _default_classes() -> dict[str, Inflation]:
+    classes = {}
+    for name in safety_class_names():
+        r, k = _CLASS_DEFAULTS.get(name, (1.0, 3.0))
+        classes[name] = Inflation(r, k)
+    classes[DEFAULT_CLASS] = Inflation(1.0, 3.0)
+    return classes
+
+
+@dataclass(frozen=True)
+class CostmapParams:
+    """All costmap parameters.
+
+    ``inscribed_radius``: the robot's inscribed radius (m); cells within it of an obstacle
+    are 253. ``classes``: safety class (and ``default``) -> :class:`Inflation`.
+    ``classic``: the single margin of the classic costmap (every obstacle alike).
+    ``min_height``/``max_height``: band above the floor (m, world z) whose points are
+    obstacles. ``track_unknown``: cells no depth ray saw are 255 (unknown).
+    """
+
+    inscribed_radius: float = 0.3
+    classes: dict[str, Inflation] = field(default_factory=_default_classes)
+    classic: Inflation = Inflation(1.0, 3.0)
+    social: SocialParams = SocialParams()
+    min_height: float = 0.05
+    max_height: float = 2.0
+    track_unknown: bool = True
+
+    def __post_init__(self):
+        valid = valid_class_names()
+        for name in self.classes:
+            check_class_name(name)
+        missing = [n for n in valid if n not in self.classes]
+        if missing:
+            raise CostmapParamError(f"costmap parameters lack the classes {', '.join(missing)}")
+        for name, inf in self.classes.items():
+            inf.check(name)
+        self.classic.check("classic")
+        self.social.check()
+        if self.inscribed_radius < 0:
+            raise CostmapParamError(f"inscribed_radius must be >= 0, got {self.inscribed_radius}")
+        if not self.min_height < self.max_height:
+            raise CostmapParamError(
+                f"min_height ({self.min_height}) must be below max_height ({self.max_height})"
+            )
+
+    def inflation(self, class_name: str | None) -> Inflation:
+        """The inflation of a safety class; ``None`` (no class) gets ``default``."""
+        name = DEFAULT_CLASS if class_name is None else class_name
+        check_class_name(name)
+        return self.classes[name]
+
+    @property
+    def max_radius(self) -> float:
+        return max(i.inflation_radius for i in self.classes.values())
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def safety_class_names() -> tuple[str, ...]:
+    """The safety classes of the class table, in id order."""
+    return load_class_table().grouping(SAFETY).classes
+
+
+def valid_class_names() -> tuple[str, ...]:
+    return (*safety_class_names(), DEFAULT_CLASS)
+
+
+def check_class_name(name: str, where: str = "") -> None:
+    """Raise a clear error if ``name`` is neither a safety class nor ``default``."""
+    valid = valid_class_names()
+    if name not in valid:
+        at = f" in {where}" if where else ""
+        raise CostmapParamError(
+            f"unknown class name {name!r}{at}; valid: {', '.join(valid)} "
+            "(safety classes of datasets/classes.csv, and 'default' for obstacles without class)"
+        )
+
+
+def _build(data: dict, where: str) -> CostmapParams:
+    base = CostmapParams()
+    known = {f.name for f in dataclasses.fields(CostmapParams)}
+    unknown = [k for k in data if k not in known]
+    if unknown:
+        raise CostmapParamError(
+            f"{where}: unknown key(s) {', '.join(unknown)}; valid: {', '.join(sorted(known))}"
+        )
+    kw = {}
+    for k, v in data.items():
+        try:
+            if k == "classes":
+                if not isinstance(v, dict):
+                    raise CostmapParamError(f"{where}: 'classes' must be a mapping")
+                classes = dict(base.classes)
+                for name, spec in v.items():
+                    check_class_name(name, where)
+                    classes[name] = _replace(classes[name], spec, f"{where}: classes.{name}")
+                kw[k] = classes
+            elif k in ("classic", "social"):
+                kw[k] = _replace(getattr(base, k), v, f"{where}: {k}")
+            else:
+                kw[k] = _coerce(getattr(base, k), v)
+        except (TypeError, ValueError) as e:
+            raise CostmapParamError(f"{where}: bad value for {k!r}: {e}") from None
+    return CostmapParams(**kw)
+
+
+def _coerce(default, value):
+    if isinstance(default, bool):
+        if isinstance(value, str):
+            if value.lower() not in ("true", "false"):
+                raise ValueError(f"{value!r} is not true/false")
+            return value.lower() == "true"
+        return bool(value)
+    return type(default)(value)
+
+
+def _replace(obj, spec, where: str):
+    """``obj`` with the fields of mapping ``spec`` replaced, each cast to the field's type."""
+    if spec is None:
+        return obj
+    if not isinstance(spec, dict):
+        raise CostmapParamError(f"{where}: expected a mapping, got {spec!r}")
+    names = [f.name for f in dataclasses.fields(obj)]
+    bad = [key for key in spec if key not in names]
+    if bad:
+        raise CostmapParamError(f"{where}: unknown key(s) {', '.join(bad)}; valid: "
+                                + ", ".join(names))
+    try:
+        return dataclasses.replace(obj, **{key: _coerce(getattr(obj, key), val)
+                                           for key, val in spec.items()})
+    except (TypeError, ValueError) as e:
+        raise CostmapParamError(f"{where}: bad value ({e})") from None
+
+
+def load_params(path: str | os.PathLike | None = None) -> CostmapParams:
+    """Parameters from a YAML file (keys as :class:`CostmapParams`), or the defaults."""
+    if path is None:
+        return CostmapParams()
+
+    path = Path(path)
+    if not path.is_file():
+        raise CostmapParamError(f"costmap parameter file {path} not found")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise CostmapParamError(f"{path}: not valid YAML ({e})") from None
+    if not isinstance(data, dict):
+        raise CostmapParamError(f"{path}: expected a mapping of parameters at the top level")
+    return _build(data, str(path))
+
+
+def apply_overrides(params: CostmapParams, overrides: list[str]) -> CostmapParams:
+    """Apply ``CLASS.KEY=VALUE`` (e.g. ``human.inflation_radius=2.5``) and ``KEY=VALUE``.
+
+    ``CLASS`` is a safety class, ``default``, ``classic`` or ``social``.
+    """
+    data = params.to_dict()
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise CostmapParamError(f"override {item!r}: expected KEY=VALUE or CLASS.KEY=VALUE")
+        val = value
+        head, dot, sub = key.partition(".")
+        if not dot:
+            data[head] = val
+        elif head in ("classic", "social"):
+            _set_field(data[head], sub, val, item)
+        else:
+            check_class_name(head, f"override {item!r}")
+            _set_field(data["classes"][head], sub, val, item)
+    return _build(data, "overrides")
+
+
+def _set_field(target: dict, key: str, val, item: str) -> None:
+    if key not in target:
+        raise CostmapParamError(
+            f"override {item!r}: unknown key {key!r}; valid: {', '.join(target)}"
+        )
+    target[key] = val

@@ -1,0 +1,179 @@
+"""Humans: asymmetric proxemic cost (ROS social_navigation_layers style) and a tracker.
+
+Positions are world metres, velocities m/s, headings radians in the world frame (x axis = 0,
+counter-clockwise). A walking person's Gaussian is stretched ahead by 1 + |v|·factor, so cells
+ahead of it cost more than cells at the same distance behind it, and a planner passes behind.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numba import njit
+
+from riskmap.costmap.geometry import GridSpec
+from riskmap.costmap.params import SocialParams
+
+
+@dataclass(frozen=True)
+class Human:
+    """A person at world (x, y) m; velocity (vx, vy) m/s and/or heading (rad) when known."""
+
+    x: float
+    y: float
+    vx: float | None = None
+    vy: float | None = None
+    heading: float | None = None
+    track_id: int | None = None
+
+    @property
+    def has_motion(self) -> bool:
+        return (self.vx is not None and self.vy is not None) or self.heading is not None
+
+    def motion(self, assumed_speed: float) -> tuple[float, float] | None:
+        """(speed m/s, heading rad), or None when neither velocity nor heading is known.
+
+        A known velocity wins; a known heading without speed moves at ``assumed_speed``; a
+        person standing still gets heading 0 and speed 0 (a round Gaussian).
+        """
+        if self.vx is not None and self.vy is not None:
+            speed = math.hypot(self.vx, self.vy)
+            if speed > 1e-6:
+                return speed, math.atan2(self.vy, self.vx)
+            return 0.0, 0.0 if self.heading is None else self.heading
+        if self.heading is not None:
+            return assumed_speed, self.heading
+        return None
+
+
+@njit(cache=True, nogil=True)
+def _add_gaussian(out, r0, r1, c0, c1, ox, oy, res, hx, hy, ch, sh, var_front, var_side,
+                  amplitude, cutoff):
+    inv_front = 1.0 / (2.0 * var_front)
+    inv_side = 1.0 / (2.0 * var_side)
+    limit = math.log(amplitude / cutoff)  # exponent beyond which the cost is below cutoff
+    for r in range(r0, r1):
+        dy = oy + (r + 0.5) * res - hy
+        orow = out[r]
+        for c in range(c0, c1):
+            dx = ox + (c + 0.5) * res - hx
+            ahead = dx * ch + dy * sh
+            side = -dx * sh + dy * ch
+            e = ahead * ahead * (inv_front if ahead >= 0 else inv_side) + side * side * inv_side
+            if e <= limit:
+                cost = math.floor(amplitude * math.exp(-e))
+                if cost >= cutoff and cost > orow[c]:
+                    orow[c] = np.uint8(cost)
+
+
+def add_proxemic_cost(grid: GridSpec, human: Human, params: SocialParams,
+                      out: np.ndarray) -> np.ndarray:
+    """Max one person's proxemic Gaussian (uint8, at cell centres) into ``out``.
+
+    Nothing happens for a person without known motion; costs below ``params.cutoff`` are 0.
+    """
+    motion = human.motion(params.assumed_speed)
+    if motion is None or not params.enabled or params.amplitude <= params.cutoff:
+        return out
+    speed, heading = motion
+    var_front = params.covariance * (1.0 + speed * params.velocity_factor)
+    var_side = params.covariance
+    reach = math.sqrt(2.0 * max(var_front, var_side) * math.log(params.amplitude / params.cutoff))
+    res = grid.resolution
+    c0 = max(0, int(math.floor((human.x - reach - grid.origin_x) / res)))
+    c1 = min(grid.width, int(math.floor((human.x + reach - grid.origin_x) / res)) + 1)
+    r0 = max(0, int(math.floor((human.y - reach - grid.origin_y) / res)))
+    r1 = min(grid.height, int(math.floor((human.y + reach - grid.origin_y) / res)) + 1)
+    if c0 < c1 and r0 < r1:
+        _add_gaussian(out, r0, r1, c0, c1, grid.origin_x, grid.origin_y, res, human.x, human.y,
+                      math.cos(heading), math.sin(heading), var_front, var_side,
+                      float(params.amplitude), float(params.cutoff))
+    return out
+
+
+def add_social_costs(grid: GridSpec, humans, params: SocialParams, out: np.ndarray) -> np.ndarray:
+    """Max the proxemic cost of every human with known motion into the uint8 grid ``out``."""
+    for h in humans:
+        add_proxemic_cost(grid, h, params, out)
+    return out
+
+
+@dataclass
+class _Track:
+    track_id: int
+    x: float
+    y: float
+    t: float
+    vx: float | None = None
+    vy: float | None = None
+    missed: int = 0
+
+
+@dataclass
+class HumanTracker:
+    """Nearest-neighbour tracker of human positions over frames; estimates velocity.
+
+    ``max_distance``: the farthest (m) a person may move between two frames and keep its
+    track; ``max_missed``: frames a track survives unseen; ``smoothing``: weight of the new
+    velocity in the exponential average (1 = no smoothing).
+    """
+
+    max_distance: float = 1.0
+    max_missed: int = 2
+    smoothing: float = 0.6
+    _tracks: list[_Track] = field(default_factory=list)
+    _next_id: int = 0
+
+    def update(self, t: float, positions) -> list[Human]:
+        """Add the positions (N x 2, world m) seen at time ``t`` (s); the humans, in order."""
+        positions = [(float(p[0]), float(p[1])) for p in positions]
+        pairs = sorted(
+            (math.hypot(px - tr.x, py - tr.y), ti, pi)
+            for ti, tr in enumerate(self._tracks)
+            for pi, (px, py) in enumerate(positions)
+        )
+        track_of: dict[int, int] = {}
+        used_tracks: set[int] = set()
+        for dist, ti, pi in pairs:
+            if dist > self.max_distance or ti in used_tracks or pi in track_of:
+                continue
+            used_tracks.add(ti)
+            track_of[pi] = ti
+        out = []
+        for pi, (px, py) in enumerate(positions):
+            if pi in track_of:
+                tr = self._tracks[track_of[pi]]
+                dt = t - tr.t
+                if dt <= 0:
+                    raise ValueError(f"tracker times must increase: got {t} after {tr.t}")
+                vx, vy = (px - tr.x) / dt, (py - tr.y) / dt
+                if tr.vx is not None:
+                    a = self.smoothing
+                    vx, vy = a * vx + (1 - a) * tr.vx, a * vy + (1 - a) * tr.vy
+                tr.x, tr.y, tr.t, tr.vx, tr.vy, tr.missed = px, py, t, vx, vy, 0
+            else:
+                tr = _Track(self._next_id, px, py, t)
+                self._next_id += 1
+                self._tracks.append(tr)
+                track_of[pi] = len(self._tracks) - 1
+                used_tracks.add(len(self._tracks) - 1)
+            out.append(Human(px, py, tr.vx, tr.vy, None, tr.track_id))
+        for ti, tr in enumerate(self._tracks):
+            if ti not in used_tracks:
+                tr.missed += 1
+        self._tracks = [tr for tr in self._tracks if tr.missed <= self.max_missed]
+        return out
+
+
+def match_motions(humans: list[Human], given: list[Human], max_distance: float = 1.0
+                  ) -> list[Human]:
+    """Give each detected human the velocity/heading of the nearest given one within reach."""
+    out = []
+    for h in humans:
+        best = min(given, key=lambda g: math.hypot(g.x - h.x, g.y - h.y), default=None)
+        if best is not None and math.hypot(best.x - h.x, best.y - h.y) <= max_distance:
+            h = replace(h, vx=best.vx, vy=best.vy, heading=best.heading)
+        out.append(h)
+    return out

@@ -1,0 +1,595 @@
+"""Raw renders -> one COCO dataset per class grouping of Table 1.
+
+Raw format (one folder per scene layout; a dataset may have several)::
+
+    <raw>/scene.json            {"instances": {"<pass index>": {"object": name, "category": cls}}}
+    <raw>/images/<stem>.png     8-bit RGB
+    <raw>/index/<stem>.exr      object pass index per pixel (float32), 0 = background
+    <raw>/depth/<stem>.exr      optional: planar depth in metres
+    <raw>/cameras/<stem>.json   optional: intrinsics and pose
+
+Masks are pixel exact: each visible pass index becomes one compressed-RLE instance
+(holes and disconnected parts kept), bbox = tight pixel extent ``[x, y, w, h]`` in
+pixels, area = pixel count. The RLE of all instances of an image is computed from the
+runs of the column-major index image in one pass, not from one binary mask per
+instance. Image ids are the same in every grouping.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import logging
+import math
+import numbers
+import os
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+from pycocotools import mask as mask_utils
+from tqdm import tqdm
+
+from riskmap.classes import ClassTableError, load_class_table
+from riskmap.data.exr import ExrError, read_index
+from riskmap.utils.atomic import atomic_path, write_json
+
+logger = logging.getLogger(__name__)
+
+SPLITS = ("train", "val", "test")
+DEFAULT_MIN_AREA = 10  # pixels; smaller slivers (object edges behind occluders) are noise
+CACHE_DIR = ".build_cache"
+CACHE_VERSION = 2  # 2: keys cover scene.json and the class table
+
+
+class DatasetBuildError(ValueError):
+    """Bad raw input or arguments; the message names the file and the fix."""
+
+
+@dataclass(frozen=True)
+class RawImage:
+    stem: str
+    raw_dir: Path
+    png: Path
+    exr: Path
+    depth: Path | None
+    camera: Path | None
+
+
+# ---------------------------------------------------------------------------- discovery
+
+
+def find_raw_dirs(src: str | os.PathLike | Sequence[str | os.PathLike]) -> list[Path]:
+    """Raw folders (those holding ``scene.json``) at or below each ``src``, sorted."""
+    srcs = [src] if isinstance(src, (str, os.PathLike)) else list(src)
+    out: list[Path] = []
+    for s in srcs:
+        s = Path(s)
+        if not s.exists():
+            raise DatasetBuildError(f"{s}: raw dataset folder not found (check --src)")
+        if (s / "scene.json").is_file():
+            out.append(s)
+        else:
+            found = sorted(p.parent for p in s.rglob("scene.json"))
+            if not found:
+                raise DatasetBuildError(
+                    f"{s}: no scene.json found in it or below it; --src must point at a raw "
+                    "folder written by tools/render_dataset.py (or a folder of them)"
+                )
+            out.extend(found)
+    return sorted(set(out))
+
+
+def load_scene_mapping(raw_dir: Path) -> dict[int, dict]:
+    """``scene.json``'s instances: pass index -> {"object", "category"}, validated."""
+    path = raw_dir / "scene.json"
+    try:
+        data = json.loads(path.read_text())
+        inst = data["instances"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
+        raise DatasetBuildError(
+            f"{path}: cannot read the instance mapping ({e}); it must be JSON with an "
+            '"instances" object: {"<pass index>": {"object": ..., "category": ...}}'
+        ) from e
+    table = load_class_table()
+    out: dict[int, dict] = {}
+    for key, entry in inst.items():
+        try:
+            idx = int(key)
+            cat = entry["category"]
+        except (ValueError, KeyError, TypeError) as e:
+            raise DatasetBuildError(f"{path}: bad instance entry {key!r}: {entry!r}") from e
+        if idx <= 0:
+            raise DatasetBuildError(f"{path}: pass index {idx} must be >= 1 (0 is background)")
+        try:
+            table.check_individual(cat, where=f"{path} (pass index {idx})")
+        except ClassTableError as e:
+            raise DatasetBuildError(str(e)) from None
+        out[idx] = {"object": entry.get("object", ""), "category": cat}
+    return out
+
+
+def list_images(raw_dirs: Iterable[Path]) -> list[RawImage]:
+    """Every image of the raw folders, sorted by stem; stems must be unique."""
+    seen: dict[str, Path] = {}
+    images: list[RawImage] = []
+    for raw in raw_dirs:
+        img_dir = raw / "images"
+        if not img_dir.is_dir():
+            raise DatasetBuildError(f"{img_dir}: missing images/ folder in raw folder {raw}")
+        for png in sorted(img_dir.glob("*.png")):
+            stem = png.stem
+            if stem in seen:
+                raise DatasetBuildError(
+                    f"duplicate image stem {stem!r} in {seen[stem]} and {raw}; stems must be "
+                    "unique across raw folders (render layouts with distinct image numbers)"
+                )
+            seen[stem] = raw
+            exr = raw / "index" / f"{stem}.exr"
+            if not exr.is_file():
+                raise DatasetBuildError(
+                    f"{exr}: index EXR missing for {png}; re-render the image or delete the PNG"
+                )
+            depth = raw / "depth" / f"{stem}.exr"
+            cam = raw / "cameras" / f"{stem}.json"
+            images.append(RawImage(stem, raw, png, exr, depth if depth.is_file() else None,
+                                   cam if cam.is_file() else None))
+    images.sort(key=lambda r: r.stem)
+    return images
+
+
+# ---------------------------------------------------------------------------- per image
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    """(width, height) of a PNG that decodes fully; a truncated or corrupt PNG is an error.
+
+    The whole image is decoded (not only its header), so that a file cut short by an
+    interrupted copy fails here, naming the file, and not later inside a training worker.
+    """
+    with open(path, "rb") as f:
+        head = f.read(24)
+    if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n":
+        raise DatasetBuildError(f"{path}: not a PNG file; re-render it")
+
+    try:
+        with Image.open(path) as im:
+            im.load()
+            return im.size
+    except Exception as e:  # PIL raises OSError, SyntaxError, zlib.error ... for bad data
+        raise DatasetBuildError(
+            f"{path}: PNG does not decode ({e}); the file is truncated or corrupt, re-render it"
+        ) from None
+
+
+def encode_instances(index: np.ndarray, min_area: int = 0) -> list[dict]:
+    """All instances of an index image as COCO RLE, in one pass over its runs.
+
+    ``index``: (H, W) integer pass indices, 0 = background. Returns, sorted by pass
+    index, dicts ``{"pass_index", "counts" (uncompressed RLE list), "bbox" [x, y, w, h]
+    (pixels), "area"}``. Instances with fewer than ``min_area`` pixels are left out.
+    """
+    h, w = index.shape
+    n = h * w
+    flat = np.ascontiguousarray(index.T).ravel()  # COCO RLE is column-major
+    if n == 0:
+        return []
+    change = np.flatnonzero(flat[1:] != flat[:-1]) + 1
+    starts = np.concatenate(([0], change))
+    ends = np.concatenate((change, [n]))
+    vals = flat[starts]
+    keep = vals != 0
+    starts, ends, vals = starts[keep], ends[keep], vals[keep]
+    if vals.size == 0:
+        return []
+    order = np.argsort(vals, kind="stable")  # runs stay in raster order within a value
+    starts, ends, vals = starts[order], ends[order], vals[order]
+    first = np.concatenate(([0], np.flatnonzero(vals[1:] != vals[:-1]) + 1))
+    lengths = ends - starts
+    areas = np.add.reduceat(lengths, first)
+    # bbox: a run can wrap from the bottom of one column to the top of the next
+    c0, c1 = starts // h, (ends - 1) // h
+    r0, r1 = starts % h, (ends - 1) % h
+    wraps = c1 > c0
+    y_min = np.where(wraps, 0, r0)
+    y_max = np.where(wraps, h - 1, r1)
+    x_min = np.minimum.reduceat(c0, first)
+    x_max = np.maximum.reduceat(c1, first)
+    ymin = np.minimum.reduceat(y_min, first)
+    ymax = np.maximum.reduceat(y_max, first)
+    # uncompressed RLE counts: [zeros, ones, zeros, ones, ..., trailing zeros]
+    bounds = np.empty(2 * len(starts), np.int64)
+    bounds[0::2] = starts
+    bounds[1::2] = ends
+    out = []
+    last = np.concatenate((first[1:], [len(starts)]))
+    for k, (a, b) in enumerate(zip(first, last)):
+        if areas[k] < min_area:
+            continue
+        seg = bounds[2 * a : 2 * b]
+        counts = np.diff(np.concatenate(([0], seg, [n])))
+        if counts[-1] == 0:  # pycocotools' canonical form has no trailing empty run
+            counts = counts[:-1]
+        out.append({
+            "pass_index": int(vals[a]),
+            "counts": counts.tolist(),
+            "bbox": [int(x_min[k]), int(ymin[k]), int(x_max[k] - x_min[k] + 1),
+                     int(ymax[k] - ymin[k] + 1)],
+            "area": int(areas[k]),
+        })
+    return out
+
+
+def compress_counts(counts: list[int], h: int, w: int) -> str:
+    """Uncompressed RLE counts -> COCO compressed RLE string (pycocotools)."""
+    rle = mask_utils.frPyObjects({"counts": counts, "size": [h, w]}, h, w)
+    return rle["counts"].decode("ascii")
+
+
+def process_image(img: RawImage, mapping: dict[int, dict], min_area: int) -> dict:
+    """Decode one image's index EXR and return its instances (compressed RLE)."""
+    try:
+        index = read_index(img.exr)
+    except ExrError as e:
+        raise DatasetBuildError(str(e)) from None
+    h, w = index.shape
+    pw, ph = png_size(img.png)
+    if (pw, ph) != (w, h):
+        raise DatasetBuildError(
+            f"{img.exr}: EXR is {w}x{h} but {img.png} is {pw}x{ph}; both must come from the "
+            "same render (re-render the image)"
+        )
+    instances = encode_instances(index, min_area=0)
+    for inst in instances:
+        if inst["pass_index"] not in mapping:
+            raise DatasetBuildError(
+                f"{img.exr}: pass index {inst['pass_index']} is not in "
+                f"{img.raw_dir / 'scene.json'}; the mapping must list every annotated object "
+                "(re-render the layout, or add the index with its category)"
+            )
+    instances = [i for i in instances if i["area"] >= min_area]
+    for inst in instances:
+        inst["counts"] = compress_counts(inst.pop("counts"), h, w)
+    return {"stem": img.stem, "width": w, "height": h, "instances": instances}
+
+
+def _worker(job):
+    img, mapping, min_area = job
+    return process_image(img, mapping, min_area)
+
+
+# ---------------------------------------------------------------------------- splits
+
+
+_SPLIT_HELP = (
+    "give train,val,test as three whole numbers, the image counts (7500,1000,1500), or as "
+    "three numbers with a decimal point, fractions that add up to 1 (0.75,0.10,0.15)"
+)
+
+
+@dataclass(frozen=True)
+class Split:
+    """Train, val and test images as counts (``fractions`` False) or as fractions of 1."""
+
+    values: tuple[int, int, int] | tuple[float, float, float]
+    fractions: bool
+
+    def __str__(self) -> str:
+        return ",".join(map(str, self.values))
+
+
+def _split_value(v) -> int | float:
+    """One split value: an integer (count) or a float (fraction); a string by its spelling."""
+    if isinstance(v, str):
+        t = v.strip()
+        if re.fullmatch(r"[0-9]+", t):
+            return int(t)
+        if re.fullmatch(r"[0-9]*\.[0-9]*", t) and t != ".":
+            return float(t)
+        raise ValueError(v)
+    if isinstance(v, numbers.Integral) and not isinstance(v, bool):
+        return int(v)
+    if isinstance(v, numbers.Real) and not isinstance(v, bool):
+        return float(v)
+    raise ValueError(v)
+
+
+def parse_split(spec: str | Sequence[int | float] | Split) -> Split:
+    """``--split``: whole numbers are image counts, numbers with a decimal point fractions.
+
+    ``"7500,1000,1500"`` and ``"1,0,0"`` are counts, ``"0.75,0.1,0.15"`` and ``"1.0,0.0,0.0"``
+    fractions, which must add up to 1. Anything else (a mix of both, a sign, an exponent,
+    ``nan``, not three values) is an error. In a sequence, ints are counts and floats
+    fractions.
+    """
+    if isinstance(spec, Split):
+        return spec
+    parts = spec.split(",") if isinstance(spec, str) else list(spec)
+    text = spec if isinstance(spec, str) else ",".join(map(str, parts))
+    where = f"--split {text!r}"
+    if len(parts) != 3:
+        raise DatasetBuildError(f"{where}: expected three values train,val,test; {_SPLIT_HELP}")
+    try:
+        vals = [_split_value(v) for v in parts]
+    except ValueError as e:
+        raise DatasetBuildError(f"{where}: {e.args[0]!r} is not a count or a fraction; "
+                                f"{_SPLIT_HELP}") from None
+    kinds = {type(v) for v in vals}
+    if len(kinds) > 1:
+        raise DatasetBuildError(f"{where} mixes counts and fractions; {_SPLIT_HELP}")
+    if kinds == {int}:
+        if sum(vals) == 0:
+            raise DatasetBuildError(f"{where}: asks for no image at all; {_SPLIT_HELP}")
+        return Split(tuple(vals), fractions=False)  # type: ignore[arg-type]
+    if any(not math.isfinite(v) or v < 0 for v in vals):
+        raise DatasetBuildError(f"{where}: fractions must be finite and >= 0; {_SPLIT_HELP}")
+    total = sum(vals)
+    if abs(total - 1) > 1e-6:
+        raise DatasetBuildError(f"{where}: fractions add up to {total:g}, not 1; {_SPLIT_HELP}")
+    return Split(tuple(vals), fractions=True)  # type: ignore[arg-type]
+
+
+def split_counts(split: str | Sequence[int | float] | Split, n: int) -> tuple[int, int, int]:
+    """Image counts per split for ``n`` images.
+
+    Fractions: each split gets ``floor(fraction * n)`` images and the images left over go,
+    one each, to the largest remainders (ties: train, val, test), so the counts add up to
+    ``n`` and a zero fraction gets no image.
+    """
+    split = parse_split(split)
+    if not split.fractions:
+        counts = tuple(int(v) for v in split.values)
+        if sum(counts) > n:
+            raise DatasetBuildError(
+                f"--split {split} asks for {sum(counts)} images but the raw data has {n}; "
+                "lower the counts or render more images"
+            )
+        return counts  # type: ignore[return-value]
+    total = sum(split.values)  # 1 up to rounding of the decimal fractions
+    exact = [f * n / total for f in split.values]
+    counts = [int(math.floor(x)) for x in exact]
+    by_remainder = sorted(range(3), key=lambda k: (-(exact[k] - counts[k]), k))
+    for k in by_remainder[: max(n - sum(counts), 0)]:
+        counts[k] += 1
+    return tuple(counts)  # type: ignore[return-value]
+
+
+def assign_splits(stems: Sequence[str], split: str | Sequence[int | float] | Split, seed: int
+                  ) -> dict[str, str]:
+    """stem -> split name; disjoint, deterministic for ``seed``; unassigned images left out."""
+    counts = split_counts(split, len(stems))
+    order = np.random.default_rng(seed).permutation(len(stems))
+    out: dict[str, str] = {}
+    pos = 0
+    for name, c in zip(SPLITS, counts):
+        for k in order[pos : pos + c]:
+            out[stems[k]] = name
+        pos += c
+    return out
+
+
+# ---------------------------------------------------------------------------- cache
+
+
+def input_digest(raw_dir: Path, table_path: Path) -> str:
+    """sha256 of a raw folder's ``scene.json`` and of the class table file.
+
+    Part of every cache key: a per-image result was checked against the mapping of that
+    moment (every pass index must be mapped), so an edited mapping or table re-checks it.
+    """
+    h = hashlib.sha256()
+    for path in (raw_dir / "scene.json", table_path):
+        h.update(path.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+class _Cache:
+    """Per-image results of an earlier (possibly interrupted) build.
+
+    Keyed by the EXR's and PNG's path, size and mtime and by ``input_digest`` of the image's
+    raw folder.
+    """
+
+    def __init__(self, out: Path, min_area: int):
+        self.path = out / CACHE_DIR / f"images_minarea{min_area}.jsonl"
+        self.entries: dict[str, dict] = {}
+        if self.path.is_file():
+            with self.path.open() as f:
+                for line in f:
+                    try:
+                        rec = json.loads(line)
+                    except json.JSONDecodeError:
+                        continue  # a line cut off by an interruption
+                    if rec.get("v") == CACHE_VERSION:
+                        self.entries[rec["key"]] = rec["result"]
+        self._f: io.TextIOBase | None = None
+
+    @staticmethod
+    def key(img: RawImage, digest: str) -> str:
+        s, p = img.exr.stat(), img.png.stat()
+        return (f"{img.exr.resolve()}|{s.st_size}|{s.st_mtime_ns}|{p.st_size}|{p.st_mtime_ns}"
+                f"|{digest}")
+
+    def get(self, img: RawImage, digest: str) -> dict | None:
+        return self.entries.get(self.key(img, digest))
+
+    def put(self, img: RawImage, digest: str, result: dict) -> None:
+        if self._f is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._f = self.path.open("a")
+        rec = {"v": CACHE_VERSION, "key": self.key(img, digest), "result": result}
+        self._f.write(json.dumps(rec) + "\n")
+        self._f.flush()
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+
+# ---------------------------------------------------------------------------- build
+
+
+def build_coco(
+    src: str | os.PathLike | Sequence[str | os.PathLike],
+    out: str | os.PathLike,
+    split: str | Sequence[int | float] | Split = (0.75, 0.1, 0.15),
+    seed: int = 0,
+    min_area: int = DEFAULT_MIN_AREA,
+    workers: int | None = None,
+    groupings: Sequence[str] | None = None,
+    progress: bool = True,
+) -> dict:
+    """Build ``out/annotations/<grouping>_<split>.json`` and ``out/stats.csv``.
+
+    ``split``: train, val, test as image counts or fractions (see ``parse_split``).
+    ``min_area`` in pixels.
+    ``workers``: processes (default: all cores). Nothing is written if any input is bad;
+    per-image results are cached in ``out/.build_cache`` so an interrupted build resumes.
+    Returns a summary dict (paths and counts).
+    """
+    out = Path(out)
+    table = load_class_table()
+    names = list(groupings) if groupings else list(table.names)
+    for g in names:
+        try:
+            table.grouping(g)
+        except ClassTableError as e:
+            raise DatasetBuildError(str(e)) from None
+    split_vals = parse_split(split)
+    raw_dirs = find_raw_dirs(src)
+    mappings = {raw: load_scene_mapping(raw) for raw in raw_dirs}
+    digests = {raw: input_digest(raw, table.path) for raw in raw_dirs}
+    images = list_images(raw_dirs)
+    if not images:
+        raise DatasetBuildError(f"no images found under {', '.join(map(str, raw_dirs))}")
+    split_of = assign_splits([i.stem for i in images], split_vals, seed)
+
+    cache = _Cache(out, min_area)
+    results: dict[str, dict] = {}
+    todo = []
+    for img in images:
+        hit = cache.get(img, digests[img.raw_dir])
+        if hit is not None:
+            results[img.stem] = hit
+        else:
+            todo.append(img)
+    workers = workers or os.cpu_count() or 1
+    bar = _progress(len(images), len(results), progress)
+    try:
+        jobs = [(img, mappings[img.raw_dir], min_area) for img in todo]
+        if workers > 1 and len(jobs) > 1:
+            with get_context("fork").Pool(workers) as pool:
+                for img, res in zip(todo, pool.imap(_worker, jobs, chunksize=4)):
+                    cache.put(img, digests[img.raw_dir], res)
+                    results[img.stem] = res
+                    bar.update(1)
+        else:
+            for img, job in zip(todo, jobs):
+                res = _worker(job)
+                cache.put(img, digests[img.raw_dir], res)
+                results[img.stem] = res
+                bar.update(1)
+    finally:
+        cache.close()
+        bar.close()
+
+    summary = _write_outputs(out, images, results, mappings, split_of, names)
+    logger.debug("wrote %s", ", ".join(summary["files"]))
+    return summary
+
+
+def _progress(total: int, done: int, enabled: bool):
+    return tqdm(total=total, initial=done, desc="EXR -> COCO", unit="img", disable=not enabled,
+                dynamic_ncols=True)
+
+
+def _write_outputs(out, images, results, mappings, split_of, names) -> dict:
+    table = load_class_table()
+    ann_dir = out / "annotations"
+    image_entries = {}
+    for k, img in enumerate(images, start=1):
+        res = results[img.stem]
+        entry = {
+            "id": k,
+            "file_name": os.path.relpath(img.png, out),
+            "width": res["width"],
+            "height": res["height"],
+        }
+        if img.depth is not None:
+            entry["depth_file"] = os.path.relpath(img.depth, out)
+        if img.camera is not None:
+            entry["camera_file"] = os.path.relpath(img.camera, out)
+        image_entries[img.stem] = entry
+
+    files = []
+    payloads: dict[Path, dict] = {}
+    for g in names:
+        grouping = table.grouping(g)
+        to_safety = table.to_safety(g) if "safety" in table.names else {}
+        categories = [
+            {"id": i + 1, "name": c, "supercategory": to_safety.get(c) or "background"}
+            for i, c in enumerate(grouping.classes)
+        ]
+        for s in SPLITS:
+            imgs, anns = [], []
+            for img in images:
+                if split_of.get(img.stem) != s:
+                    continue
+                entry = image_entries[img.stem]
+                imgs.append(entry)
+                mapping = mappings[img.raw_dir]
+                res = results[img.stem]
+                for inst in res["instances"]:
+                    cat = mapping[inst["pass_index"]]["category"]
+                    cid = grouping.contiguous_id(cat)
+                    if cid is None:
+                        continue
+                    anns.append({
+                        "id": len(anns) + 1,
+                        "image_id": entry["id"],
+                        "category_id": cid + 1,
+                        "segmentation": {"size": [res["height"], res["width"]],
+                                         "counts": inst["counts"]},
+                        "area": inst["area"],
+                        "bbox": inst["bbox"],
+                        "iscrowd": 0,
+                        "pass_index": inst["pass_index"],
+                        "individual": cat,
+                    })
+            payloads[ann_dir / f"{g}_{s}.json"] = {
+                "info": {"description": f"riskmap dataset, grouping {g}, split {s}",
+                         "grouping": g, "split": s},
+                "images": imgs,
+                "annotations": anns,
+                "categories": categories,
+            }
+    for path, payload in payloads.items():
+        write_json(path, payload)
+        files.append(str(path))
+
+    stats_path = out / "stats.csv"
+    counts = {c: {s: 0 for s in SPLITS} for c in table.individual_classes}
+    for img in images:
+        s = split_of.get(img.stem)
+        if s is None:
+            continue
+        mapping = mappings[img.raw_dir]
+        for inst in results[img.stem]["instances"]:
+            counts[mapping[inst["pass_index"]]["category"]][s] += 1
+    with atomic_path(stats_path) as tmp, tmp.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["class", *SPLITS, "total"])
+        for c in table.individual_classes:
+            row = [counts[c][s] for s in SPLITS]
+            w.writerow([c, *row, sum(row)])
+    files.append(str(stats_path))
+    n_split = {s: sum(1 for v in split_of.values() if v == s) for s in SPLITS}
+    return {"files": files, "images": n_split, "groupings": names, "out": str(out)}

@@ -1,0 +1,122 @@
+"""detectron2 registration of every built dataset: ``<dataset>_<grouping>_<split>``.
+
+A dataset is a folder ``$DETECTRON2_DATASETS/<dataset>/`` (default ``./datasets``) with
+``annotations/<grouping>_<split>.json`` written by ``tools/build_coco.py``; image paths
+in the json are relative to that folder. Metadata: ``thing_classes`` (table order),
+``grouping``, ``safety_classes`` (0-based contiguous id -> safety class or None),
+``evaluator_type="coco"``, ``json_file``, ``image_root``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+from detectron2.data import DatasetCatalog, MetadataCatalog
+from detectron2.data.datasets import load_coco_json
+
+from riskmap.classes import SAFETY, load_class_table
+from riskmap.data.coco_builder import SPLITS
+
+logger = logging.getLogger(__name__)
+
+_REGISTERED: dict[str, dict] = {}
+
+
+def datasets_root(root: str | os.PathLike | None = None) -> Path:
+    """``root``, else ``$DETECTRON2_DATASETS``, else ``./datasets``."""
+    return Path(root if root is not None else os.environ.get("DETECTRON2_DATASETS", "datasets"))
+
+
+def discover(root: str | os.PathLike | None = None) -> dict[str, dict]:
+    """name -> {dataset, grouping, split, json_file, image_root} of every built dataset."""
+    table = load_class_table()
+    found: dict[str, dict] = {}
+    base = datasets_root(root)
+    if not base.is_dir():
+        return found
+    for ann in sorted(base.glob("*/annotations/*.json")):
+        stem = ann.stem
+        grouping, _, split = stem.rpartition("_")
+        if split not in SPLITS or grouping not in table.names:
+            continue
+        dataset = ann.parent.parent.name
+        found[f"{dataset}_{grouping}_{split}"] = {
+            "dataset": dataset,
+            "grouping": grouping,
+            "split": split,
+            "json_file": str(ann.resolve()),
+            "image_root": str(ann.parent.parent.resolve()),
+        }
+    return found
+
+
+def register_all(root: str | os.PathLike | None = None) -> list[str]:
+    """Register every dataset found under ``root`` with detectron2; returns the names.
+
+    Safe to call repeatedly (in every worker process too): names already registered for
+    the same json file are kept.
+    """
+    table = load_class_table()
+    names = []
+    for name, info in discover(root).items():
+        prev = _REGISTERED.get(name)
+        if prev is not None and prev["json_file"] == info["json_file"]:
+            names.append(name)
+            continue
+        if name in DatasetCatalog.list():
+            DatasetCatalog.remove(name)
+            MetadataCatalog.remove(name)
+        grouping = table.grouping(info["grouping"])
+        to_safety = table.to_safety(grouping.name) if SAFETY in table.names else {}
+        DatasetCatalog.register(
+            name,
+            lambda j=info["json_file"], r=info["image_root"], n=name: load_coco_json(j, r, n),
+        )
+        MetadataCatalog.get(name).set(
+            thing_classes=list(grouping.classes),
+            grouping=grouping.name,
+            safety_classes=[to_safety.get(c) for c in grouping.classes],
+            evaluator_type="coco",
+            json_file=info["json_file"],
+            image_root=info["image_root"],
+            dataset=info["dataset"],
+            split=info["split"],
+        )
+        _REGISTERED[name] = info
+        names.append(name)
+    return names
+
+
+def registered_hint(root: str | os.PathLike | None = None) -> str:
+    """What riskmap registered, and how to get more; appended to unknown-name errors."""
+    ours = ", ".join(sorted(_REGISTERED)) or "(none)"
+    return (
+        f"riskmap datasets registered from {datasets_root(root)}: {ours}. Build one with "
+        "tools/build_coco.py, or set DETECTRON2_DATASETS to the folder holding it."
+    )
+
+
+def check_registered(names, root: str | os.PathLike | None = None) -> None:
+    """Raise detectron2's KeyError plus the hint if one of ``names`` is not registered."""
+    register_all(root)
+    known = set(DatasetCatalog.list())
+    for n in names:
+        if n in known:
+            continue
+        try:
+            DatasetCatalog.get(n)  # raises detectron2's own error for the unknown name
+        except KeyError as e:
+            raise KeyError(f"{e.args[0] if e.args else e}\nHint: {registered_hint(root)}") from None
+
+
+def get_dataset_dicts(name: str, root: str | os.PathLike | None = None) -> list[dict]:
+    """``DatasetCatalog.get(name)`` after registration, with the hint on unknown names."""
+    check_registered([name], root)
+    return DatasetCatalog.get(name)
+
+
+# Registering at import means every process that imports this module (detectron2's
+# launch workers, submitit jobs) knows the datasets, not only the one that ran __main__.
+register_all()

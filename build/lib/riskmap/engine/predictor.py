@@ -1,0 +1,88 @@
+"""Inference with a finished run: its config, final weights and class -> safety lookup.
+
+``RunPredictor(run_dir)`` reads ``run_dir/config.yaml`` and the last finished stage's
+``model_final.pth`` and runs on the CPU. ``predict_safety`` gives per detection the mask
+(HxW bool, input image pixels), box ``[x0, y0, x1, y1]`` in pixels, score, class of the
+run's grouping and its safety class (None: background in the safety grouping, e.g. tools).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+from detectron2.checkpoint import DetectionCheckpointer
+from detectron2.config import get_cfg
+from detectron2.data import transforms as T
+from detectron2.modeling import build_model
+
+from riskmap.classes import load_class_table
+from riskmap.config import add_riskmap_config
+from riskmap.engine.training import final_weights
+
+
+class RunPredictor:
+    """Mask R-CNN of a finished run (``run_dir`` = its OUTPUT_DIR) on the CPU."""
+
+    def __init__(self, run_dir: str | os.PathLike, score_thresh: float = 0.5):
+        self.run_dir = Path(run_dir)
+        cfg_file = self.run_dir / "config.yaml"
+        if not cfg_file.is_file():
+            raise FileNotFoundError(f"{cfg_file} not found: {run_dir} is not a training run folder")
+        weights = final_weights(self.run_dir)
+        if weights is None:
+            raise FileNotFoundError(
+                f"no heads/ or all/ model_final.pth in {run_dir}: the run has not finished a "
+                "stage; train it (train_net.py --resume) first"
+            )
+        cfg = get_cfg()
+        add_riskmap_config(cfg)
+        cfg.set_new_allowed(False)
+        cfg.merge_from_file(str(cfg_file))
+        cfg.MODEL.DEVICE = "cpu"
+        cfg.MODEL.WEIGHTS = str(weights)
+        cfg.MODEL.ROI_HEADS.SCORE_THRESH_TEST = score_thresh
+        cfg.freeze()
+        self.cfg = cfg
+        self.weights = weights
+        table = load_class_table()
+        self.grouping = cfg.RISKMAP.GROUPING
+        self.classes = list(table.grouping(self.grouping).classes)
+        to_safety = table.to_safety(self.grouping)
+        self.safety_of: dict[str, str | None] = {c: to_safety[c] for c in self.classes}
+        self.model = build_model(cfg)
+        self.model.eval()
+        DetectionCheckpointer(self.model).load(str(weights))
+        self.resize = T.ResizeShortestEdge([cfg.INPUT.MIN_SIZE_TEST] * 2, cfg.INPUT.MAX_SIZE_TEST)
+        self.input_format = cfg.INPUT.FORMAT
+
+    def __call__(self, image_bgr: np.ndarray):
+        """detectron2 Instances (CPU, input image pixels) for one HxWx3 uint8 BGR image."""
+        if image_bgr.ndim != 3 or image_bgr.shape[2] != 3 or image_bgr.dtype != np.uint8:
+            raise ValueError(f"expected an HxWx3 uint8 BGR image, got {image_bgr.shape} "
+                             f"{image_bgr.dtype}")
+        image = image_bgr[..., ::-1] if self.input_format == "RGB" else image_bgr
+        h, w = image.shape[:2]
+        resized = self.resize.get_transform(image).apply_image(image)
+        tensor = torch.as_tensor(np.ascontiguousarray(resized.transpose(2, 0, 1)))
+        with torch.no_grad():
+            out = self.model([{"image": tensor, "height": h, "width": w}])[0]
+        return out["instances"].to("cpu")
+
+    def predict_safety(self, image_bgr: np.ndarray) -> list[dict]:
+        """Detections as dicts: mask (HxW bool), box [x0,y0,x1,y1] px, score, cls, safety."""
+        inst = self(image_bgr)
+        masks = inst.pred_masks.numpy() if inst.has("pred_masks") else None
+        out = []
+        for i in range(len(inst)):
+            cls = self.classes[int(inst.pred_classes[i])]
+            out.append({
+                "mask": masks[i].astype(bool) if masks is not None else None,
+                "box": [float(v) for v in inst.pred_boxes.tensor[i].tolist()],
+                "score": float(inst.scores[i]),
+                "cls": cls,
+                "safety": self.safety_of[cls],
+            })
+        return out

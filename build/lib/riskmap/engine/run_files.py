@@ -1,0 +1,53 @@
+"""Names inside a run folder and a sweep folder: the one place that spells them.
+
+A sweep folder ``runs/<sweep>/`` holds ``sweep.json`` and one run folder per run, named
+``<grouping>_<variant>`` (``_s<seed>`` appended for seeds other than 0). A run folder holds
+``job.json`` (the sweep's record of its job), ``results.json`` (written last: the run is
+finished), ``log.txt`` and one folder per training stage with detectron2's ``metrics.json``,
+``last_checkpoint`` and ``model_final.pth``, plus our ``evaluations.json`` (held-out
+evaluations during training).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from riskmap.classes import load_class_table
+
+STAGES = ("heads", "all")  # training stages, in order (paper: heads, then all layers)
+FINAL_MODEL = "model_final.pth"  # detectron2's name for a stage's final weights
+LAST_CHECKPOINT = "last_checkpoint"  # detectron2's tag of the newest checkpoint of a stage
+METRICS_FILE = "metrics.json"  # detectron2's JSON lines per logged iteration (per stage)
+EVALUATIONS_FILE = "evaluations.json"  # one JSON line per periodic evaluation (per stage)
+RESULTS_FILE = "results.json"  # a run's final evaluation: written once it has finished
+JOB_FILE = "job.json"  # the sweep's record of the job that trains the run
+SWEEP_FILE = "sweep.json"  # the sweep's own record (cluster, runs)
+LOG_FILE = "log.txt"  # detectron2's log of the run (all stages)
+
+# Run-name suffix -> whether the run trains with augmentation (results.json "augment").
+VARIANTS = {"plain": False, "aug": True}
+
+
+def run_name(grouping: str, variant: str) -> str:
+    """Run folder name of a grouping and variant ("plain" or "aug"), e.g. ``type_aug``."""
+    return f"{grouping}_{variant}"
+
+
+def run_names() -> list[str]:
+    """``<grouping>_<variant>`` for every grouping of the class table and each variant."""
+    return [run_name(g, v) for g in load_class_table().names for v in VARIANTS]
+
+
+def seed_run_name(run: str, seed: int) -> str:
+    """Folder of ``run`` trained with ``seed``: ``run`` itself for seed 0, else ``run_s<seed>``."""
+    return run if seed == 0 else f"{run}_s{seed}"
+
+
+def final_weights(run_dir: str | os.PathLike) -> Path | None:
+    """The last finished stage's ``model_final.pth`` of a run folder, or None."""
+    for stage in reversed(STAGES):
+        p = Path(run_dir) / stage / FINAL_MODEL
+        if p.is_file():
+            return p
+    return None

@@ -1,0 +1,140 @@
+"""Initial weights: model-zoo URLs that fail fast offline, and class-head re-initialization.
+
+detectron2 downloads ``MODEL.WEIGHTS`` URLs into the iopath cache (``$FVCORE_CACHE`` or
+``~/.torch/iopath_cache``) and, without network, can hang for minutes. ``check_weights``
+returns at once when the file is local or cached and otherwise probes the host with a
+short timeout, failing with a message that names the file to fetch and the override.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+from pathlib import Path
+from urllib.parse import urlparse
+
+import torch
+from detectron2.checkpoint import DetectionCheckpointer
+from iopath.common.file_io import get_cache_dir
+
+from riskmap.utils.atomic import atomic_path, write_text
+
+logger = logging.getLogger(__name__)
+
+# detectron2's own prefix for files of its model zoo.
+_D2_PREFIX = "detectron2://"
+_D2_BASE = "https://dl.fbaipublicfiles.com/detectron2/"
+PROBE_TIMEOUT_S = 3.0
+# What training from scratch does to a frozen-BatchNorm config (riskmap.config.scratch_norms).
+SCRATCH_HINT = (
+    'MODEL.WEIGHTS "" to train from scratch (a config with frozen BatchNorm then trains with '
+    'GroupNorm: MODEL.RESNETS.NORM and MODEL.FPN.NORM become "GN")'
+)
+
+
+class WeightsUnavailableError(RuntimeError):
+    """MODEL.WEIGHTS names a file that is neither local, cached nor downloadable now."""
+
+
+def is_url(weights: str) -> bool:
+    return weights.startswith((_D2_PREFIX, "http://", "https://"))
+
+
+def _as_http(url: str) -> str:
+    return _D2_BASE + url[len(_D2_PREFIX):] if url.startswith(_D2_PREFIX) else url
+
+
+def cached_path(url: str) -> Path:
+    """Where iopath's HTTP handler keeps (or would keep) the download of ``url``."""
+    url = _as_http(url)
+    parsed = urlparse(url)
+    return Path(get_cache_dir()) / os.path.dirname(parsed.path.lstrip("/")) / url.split("/")[-1]
+
+
+def _reachable(url: str, timeout: float) -> bool:
+    parsed = urlparse(_as_http(url))
+    port = parsed.port or (443 if parsed.scheme == "https" else 80)
+    try:
+        with socket.create_connection((parsed.hostname, port), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
+def check_weights(weights: str, timeout: float = PROBE_TIMEOUT_S) -> None:
+    """Raise a clear error now if ``weights`` (MODEL.WEIGHTS) cannot be loaded.
+
+    "" (train from scratch) always passes; a local path must exist; a URL must be cached
+    or its host must answer within ``timeout`` seconds.
+    """
+    if not weights:
+        return
+    if not is_url(weights):
+        if not Path(weights).is_file():
+            raise WeightsUnavailableError(
+                f"MODEL.WEIGHTS file {weights} does not exist; pass MODEL.WEIGHTS /path/to/file "
+                f"or {SCRATCH_HINT}"
+            )
+        return
+    cached = cached_path(weights)
+    if cached.is_file():
+        return
+    if not _reachable(weights, timeout):
+        name = _as_http(weights).split("/")[-1]
+        raise WeightsUnavailableError(
+            f"cannot download MODEL.WEIGHTS {weights} (host unreachable within {timeout:g} s) "
+            f"and it is not cached at {cached}. Fetch {_as_http(weights)} ({name}) on a "
+            f"machine with network, then either put it at {cached} or pass "
+            f"MODEL.WEIGHTS /path/to/{name} on the command line, or {SCRATCH_HINT}"
+        )
+
+
+class RiskmapCheckpointer(DetectionCheckpointer):
+    """DetectionCheckpointer that drops initial weights whose shape does not fit the model.
+
+    COCO weights have 80-class heads (``cls_score``, ``bbox_pred``, ``mask_predictor``);
+    ours have the grouping's class count, so those tensors are left at their fresh
+    initialization. This is logged by name instead of relying on a generic warning.
+
+    Checkpoints and the ``last_checkpoint`` tag are written atomically (temp file, then
+    rename): a job killed while saving resumes from the previous complete checkpoint.
+    """
+
+    def save(self, name: str, **kwargs) -> None:
+        if not self.save_dir or not self.save_to_disk:
+            return
+        data = {"model": self.model.state_dict()}
+        data.update({key: obj.state_dict() for key, obj in self.checkpointables.items()})
+        data.update(kwargs)
+        basename = f"{name}.pth"
+        save_file = Path(self.save_dir) / basename
+        self.logger.info("Saving checkpoint to %s", save_file)
+        with atomic_path(save_file) as tmp:
+            torch.save(data, tmp)
+        self.tag_last_checkpoint(basename)
+
+    def tag_last_checkpoint(self, last_filename_basename: str) -> None:
+        write_text(Path(self.save_dir) / "last_checkpoint", last_filename_basename)
+
+    def _load_model(self, checkpoint):
+        model_state = self.model.state_dict()
+        state = checkpoint["model"]
+        if not checkpoint.get("matching_heuristics", False):
+            # Convert Caffe2/model-zoo names first so shapes can be compared by our names.
+            self._convert_ndarray_to_tensor(state)
+        dropped = []
+        for key in list(state):
+            if key in model_state:
+                value = state[key]
+                shape = tuple(value.shape) if isinstance(value, torch.Tensor) else None
+                if shape is not None and shape != tuple(model_state[key].shape):
+                    dropped.append(f"{key} {shape} -> {tuple(model_state[key].shape)}")
+                    del state[key]
+        if dropped:
+            logger.info(
+                "Re-initialized %d class-specific tensors for this class count "
+                "(shape differs from the initial weights):\n  %s", len(dropped),
+                "\n  ".join(dropped),
+            )
+        return super()._load_model(checkpoint)

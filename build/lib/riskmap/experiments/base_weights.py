@@ -1,0 +1,235 @@
+"""In-domain base weights: a class-agnostic Mask R-CNN pretrained on the project's own renders.
+
+No ImageNet or COCO weights can be had offline, and from scratch the CPU preset learns far too
+slowly for the demo's budget. The base weights stand in for the paper's COCO initialization:
+the CPU preset's architecture trained on renders whose seeds are disjoint from the demo's and
+the tests', with every object of the class table as one class, ``object``. They favour no
+grouping: each of the three groupings starts from the same detector and learns its own classes.
+
+``pretrain_base`` renders (or reuses) a raw set, builds its class-agnostic COCO annotations,
+trains one from-scratch stage (every layer, FREEZE_AT 0) with detectron2's checkpointing (an
+interrupted pretraining resumes), evaluates box and mask AP on its own held-out split and
+exports the model (half precision, class heads included) plus a model card beside it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import platform
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from detectron2.data import DatasetCatalog, MetadataCatalog
+from detectron2.data.datasets import register_coco_instances
+from detectron2.evaluation import COCOEvaluator, inference_on_dataset
+
+from riskmap import render
+from riskmap.classes import REPO_ROOT
+from riskmap.config import load_config
+from riskmap.data.coco_builder import build_coco
+from riskmap.engine.training import Trainer, _load_model
+from riskmap.utils.atomic import atomic_path, write_json, write_text
+
+logger = logging.getLogger(__name__)
+
+BASE_CONFIG = "configs/cpu/Base-CPU-MaskRCNN.yaml"
+DEFAULT_WEIGHTS = Path("weights") / "base_object_r18.pth"
+OBJECT_CLASS = "object"
+# Seeds of the base renders: the demo renders with seed 0 and the tests with small seeds.
+BASE_SEED = 1000
+DATASET_PREFIX = "riskmap_base_object"
+
+
+@dataclass
+class BaseSettings:
+    """What the base weights are trained on and for how long.
+
+    ``resolution`` (width, height) in pixels of the renders; ``iterations`` of one stage at
+    ``ims_per_batch`` images; ``threads``: torch threads of the training process.
+    """
+
+    work: Path = Path("runs/base_weights")
+    out: Path = DEFAULT_WEIGHTS
+    images: int = 640
+    resolution: tuple[int, int] = (256, 192)
+    samples: int = 4
+    images_per_layout: int = 8
+    seed: int = BASE_SEED
+    test_images: int = 64
+    # Instances under this many pixels (at the render resolution) are dropped, as in the
+    # CPU demo: at 128 px input they would be 8x8 px or less.
+    min_area: int = 144
+    iterations: int = 4000
+    ims_per_batch: int = 4
+    base_lr: float = 0.02
+    warmup_iters: int = 200
+    threads: int = 2
+    opts: tuple[str, ...] = ()
+
+
+def object_coco(individual: dict) -> dict:
+    """COCO dict of one grouping -> the same images with every category as ``object`` (id 1)."""
+    doc = dict(individual)
+    doc["categories"] = [{"id": 1, "name": OBJECT_CLASS, "supercategory": OBJECT_CLASS}]
+    doc["annotations"] = [{**a, "category_id": 1} for a in individual["annotations"]]
+    return doc
+
+
+def build_object_dataset(raw: Path, out: Path, test_images: int, seed: int,
+                         min_area: int) -> dict[str, Path]:
+    """Class-agnostic annotations of ``raw``: ``out/annotations/object_{train,test}.json``.
+
+    Built from the ``individual`` grouping (every class of the table is an object there).
+    """
+    anns = out / "annotations"
+    paths = {s: anns / f"{OBJECT_CLASS}_{s}.json" for s in ("train", "test")}
+    if all(p.is_file() for p in paths.values()):
+        return paths
+    n = sum(1 for _ in Path(raw).glob("layout_*/images/*.png"))
+    if n <= test_images:
+        raise ValueError(f"{raw}: {n} renders, need more than the {test_images} held out")
+    build_coco(raw, out, split=f"{n - test_images},0,{test_images}", seed=seed,
+               min_area=min_area, groupings=["individual"])
+    for split, path in paths.items():
+        src = json.loads((anns / f"individual_{split}.json").read_text())
+        write_json(path, object_coco(src))
+    return paths
+
+
+def register_object_dataset(paths: dict[str, Path]) -> dict[str, str]:
+    """Register ``riskmap_base_object_{train,test}`` with detectron2; returns split -> name."""
+    names = {}
+    for split, path in paths.items():
+        name = f"{DATASET_PREFIX}_{split}"
+        if name in DatasetCatalog.list():
+            DatasetCatalog.remove(name)
+            MetadataCatalog.remove(name)
+        register_coco_instances(name, {}, str(path), str(path.parent.parent))
+        names[split] = name
+    return names
+
+
+def base_config(s: BaseSettings, names: dict[str, str], output_dir: Path):
+    """The CPU preset's model as a one-class detector trained from scratch on every layer."""
+    cfg = load_config(str(REPO_ROOT / BASE_CONFIG), list(s.opts))
+    cfg.MODEL.WEIGHTS = ""
+    cfg.MODEL.BACKBONE.FREEZE_AT = 0
+    cfg.MODEL.ROI_HEADS.NUM_CLASSES = 1
+    cfg.DATASETS.TRAIN = (names["train"],)
+    cfg.DATASETS.TEST = (names["test"],)
+    cfg.SOLVER.IMS_PER_BATCH = s.ims_per_batch
+    cfg.SOLVER.BASE_LR = s.base_lr
+    cfg.SOLVER.MAX_ITER = s.iterations
+    cfg.SOLVER.WARMUP_ITERS = min(s.warmup_iters, s.iterations)
+    # A fixed budget: cosine decay to zero uses all of it (no step schedule to tune).
+    cfg.SOLVER.LR_SCHEDULER_NAME = "WarmupCosineLR"
+    cfg.SOLVER.STEPS = ()
+    cfg.SOLVER.CHECKPOINT_PERIOD = 200
+    cfg.OUTPUT_DIR = str(output_dir)
+    cfg.RISKMAP.RUN_NAME = "base_object"
+    cfg.RISKMAP.WANDB.ENABLED = False
+    cfg.RISKMAP.AUGMENT.ENABLED = False
+    cfg.SEED = s.seed
+    cfg.freeze()
+    return cfg
+
+
+def evaluate_object_model(cfg, model) -> dict[str, float]:
+    """COCO box and mask AP/AP50 (percent) of ``model`` on cfg.DATASETS.TEST[0]."""
+    name = cfg.DATASETS.TEST[0]
+    evaluator = COCOEvaluator(name, tasks=("bbox", "segm"), distributed=False,
+                              use_fast_impl=False)
+    res = inference_on_dataset(model, Trainer.build_test_loader(cfg, name), evaluator)
+    return {f"{task}_{k}": float(res[task][k]) for task in ("bbox", "segm")
+            for k in ("AP", "AP50")}
+
+
+def export_weights(checkpoint: Path, out: Path) -> int:
+    """Write the model of a detectron2 checkpoint in half precision; returns its size (bytes)."""
+    state = torch.load(checkpoint, map_location="cpu", weights_only=False)["model"]
+    model = {k: (v.half() if v.is_floating_point() else v) for k, v in state.items()}
+    with atomic_path(out) as tmp:
+        torch.save({"model": model, "__author__": "riskmap base weights"}, tmp)
+    return out.stat().st_size
+
+
+def model_card(s: BaseSettings, record: dict) -> str:
+    """The Markdown model card written beside the weights."""
+    ap = record["metrics"]
+    w, h = s.resolution
+    return f"""# Base weights `{s.out.name}`
+
+Class-agnostic Mask R-CNN (every object of the class table as one class, `{OBJECT_CLASS}`),
+the CPU preset's architecture (`{BASE_CONFIG}`), trained from random weights on the project's
+own renders. The CPU configs fine-tune from it: it stands in for the paper's COCO weights,
+which cannot be had offline. It favours no grouping: all three start from the same detector.
+
+- Command: `{record["command"]}`
+- Data: {s.images} renders of the built-in scene at {w}x{h}, {s.samples} samples, denoised,
+  {s.images_per_layout} images per layout, render seed {s.seed} (the demo renders with seed 0,
+  the tests with seeds below 100); {record["train_images"]} training images (after images
+  without objects are dropped), {record["test_images"]} held out; instances under
+  {s.min_area} pixels dropped.
+- Training: {s.iterations} iterations at batch {s.ims_per_batch}, SGD lr {s.base_lr:g} with
+  {s.warmup_iters} warm-up iterations and cosine decay, every layer trained, {s.threads} threads.
+- Time on this machine ({record["machine"]}): {record["train_minutes"]:.1f} min of training,
+  {record["render_minutes"]:.1f} min of rendering.
+- Held-out AP (percent, COCO, {record["test_images"]} renders): box AP50
+  {ap["bbox_AP50"]:.1f}, box AP {ap["bbox_AP"]:.1f}, mask AP50 {ap["segm_AP50"]:.1f},
+  mask AP {ap["segm_AP"]:.1f}.
+- File: half precision, {record["bytes"] / 1e6:.1f} MB (class heads of the one-class
+  detector included; fine-tuning re-initializes them for the grouping's class count).
+"""
+
+
+def pretrain_base(s: BaseSettings, command: str = "python tools/pretrain_base.py") -> dict:
+    """Render, build, train, evaluate and export the base weights; returns the record.
+
+    Every step is skipped or resumed when its output exists: the renders, the annotations,
+    the training (detectron2 checkpoints in ``s.work/train``).
+    """
+    s.work.mkdir(parents=True, exist_ok=True)
+    raw = s.work / "raw"
+    t0 = time.monotonic()
+    render_marker = raw / ".base_done.json"
+    if not render_marker.is_file():
+        render.render_dataset(raw, num_images=s.images, resolution=s.resolution,
+                              samples=s.samples, denoise=True, seed=s.seed,
+                              images_per_layout=s.images_per_layout)
+        write_json(render_marker, {"minutes": (time.monotonic() - t0) / 60})
+    render_minutes = json.loads(render_marker.read_text())["minutes"]
+    paths = build_object_dataset(raw, s.work / "dataset", s.test_images, s.seed, s.min_area)
+    names = register_object_dataset(paths)
+    cfg = base_config(s, names, s.work / "train")
+    torch.set_num_threads(s.threads)
+    final = Path(cfg.OUTPUT_DIR) / "model_final.pth"
+    timing = Path(cfg.OUTPUT_DIR) / "train_time.json"
+    if not final.is_file():
+        t1 = time.monotonic()
+        before = json.loads(timing.read_text())["seconds"] if timing.is_file() else 0.0
+        trainer = Trainer(cfg, stage="all")
+        trainer.resume_or_load(resume=True)
+        trainer.train()
+        write_json(timing, {"seconds": before + time.monotonic() - t1})
+    model = _load_model(cfg, str(final))
+    with torch.no_grad():
+        metrics = evaluate_object_model(cfg, model)
+
+    record = {
+        "command": command,
+        "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(s).items()},
+        "metrics": metrics,
+        "train_images": len(DatasetCatalog.get(names["train"])),
+        "test_images": len(DatasetCatalog.get(names["test"])),
+        "train_minutes": json.loads(timing.read_text())["seconds"] / 60,
+        "render_minutes": render_minutes,
+        "machine": f"{platform.machine()}, {torch.get_num_threads()} threads",
+    }
+    s.out.parent.mkdir(parents=True, exist_ok=True)
+    record["bytes"] = export_weights(final, s.out)
+    write_json(s.out.with_suffix(".json"), record, indent=1)
+    write_text(s.out.with_suffix(".md"), model_card(s, record))
+    return record

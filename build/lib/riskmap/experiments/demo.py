@@ -1,0 +1,273 @@
+"""``make demo``: the whole pipeline at CPU scale, end to end, in one folder.
+
+Phases (each timed; a rerun skips what is already done and resumes the rest):
+render a small dataset with the built-in scene, build the COCO annotations of every grouping,
+train the six runs with the CPU preset on this machine (submitit's local executor), write
+Table 2 (LaTeX, Markdown, CSV), a gallery of the augmented runs on held-out renders and a
+costmap figure of one held-out render. Everything goes to ``runs/demo/``.
+
+The CPU demo trains tiny models from scratch for a few iterations: its numbers show that the
+pipeline works, not the paper's results (those need GPUs and COCO weights:
+``tools/sweep.py`` with the default preset).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from PIL import Image
+
+from riskmap import render
+from riskmap.config import load_config
+from riskmap.costmap import pick_contrast_frame, write_costmap_outputs
+from riskmap.data.coco_builder import build_coco
+from riskmap.engine.run_files import run_names
+from riskmap.experiments import gallery, sweep
+from riskmap.experiments.curves import CurvesError, write_curves
+from riskmap.experiments.tables import write_tables
+from riskmap.utils.atomic import atomic_path, write_json
+
+PRESET = "cpu"
+
+
+def preset_dataset(preset: str = PRESET) -> str:
+    """The dataset name a sweep preset trains on (``RISKMAP.DATASET`` of its configs)."""
+    return load_config(str(sweep.preset_dir(preset) / f"{run_names()[0]}.yaml")).RISKMAP.DATASET
+
+
+@dataclass
+class DemoSettings:
+    """Sizes of the demo; the defaults take about 12 minutes on a 2-core CPU (limit: 20)."""
+
+    out: Path = Path("runs/demo")
+    images: int = 288
+    width: int = 256
+    height: int = 192
+    samples: int = 4
+    denoise: bool = True
+    images_per_layout: int = 8
+    # Counts: 96 held-out renders that no training sees (no validation split).
+    split: str = "192,0,96"
+    # Instances under 144 px at 256x192 (8x8 px at the CPU preset's 128 px input) are
+    # dropped: most cartons on the racks are smaller than that (see docs/cpu_recipe.md).
+    min_area: int = 144
+    seed: int = 0
+    gallery_images: int = 4
+    score_thresh: float = 0.3
+    sweep_opts: list[str] = field(default_factory=list)
+    # One thread per run, two runs at a time on two cores: small models scale poorly over
+    # threads, so this beats one run at a time with two threads.
+    cpus_per_run: int | None = 1
+    # A palette copy of the gallery for the README (maintainers: docs/demo_gallery.png, a
+    # tracked file); None by default so that a user's run leaves the working tree clean.
+    readme_png: Path | None = None
+    # Sweep preset of the six runs (riskmap.experiments.sweep.PRESETS).
+    preset: str = PRESET
+    # Held-out evaluations during training, for the learning curves (TEST.EVAL_PERIOD,
+    # counted over both stages; 0 = only the final one). Each costs one pass over the test set.
+    eval_period: int = 100
+
+
+# ``tools/demo.py --preset NAME``: the demo (about 20 minutes) and the CPU-scale experiment
+# (configs/cpu_long/: 1056 renders, about 2 hours on 2 cores).
+DEMO_PRESETS = {
+    "cpu": DemoSettings(),
+    # 2592 iterations a run: a held-out evaluation every 2 epochs (432) keeps the curves at
+    # 6 points, so evaluation costs a few minutes of the 2 hours rather than half an hour.
+    "cpu-long": DemoSettings(out=Path("runs/cpu_long"), images=1056, split="864,0,192",
+                             preset="cpu-long", eval_period=432),
+}
+
+
+class Phases:
+    """Prints a banner per phase and its wall time; keeps the times for the summary."""
+
+    def __init__(self, stream=sys.stdout):
+        self.times: dict[str, float] = {}
+        self.stream = stream
+        self.start = time.monotonic()
+
+    @contextmanager
+    def phase(self, name: str):
+        print(f"\n=== {name} ===", file=self.stream, flush=True)
+        t0 = time.monotonic()
+        yield
+        self.times[name] = time.monotonic() - t0
+        print(f"=== {name}: {self.times[name]:.0f} s (total {self.total:.0f} s) ===",
+              file=self.stream, flush=True)
+
+    @property
+    def total(self) -> float:
+        return time.monotonic() - self.start
+
+
+def _done_marker(folder: Path) -> Path:
+    return folder / ".demo_done.json"
+
+
+def render_phase(s: DemoSettings, raw: Path) -> Path:
+    """Renders ``s.images`` images of the built-in scene into ``raw`` (skipped when done)."""
+    marker = _done_marker(raw)
+    if marker.is_file():
+        print(f"renders already in {raw}, skipped")
+        return raw
+
+    # Few samples + denoising: clean enough and a few seconds per image on 2 cores.
+    render.render_dataset(raw, num_images=s.images, resolution=(s.width, s.height),
+                          samples=s.samples, denoise=s.denoise, seed=s.seed,
+                          images_per_layout=s.images_per_layout)
+    write_json(marker, {"images": s.images, "width": s.width, "height": s.height,
+                        "samples": s.samples})
+    return raw
+
+
+def build_phase(s: DemoSettings, raw: Path, datasets: Path) -> Path:
+    """COCO annotations of every grouping in ``datasets/<preset dataset>/`` (skipped when done)."""
+    target = datasets / preset_dataset(s.preset)
+    marker = _done_marker(target)
+    if marker.is_file():
+        print(f"annotations already in {target}/annotations, skipped")
+        return target
+
+    summary = build_coco(raw, target, split=s.split, seed=s.seed, min_area=s.min_area)
+    write_json(marker, {"split": s.split, "min_area": s.min_area})
+    print(f"images per split: {summary['images']}; annotations in {target / 'annotations'}")
+    return target
+
+
+def sweep_phase(s: DemoSettings, datasets: Path):
+    """The six CPU runs on the local executor; returns the planned sweep."""
+    # The jobs inherit this environment; the demo's data never touches ./datasets.
+    os.environ["DETECTRON2_DATASETS"] = str(datasets.absolute())
+    opts = [*(["TEST.EVAL_PERIOD", str(s.eval_period)] if s.eval_period else []), *s.sweep_opts]
+    plan = sweep.plan_sweep(s.out.name, s.out.parent, s.preset, opts=opts,
+                            gpus_per_run=0, cpus_per_run=s.cpus_per_run)
+    res = sweep.Resources(gpus_per_run=0, cpus_per_run=s.cpus_per_run, timeout_min=120)
+    sweep.submit_sweep(plan, "local", res)
+    print(sweep.format_status(sweep.sweep_status(plan.folder)))
+    return plan
+
+
+def table_phase(s: DemoSettings) -> dict:
+    out = write_tables(s.out, s.out / "table2.tex")
+    for run, why in out["problems"].items():
+        print(f"table: {run}: {why}", file=sys.stderr)
+    print(out["markdown"])
+    return out
+
+
+def held_out_images(dataset_dir: Path, grouping: str = "safety", limit: int | None = None
+                    ) -> list[Path]:
+    """Image files of the test split (never trained on), in annotation order."""
+    ann = json.loads((dataset_dir / "annotations" / f"{grouping}_test.json").read_text())
+    files = [dataset_dir / img["file_name"] for img in ann["images"]]
+    return files[:limit] if limit else files
+
+
+def render_gallery_phase(s: DemoSettings, raw: Path) -> Path:
+    """The first renders with their ground truth by safety class (the paper's Fig. 5)."""
+    out = s.out / "gallery" / "renders.png"
+    gallery.make_render_gallery(raw, out, max_images=s.gallery_images, cell_width=256)
+    return out
+
+
+def gallery_phase(s: DemoSettings, dataset_dir: Path, plan) -> Path | None:
+    """The augmented runs' predictions on held-out renders (the paper's Fig. 1)."""
+    runs = [Path(r.output_dir) for r in plan.runs if r.name.endswith("_aug") and r.finished]
+    if not runs:
+        print("gallery: no finished augmented run, skipped", file=sys.stderr)
+        return None
+    out = s.out / "gallery" / "gallery.png"
+    # Tiny CPU models are unsure of themselves: a lower threshold still shows what they see.
+    gallery.make_gallery(held_out_images(dataset_dir, limit=s.gallery_images), runs, out,
+                 score_thresh=s.score_thresh, cell_width=240, input_column=True)
+    if s.readme_png is not None:
+        write_small_png(out, s.readme_png)
+    return out
+
+
+def write_small_png(src: Path, dst: Path, colours: int = 256) -> None:
+    """A palette copy of ``src`` (a few hundred kB instead of about 1 MB) for the README."""
+    with Image.open(src) as im, atomic_path(dst) as tmp:
+        im.convert("RGB").quantize(colours, method=Image.Quantize.FASTOCTREE).save(
+            tmp, format="PNG", optimize=True)
+
+
+def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path) -> dict:
+    """Classic vs semantic costmap of a held-out render (from its ground truth) in which
+    static, dynamic and human obstacles all lie inside the map; the first one if none does."""
+    layouts = {p.name: p.parent.parent for p in raw.glob("layout_*/images/*.png")}
+    frames = [(layouts[img.name], img.stem) for img in held_out_images(dataset_dir)]
+    choice = pick_contrast_frame(frames)
+    if choice is None:
+        print("costmap: no held-out render has static, dynamic and human obstacles inside the "
+              "map; drawing the first one", file=sys.stderr)
+        raw_dir, stem = frames[0]
+    else:
+        raw_dir, stem = choice.raw_dir, choice.stem
+        counts = ", ".join(f"{n} {c}" for c, n in choice.counts.items())
+        print(f"costmap: held-out render {stem} ({counts} inside the map)")
+    return write_costmap_outputs(raw_dir, stem, s.out / "costmap")
+
+
+def curves_phase(s: DemoSettings) -> Path | None:
+    """Loss and held-out AP50 against iteration of the six runs (``<out>/curves.png``)."""
+    try:
+        return write_curves(s.out, threads_per_run=s.cpus_per_run or 1)["png"]
+    except CurvesError as e:
+        print(f"curves: {e}", file=sys.stderr)
+        return None
+
+
+def run_demo(s: DemoSettings | None = None) -> dict:
+    """Runs every phase; returns ``{"outputs": {what: path}, "times": {phase: s}}``."""
+    s = s or DemoSettings()
+    s.out.mkdir(parents=True, exist_ok=True)
+    phases = Phases()
+    raw, datasets = s.out / "raw", s.out / "datasets"
+    outputs: dict[str, Path | str] = {}
+    with phases.phase(f"1/6 render {s.images} images ({s.width}x{s.height})"):
+        outputs["renders"] = render_phase(s, raw)
+    with phases.phase("2/6 build COCO annotations (every grouping)"):
+        dataset_dir = build_phase(s, raw, datasets)
+        outputs["annotations"] = dataset_dir / "annotations"
+    with phases.phase("3/6 sweep: six CPU runs (local executor)"):
+        plan = sweep_phase(s, datasets)
+        outputs["runs"] = plan.folder
+    with phases.phase("4/6 Table 2 (tex, md, csv), learning curves"):
+        tables = table_phase(s)
+        curves = curves_phase(s)
+        if curves:
+            outputs["curves"] = curves
+        outputs.update(table_tex=tables["tex"], table_md=tables["md"], table_csv=tables["csv"])
+    with phases.phase("5/6 galleries: renders, predictions on held-out renders"):
+        outputs["render_gallery"] = render_gallery_phase(s, raw)
+        gallery = gallery_phase(s, dataset_dir, plan)
+        if gallery:
+            outputs["gallery"] = gallery
+            outputs["gallery_html"] = gallery.with_suffix(".html")
+    with phases.phase("6/6 costmap figure"):
+        outputs.update({f"costmap_{k}": v for k, v in costmap_phase(s, dataset_dir, raw).items()})
+    unfinished = [r.name for r in plan.runs if not r.finished]
+    summary = {"outputs": {k: str(v) for k, v in outputs.items()}, "times": phases.times,
+               "total_s": phases.total, "unfinished_runs": unfinished}
+    write_json(s.out / "demo_summary.json", summary, indent=1)
+    print("\n=== demo finished ===")
+    for name, sec in phases.times.items():
+        print(f"  {sec:6.0f} s  {name}")
+    print(f"  {phases.total:6.0f} s  total")
+    print("outputs:")
+    for key, value in outputs.items():
+        print(f"  {key:14s} {value}")
+    print("CPU demo numbers come from tiny models trained for minutes: they are not the paper's.")
+    if unfinished:
+        print(f"error: runs that did not finish: {', '.join(unfinished)} (logs: "
+              f"python tools/sweep.py --runs-dir {s.out.parent} --name {s.out.name} --status); "
+              "rerun the demo to resume them", file=sys.stderr)
+    return summary

@@ -1,0 +1,136 @@
+"""Evaluate a finished run again from its saved predictions, without running the model.
+
+detectron2's COCOEvaluator saves the test predictions as
+``<run>/inference/instances_predictions.pth``. From them this module computes lookup (b)
+with and without class-wise NMS after relabelling (``RISKMAP.LOOKUP_NMS_THRESH``), and can
+rewrite the run's ``results.json`` and ``inference/evaldata.npz`` (the per-image evaluation
+the table's bootstrap intervals need) for runs evaluated before those existed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from riskmap.config import ConfigError, load_config
+from riskmap.data.datasets import get_dataset_dicts
+from riskmap.engine.bootstrap import EVAL_DATA_FILE, INFERENCE_DIR, PerImageEval, write_eval_data
+from riskmap.engine.evaluation import (
+    AP50_PREFIX,
+    REMAPPED_PREFIX,
+    RESULTS_FILE,
+    build_results,
+    write_results,
+)
+from riskmap.engine.training import build_evaluator
+
+PREDICTIONS_FILE = "instances_predictions.pth"
+CONFIG_FILE = "config.yaml"
+
+
+class RunFolderError(ValueError):
+    """A run folder lacks what re-evaluation needs; the message names the file."""
+
+
+@dataclass
+class Evaluation:
+    """One evaluation of saved predictions: detectron2-style results and per-image data."""
+
+    nms_thresh: float
+    results: dict
+    eval_data: dict[str, PerImageEval]
+
+
+def run_config(run_dir: str | os.PathLike):
+    """The run's config (its ``config.yaml``, as training resolved it), OUTPUT_DIR = run_dir."""
+    path = Path(run_dir) / CONFIG_FILE
+    if not path.is_file():
+        raise RunFolderError(f"{path} not found: {run_dir} is not a run folder of train_net.py")
+    try:
+        cfg = load_config(str(path))
+    except ConfigError as e:
+        raise RunFolderError(f"{path}: {e}") from e
+    cfg.OUTPUT_DIR = str(run_dir)
+    return cfg
+
+
+def saved_predictions(run_dir: str | os.PathLike) -> list[dict]:
+    """The test predictions detectron2 saved in ``<run>/inference/instances_predictions.pth``."""
+    path = Path(run_dir) / INFERENCE_DIR / PREDICTIONS_FILE
+    if not path.is_file():
+        raise RunFolderError(f"{path} not found: evaluate the run first (train_net.py "
+                             "--eval-only writes it)")
+    try:
+        preds = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises several types for a damaged file
+        raise RunFolderError(f"{path}: unreadable ({e}); evaluate the run again") from e
+    if not isinstance(preds, list) or not all(isinstance(p, dict) and "instances" in p
+                                              for p in preds):
+        raise RunFolderError(f"{path}: not a list of per-image instance predictions")
+    return preds
+
+
+def evaluate_saved(run_dir: str | os.PathLike, nms_threshs: list[float],
+                   predictions: list[dict] | None = None) -> list[Evaluation]:
+    """Evaluate the run's saved predictions once per lookup (b) NMS threshold (<= 0: off).
+
+    Datasets are registered from ``$DETECTRON2_DATASETS`` (KeyError with a hint if the
+    run's test set or its safety counterpart is not there).
+    """
+    cfg = run_config(run_dir)
+    preds = saved_predictions(run_dir) if predictions is None else predictions
+    dataset = cfg.DATASETS.TEST[0]
+    # Loading the dataset also sets the dataset -> contiguous class id mapping the
+    # evaluator needs (detectron2 stores it in the metadata only then).
+    images = {d["image_id"] for d in get_dataset_dicts(dataset)}
+    predicted = {p["image_id"] for p in preds}
+    if predicted != images:
+        raise RunFolderError(
+            f"{Path(run_dir) / INFERENCE_DIR / PREDICTIONS_FILE}: predictions for "
+            f"{len(predicted)} images, but {dataset} has {len(images)} ({len(predicted - images)} "
+            "unknown ids); was the dataset rebuilt after the evaluation? Evaluate the run again")
+    out = []
+    for t in nms_threshs:
+        c = cfg.clone()
+        c.RISKMAP.LOOKUP_NMS_THRESH = float(t)
+        evaluator = build_evaluator(c, c.DATASETS.TEST[0], output_dir=None)
+        results = evaluator.evaluate_predictions(preds)
+        out.append(Evaluation(float(t), results, dict(evaluator.eval_data)))
+    return out
+
+
+def rewrite_run(run_dir: str | os.PathLike, evaluation: Evaluation) -> Path:
+    """Write ``evaluation`` as the run's evaldata.npz and results.json (other keys kept)."""
+    cfg = run_config(run_dir)
+    old_path = Path(run_dir) / RESULTS_FILE
+    old = json.loads(old_path.read_text()) if old_path.is_file() else {}
+    doc = build_results(evaluation.results, run=cfg.RISKMAP.RUN_NAME,
+                        grouping=cfg.RISKMAP.GROUPING, augment=cfg.RISKMAP.AUGMENT.ENABLED,
+                        dataset=cfg.DATASETS.TEST[0], iterations=old.get("iterations", {}),
+                        lookup_nms_thresh=evaluation.nms_thresh)
+    # The npz first: a results.json never describes another evaluation than its npz.
+    write_eval_data(Path(run_dir) / INFERENCE_DIR / EVAL_DATA_FILE, evaluation.eval_data)
+    return write_results(run_dir, {**old, **doc})
+
+
+def lookup_comparison(evaluations: list[Evaluation]) -> list[list]:
+    """Rows [label, AP50 per evaluation...] of lookup (b) (bbox): safety classes, their mean,
+    pycocotools' AP50 over all classes and the number of relabelled detections evaluated."""
+    per = [e.results.get(REMAPPED_PREFIX + "bbox", {}) for e in evaluations]
+    classes = sorted({k[len(AP50_PREFIX):] for r in per for k in r if k.startswith(AP50_PREFIX)})
+    rows = [[c, *[r.get(AP50_PREFIX + c) for r in per]] for c in classes]
+    means = []
+    for r in per:
+        vals = [r.get(AP50_PREFIX + c) for c in classes]
+        vals = [v for v in vals if v is not None and v == v]
+        means.append(sum(vals) / len(vals) if vals else None)
+    rows.append(["mean of the classes", *means])
+    rows.append(["AP50 (pycocotools)", *[r.get("AP50") for r in per]])
+    counts = [e.eval_data.get(REMAPPED_PREFIX + "bbox") for e in evaluations]
+    rows.append(["detections evaluated", *[None if d is None else int(d.det_score.size)
+                                           for d in counts]])
+    return rows

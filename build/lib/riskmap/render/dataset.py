@@ -1,0 +1,276 @@
+"""The render loop: layouts, camera poses, view checks, and the raw-format files per image."""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import shutil
+import socket
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from riskmap.data import exr
+
+from . import cameras, engine
+from .annotations import annotate
+from .settings import RenderError, RenderSettings
+from .visibility import index_stats, ray_grid_stats
+
+SUBDIRS = ("images", "index", "depth", "cameras")
+
+
+def layout_dir(out: Path, layout: int) -> Path:
+    return Path(out) / f"layout_{layout:04d}"
+
+
+def stem_of(image: int, num_images: int) -> str:
+    """Globally unique stem of image number ``image`` (zero-padded, at least 6 digits)."""
+    return f"{image:0{max(6, len(str(num_images - 1)))}d}"
+
+
+def image_paths(raw: Path, stem: str) -> dict[str, Path]:
+    return {
+        "images": raw / "images" / f"{stem}.png",
+        "index": raw / "index" / f"{stem}.exr",
+        "depth": raw / "depth" / f"{stem}.exr",
+        "cameras": raw / "cameras" / f"{stem}.json",
+    }
+
+
+def is_complete(raw: Path, stem: str) -> bool:
+    """An image is complete when all four of its files exist."""
+    return all(p.is_file() for p in image_paths(raw, stem).values())
+
+
+def write_json(path: Path, data) -> None:
+    """Write JSON atomically (temp file, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def rss_mib() -> float:
+    """Current resident memory of this process in MiB (Linux /proc, else peak RSS)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except OSError:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+@dataclass
+class RenderSummary:
+    """What one call rendered: image numbers, wall and CPU (all threads) seconds per rendered
+    image (layout set-up excluded), resident memory in MiB after each image."""
+
+    rendered: list[int] = field(default_factory=list)
+    skipped: list[int] = field(default_factory=list)
+    layouts: list[int] = field(default_factory=list)
+    seconds: list[float] = field(default_factory=list)
+    cpu_seconds: list[float] = field(default_factory=list)
+    rss_mib: list[float] = field(default_factory=list)
+    attempts: list[int] = field(default_factory=list)
+
+    @property
+    def seconds_per_image(self) -> float:
+        return float(np.mean(self.seconds)) if self.seconds else float("nan")
+
+
+@dataclass
+class Layout:
+    """One prepared layout in Blender: the scene, its camera and its valid positions."""
+
+    number: int
+    scene: object
+    camera: object
+    sampler: cameras.PoseSampler
+    record: dict
+    where: str
+
+
+def _prepare_layout(settings: RenderSettings, number: int) -> Layout:
+    import bpy
+
+    engine.reset_blender()
+    layout_rng = np.random.default_rng([settings.seed, number])
+    if settings.scene is None:
+        from .factory import build_factory
+
+        scene, cam_mesh, info = build_factory(
+            np.random.default_rng([settings.seed, number, 1]), settings.camera_group
+        )
+        where = f"built-in factory scene (seed {settings.seed}, layout {number})"
+        source = "factory"
+    else:
+        from .user_scene import load_user_scene
+
+        scene, cam_mesh = load_user_scene(settings.scene, settings.camera_mesh,
+                                          settings.camera_group)
+        where = f"scene {settings.scene}"
+        source = settings.scene.name
+        info = {}
+    builtin = settings.scene is None
+    engine.configure_render(scene, settings, builtin)
+    engine.set_world(scene, settings.hdri, settings.hdri_strength,
+                     np.random.default_rng([settings.seed, number, 2]), builtin)
+    instances = annotate(scene, where=where, skip={cam_mesh.name})
+    cam_data = bpy.data.cameras.new("riskmap_camera")
+    cam = bpy.data.objects.new("riskmap_camera", cam_data)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    bpy.context.view_layer.update()
+    positions = cameras.camera_positions(cam_mesh, settings.camera_group,
+                                         settings.camera_threshold)
+    record = {
+        "instances": instances,
+        "layout": number,
+        "seed": settings.seed,
+        "source": source,
+        "camera_mesh": cam_mesh.name,
+        "camera_positions": len(positions),
+        "camera_threshold": settings.camera_threshold,
+        **info,
+    }
+    sampler = cameras.PoseSampler(positions, settings, layout_rng)
+    return Layout(number, scene, cam, sampler, record, where)
+
+
+def _write_scene_json(raw: Path, record: dict) -> None:
+    path = raw / "scene.json"
+    if path.is_file():
+        try:
+            old = json.loads(path.read_text())
+        except ValueError:
+            old = None
+        if old == json.loads(json.dumps(record)):
+            return
+        if old is not None and old.get("instances") != record["instances"]:
+            raise RenderError(
+                f"{path} holds a different layout (another seed, scene or class table?); "
+                "render into a new --out folder or delete this one"
+            )
+    write_json(path, record)
+
+
+def _render_image(settings: RenderSettings, lay: Layout, image: int, raw: Path,
+                  tmp_dir: Path) -> int:
+    """Render and write one image; return the number of attempts it took."""
+    import bpy
+
+    s = settings
+    j = image - lay.number * s.images_per_layout
+    rng = np.random.default_rng([s.seed, lay.number, image])
+    K = cameras.intrinsics(s)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    best = (-1, -1.0)
+    stem = stem_of(image, s.num_images)
+    for attempt in range(s.max_attempts):
+        vertex, pos, (yaw, pitch, roll) = lay.sampler.draw(j, attempt, rng)
+        pose = cameras.world_from_camera(pos, yaw, pitch, roll)
+        n, cov = ray_grid_stats(lay.scene, depsgraph, pose, K, s.width, s.height, s.check_grid)
+        best = max(best, (n, cov))
+        if n < s.min_objects or cov < s.min_coverage:
+            continue
+        cameras.apply_to_blender_camera(lay.camera, s, pose)
+        png, index, depth = engine.render(lay.scene, tmp_dir)
+        n, cov = index_stats(index)
+        if n < s.min_objects or cov < s.min_coverage:
+            png.unlink()
+            continue
+        paths = image_paths(raw, stem)
+        for p in paths.values():
+            p.parent.mkdir(parents=True, exist_ok=True)
+        exr.write_exr(paths["index"], {"index": index.astype(np.float32)})
+        exr.write_exr(paths["depth"], {"depth": depth})
+        write_json(paths["cameras"], cameras.camera_record(
+            s, pose, layout=lay.number, vertex=vertex, position=[float(v) for v in pos],
+            yaw_deg=yaw, pitch_deg=pitch, roll_deg=roll, attempts=attempt + 1,
+            visible_objects=n, coverage=cov))
+        os.replace(png, paths["images"])
+        return attempt + 1
+    raise RenderError(
+        f"{lay.where}: image {stem}: none of {s.max_attempts} camera poses shows >= "
+        f"{s.min_objects} annotated objects (--min-objects) covering >= {s.min_coverage:.0%} "
+        f"of the image (--min-coverage); the best had {max(best[0], 0)} objects and "
+        f"{max(best[1], 0):.1%}. Lower the rules, paint camera positions that face annotated "
+        "objects, widen the angle intervals or raise --max-attempts"
+    )
+
+
+def _tmp_prefix() -> str:
+    return f".render_tmp_{socket.gethostname()}_"
+
+
+def _remove_stale_tmp_dirs(out: Path) -> None:
+    """Delete temp folders that killed renders on this host left behind (their pid is gone)."""
+    for d in out.glob(f"{_tmp_prefix()}*_*"):
+        try:
+            pid = int(d.name[len(_tmp_prefix()):].split("_")[0])
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+        except (ValueError, PermissionError):
+            continue
+
+
+def render_settings(settings: RenderSettings) -> RenderSummary:
+    """Render this shard's images of the dataset described by ``settings``; resumable."""
+    from tqdm import tqdm
+
+    s = settings
+    summary = RenderSummary()
+    mine = s.shard_images()
+    by_layout: dict[int, list[int]] = {}
+    for k in mine:
+        by_layout.setdefault(s.layout_of(k), []).append(k)
+    s.out.mkdir(parents=True, exist_ok=True)
+    _remove_stale_tmp_dirs(s.out)
+    tmp_dir = Path(tempfile.mkdtemp(prefix=f"{_tmp_prefix()}{os.getpid()}_", dir=s.out))
+    bar = tqdm(total=len(mine), unit="img", disable=not s.progress, desc="render",
+               dynamic_ncols=True)
+    try:
+        for number, images in by_layout.items():
+            raw = layout_dir(s.out, number)
+            todo = [k for k in images if not is_complete(raw, stem_of(k, s.num_images))]
+            summary.skipped += [k for k in images if k not in todo]
+            bar.update(len(images) - len(todo))
+            if not todo:
+                continue
+            lay = _prepare_layout(s, number)
+            _write_scene_json(raw, lay.record)
+            summary.layouts.append(number)
+            for k in todo:
+                t0, c0 = time.perf_counter(), time.process_time()
+                summary.attempts.append(_render_image(s, lay, k, raw, tmp_dir))
+                summary.seconds.append(time.perf_counter() - t0)
+                summary.cpu_seconds.append(time.process_time() - c0)
+                summary.rendered.append(k)
+                summary.rss_mib.append(rss_mib())
+                bar.set_postfix(s_per_img=f"{summary.seconds[-1]:.2f}",
+                                layout=number, rss_mib=f"{summary.rss_mib[-1]:.0f}")
+                bar.update(1)
+    finally:
+        bar.close()
+        shutil.rmtree(tmp_dir, ignore_errors=True)
+    return summary
+
+
+def render_dataset(out, num_images: int = 100, resolution: tuple[int, int] = (1280, 720),
+                   samples: int = 600, denoise: bool = False, seed: int = 0,
+                   **options) -> RenderSummary:
+    """Render ``num_images`` annotated images into ``out/layout_NNNN/`` (the raw format).
+
+    ``resolution`` is (width, height) in pixels; ``options`` are further
+    :class:`RenderSettings` fields (``scene``, ``images_per_layout``, ``min_objects``,
+    ``shard`` ...). Complete images already in ``out`` are skipped.
+    """
+    w, h = resolution
+    settings = RenderSettings(out=Path(out), num_images=num_images, width=w, height=h,
+                              samples=samples, denoise=denoise, seed=seed, **options)
+    return render_settings(settings)

@@ -1,0 +1,143 @@
+"""Settings of one dataset render, and parsers for their command-line forms."""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+
+class RenderError(RuntimeError):
+    """A scene or a setting cannot produce the requested dataset."""
+
+
+@dataclass
+class RenderSettings:
+    """Everything that decides a rendered dataset.
+
+    Angles are in degrees: ``yaw`` about the world z axis (0 = looking along +x), ``pitch``
+    up from the horizontal, ``roll`` about the optical axis. ``focal_mm``/``sensor_mm`` give
+    the pinhole intrinsics (sensor width, horizontal fit). ``min_coverage`` is the fraction
+    of image pixels (0..1) that annotated objects must cover.
+    """
+
+    out: Path
+    num_images: int = 100
+    width: int = 1280
+    height: int = 720
+    samples: int = 600
+    denoise: bool = False
+    seed: int = 0
+    images_per_layout: int = 100
+    scene: Path | None = None
+    camera_mesh: str | None = None
+    camera_group: str = "camera"
+    camera_threshold: float = 0.5
+    hdri: Path | None = None
+    hdri_strength: float = 1.0
+    min_objects: int = 2
+    min_coverage: float = 0.1
+    yaw: tuple[float, float] = (-180.0, 180.0)
+    pitch: tuple[float, float] = (-15.0, 10.0)
+    roll: tuple[float, float] = (-5.0, 5.0)
+    focal_mm: float = 24.0
+    sensor_mm: float = 36.0
+    max_attempts: int = 60
+    check_grid: tuple[int, int] = (16, 9)
+    shard: tuple[int, int] = (0, 1)
+    device: str = "CPU"
+    threads: int = 0
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        self.out = Path(self.out)
+        if self.scene is not None:
+            self.scene = Path(self.scene)
+        if self.hdri is not None:
+            self.hdri = Path(self.hdri)
+        self.validate()
+
+    def validate(self) -> None:
+        def bad(msg: str) -> None:
+            raise RenderError(msg)
+
+        if self.num_images < 1:
+            bad(f"--num-images must be >= 1, got {self.num_images}")
+        if self.width < 8 or self.height < 8:
+            bad(f"--resolution must be at least 8x8 pixels, got {self.width}x{self.height}")
+        if self.samples < 1:
+            bad(f"--samples must be >= 1, got {self.samples}")
+        if self.images_per_layout < 1:
+            bad(f"--images-per-layout must be >= 1, got {self.images_per_layout}")
+        if not 0.0 <= self.min_coverage <= 1.0:
+            bad(f"--min-coverage is a fraction of the image in [0, 1], got {self.min_coverage}")
+        if self.min_objects < 0:
+            bad(f"--min-objects must be >= 0, got {self.min_objects}")
+        if not 0.0 < self.camera_threshold <= 1.0:
+            bad(f"--camera-threshold must be in (0, 1], got {self.camera_threshold}")
+        for name in ("yaw", "pitch", "roll"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+                bad(f"--{name} interval needs MIN <= MAX in degrees, got {lo},{hi}")
+        if not (-90.0 < self.pitch[0] and self.pitch[1] < 90.0):
+            bad(f"--pitch must stay inside (-90, 90) degrees, got {self.pitch}")
+        i, n = self.shard
+        if n < 1 or not 0 <= i < n:
+            bad(f"--shard I/N needs 0 <= I < N, got {i}/{n}")
+        if self.scene is not None and not self.scene.is_file():
+            bad(f"--scene {self.scene}: file not found")
+        if self.scene is not None and self.scene.suffix.lower() != ".blend":
+            bad(f"--scene {self.scene}: expected a .blend file")
+        if self.hdri is not None:
+            if not self.hdri.is_file():
+                bad(f"--hdri {self.hdri}: file not found")
+            if self.hdri.suffix.lower() not in (".hdr", ".exr"):
+                bad(f"--hdri {self.hdri}: expected a .hdr or .exr file")
+        if self.max_attempts < 1:
+            bad(f"--max-attempts must be >= 1, got {self.max_attempts}")
+        if self.device not in ("CPU", "GPU"):
+            bad(f"--device must be CPU or GPU, got {self.device}")
+
+    def layout_of(self, image: int) -> int:
+        return image // self.images_per_layout
+
+    def shard_images(self) -> list[int]:
+        """Global image numbers of this shard: image k belongs to shard k mod n."""
+        i, n = self.shard
+        return list(range(i, self.num_images, n))
+
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    """``"1280x720"`` -> (1280, 720) pixels."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise RenderError(f"--resolution {text!r}: expected WIDTHxHEIGHT, e.g. 1280x720") from None
+    return w, h
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """``"2/8"`` -> (2, 8); ``"auto"``: the SLURM array task id / task count."""
+    if text == "auto":
+        try:
+            return int(os.environ["SLURM_ARRAY_TASK_ID"]), int(os.environ["SLURM_ARRAY_TASK_COUNT"])
+        except (KeyError, ValueError):
+            raise RenderError(
+                "--shard auto needs SLURM_ARRAY_TASK_ID and SLURM_ARRAY_TASK_COUNT "
+                "(run it as a SLURM array task) or give --shard I/N"
+            ) from None
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise RenderError(f"--shard {text!r}: expected I/N, e.g. 0/4") from None
+    return i, n
+
+
+def parse_interval(text: str, name: str) -> tuple[float, float]:
+    """``"-15,10"`` -> (-15.0, 10.0) degrees."""
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise RenderError(f"--{name} {text!r}: expected MIN,MAX in degrees, e.g. -15,10") from None
+    return lo, hi
