@@ -109,7 +109,7 @@ def test_every_class_appears_over_layouts():
 
     from riskmap.render.annotations import annotate
     from riskmap.render.engine import reset_blender
-    from riskmap.render.factory import build_factory
+    from riskmap.render.layout import build_factory
 
     seen = set()
     for layout in range(2):

@@ -1,7 +1,14 @@
 """Rendering annotated images of industrial scenes with Blender (bpy, Cycles) into the raw
-dataset format: ``render_dataset`` is the entry point; ``factory`` builds the built-in scene.
+dataset format: ``render_dataset`` is the entry point.
 
-Importing this package does not import bpy; the functions that need it import it.
+Modules: ``dataset`` (the render loop and its files), ``settings``, ``engine`` (Cycles set-up
+and rendering), ``cameras`` (camera positions, poses, the camera file), ``annotations``,
+``visibility``, ``user_scene``; the built-in scene: ``layout`` (the hall layout,
+``build_factory``), ``assets`` (materials, per-class object recipes), ``mesh`` (mesh building).
+
+Importing this package does not import bpy. ``layout``, ``assets`` and ``mesh`` import bpy at
+their top and are imported only when a built-in layout is built; the other modules import
+bpy inside the functions that need it.
 """
 
 from .dataset import RenderSummary, render_dataset, render_settings

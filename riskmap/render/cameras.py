@@ -1,4 +1,5 @@
-"""Camera positions from a weight-painted mesh, camera poses and the raw-format camera file.
+"""Camera positions from a weight-painted mesh (and the built-in hall's camera mesh), camera
+poses and the raw-format camera file.
 
 Frames: Blender world (z up, metres). A Blender camera looks along its local -z with +y up;
 the raw format stores ``world_from_camera`` in the OpenCV convention (x right, y down,
@@ -15,6 +16,41 @@ from .settings import RenderError, RenderSettings
 
 # Blender camera axes -> OpenCV camera axes (flip y and z).
 CV_FROM_BLENDER_CAM = np.diag([1.0, -1.0, -1.0, 1.0])
+
+# Camera positions of the built-in hall keep this distance (m) from every object footprint
+# so that no camera stands inside or right against an object.
+CAMERA_CLEARANCE_M = 0.45
+
+
+def camera_position_mesh(collection, rng: np.random.Generator, size_x: float, size_y: float,
+                         footprints, group: str = "camera"):
+    """A hidden mesh object ``camera_positions`` of candidate camera positions over a floor.
+
+    One vertex per 1 m cell from x, y = 1 m up to 0.9 m short of ``size_x``, ``size_y`` (world
+    frame, metres) at a random height of 0.3 to 1.5 m drawn from ``rng``. Its weight in vertex
+    group ``group`` is 1 where the vertex keeps ``CAMERA_CLEARANCE_M`` from every footprint,
+    else 0. ``footprints``: floor rectangles with ``contains(x, y, margin)``
+    (:class:`riskmap.render.layout.Footprint`). The object is linked to ``collection``.
+    """
+    import bpy
+
+    xs = np.arange(1.0, size_x - 0.9, 1.0)
+    ys = np.arange(1.0, size_y - 0.9, 1.0)
+    verts, weights = [], []
+    for x in xs:
+        for y in ys:
+            verts.append((float(x), float(y), float(rng.uniform(0.3, 1.5))))
+            free = not any(fp.contains(x, y, CAMERA_CLEARANCE_M) for fp in footprints)
+            weights.append(1.0 if free else 0.0)
+    mesh = bpy.data.meshes.new("camera_positions")
+    mesh.from_pydata(verts, [], [])
+    obj = bpy.data.objects.new("camera_positions", mesh)
+    collection.objects.link(obj)
+    vg = obj.vertex_groups.new(name=group)
+    for i, w in enumerate(weights):
+        vg.add([i], w, "REPLACE")
+    obj.hide_render = True
+    return obj
 
 
 def camera_positions(obj, group: str = "camera", threshold: float = 0.5) -> np.ndarray:

@@ -100,7 +100,7 @@ def _prepare_layout(settings: RenderSettings, number: int) -> Layout:
     engine.reset_blender()
     layout_rng = np.random.default_rng([settings.seed, number])
     if settings.scene is None:
-        from .factory import build_factory
+        from .layout import build_factory
 
         scene, cam_mesh, info = build_factory(
             np.random.default_rng([settings.seed, number, 1]), settings.camera_group
