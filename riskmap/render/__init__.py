@@ -11,7 +11,7 @@ their top and are imported only when a built-in layout is built; the other modul
 bpy inside the functions that need it.
 """
 
-from .dataset import RenderSummary, render_dataset, render_settings
-from .settings import RenderError, RenderSettings
+from riskmap.render.dataset import RenderSummary, render_dataset, render_settings
+from riskmap.render.settings import RenderError, RenderSettings
 
 __all__ = ["RenderError", "RenderSettings", "RenderSummary", "render_dataset", "render_settings"]

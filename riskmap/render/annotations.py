@@ -9,8 +9,7 @@ pass index (one instance); all other objects are background (pass index 0).
 from __future__ import annotations
 
 from riskmap.classes import load_class_table
-
-from .settings import RenderError
+from riskmap.render.settings import RenderError
 
 # Object.pass_index is a signed 16-bit RNA int in Blender.
 MAX_PASS_INDEX = 32767

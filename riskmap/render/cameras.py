@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .settings import RenderError, RenderSettings
+from riskmap.render.settings import RenderError, RenderSettings
 
 # Blender camera axes -> OpenCV camera axes (flip y and z).
 CV_FROM_BLENDER_CAM = np.diag([1.0, -1.0, -1.0, 1.0])

@@ -13,13 +13,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from riskmap.data import exr
-
-from . import cameras, engine
-from .annotations import annotate
-from .settings import RenderError, RenderSettings
-from .visibility import index_stats, ray_grid_stats
+from riskmap.render import cameras, engine
+from riskmap.render.annotations import annotate
+from riskmap.render.settings import RenderError, RenderSettings
+from riskmap.render.user_scene import load_user_scene
+from riskmap.render.visibility import index_stats, ray_grid_stats
 
 SUBDIRS = ("images", "index", "depth", "cameras")
 
@@ -100,7 +101,8 @@ def _prepare_layout(settings: RenderSettings, number: int) -> Layout:
     engine.reset_blender()
     layout_rng = np.random.default_rng([settings.seed, number])
     if settings.scene is None:
-        from .layout import build_factory
+        # a bpy module: imported here so that importing this module starts no Blender work
+        from riskmap.render.layout import build_factory
 
         scene, cam_mesh, info = build_factory(
             np.random.default_rng([settings.seed, number, 1]), settings.camera_group
@@ -108,8 +110,6 @@ def _prepare_layout(settings: RenderSettings, number: int) -> Layout:
         where = f"built-in factory scene (seed {settings.seed}, layout {number})"
         source = "factory"
     else:
-        from .user_scene import load_user_scene
-
         scene, cam_mesh = load_user_scene(settings.scene, settings.camera_mesh,
                                           settings.camera_group)
         where = f"scene {settings.scene}"
@@ -221,8 +221,6 @@ def _remove_stale_tmp_dirs(out: Path) -> None:
 
 def render_settings(settings: RenderSettings) -> RenderSummary:
     """Render this shard's images of the dataset described by ``settings``; resumable."""
-    from tqdm import tqdm
-
     s = settings
     summary = RenderSummary()
     mine = s.shard_images()

@@ -9,8 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from riskmap.data import exr
-
-from .settings import RenderError, RenderSettings
+from riskmap.render.settings import RenderError, RenderSettings
 
 # Cycles writes about 1e10 metres where a ray hits nothing.
 NO_HIT_DEPTH = 1e9

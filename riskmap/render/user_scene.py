@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .settings import RenderError
+from riskmap.render.settings import RenderError
 
 
 def load_user_scene(path: Path, camera_mesh: str | None, group: str = "camera"):
