@@ -21,6 +21,7 @@ from riskmap.render.annotations import annotate
 from riskmap.render.settings import RenderError, RenderSettings
 from riskmap.render.user_scene import load_user_scene
 from riskmap.render.visibility import index_stats, ray_grid_stats
+from riskmap.utils.atomic import write_json
 
 SUBDIRS = ("images", "index", "depth", "cameras")
 
@@ -46,14 +47,6 @@ def image_paths(raw: Path, stem: str) -> dict[str, Path]:
 def is_complete(raw: Path, stem: str) -> bool:
     """An image is complete when all four of its files exist."""
     return all(p.is_file() for p in image_paths(raw, stem).values())
-
-
-def write_json(path: Path, data) -> None:
-    """Write JSON atomically (temp file, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, path)
 
 
 def rss_mib() -> float:
@@ -155,7 +148,7 @@ def _write_scene_json(raw: Path, record: dict) -> None:
                 f"{path} holds a different layout (another seed, scene or class table?); "
                 "render into a new --out folder or delete this one"
             )
-    write_json(path, record)
+    write_json(path, record, indent=1, sort_keys=True)
 
 
 def _render_image(settings: RenderSettings, lay: Layout, image: int, raw: Path,
@@ -188,10 +181,13 @@ def _render_image(settings: RenderSettings, lay: Layout, image: int, raw: Path,
             p.parent.mkdir(parents=True, exist_ok=True)
         exr.write_exr(paths["index"], {"index": index.astype(np.float32)})
         exr.write_exr(paths["depth"], {"depth": depth})
-        write_json(paths["cameras"], cameras.camera_record(
+        camera = cameras.camera_record(
             s, pose, layout=lay.number, vertex=vertex, position=[float(v) for v in pos],
             yaw_deg=yaw, pitch_deg=pitch, roll_deg=roll, attempts=attempt + 1,
-            visible_objects=n, coverage=cov))
+            visible_objects=n, coverage=cov)
+        write_json(paths["cameras"], camera, indent=1, sort_keys=True)
+        # Blender wrote the PNG into a temp folder inside the output (same file system), so a
+        # rename puts it in place atomically; a temp name inside images/ would look like a render.
         os.replace(png, paths["images"])
         return attempt + 1
     raise RenderError(
