@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.io import atomic_write_bytes
+from riskmap.utils.atomic import write_bytes
 
 COST_CMAP = "YlOrRd"
 FREE_RGB = (1.0, 1.0, 1.0)
@@ -187,4 +187,4 @@ def write_comparison_figure(path: str | os.PathLike, grid: GridSpec, classic: np
         fig.savefig(buf, format="png", dpi=110)
     finally:
         plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+    return write_bytes(path, buf.getvalue())

@@ -4,7 +4,7 @@ map_server convention: the PGM's top row is the map's highest y (the grid's last
 array is flipped on writing and reading; the YAML's ``origin`` is [x, y, yaw] of the lower-left
 corner (m, rad). The PGM is written in Nav2 map_saver's ``mode: raw``: each pixel holds the
 OccupancyGrid value (0..100) and unknown (−1) is 255, which map_server loads back exactly.
-Every file is written to a temporary name and renamed, so no half-written file is left.
+Every file is written atomically (:mod:`riskmap.utils.atomic`), so no half-written file is left.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from riskmap.costmap.geometry import GridSpec
+from riskmap.utils.atomic import write_bytes
 
 OCCUPIED_THRESH = 0.65
 FREE_THRESH = 0.25
@@ -25,24 +26,11 @@ class MapFileError(ValueError):
     """A map_server YAML or PGM file is missing or malformed."""
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
 def save_npy(path: str | os.PathLike, array: np.ndarray) -> Path:
     """``np.save`` to ``path`` atomically."""
     buf = io.BytesIO()
     np.save(buf, np.ascontiguousarray(array))
-    return atomic_write_bytes(path, buf.getvalue())
+    return write_bytes(path, buf.getvalue())
 
 
 def occupancy_to_pgm(occ: np.ndarray) -> np.ndarray:
@@ -56,7 +44,7 @@ def write_pgm(path: str | os.PathLike, pixels: np.ndarray) -> Path:
     """Binary PGM (P5, maxval 255) of a uint8 image, top row first."""
     pixels = np.ascontiguousarray(pixels, dtype=np.uint8)
     h, w = pixels.shape
-    return atomic_write_bytes(path, f"P5\n{w} {h}\n255\n".encode() + pixels.tobytes())
+    return write_bytes(path, f"P5\n{w} {h}\n255\n".encode() + pixels.tobytes())
 
 
 def read_pgm(path: str | os.PathLike) -> np.ndarray:
@@ -102,7 +90,7 @@ def write_map_server(yaml_path: str | os.PathLike, occ: np.ndarray, grid: GridSp
         f"occupied_thresh: {OCCUPIED_THRESH}\n"
         f"free_thresh: {FREE_THRESH}\n"
     )
-    atomic_write_bytes(yaml_path, text.encode())
+    write_bytes(yaml_path, text.encode())  # bytes: LF line ends on every platform
     return yaml_path
 
 
