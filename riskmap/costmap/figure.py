@@ -27,8 +27,8 @@ from matplotlib.patches import Patch
 from scipy.ndimage import distance_transform_edt
 
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.io import atomic_write_bytes
 from riskmap.costmap.params import DEFAULT_CLASS
+from riskmap.utils.atomic import write_bytes
 from riskmap.utils.visualizer import safety_colors
 
 COST_CMAP = "YlOrRd"
@@ -179,4 +179,4 @@ def write_comparison_figure(path: str | os.PathLike, grid: GridSpec, classic: np
         fig.savefig(buf, format="png", dpi=110)
     finally:
         plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+    return write_bytes(path, buf.getvalue())
