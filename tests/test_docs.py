@@ -1,0 +1,368 @@
+"""The README and the manuals in docs/ stay true to the code.
+
+Every documented command line that runs a project CLI (``python tools/<x>.py ...``,
+``python train_net.py ...``, in ``` blocks with backslash continuations or in inline `code`
+spans) names a tool that exists, whose ``--help`` exits 0 and lists every ``--option`` the
+line uses. Relative links and anchors resolve, repository paths and ``riskmap.*`` modules
+named in the text exist, and the README stays short and links to each manual.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+MANUALS = ("dataset", "rendering", "training", "sweep", "reports", "costmap", "benchmarks")
+README_MAX_LINES = 150
+HELP_TIMEOUT_S = 600  # detectron2 imports on a loaded 2-core machine take a while
+
+FENCE = re.compile(r"^\s*(```|~~~)")
+INLINE = re.compile(r"(`+)(.+?)\1", re.S)
+# A project CLI, optionally after an interpreter: python, python3, .venv/bin/python, "python ...
+TOOL = re.compile(r"(?:(?<=\s)|^)(?:\S*python[\d.]*\s+)?"
+                  r"(?P<tool>(?:\./)?(?:tools/[\w-]+|train_net)\.py)(?![\w/.-])")
+# detectron2 KEY VALUE overrides: SOLVER.BASE_LR, RISKMAP.WANDB.ENABLED, OUTPUT_DIR, SEED
+OVERRIDE = re.compile(r"^[A-Z][A-Z0-9]*(?:[._][A-Z0-9]+)+$|^SEED$")
+OPTION = re.compile(r"^(--[A-Za-z][\w-]*)")
+SHELL_SEPARATORS = {"&&", "||", ";", "|", "&", ">", ">>", "2>", "2>&1"}
+LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
+HEADING = re.compile(r"^(#{1,6})\s+(.*?)\s*#*\s*$")
+REPO_PATH = re.compile(r"(?<![\w/.-])((?:riskmap|tools|tests|configs|weights|docs|\.ci)/[\w./-]*)")
+MODULE = re.compile(r"(?<![\w./-])riskmap(?:\.[A-Za-z_]\w*)+")
+
+
+@dataclass(frozen=True)
+class Command:
+    """One documented invocation of a project CLI."""
+
+    doc: Path
+    line: int
+    tool: str  # path relative to the repository root, e.g. tools/sweep.py
+    args: tuple[str, ...]
+
+    @property
+    def where(self) -> str:
+        return f"{_rel(self.doc)}:{self.line}"
+
+    def options(self) -> list[str]:
+        """``--options`` of the line, up to a lone ``--`` or the first KEY VALUE override."""
+        found = []
+        for arg in self.args:
+            if arg == "--" or OVERRIDE.match(arg):
+                break
+            m = OPTION.match(arg)
+            if m:
+                found.append(m.group(1))
+        return found
+
+
+def _rel(path: Path) -> str:
+    try:
+        return str(path.relative_to(REPO))
+    except ValueError:
+        return str(path)
+
+
+def _split_fences(text: str) -> tuple[list[tuple[int, str]], list[tuple[int, str]]]:
+    """(line number, line) pairs of fenced code and of everything else."""
+    code, prose, inside = [], [], False
+    for number, line in enumerate(text.splitlines(), 1):
+        if FENCE.match(line):
+            inside = not inside
+            continue
+        (code if inside else prose).append((number, line))
+    return code, prose
+
+
+def _tokens(rest: str) -> list[str]:
+    try:
+        tokens = shlex.split(rest)
+    except ValueError:  # e.g. the closing quote of sbatch --wrap "python tools/..."
+        tokens = rest.replace('"', " ").replace("'", " ").split()
+    out = []
+    for token in tokens:
+        if token in SHELL_SEPARATORS:
+            break
+        out.append(token)
+    return out
+
+
+def _commands_in_text(doc: Path, line: int, text: str) -> list[Command]:
+    found = []
+    matches = list(TOOL.finditer(text))
+    for i, m in enumerate(matches):
+        end = matches[i + 1].start() if i + 1 < len(matches) else len(text)
+        args = _tokens(text[m.end():end])
+        tool = m.group("tool").removeprefix("./")
+        found.append(Command(doc, line + text.count("\n", 0, m.start()), tool, tuple(args)))
+    return found
+
+
+def _logical_lines(lines: list[tuple[int, str]]) -> list[tuple[int, str]]:
+    """Join backslash continuations; drop shell comments."""
+    out: list[tuple[int, str]] = []
+    start, parts = None, []
+    for number, line in lines:
+        line = re.split(r"(?:^|\s)#", line, maxsplit=1)[0].rstrip()
+        if start is None:
+            start = number
+        if line.endswith("\\"):
+            parts.append(line[:-1])
+            continue
+        parts.append(line)
+        out.append((start, " ".join(parts)))
+        start, parts = None, []
+    if parts:
+        out.append((start, " ".join(parts)))
+    return out
+
+
+def _paragraphs(lines: list[tuple[int, str]]) -> list[tuple[int, str]]:
+    """Prose lines grouped into paragraphs (inline code spans may wrap across lines)."""
+    out, start, parts, last = [], None, [], None
+    for number, line in lines:
+        if not line.strip() or (last is not None and number != last + 1):
+            if parts:
+                out.append((start, "\n".join(parts)))
+            start, parts = None, []
+        if line.strip():
+            if start is None:
+                start = number
+            parts.append(line)
+        last = number
+    if parts:
+        out.append((start, "\n".join(parts)))
+    return out
+
+
+def _code(text: str) -> tuple[list[tuple[int, str]], list[tuple[int, str]]]:
+    """Fenced code lines, and inline code spans with the line each starts on."""
+    code, prose = _split_fences(text)
+    spans = []
+    for number, para in _paragraphs(prose):
+        for span in INLINE.finditer(para):
+            spans.append((number + para.count("\n", 0, span.start()), span.group(2)))
+    return code, spans
+
+
+def find_commands(doc: Path, text: str | None = None) -> list[Command]:
+    """Every project-CLI command line of a Markdown file, with the line it starts on."""
+    text = doc.read_text(encoding="utf-8") if text is None else text
+    code, spans = _code(text)
+    found = []
+    for number, line in _logical_lines(code):
+        found += _commands_in_text(doc, number, line)
+    for number, span in spans:
+        found += _commands_in_text(doc, number, span.replace("\\\n", " ").replace("\n", " "))
+    return sorted(found, key=lambda c: c.line)
+
+
+def _help(tool: str) -> tuple[int, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH")) if p)
+    env.setdefault("MPLBACKEND", "Agg")
+    try:
+        r = subprocess.run([sys.executable, str(REPO / tool), "--help"], cwd=REPO, env=env,
+                           capture_output=True, text=True, timeout=HELP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        return -1, f"--help did not finish within {HELP_TIMEOUT_S} s"
+    return r.returncode, r.stdout + r.stderr
+
+
+def check_commands(commands: list[Command], helps: dict[str, tuple[int, str]]) -> list[str]:
+    """Problems of documented commands, each naming the doc file and line."""
+    problems = []
+    for c in commands:
+        if not (REPO / c.tool).is_file():
+            problems.append(f"{c.where}: {c.tool} does not exist")
+            continue
+        rc, out = helps[c.tool]
+        if rc != 0:
+            problems.append(f"{c.where}: {c.tool} --help exited {rc}:\n{out[-2000:]}")
+            continue
+        for opt in c.options():
+            if not re.search(rf"(?<![\w-]){re.escape(opt)}(?![\w-])", out):
+                problems.append(f"{c.where}: {c.tool} has no option {opt} (not in its --help)")
+    return problems
+
+
+ALL_COMMANDS = [c for doc in DOCS for c in find_commands(doc)]
+
+
+_HELPS: dict[str, tuple[int, str]] = {}
+
+
+def helps_for(commands: list[Command]) -> dict[str, tuple[int, str]]:
+    """``--help`` of the tools the commands run, each tool once per session, two at a time."""
+    todo = sorted({c.tool for c in commands if c.tool not in _HELPS and (REPO / c.tool).is_file()})
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        _HELPS.update(zip(todo, pool.map(_help, todo)))
+    return _HELPS
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=_rel)
+def test_documented_commands_match_the_tools(doc):
+    commands = find_commands(doc)
+    problems = check_commands(commands, helps_for(commands))
+    assert not problems, "\n".join(problems)
+
+
+def test_every_cli_is_documented():
+    documented = {c.tool for c in ALL_COMMANDS}
+    clis = {_rel(p) for p in (REPO / "tools").glob("*.py")} | {"train_net.py"}
+    assert clis - documented == set(), "CLIs without a documented command line"
+
+
+SAMPLE = """\
+Some text with `python tools/sweep.py --name x --dry-run SOLVER.BASE_LR 0.01 --not-an-option`
+and a span that wraps: `python tools/build_coco.py --src a
+--out b`, and `tools/reevaluate.py <run> --write`.
+
+```bash
+python tools/render_dataset.py --out raw \\
+    --num-images 10 --yaw=-180,180   # a comment --ignored
+.venv/bin/python tools/demo.py -- --after-dashes
+python train_net.py --config-file c.yaml OUTPUT_DIR runs/try --late
+sbatch --wrap "python tools/render_dataset.py ... --shard auto"
+```
+"""
+
+
+def test_parser_finds_commands_and_their_options(tmp_path):
+    doc = tmp_path / "sample.md"
+    got = [(c.line, c.tool, c.options()) for c in find_commands(doc, SAMPLE)]
+    assert got == [
+        (1, "tools/sweep.py", ["--name", "--dry-run"]),
+        (2, "tools/build_coco.py", ["--src", "--out"]),
+        (3, "tools/reevaluate.py", ["--write"]),
+        (6, "tools/render_dataset.py", ["--out", "--num-images", "--yaw"]),
+        (8, "tools/demo.py", []),
+        (9, "train_net.py", ["--config-file"]),
+        (10, "tools/render_dataset.py", ["--shard"]),
+    ]
+
+
+def test_check_names_file_and_line_of_a_bogus_option(tmp_path):
+    doc = tmp_path / "sample.md"
+    text = ("x\n\n```\npython tools/sweep.py --name a \\\n  --no-such-option\n```\n"
+            "`python tools/no_such_tool.py --x`\n")
+    cmds = find_commands(doc, text)
+    helps = {"tools/sweep.py": (0, "usage: sweep.py [-h] [--name NAME]")}
+    problems = check_commands(cmds, helps)
+    assert problems == [
+        f"{doc}:4: tools/sweep.py has no option --no-such-option (not in its --help)",
+        f"{doc}:7: tools/no_such_tool.py does not exist",
+    ]
+    assert check_commands(cmds[:1], {"tools/sweep.py": (1, "Traceback")})[0].startswith(
+        f"{doc}:4: tools/sweep.py --help exited 1")
+
+
+def test_readme_is_short_and_links_every_manual():
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    assert len(text.splitlines()) <= README_MAX_LINES
+    targets = {t.split("#")[0] for t in LINK.findall(_without_code(text))}
+    missing = [m for m in MANUALS if f"docs/{m}.md" not in targets]
+    assert not missing, f"README.md does not link to docs/ manuals {missing}"
+
+
+def test_every_manual_links_back_to_the_readme():
+    for m in MANUALS:
+        text = (REPO / "docs" / f"{m}.md").read_text(encoding="utf-8")
+        assert "](../README.md" in text, f"docs/{m}.md has no link back to README.md"
+
+
+def _without_code(text: str) -> str:
+    """The text with fenced blocks blanked and inline code spans removed (lines kept)."""
+    lines, inside = [], False
+    for line in text.splitlines():
+        if FENCE.match(line):
+            inside = not inside
+            lines.append("")
+        else:
+            lines.append("" if inside else line)
+    return INLINE.sub(lambda m: "\n" * m.group(0).count("\n"), "\n".join(lines))
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
+    heading = re.sub(r"\[([^\]]*)\]\([^)]*\)", r"\1", heading)
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def _anchors(path: Path) -> set[str]:
+    """Anchors of a Markdown file's headings; repeated headings get -1, -2 ... as on GitHub."""
+    anchors, counts = set(), {}
+    for _, line in _split_fences(path.read_text(encoding="utf-8"))[1]:
+        m = HEADING.match(line)
+        if m:
+            slug = _slug(m.group(2))
+            n = counts.get(slug, 0)
+            counts[slug] = n + 1
+            anchors.add(slug if n == 0 else f"{slug}-{n}")
+    return anchors
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=_rel)
+def test_relative_links_resolve(doc):
+    problems = []
+    for number, line in enumerate(_without_code(doc.read_text(encoding="utf-8")).splitlines(), 1):
+        for target in LINK.findall(line):
+            if re.match(r"^[a-z][a-z0-9+.-]*:", target):  # https:, mailto:
+                continue
+            path, _, anchor = target.partition("#")
+            dest = (doc.parent / path).resolve() if path else doc
+            if not dest.exists():
+                problems.append(f"{_rel(doc)}:{number}: {target}: {_rel(dest)} does not exist")
+            elif anchor and dest.suffix == ".md" and anchor not in _anchors(dest):
+                problems.append(f"{_rel(doc)}:{number}: {target}: no heading #{anchor} "
+                                f"in {_rel(dest)}")
+    assert not problems, "\n".join(problems)
+
+
+def _module_ok(dotted: str) -> bool:
+    """riskmap.a.b[.attr]: the longest module prefix exists and defines the next name."""
+    parts = dotted.split(".")
+    base = REPO
+    source = None
+    for i, part in enumerate(parts):
+        pkg, mod = base / part, base / f"{part}.py"
+        if (pkg / "__init__.py").is_file():
+            base, source = pkg, (pkg / "__init__.py").read_text(encoding="utf-8")
+        elif mod.is_file():
+            source = mod.read_text(encoding="utf-8")
+            rest = parts[i + 1:]
+            return not rest or re.search(rf"\b{re.escape(rest[0])}\b", source) is not None
+        else:
+            return i > 1 and re.search(rf"\b{re.escape(part)}\b", source or "") is not None
+    return True
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=_rel)
+def test_named_paths_and_modules_exist(doc):
+    """Repository paths in code (spans and blocks) exist; riskmap.* names are modules or names."""
+    text = doc.read_text(encoding="utf-8")
+    problems = []
+    code, spans = _code(text)
+    for number, piece in code + spans:
+        for m in REPO_PATH.finditer(piece):
+            if piece[m.end():m.end() + 1] in ("*", "<", "{"):  # a pattern: tools/bench_*.py
+                continue
+            path = m.group(1).rstrip(".")
+            if not (REPO / path).exists():
+                problems.append(f"{_rel(doc)}:{number}: {path} does not exist")
+    for number, line in enumerate(text.splitlines(), 1):
+        for m in MODULE.finditer(line):
+            if not _module_ok(m.group(0)):
+                problems.append(f"{_rel(doc)}:{number}: {m.group(0)} is not a riskmap module "
+                                f"or name")
+    assert not problems, "\n".join(sorted(set(problems)))
