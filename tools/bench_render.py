@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Measure the renderer: seconds per image and resident memory over many layouts.
 
-Example (all three measurements, as in the README):
+Example (all three measurements, as in docs/benchmarks.md):
     python tools/bench_render.py --small 5 --large --memory
 
 --small N   N images of the built-in scene at 320x180, 16 samples

@@ -59,7 +59,7 @@ def parse_args(argv=None):
     p.add_argument("--camera", help="camera JSON: width, height, K, world_from_camera (with --run)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--name", help="output file prefix (default: the stem or image name)")
-    p.add_argument("--params", help="YAML of costmap parameters (see README)")
+    p.add_argument("--params", help="YAML of costmap parameters (see docs/costmap.md)")
     p.add_argument("--set", action="append", default=[], metavar="CLASS.KEY=VALUE",
                    help="override a parameter, e.g. human.inflation_radius=2.5, "
                         "classic.inflation_radius=1.0, social.velocity_factor=2, "

@@ -46,12 +46,12 @@ from riskmap.engine.bootstrap import (
     check_layout,
     write_eval_data,
 )
+from riskmap.engine.run_files import RESULTS_FILE
 from riskmap.utils.atomic import write_json
 
 logger = logging.getLogger(__name__)
 
 TASKS = ("bbox", "segm")
-RESULTS_FILE = "results.json"
 # Prefix of the per-class AP50 keys inside detectron2-style flat result dicts.
 AP50_PREFIX = "AP50-"
 # Result-dict key of the remapped (lookup b) evaluation of one task.

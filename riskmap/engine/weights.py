@@ -18,6 +18,7 @@ import torch
 from detectron2.checkpoint import DetectionCheckpointer
 from iopath.common.file_io import get_cache_dir
 
+from riskmap.engine.run_files import LAST_CHECKPOINT
 from riskmap.utils.atomic import atomic_path, write_text
 
 logger = logging.getLogger(__name__)
@@ -115,7 +116,7 @@ class RiskmapCheckpointer(DetectionCheckpointer):
         self.tag_last_checkpoint(basename)
 
     def tag_last_checkpoint(self, last_filename_basename: str) -> None:
-        write_text(Path(self.save_dir) / "last_checkpoint", last_filename_basename)
+        write_text(Path(self.save_dir) / LAST_CHECKPOINT, last_filename_basename)
 
     def _load_model(self, checkpoint):
         model_state = self.model.state_dict()

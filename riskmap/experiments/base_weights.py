@@ -30,6 +30,7 @@ from riskmap import render
 from riskmap.classes import REPO_ROOT
 from riskmap.config import load_config
 from riskmap.data.coco_builder import build_coco
+from riskmap.engine.run_files import FINAL_MODEL
 from riskmap.engine.training import Trainer, _load_model
 from riskmap.utils.atomic import atomic_path, write_json, write_text
 
@@ -205,7 +206,7 @@ def pretrain_base(s: BaseSettings, command: str = "python tools/pretrain_base.py
     names = register_object_dataset(paths)
     cfg = base_config(s, names, s.work / "train")
     torch.set_num_threads(s.threads)
-    final = Path(cfg.OUTPUT_DIR) / "model_final.pth"
+    final = Path(cfg.OUTPUT_DIR) / FINAL_MODEL
     timing = Path(cfg.OUTPUT_DIR) / "train_time.json"
     if not final.is_file():
         t1 = time.monotonic()

@@ -22,10 +22,10 @@ from riskmap.engine.bootstrap import EVAL_DATA_FILE, INFERENCE_DIR, PerImageEval
 from riskmap.engine.evaluation import (
     AP50_PREFIX,
     REMAPPED_PREFIX,
-    RESULTS_FILE,
     build_results,
     write_results,
 )
+from riskmap.engine.run_files import RESULTS_FILE
 from riskmap.engine.training import build_evaluator
 
 PREDICTIONS_FILE = "instances_predictions.pth"
