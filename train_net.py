@@ -19,6 +19,7 @@ filter_third_party_warnings()
 from detectron2.engine import default_argument_parser  # noqa: E402
 
 from riskmap.config import ConfigError  # noqa: E402
+from riskmap.engine.run_lock import RunLockedError  # noqa: E402
 from riskmap.engine.training import launch_training  # noqa: E402
 from riskmap.engine.weights import WeightsUnavailableError  # noqa: E402
 
@@ -27,7 +28,7 @@ def cli(argv=None) -> int:
     args = default_argument_parser().parse_args(argv)
     try:
         launch_training(args)
-    except (ConfigError, WeightsUnavailableError) as e:
+    except (ConfigError, WeightsUnavailableError, RunLockedError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyError as e:  # unknown dataset name: riskmap.data.datasets adds a hint

@@ -58,6 +58,7 @@ from detectron2.utils.logger import setup_logger
 from riskmap.config import ConfigError, load_config
 from riskmap.data.datasets import check_registered, register_all
 from riskmap.data.mapper import RiskmapDatasetMapper
+from riskmap.engine import run_lock
 from riskmap.engine.evaluation import (
     INFERENCE_DIR,
     RiskmapEvaluator,
@@ -553,5 +554,13 @@ def launch_training(args):
         opts = list(args.opts or [])
         if "MODEL.DEVICE" not in opts[0::2]:
             args.opts = [*opts, "MODEL.DEVICE", "cpu"]
-    return launch(main, args.num_gpus, num_machines=args.num_machines,
-                  machine_rank=args.machine_rank, dist_url=args.dist_url, args=(args,))
+    # The run folder's lock (riskmap.engine.run_lock): one live training per folder. Taken
+    # here, before launch, by the one process that starts the others on this machine.
+    run_dir = load_config(args.config_file, args.opts).OUTPUT_DIR
+    holder = run_lock.acquire(run_dir) if args.machine_rank == 0 else None
+    try:
+        return launch(main, args.num_gpus, num_machines=args.num_machines,
+                      machine_rank=args.machine_rank, dist_url=args.dist_url, args=(args,))
+    finally:
+        if holder is not None:
+            run_lock.release(run_dir, holder)
