@@ -21,6 +21,7 @@ from slurm_local import LocalSlurmCluster
 from riskmap.config import load_config
 from riskmap.data.coco_builder import build_coco
 from riskmap.data.synthetic import write_raw_dataset
+from riskmap.engine.run_files import STAGES, run_names
 from riskmap.experiments import sweep
 
 REPO = Path(__file__).resolve().parent.parent
@@ -90,7 +91,7 @@ def _checkpoints(run_dir: Path) -> list[Path]:
     Read from detectron2's ``last_checkpoint`` tag, which is written after the file: a
     checkpoint file alone may not be tagged yet when the job is interrupted.
     """
-    tag = run_dir / sweep.STAGES[-1] / "last_checkpoint"
+    tag = run_dir / STAGES[-1] / "last_checkpoint"
     if not tag.is_file():
         return []
     name = tag.read_text().strip()
@@ -118,7 +119,7 @@ def _diagnostics(folder: Path, env: dict, lines: int = 8) -> str:
     queue = subprocess.run(["squeue", "-h", "-o", "%i %T %R"], env=env, capture_output=True,
                            text=True)
     out = [f"squeue: {queue.stdout.strip() or queue.stderr.strip() or '(empty)'}"]
-    for name in sweep.run_names():
+    for name in run_names():
         run = folder / name
         files = sorted(str(p.relative_to(run)) for p in run.rglob("*") if p.is_file()
                        and p.suffix != ".txt") if run.is_dir() else []
@@ -136,7 +137,7 @@ def test_dry_run_prints_configs_and_commands_and_submits_nothing(tmp_path, datas
     res = _cli(["--preset", "cpu", "--name", "dry", "--runs-dir", str(tmp_path / "runs"),
                 "--dry-run", "SOLVER.BASE_LR", "0.0123"], env, tmp_path, timeout=300)
     assert res.returncode == 0, res.stderr
-    names = sweep.run_names()
+    names = run_names()
     assert len(names) == 6
     for name in names:
         assert f"== {name}" in res.stdout
@@ -300,14 +301,14 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
     assert res.returncode == 0, res.stdout + res.stderr
     folder = runs_dir / "slurmtest"
     jobs = {json.loads((folder / n / "job.json").read_text())["run"]:
-            json.loads((folder / n / "job.json").read_text()) for n in sweep.run_names()}
+            json.loads((folder / n / "job.json").read_text()) for n in run_names()}
     assert len({j["job_id"].split("_")[0] for j in jobs.values()}) == 1, "one job array"
     assert "job array" in res.stdout
 
     # Interrupt two runs after their first checkpoint: SLURM's own requeue (SIGTERM, then
     # SIGKILL) and the preemption/timeout signal that makes submitit call checkpoint().
     # The first two array tasks start together (two cores, one per run).
-    requeued, signalled = sweep.run_names()[:2]
+    requeued, signalled = run_names()[:2]
     interrupt = {
         requeued: ["scontrol", "requeue", jobs[requeued]["job_id"]],
         signalled: ["scancel", "--signal=USR2", jobs[signalled]["job_id"]],
@@ -317,7 +318,7 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
 
     def interrupt_after_checkpoint():
         for name in list(interrupt):
-            stage_all = folder / name / sweep.STAGES[-1]
+            stage_all = folder / name / STAGES[-1]
             if (stage_all / "model_final.pth").is_file():
                 raise AssertionError(f"{name} finished stage all before it could be interrupted;"
                                      f" widen TINY_INTERRUPTIBLE\n{_diagnostics(folder, env)}")
@@ -348,7 +349,7 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
     _wait(queue_empty, 420, "the sweep's jobs to leave the queue", poll_s=2)
     status = _cli(["--status", "--name", "slurmtest", "--runs-dir", str(runs_dir)], env, tmp_path)
     assert status.returncode == 0, status.stderr
-    for name in sweep.run_names():
+    for name in run_names():
         run = folder / name
         assert (run / "results.json").is_file(), f"{name} unfinished:\n{status.stdout}"
         results = json.loads((run / "results.json").read_text())

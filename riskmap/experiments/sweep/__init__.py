@@ -1,0 +1,65 @@
+"""The paper's six training runs as one submitit sweep, on SLURM or on this machine.
+
+A sweep is a folder ``<runs_dir>/<sweep>/`` with one fixed run folder per config
+(``individual_plain`` ... ``safety_aug``: every grouping of the class table, plain and
+augmented) and submitit's logs in ``<runs_dir>/<sweep>/submitit/``. Each run is one submitit
+job (on SLURM: one job array for the whole sweep) that trains with ``--resume``: a job that is
+requeued (``scontrol requeue``, preemption, node failure) or that times out and is requeued by
+:meth:`TrainingJob.checkpoint` continues from the last checkpoint in its run folder.
+A run is finished when its ``results.json`` exists; submitting the sweep again skips finished
+runs, skips runs whose job is still queued or running, and resumes the others.
+
+``seeds`` (``tools/sweep.py --seeds 0,1,2``) trains every config once per seed: seed 0 in
+the run's usual folder, seed s > 0 in ``<run>_s<s>/``, each with ``SEED <s>`` (and
+``RISKMAP.RUN_NAME <run>_s<s>``); without ``seeds`` no SEED is set (detectron2's random one).
+
+Presets choose the config folder: ``paper`` (alias ``default``) = ``configs/<run>.yaml``,
+``cpu`` = ``configs/cpu/<run>.yaml`` (tiny CPU runs for the demo and the tests); any other
+value is taken as a folder holding ``<run>.yaml`` files.
+
+Modules: :mod:`.plan` (run specs, presets, configs, the dry-run text), :mod:`.submit` (the
+submitit job, executors, the local scheduler) and :mod:`.status` (job states, progress, the
+status table). The run-folder names are :mod:`riskmap.engine.run_files`'.
+"""
+
+from riskmap.engine.run_files import run_names, seed_run_name
+from riskmap.experiments.sweep.plan import (
+    DRY_RUN_KEYS,
+    PRESETS,
+    RunSpec,
+    Sweep,
+    SweepError,
+    check_configs,
+    describe_run,
+    parse_seeds,
+    plan_sweep,
+    preset_dir,
+    resolved_config,
+)
+from riskmap.experiments.sweep.status import (
+    ACTIVE_STATES,
+    format_status,
+    job_record,
+    job_state,
+    run_progress,
+    slurm_states,
+    sweep_status,
+)
+from riskmap.experiments.sweep.submit import (
+    CLUSTERS,
+    Resources,
+    TrainingJob,
+    make_executor,
+    resolve_cluster,
+    run_local,
+    submit_sweep,
+    write_job_record,
+)
+
+__all__ = [
+    "ACTIVE_STATES", "CLUSTERS", "DRY_RUN_KEYS", "PRESETS", "Resources", "RunSpec", "Sweep",
+    "SweepError", "TrainingJob", "check_configs", "describe_run", "format_status",
+    "job_record", "job_state", "make_executor", "parse_seeds", "plan_sweep", "preset_dir",
+    "resolve_cluster", "resolved_config", "run_local", "run_names", "run_progress",
+    "seed_run_name", "slurm_states", "submit_sweep", "sweep_status", "write_job_record",
+]

@@ -1,0 +1,168 @@
+"""The state of a sweep: its jobs (SLURM's queue, local pids), each run's progress and result.
+
+Reads only: the sweep's ``sweep.json``, each run's ``job.json`` and ``results.json``,
+detectron2's ``metrics.json`` of each stage and submitit's result pickles.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import shutil
+import subprocess
+from collections.abc import Sequence
+from pathlib import Path
+
+from riskmap.engine.run_files import JOB_FILE, METRICS_FILE, RESULTS_FILE, STAGES, SWEEP_FILE
+from riskmap.experiments.sweep.plan import LOG_FOLDER, SweepError, relative_path
+
+# SLURM states of a job that is queued or still running (it must not be submitted again).
+ACTIVE_STATES = {"PENDING", "RUNNING", "CONFIGURING", "COMPLETING", "REQUEUED", "REQUEUE_FED",
+                 "REQUEUE_HOLD", "RESIZING", "SUSPENDED", "SIGNALING", "STAGE_OUT"}
+
+
+def job_record(run_dir: str | os.PathLike) -> dict | None:
+    """The sweep's record of the run's last job (``job.json``), None if it was never submitted."""
+    path = Path(run_dir) / JOB_FILE
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def slurm_states(job_ids: Sequence[str]) -> dict[str, str]:
+    """job id -> state of the jobs SLURM still lists (``squeue``; finished jobs are absent)."""
+    if not job_ids or shutil.which("squeue") is None:
+        return {}
+    res = subprocess.run(
+        ["squeue", "-h", "-r", "-t", "all", "-o", "%i %T", "-j", ",".join(job_ids)],
+        capture_output=True, text=True,
+    )
+    states = {}
+    for line in res.stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 2:
+            states[parts[0]] = parts[1]
+    return states
+
+
+def _pid_alive(job_id: str) -> bool:
+    try:
+        os.kill(int(job_id), 0)
+    except (ValueError, ProcessLookupError, PermissionError):
+        return False
+    return True
+
+
+def job_state(record: dict | None, slurm: dict[str, str] | None = None) -> str | None:
+    """The live state of a recorded job (``RUNNING``, ``PENDING``...), None if it is gone."""
+    if record is None:
+        return None
+    if record["cluster"] == "slurm":
+        states = slurm if slurm is not None else slurm_states([record["job_id"]])
+        return states.get(record["job_id"])
+    if record["cluster"] == "local":
+        return "RUNNING" if _pid_alive(record["job_id"]) else None
+    return None
+
+
+def _last_json_line(path: Path) -> dict | None:
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - 8192))
+            lines = f.read().decode(errors="replace").splitlines()
+    except OSError:
+        return None
+    for line in reversed(lines):
+        try:
+            return json.loads(line)
+        except json.JSONDecodeError:
+            continue
+    return None
+
+
+def _max_iter(stage_dir: Path) -> int | None:
+    cfg = stage_dir / "config.yaml"
+    if not cfg.is_file():
+        return None
+    for line in cfg.read_text(errors="replace").splitlines():
+        if line.strip().startswith("MAX_ITER:"):
+            try:
+                return int(line.split(":", 1)[1])
+            except ValueError:
+                return None
+    return None
+
+
+def run_progress(output_dir: str | os.PathLike) -> str:
+    """The latest stage and iteration, e.g. ``all 120/400`` (from detectron2's metrics.json)."""
+    out = ""
+    for stage in STAGES:
+        stage_dir = Path(output_dir) / stage
+        last = _last_json_line(stage_dir / METRICS_FILE)
+        if last and "iteration" in last:
+            total = _max_iter(stage_dir)
+            out = f"{stage} {last['iteration'] + 1}" + (f"/{total}" if total else "")
+    return out
+
+
+def _failure(record: dict) -> str | None:
+    """The error of a finished submitit job from its result pickle, None if it did not fail."""
+    from submitit.core.utils import JobPaths
+
+    log_folder = Path(record["stdout"]).parent
+    paths = JobPaths(log_folder, job_id=record["job_id"], task_id=0)
+    try:
+        with open(paths.result_pickle, "rb") as f:
+            outcome, payload = pickle.load(f)
+    except (OSError, pickle.UnpicklingError, ValueError, EOFError):
+        return None
+    if outcome == "error":
+        lines = [ln for ln in str(payload).strip().splitlines() if ln.strip()]
+        return lines[-1][:120] if lines else "error"
+    return None
+
+
+def sweep_status(folder: str | os.PathLike) -> list[dict]:
+    """One row per run of the sweep in ``folder``: state, job, progress, AP50, log."""
+    folder = Path(folder)
+    meta = folder / SWEEP_FILE
+    if meta.is_file():
+        names = json.loads(meta.read_text())["runs"]
+    else:
+        names = sorted(p.name for p in folder.iterdir() if p.is_dir() and p.name != LOG_FOLDER)
+    if not names:
+        raise SweepError(f"{folder} holds no runs; submit the sweep first")
+    records = {n: job_record(folder / n) for n in names}
+    live = slurm_states([r["job_id"] for r in records.values() if r and r["cluster"] == "slurm"])
+    rows = []
+    for name in names:
+        run_dir = folder / name
+        record = records[name]
+        row = {"run": name, "state": "not submitted", "job": "", "progress": run_progress(run_dir),
+               "bbox AP50": "", "log": ""}
+        if record:
+            row["job"] = record["job_id"]
+            row["log"] = relative_path(record["stdout"])
+        results = run_dir / RESULTS_FILE
+        if results.is_file():
+            row["state"] = "finished"
+            ap50 = json.loads(results.read_text()).get("bbox", {}).get("AP50")
+            row["bbox AP50"] = "" if ap50 is None else f"{ap50:.1f}"
+        elif record:
+            state = job_state(record, live)
+            if state:
+                row["state"] = state.lower()
+            else:
+                error = _failure(record)
+                row["state"] = f"failed: {error}" if error else "stopped (resubmit to resume)"
+        rows.append(row)
+    return rows
+
+
+def format_status(rows: list[dict]) -> str:
+    """The status rows as an aligned text table."""
+    cols = list(rows[0])
+    widths = {c: max(len(c), *(len(str(r[c])) for r in rows)) for c in cols}
+    line = lambda r: "  ".join(str(r[c]).ljust(widths[c]) for c in cols).rstrip()
+    return "\n".join([line({c: c for c in cols}), line({c: "-" * widths[c] for c in cols}),
+                      *(line(r) for r in rows)])
