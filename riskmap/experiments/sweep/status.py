@@ -14,6 +14,8 @@ import subprocess
 from collections.abc import Sequence
 from pathlib import Path
 
+from tabulate import tabulate
+
 from riskmap.engine.run_files import JOB_FILE, METRICS_FILE, RESULTS_FILE, STAGES, SWEEP_FILE
 from riskmap.experiments.sweep.plan import LOG_FOLDER, SweepError, relative_path
 
@@ -160,9 +162,7 @@ def sweep_status(folder: str | os.PathLike) -> list[dict]:
 
 
 def format_status(rows: list[dict]) -> str:
-    """The status rows as an aligned text table."""
-    cols = list(rows[0])
-    widths = {c: max(len(c), *(len(str(r[c])) for r in rows)) for c in cols}
-    line = lambda r: "  ".join(str(r[c]).ljust(widths[c]) for c in cols).rstrip()
-    return "\n".join([line({c: c for c in cols}), line({c: "-" * widths[c] for c in cols}),
-                      *(line(r) for r in rows)])
+    """The status rows as an aligned text table: a header line, dashes, one line per run
+    starting with its name; every cell as text, left-aligned (job ids and AP50 included)."""
+    return tabulate(rows, headers="keys", tablefmt="simple", disable_numparse=True,
+                    stralign="left")
