@@ -14,6 +14,7 @@ import subprocess
 from collections.abc import Sequence
 from pathlib import Path
 
+import yaml
 from tabulate import tabulate
 
 from riskmap.engine.run_files import JOB_FILE, METRICS_FILE, RESULTS_FILE, STAGES, SWEEP_FILE
@@ -83,16 +84,14 @@ def _last_json_line(path: Path) -> dict | None:
 
 
 def _max_iter(stage_dir: Path) -> int | None:
-    cfg = stage_dir / "config.yaml"
-    if not cfg.is_file():
+    """SOLVER.MAX_ITER of the stage's ``config.yaml``; None without a readable one."""
+    try:
+        cfg = yaml.safe_load((stage_dir / "config.yaml").read_text(errors="replace"))
+    except (OSError, yaml.YAMLError):
         return None
-    for line in cfg.read_text(errors="replace").splitlines():
-        if line.strip().startswith("MAX_ITER:"):
-            try:
-                return int(line.split(":", 1)[1])
-            except ValueError:
-                return None
-    return None
+    solver = cfg.get("SOLVER") if isinstance(cfg, dict) else None
+    value = solver.get("MAX_ITER") if isinstance(solver, dict) else None
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
 
 
 def run_progress(output_dir: str | os.PathLike) -> str:
