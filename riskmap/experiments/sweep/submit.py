@@ -20,7 +20,6 @@ from pathlib import Path
 import torch
 from detectron2.engine import default_argument_parser
 
-from riskmap.classes import REPO_ROOT
 from riskmap.engine import training
 from riskmap.engine.run_files import JOB_FILE, LAST_CHECKPOINT, RESULTS_FILE, STAGES, SWEEP_FILE
 from riskmap.experiments.sweep.plan import RunSpec, Sweep, SweepError, relative_path
@@ -105,12 +104,9 @@ def make_executor(cluster: str, sweep: Sweep, res: Resources):
     """A submitit executor writing its logs to ``<sweep>/submitit/``."""
     import submitit
 
+    # Jobs unpickle riskmap.experiments.sweep.submit.TrainingJob, so they import riskmap from
+    # any folder: the project is installed (pip install -e .) in the jobs' environment.
     sweep.log_folder.mkdir(parents=True, exist_ok=True)
-    # Jobs unpickle riskmap.experiments.sweep.submit.TrainingJob: they must import riskmap from
-    # any folder. Local jobs and sbatch (--export=ALL by default) inherit this environment.
-    paths = os.environ.get("PYTHONPATH", "").split(os.pathsep)
-    if str(REPO_ROOT) not in paths:
-        os.environ["PYTHONPATH"] = os.pathsep.join([str(REPO_ROOT), *filter(None, paths)])
     # Each timeout requeues and resumes; submitit's default gives up after 3.
     ctor = {"slurm_max_num_timeout": res.max_timeouts} if cluster == "slurm" else {}
     executor = submitit.AutoExecutor(folder=sweep.log_folder, cluster=cluster, **ctor)
