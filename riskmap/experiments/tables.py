@@ -457,7 +457,7 @@ def table2_frame(sweep: SweepResults, table: ClassTable | None = None,
                         sweep.notes.append(f"{name}: results.json has no {key}")
         for row in _row_specs(table, grouping):
             rec = {"grouping": grouping, "section": row.section, "class": row.cls}
-            for variant, _ in VARIANTS:
+            for variant in VARIANTS:
                 primary = lambda g, v=variant: sweep.results.get(run_name(g, v))
                 rec[variant] = row.point(primary)
                 lo = hi = math.nan
