@@ -137,6 +137,7 @@ def test_dry_run_prints_configs_and_commands_and_submits_nothing(tmp_path, datas
     res = _cli(["--preset", "cpu", "--name", "dry", "--runs-dir", str(tmp_path / "runs"),
                 "--dry-run", "SOLVER.BASE_LR", "0.0123"], env, tmp_path, timeout=300)
     assert res.returncode == 0, res.stderr
+    assert "preflight (local): every run can start" in res.stdout
     names = run_names()
     assert len(names) == 6
     for name in names:
@@ -201,11 +202,15 @@ def test_seeds_plan_distinct_runs(tmp_path, dataset_root):
 
 
 def test_dry_run_prints_the_paper_schedule_without_datasets(tmp_path):
-    """The paper preset's schedule needs no dataset; the CPU preset's says it is unknown."""
+    """The paper preset's schedule needs no dataset; the CPU preset's says it is unknown. The
+    preflight then names what is missing and the dry run exits 2."""
     env = _env(tmp_path / "no_datasets")
     res = _cli(["--dry-run", "--only", "safety_aug", "--runs-dir", str(tmp_path / "runs")], env,
                tmp_path, timeout=300)
-    assert res.returncode == 0, res.stderr
+    assert res.returncode == 2, res.stderr
+    assert "preflight (" in res.stdout and "nothing submitted" in res.stdout
+    assert "safety_aug: datasets: dataset industrial_safety_train is not built" in res.stdout
+    assert "safety_aug: weights: " in res.stdout
     sched = res.stdout[res.stdout.index("schedule:"):res.stdout.index("command:")].splitlines()
     assert sched == [
         "schedule: SOLVER.IMS_PER_BATCH 2, RISKMAP.STEPS_PER_EPOCH 1000 iterations per epoch",
@@ -225,7 +230,8 @@ def test_dry_run_prints_the_paper_schedule_without_datasets(tmp_path):
 
     res = _cli(["--dry-run", "--preset", "cpu", "--only", "safety_plain", "--runs-dir",
                 str(tmp_path / "runs")], env, tmp_path, timeout=300)
-    assert res.returncode == 0, res.stderr
+    assert res.returncode == 2, res.stderr
+    assert "safety_plain: datasets: dataset cpu_demo_safety_train is not built" in res.stdout
     assert "iterations unknown: training set cpu_demo_safety_train is not registered" in res.stdout
     assert "stage heads: 1 epochs = unknown iterations" in res.stdout
     assert "warm-up min(iterations, 20) iterations" in res.stdout

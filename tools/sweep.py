@@ -22,6 +22,7 @@ from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E
 filter_third_party_warnings()
 
 from riskmap.experiments import sweep  # noqa: E402
+from riskmap.experiments.preflight import preflight, preflight_report  # noqa: E402
 
 
 def parse_args(argv=None):
@@ -78,12 +79,17 @@ def main(argv=None) -> int:
         plan = sweep.plan_sweep(args.name, args.runs_dir, args.preset, args.only, args.opts,
                                 args.gpus_per_run, args.cpus_per_run, seeds=seeds)
         configs = sweep.check_configs(plan)
+        cluster = sweep.resolve_cluster(args.cluster)
+        findings = preflight(plan.runs, configs, cluster)
         if args.dry_run:
             for spec in plan.runs:
                 print(sweep.describe_run(spec, configs[spec.name]))
             print(f"dry run: {len(plan.runs)} runs of sweep {args.name!r}, nothing submitted")
-            return 0
-        cluster = sweep.resolve_cluster(args.cluster)
+            print(preflight_report(findings, cluster))
+            return 2 if findings else 0
+        if findings:
+            print(f"error: {preflight_report(findings, cluster)}", file=sys.stderr)
+            return 2
         res = sweep.Resources(gpus_per_run=args.gpus_per_run, cpus_per_run=args.cpus_per_run,
                               mem_gb=args.mem_gb, timeout_min=args.timeout_min,
                               partition=args.partition, signal_delay_s=args.signal_delay_s,
