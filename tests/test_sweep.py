@@ -63,8 +63,7 @@ def slurm(tmp_path_factory):
 
 
 def _env(dataset_root: Path, extra: dict | None = None) -> dict:
-    env = {**os.environ, "DETECTRON2_DATASETS": str(dataset_root), "WANDB_MODE": "offline",
-           "PYTHONPATH": str(REPO)}
+    env = {**os.environ, "DETECTRON2_DATASETS": str(dataset_root), "WANDB_MODE": "offline"}
     env.update(extra or {})
     return env
 
