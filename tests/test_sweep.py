@@ -320,21 +320,40 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
     }
 
     errors = []
+    refused_at: dict[str, float] = {}
+    requeued_states = {"PENDING", "REQUEUED", "REQUEUE_HOLD", "REQUEUE_FED"}
+
+    def took_effect(name: str) -> bool:
+        """Whether an interruption SLURM refused ("Job can not be altered now") was delivered
+        anyway: the job was requeued, or submitit's checkpoint() logged its requeue."""
+        state = subprocess.run(["squeue", "-h", "-j", jobs[name]["job_id"], "-o", "%T"],
+                               env=env, capture_output=True, text=True).stdout.strip()
+        out = Path(jobs[name]["stdout"])
+        logged = out.is_file() and f"requeueing run {name}" in out.read_text(errors="replace")
+        return state in requeued_states or (name == signalled and logged)
 
     def interrupt_after_checkpoint():
         for name in list(interrupt):
             stage_all = folder / name / STAGES[-1]
+            if name in refused_at:
+                # Give a refused but delivered signal time to show before sending another:
+                # a second USR2 makes submitit's handler run twice.
+                if took_effect(name):
+                    del interrupt[name]
+                    continue
+                if time.monotonic() - refused_at[name] < 3:
+                    continue
             if (stage_all / "model_final.pth").is_file():
                 raise AssertionError(f"{name} finished stage all before it could be interrupted;"
                                      f" widen TINY_INTERRUPTIBLE\n{_diagnostics(folder, env)}")
             if not _checkpoints(folder / name):
                 continue
             done = subprocess.run(interrupt[name], env=env, capture_output=True, text=True)
-            # SLURM refuses signals while a job changes state; the next poll tries again.
             if done.returncode == 0:
                 del interrupt[name]
             else:
-                errors.append(done.stderr)
+                errors.append(done.stderr.strip())
+                refused_at[name] = time.monotonic()
         return not interrupt
 
     try:
