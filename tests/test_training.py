@@ -448,6 +448,10 @@ def test_resume_after_kill_in_stage_all(env, tmp_path):
     assert "Starting training from iteration 0" not in text
     planned = json.loads((out / "results.json").read_text())["iterations"]
     assert planned == {"heads": 4, "all": 12}
+    # Each stage's config (what the sweep status reads for "all 7/12").
+    from riskmap.experiments.sweep.status import run_progress
+
+    assert run_progress(out) == "all 12/12"
     final = torch.load(out / "all" / "model_final.pth", map_location="cpu", weights_only=False)
     assert final["iteration"] == planned["all"] - 1
     iters = [m["iteration"] for m in _metrics(out / "all" / "metrics.json") if "iteration" in m]

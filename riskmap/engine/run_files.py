@@ -24,6 +24,9 @@ RESULTS_FILE = "results.json"  # a run's final evaluation: written once it has f
 JOB_FILE = "job.json"  # the sweep's record of the job that trains the run
 SWEEP_FILE = "sweep.json"  # the sweep's own record (cluster, runs)
 LOG_FILE = "log.txt"  # detectron2's log of the run (all stages)
+# The run's merged config (detectron2's default_setup) and, per stage, that stage's config
+# (its SOLVER.MAX_ITER: the planned iterations the sweep status shows).
+CONFIG_FILE = "config.yaml"
 
 # Run-name suffix -> whether the run trains with augmentation (results.json "augment").
 VARIANTS = {"plain": False, "aug": True}

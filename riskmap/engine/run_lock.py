@@ -23,7 +23,8 @@ from pathlib import Path
 from riskmap.utils.atomic import fsync_dir, write_json
 
 LOCK_FILE = "run.lock"
-# squeue states of a job that still holds (or will again hold) its run folder.
+# squeue states of a job that is queued or running: it still holds (or will again hold) its
+# run folder, and the sweep must not submit it again.
 ACTIVE_SLURM_STATES = {"PENDING", "RUNNING", "CONFIGURING", "COMPLETING", "REQUEUED",
                        "REQUEUE_FED", "REQUEUE_HOLD", "RESIZING", "SUSPENDED", "SIGNALING",
                        "STAGE_OUT", "STOPPED"}

@@ -67,6 +67,7 @@ from riskmap.engine.evaluation import (
     write_results,
 )
 from riskmap.engine.run_files import (
+    CONFIG_FILE,
     EVALUATIONS_FILE,
     FINAL_MODEL,
     RESULTS_FILE,
@@ -485,6 +486,8 @@ def _run_stages(cfg, args, iterations, wandb_run) -> str:
             logger.info("Stage %s: finished earlier (%s), skipped", stage, final)
         else:
             scfg = stage_config(cfg, stage, n, weights)
+            if comm.is_main_process():
+                write_text(stage_dir / CONFIG_FILE, scfg.dump())
             logger.info("Stage %s: %d iterations, FREEZE_AT %d, init %s; %s, %s, %s", stage, n,
                         FREEZE_AT[stage], weights or "(random)", _lr_text(scfg),
                         _warmup_text(scfg, True), _clip_text(scfg))

@@ -30,7 +30,12 @@ from riskmap.classes import ClassTable, load_class_table
 from riskmap.data.datasets import datasets_root, discover
 from riskmap.engine import run_lock
 from riskmap.engine.weights import WeightsUnavailableError, check_weights
-from riskmap.experiments.sweep.status import ACTIVE_STATES, job_record, job_state, slurm_states
+from riskmap.experiments.sweep.status import (
+    ACTIVE_SLURM_STATES,
+    job_record,
+    job_state,
+    slurm_states,
+)
 
 LOCAL_CLUSTERS = ("local", "debug")
 
@@ -115,7 +120,7 @@ def preflight(runs, configs: dict, cluster: str, table: ClassTable | None = None
             problems.append(("device", f"MODEL.DEVICE {cfg.MODEL.DEVICE} but this machine has "
                              "no CUDA GPU; pass MODEL.DEVICE cpu (or --preset cpu), or submit "
                              "with --cluster slurm to a GPU partition"))
-        own_job_live = job_state(records[spec.name], live) in ACTIVE_STATES
+        own_job_live = job_state(records[spec.name], live) in ACTIVE_SLURM_STATES
         holder = None if own_job_live else run_lock.live_holder(spec.output_dir)
         if holder is not None:
             problems.append(("lock", run_lock.locked_message(spec.output_dir, holder)))

@@ -37,7 +37,7 @@ from riskmap.experiments.sweep.plan import (
     resolved_config,
 )
 from riskmap.experiments.sweep.status import (
-    ACTIVE_STATES,
+    ACTIVE_SLURM_STATES,
     format_status,
     job_record,
     job_state,
@@ -57,7 +57,7 @@ from riskmap.experiments.sweep.submit import (
 )
 
 __all__ = [
-    "ACTIVE_STATES", "CLUSTERS", "DRY_RUN_KEYS", "PRESETS", "Resources", "RunSpec", "Sweep",
+    "ACTIVE_SLURM_STATES", "CLUSTERS", "DRY_RUN_KEYS", "PRESETS", "Resources", "RunSpec", "Sweep",
     "SweepError", "TrainingJob", "check_configs", "describe_run", "format_status",
     "job_record", "job_state", "make_executor", "parse_seeds", "plan_sweep", "preset_dir",
     "resolve_cluster", "resolved_config", "run_local", "run_names", "run_progress",

@@ -17,12 +17,15 @@ from pathlib import Path
 import yaml
 from tabulate import tabulate
 
-from riskmap.engine.run_files import JOB_FILE, METRICS_FILE, RESULTS_FILE, STAGES, SWEEP_FILE
+from riskmap.engine.run_files import (
+    CONFIG_FILE,
+    JOB_FILE,
+    METRICS_FILE,
+    RESULTS_FILE,
+    STAGES,
+    SWEEP_FILE,
+)
 from riskmap.experiments.sweep.plan import LOG_FOLDER, SweepError, relative_path
-
-# SLURM states of a job that is queued or still running (it must not be submitted again).
-ACTIVE_STATES = {"PENDING", "RUNNING", "CONFIGURING", "COMPLETING", "REQUEUED", "REQUEUE_FED",
-                 "REQUEUE_HOLD", "RESIZING", "SUSPENDED", "SIGNALING", "STAGE_OUT"}
 
 
 def job_record(run_dir: str | os.PathLike) -> dict | None:
@@ -86,7 +89,7 @@ def _last_json_line(path: Path) -> dict | None:
 def _max_iter(stage_dir: Path) -> int | None:
     """SOLVER.MAX_ITER of the stage's ``config.yaml``; None without a readable one."""
     try:
-        cfg = yaml.safe_load((stage_dir / "config.yaml").read_text(errors="replace"))
+        cfg = yaml.safe_load((stage_dir / CONFIG_FILE).read_text(errors="replace"))
     except (OSError, yaml.YAMLError):
         return None
     solver = cfg.get("SOLVER") if isinstance(cfg, dict) else None

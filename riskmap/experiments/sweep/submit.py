@@ -24,7 +24,7 @@ from riskmap.engine import training
 from riskmap.engine.run_files import JOB_FILE, LAST_CHECKPOINT, RESULTS_FILE, STAGES, SWEEP_FILE
 from riskmap.experiments.sweep.plan import RunSpec, Sweep, SweepError, relative_path
 from riskmap.experiments.sweep.status import (
-    ACTIVE_STATES,
+    ACTIVE_SLURM_STATES,
     job_record,
     job_state,
     run_progress,
@@ -161,7 +161,7 @@ def submit_sweep(sweep: Sweep, cluster: str, res: Resources, stream=sys.stdout) 
                   "skipped", file=stream)
             continue
         state = job_state(records[spec.name], live)
-        if state in ACTIVE_STATES or (state and records[spec.name]["cluster"] == "local"):
+        if state in ACTIVE_SLURM_STATES or (state and records[spec.name]["cluster"] == "local"):
             job_id = records[spec.name]["job_id"]
             print(f"{spec.name}: job {job_id} is {state}, not submitted again", file=stream)
             continue
