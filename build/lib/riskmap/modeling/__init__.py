@@ -1,1 +1,0 @@
-"""Model components registered with detectron2 (the CPU preset's ResNet-18 FPN backbone)."""

@@ -1,2 +1,0 @@
-"""Utilities every layer may use: the atomic writer, image reading, the safety-class
-visualizer and the third-party warning filter. Imports no other riskmap package."""
