@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -50,8 +51,12 @@ def _imports(path: Path, mods: dict[str, Path]) -> list[tuple[ast.AST, str, bool
 
 
 def test_wheel_holds_every_subpackage(tmp_path):
+    # Built from a copy: setuptools' build/ folder in a checkout may hold stale modules.
+    src = tmp_path / "src"
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "build", "runs", "datasets", "weights", "*.egg-info", "__pycache__"))
     subprocess.run([sys.executable, "-m", "pip", "wheel", ".", "--no-deps", "--no-build-isolation",
-                    "-q", "-w", str(tmp_path)], cwd=REPO, check=True, capture_output=True,
+                    "-q", "-w", str(tmp_path)], cwd=src, check=True, capture_output=True,
                    timeout=300)
     wheel, = tmp_path.glob("riskmap-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
