@@ -29,9 +29,9 @@ import torch
 from riskmap.classes import ClassTable, load_class_table
 from riskmap.data.datasets import datasets_root, discover
 from riskmap.engine import run_lock
+from riskmap.engine.run_lock import ACTIVE_SLURM_STATES
 from riskmap.engine.weights import WeightsUnavailableError, check_weights
 from riskmap.experiments.sweep.status import (
-    ACTIVE_SLURM_STATES,
     job_record,
     job_state,
     slurm_states,

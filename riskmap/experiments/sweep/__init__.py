@@ -23,6 +23,7 @@ status table). The run-folder names are :mod:`riskmap.engine.run_files`'.
 """
 
 from riskmap.engine.run_files import run_names, seed_run_name
+from riskmap.engine.run_lock import ACTIVE_SLURM_STATES
 from riskmap.experiments.sweep.plan import (
     DRY_RUN_KEYS,
     PRESETS,
@@ -37,7 +38,6 @@ from riskmap.experiments.sweep.plan import (
     resolved_config,
 )
 from riskmap.experiments.sweep.status import (
-    ACTIVE_SLURM_STATES,
     format_status,
     job_record,
     job_state,

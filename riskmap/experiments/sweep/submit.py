@@ -22,9 +22,9 @@ from detectron2.engine import default_argument_parser
 
 from riskmap.engine import training
 from riskmap.engine.run_files import JOB_FILE, LAST_CHECKPOINT, RESULTS_FILE, STAGES, SWEEP_FILE
+from riskmap.engine.run_lock import ACTIVE_SLURM_STATES
 from riskmap.experiments.sweep.plan import RunSpec, Sweep, SweepError, relative_path
 from riskmap.experiments.sweep.status import (
-    ACTIVE_SLURM_STATES,
     job_record,
     job_state,
     run_progress,
