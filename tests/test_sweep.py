@@ -34,9 +34,9 @@ TINY = [
     "INPUT.MAX_SIZE_TRAIN", "64", "INPUT.MIN_SIZE_TEST", "64", "INPUT.MAX_SIZE_TEST", "64",
 ]
 # The SLURM test interrupts a run between its first checkpoint of stage "all" and its end. At
-# about 0.2 s an iteration, 6 iterations leave under a second for that (a race CI lost once);
-# 40 iterations leave about 7 s, for about 20 s more in the whole sweep.
-TINY_INTERRUPTIBLE = [*TINY, "RISKMAP.ALL_EPOCHS", "10"]
+# 0.15-0.2 s an iteration on an idle machine, 6 iterations leave under a second for that and
+# 40 about 6 s (CI lost both races once); 160 iterations leave about 25 s.
+TINY_INTERRUPTIBLE = [*TINY, "RISKMAP.ALL_EPOCHS", "40"]
 
 
 @pytest.fixture(scope="module")
