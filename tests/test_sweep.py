@@ -16,7 +16,6 @@ import time
 from pathlib import Path
 
 import pytest
-from slurm_local import LocalSlurmCluster
 
 from riskmap.config import load_config
 from riskmap.data.coco_builder import build_coco
@@ -33,10 +32,10 @@ TINY = [
     "SOLVER.CHECKPOINT_PERIOD", "2", "SOLVER.WARMUP_ITERS", "1", "INPUT.MIN_SIZE_TRAIN", "(64,)",
     "INPUT.MAX_SIZE_TRAIN", "64", "INPUT.MIN_SIZE_TEST", "64", "INPUT.MAX_SIZE_TEST", "64",
 ]
-# The SLURM test interrupts a run between its first checkpoint of stage "all" and its end. At
-# 0.15-0.2 s an iteration on an idle machine, 6 iterations leave under a second for that and
-# 40 about 6 s (CI lost both races once); 160 iterations leave about 25 s.
-TINY_INTERRUPTIBLE = [*TINY, "RISKMAP.ALL_EPOCHS", "40"]
+# The SLURM test interrupts a run between its first checkpoint of stage "all" (4 images, so 4
+# iterations an epoch) and its end. At 0.15-0.2 s an iteration on an idle machine, 6 iterations
+# left under a second for that and 40 about 6 s (CI lost both races once); 80 leave about 12 s.
+TINY_INTERRUPTIBLE = [*TINY, "RISKMAP.ALL_EPOCHS", "20"]
 
 
 @pytest.fixture(scope="module")
@@ -48,18 +47,6 @@ def dataset_root(tmp_path_factory) -> Path:
     name = load_config(str(REPO / "configs" / "cpu" / "safety_plain.yaml")).RISKMAP.DATASET
     build_coco(raw, root / name, split="4,2,2", seed=0, workers=1)
     return root
-
-
-@pytest.fixture(scope="module")
-def slurm(tmp_path_factory):
-    """A real single-node SLURM; its daemons are stopped by pid when the module ends."""
-    cluster = LocalSlurmCluster(tmp_path_factory.mktemp("slurm"))
-    cluster.start()
-    try:
-        yield cluster
-    finally:
-        cluster.stop()
-        assert all(p.poll() is not None for p in cluster.procs.values())
 
 
 def _env(dataset_root: Path, extra: dict | None = None) -> dict:
@@ -296,6 +283,31 @@ def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):
     assert again.stdout.count("skipped") == 2 and "started" not in again.stdout
 
 
+def test_timeout_signal_reaches_submitits_handler_once():
+    """SLURM signals the job and its forked DataLoader workers, maybe more than once: only
+    the job's own process may checkpoint and requeue, once."""
+    import signal
+
+    from riskmap.experiments.cluster import handle_timeout_signal_once
+
+    calls = []
+    previous = signal.signal(signal.SIGUSR2, lambda num, frame: calls.append(num))
+    try:
+        handle_timeout_signal_once()
+        worker = os.fork()
+        if worker == 0:  # a forked worker that receives the signal too
+            os.kill(os.getpid(), signal.SIGUSR2)
+            time.sleep(0.1)
+            os._exit(10 + len(calls))
+        assert os.waitpid(worker, 0)[1] >> 8 == 10, "the forked worker ran the handler"
+        os.kill(os.getpid(), signal.SIGUSR2)
+        os.kill(os.getpid(), signal.SIGUSR2)
+        time.sleep(0.1)
+    finally:
+        signal.signal(signal.SIGUSR2, previous)
+    assert calls == [signal.SIGUSR2]
+
+
 def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_root, slurm):
     env = _env(dataset_root, {"SLURM_CONF": str(slurm.conf)})
     runs_dir = tmp_path / "runs"
@@ -375,7 +387,9 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
     assert status.returncode == 0, status.stderr
     for name in run_names():
         run = folder / name
-        assert (run / "results.json").is_file(), f"{name} unfinished:\n{status.stdout}"
+        assert (run / "results.json").is_file(), (
+            f"{name} unfinished:\n{status.stdout}\n{_diagnostics(folder, env, lines=30)}"
+            f"\nrefusals {errors}\n{slurm.log_tails()}")
         results = json.loads((run / "results.json").read_text())
         assert results["run"] == name
         assert _final_iterations(run) == {k: v for k, v in results["iterations"].items() if v}

@@ -22,6 +22,7 @@ from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E
 filter_third_party_warnings()
 
 from riskmap.experiments import sweep  # noqa: E402
+from riskmap.experiments.cluster import add_resource_arguments, resources_from_args  # noqa: E402
 from riskmap.experiments.preflight import preflight, preflight_report  # noqa: E402
 
 
@@ -41,19 +42,8 @@ def parse_args(argv=None):
     p.add_argument("--seeds", default=None, metavar="S,S,...",
                    help="train every run once per seed (config key SEED), e.g. 0,1,2; seed 0 "
                    "keeps the run's folder, seed s goes to <run>_s<s> (default: one run, no SEED)")
-    p.add_argument("--partition", default=None, help="SLURM partition")
-    p.add_argument("--gpus-per-run", type=int, default=None,
-                   help="GPUs per run (default 1; 0 with --preset cpu or cpu-long); >1 uses "
-                   "detectron2 launch")
-    p.add_argument("--cpus-per-run", type=int, default=None,
-                   help="CPU cores per run (SLURM cpus-per-task; torch threads)")
-    p.add_argument("--mem-gb", type=float, default=None, help="memory per run in GB")
-    p.add_argument("--timeout-min", type=int, default=24 * 60,
-                   help="time limit per job in minutes; a timed-out job requeues and resumes")
-    p.add_argument("--max-parallel", type=int, default=None,
-                   help="runs at the same time (local default: cores // cpus-per-run, else 1)")
-    p.add_argument("--signal-delay-s", type=int, default=120,
-                   help="SLURM sends USR2 this long before the time limit (checkpoint + requeue)")
+    add_resource_arguments(p, "run", "default 1; 0 with --preset cpu or cpu-long; >1 uses "
+                           "detectron2 launch", "torch threads")
     p.add_argument("--dry-run", action="store_true",
                    help="print each run's config and command, submit nothing")
     p.add_argument("--status", action="store_true", help="print the sweep's status table")
@@ -90,10 +80,7 @@ def main(argv=None) -> int:
         if findings:
             print(f"error: {preflight_report(findings, cluster)}", file=sys.stderr)
             return 2
-        res = sweep.Resources(gpus_per_run=args.gpus_per_run, cpus_per_run=args.cpus_per_run,
-                              mem_gb=args.mem_gb, timeout_min=args.timeout_min,
-                              partition=args.partition, signal_delay_s=args.signal_delay_s,
-                              max_parallel=args.max_parallel)
+        res = resources_from_args(args, "run", args.gpus_per_run)
         print(f"sweep {args.name!r}: {len(plan.runs)} runs, preset {args.preset}, "
               f"cluster {cluster}, folder {plan.folder}")
         sweep.submit_sweep(plan, cluster, res)
@@ -106,7 +93,7 @@ def main(argv=None) -> int:
                 print(f"error: runs not finished: {', '.join(failed)}", file=sys.stderr)
                 return 1
         return 0
-    except sweep.SweepError as e:
+    except sweep.ClusterError as e:  # SweepError included
         print(f"error: {e}", file=sys.stderr)
         return 2
 

@@ -31,11 +31,8 @@ from riskmap.data.datasets import datasets_root, discover
 from riskmap.engine import run_lock
 from riskmap.engine.run_lock import ACTIVE_SLURM_STATES
 from riskmap.engine.weights import WeightsUnavailableError, check_weights
-from riskmap.experiments.sweep.status import (
-    job_record,
-    job_state,
-    slurm_states,
-)
+from riskmap.experiments.cluster import job_state, slurm_states
+from riskmap.experiments.sweep.status import job_record
 
 LOCAL_CLUSTERS = ("local", "debug")
 

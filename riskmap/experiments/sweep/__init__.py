@@ -18,12 +18,22 @@ Presets choose the config folder: ``paper`` (alias ``default``) = ``configs/<run
 value is taken as a folder holding ``<run>.yaml`` files.
 
 Modules: :mod:`.plan` (run specs, presets, configs, the dry-run text), :mod:`.submit` (the
-submitit job, executors, the local scheduler) and :mod:`.status` (job states, progress, the
-status table). The run-folder names are :mod:`riskmap.engine.run_files`'.
+submitit job, submission) and :mod:`.status` (progress, the status table); executors, job
+states and the local scheduler are :mod:`riskmap.experiments.cluster`'s, the run-folder names
+:mod:`riskmap.engine.run_files`'.
 """
 
 from riskmap.engine.run_files import run_names, seed_run_name
 from riskmap.engine.run_lock import ACTIVE_SLURM_STATES
+from riskmap.experiments.cluster import (
+    CLUSTERS,
+    ClusterError,
+    Resources,
+    job_state,
+    make_executor,
+    resolve_cluster,
+    slurm_states,
+)
 from riskmap.experiments.sweep.plan import (
     DRY_RUN_KEYS,
     PRESETS,
@@ -40,26 +50,21 @@ from riskmap.experiments.sweep.plan import (
 from riskmap.experiments.sweep.status import (
     format_status,
     job_record,
-    job_state,
     run_progress,
-    slurm_states,
     sweep_status,
 )
 from riskmap.experiments.sweep.submit import (
-    CLUSTERS,
-    Resources,
     TrainingJob,
-    make_executor,
-    resolve_cluster,
     run_local,
     submit_sweep,
     write_job_record,
 )
 
 __all__ = [
-    "ACTIVE_SLURM_STATES", "CLUSTERS", "DRY_RUN_KEYS", "PRESETS", "Resources", "RunSpec", "Sweep",
-    "SweepError", "TrainingJob", "check_configs", "describe_run", "format_status",
-    "job_record", "job_state", "make_executor", "parse_seeds", "plan_sweep", "preset_dir",
-    "resolve_cluster", "resolved_config", "run_local", "run_names", "run_progress",
-    "seed_run_name", "slurm_states", "submit_sweep", "sweep_status", "write_job_record",
+    "ACTIVE_SLURM_STATES", "CLUSTERS", "ClusterError", "DRY_RUN_KEYS", "PRESETS", "Resources",
+    "RunSpec", "Sweep", "SweepError", "TrainingJob", "check_configs", "describe_run",
+    "format_status", "job_record", "job_state", "make_executor", "parse_seeds", "plan_sweep",
+    "preset_dir", "resolve_cluster", "resolved_config", "run_local", "run_names",
+    "run_progress", "seed_run_name", "slurm_states", "submit_sweep", "sweep_status",
+    "write_job_record",
 ]

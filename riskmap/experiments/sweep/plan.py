@@ -17,13 +17,14 @@ from riskmap.classes import REPO_ROOT
 from riskmap.config import ConfigError, load_config
 from riskmap.engine.run_files import RESULTS_FILE, run_names, seed_run_name
 from riskmap.engine.training import describe_schedule
+from riskmap.experiments.cluster import ClusterError, relative_path
 
 PRESETS = {"paper": "configs", "default": "configs", "cpu": "configs/cpu",
            "cpu-long": "configs/cpu_long"}
 LOG_FOLDER = "submitit"  # submitit's logs and pickles, in the sweep folder
 
 
-class SweepError(ValueError):
+class SweepError(ClusterError):
     """Bad sweep input (unknown run, missing config, bad option); the message names the fix."""
 
 
@@ -50,14 +51,6 @@ def preset_dir(preset: str) -> Path:
             f"{sorted(PRESETS)} or a folder holding <run>.yaml files"
         )
     return folder
-
-
-def relative_path(arg: str) -> str:
-    """Paths inside the current folder shown relative to it (shorter, machine-independent)."""
-    try:
-        return str(Path(arg).relative_to(Path.cwd())) if os.path.isabs(arg) else arg
-    except ValueError:
-        return arg
 
 
 @dataclass

@@ -8,10 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
-import shutil
-import subprocess
-from collections.abc import Sequence
 from pathlib import Path
 
 import yaml
@@ -25,49 +21,14 @@ from riskmap.engine.run_files import (
     STAGES,
     SWEEP_FILE,
 )
-from riskmap.experiments.sweep.plan import LOG_FOLDER, SweepError, relative_path
+from riskmap.experiments.cluster import relative_path, slurm_states, unfinished_job_state
+from riskmap.experiments.sweep.plan import LOG_FOLDER, SweepError
 
 
 def job_record(run_dir: str | os.PathLike) -> dict | None:
     """The sweep's record of the run's last job (``job.json``), None if it was never submitted."""
     path = Path(run_dir) / JOB_FILE
     return json.loads(path.read_text()) if path.is_file() else None
-
-
-def slurm_states(job_ids: Sequence[str]) -> dict[str, str]:
-    """job id -> state of the jobs SLURM still lists (``squeue``; finished jobs are absent)."""
-    if not job_ids or shutil.which("squeue") is None:
-        return {}
-    res = subprocess.run(
-        ["squeue", "-h", "-r", "-t", "all", "-o", "%i %T", "-j", ",".join(job_ids)],
-        capture_output=True, text=True,
-    )
-    states = {}
-    for line in res.stdout.splitlines():
-        parts = line.split()
-        if len(parts) == 2:
-            states[parts[0]] = parts[1]
-    return states
-
-
-def _pid_alive(job_id: str) -> bool:
-    try:
-        os.kill(int(job_id), 0)
-    except (ValueError, ProcessLookupError, PermissionError):
-        return False
-    return True
-
-
-def job_state(record: dict | None, slurm: dict[str, str] | None = None) -> str | None:
-    """The live state of a recorded job (``RUNNING``, ``PENDING``...), None if it is gone."""
-    if record is None:
-        return None
-    if record["cluster"] == "slurm":
-        states = slurm if slurm is not None else slurm_states([record["job_id"]])
-        return states.get(record["job_id"])
-    if record["cluster"] == "local":
-        return "RUNNING" if _pid_alive(record["job_id"]) else None
-    return None
 
 
 def _last_json_line(path: Path) -> dict | None:
@@ -109,23 +70,6 @@ def run_progress(output_dir: str | os.PathLike) -> str:
     return out
 
 
-def _failure(record: dict) -> str | None:
-    """The error of a finished submitit job from its result pickle, None if it did not fail."""
-    from submitit.core.utils import JobPaths
-
-    log_folder = Path(record["stdout"]).parent
-    paths = JobPaths(log_folder, job_id=record["job_id"], task_id=0)
-    try:
-        with open(paths.result_pickle, "rb") as f:
-            outcome, payload = pickle.load(f)
-    except (OSError, pickle.UnpicklingError, ValueError, EOFError):
-        return None
-    if outcome == "error":
-        lines = [ln for ln in str(payload).strip().splitlines() if ln.strip()]
-        return lines[-1][:120] if lines else "error"
-    return None
-
-
 def sweep_status(folder: str | os.PathLike) -> list[dict]:
     """One row per run of the sweep in ``folder``: state, job, progress, AP50, log."""
     folder = Path(folder)
@@ -153,12 +97,7 @@ def sweep_status(folder: str | os.PathLike) -> list[dict]:
             ap50 = json.loads(results.read_text()).get("bbox", {}).get("AP50")
             row["bbox AP50"] = "" if ap50 is None else f"{ap50:.1f}"
         elif record:
-            state = job_state(record, live)
-            if state:
-                row["state"] = state.lower()
-            else:
-                error = _failure(record)
-                row["state"] = f"failed: {error}" if error else "stopped (resubmit to resume)"
+            row["state"] = unfinished_job_state(record, live)
         rows.append(row)
     return rows
 
