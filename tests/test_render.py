@@ -127,6 +127,20 @@ def test_every_class_appears_over_layouts():
     assert seen == set(load_class_table().individual_classes)
 
 
+def test_people_per_layout(tmp_path):
+    from riskmap.render.engine import reset_blender
+    from riskmap.render.layout import build_factory
+
+    # (0, 0): only the one person that every layout gets when it lacks the class
+    for people, expected in (((0, 0), 1), ((9, 9), 9)):
+        reset_blender()
+        _, _, info = build_factory(np.random.default_rng([0, 0, 1]), people=people)
+        assert info["objects_per_class"]["human"] == expected, people
+    p = run_cli("--out", tmp_path / "raw", "--people", "5,2", *TINY, check=False)
+    assert p.returncode == 2 and "--people needs 0 <= MIN <= MAX" in p.stderr
+    assert not (tmp_path / "raw").exists()
+
+
 def test_unsatisfiable_rules_fail_clearly(tmp_path):
     with pytest.raises(RenderError, match=r"built-in factory scene.*--min-objects"):
         render_dataset(tmp_path / "a", num_images=1, resolution=(W, H), samples=4,

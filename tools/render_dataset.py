@@ -5,8 +5,15 @@ Example:
     python tools/render_dataset.py --out datasets/industrial/raw --num-images 10000 \
         --resolution 1280x720 --samples 600 --denoise --seed 0
 
+    # one submitit job array of 40 shards on SLURM (local processes where there is none)
+    python tools/render_dataset.py --out datasets/industrial/raw --num-images 10000 \
+        --cluster auto --shards 40 --partition cpu --cpus-per-shard 16 --timeout-min 240
+    python tools/render_dataset.py --out datasets/industrial/raw --status
+
 Writes <out>/layout_NNNN/{scene.json,images,index,depth,cameras}; rerunning the same command
-skips complete images. Split one dataset over processes or SLURM array tasks with --shard I/N.
+skips complete images. --cluster runs shard i/N of --shards N as task i of a job array (logs in
+<out>/submitit/); requeued tasks resume, and <out>/manifest.json lists the finished dataset.
+Without --cluster, this process renders --shard I/N (default: all images).
 """
 
 import argparse
@@ -17,9 +24,22 @@ from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E
 
 filter_third_party_warnings()
 
+from riskmap.experiments.cluster import (  # noqa: E402
+    CLUSTERS,
+    ClusterError,
+    add_resource_arguments,
+    resolve_cluster,
+    resources_from_args,
+)
+from riskmap.experiments.render_array import (  # noqa: E402
+    format_render_status,
+    render_array_status,
+    submit_render_array,
+)
 from riskmap.render import RenderError, RenderSettings, render_settings  # noqa: E402
 from riskmap.render.settings import (  # noqa: E402
     parse_interval,
+    parse_people,
     parse_resolution,
     parse_shard,
 )
@@ -38,6 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of layouts and camera poses")
     p.add_argument("--images-per-layout", type=int, default=d["images_per_layout"].default,
                    help="a new factory layout (and raw folder) every N images")
+    lo, hi = d["people"].default
+    p.add_argument("--people", default=f"{lo},{hi}",
+                   help=f"MIN,MAX people per layout of the built-in scene (default {lo},{hi})")
     p.add_argument("--scene", type=Path, default=None,
                    help="a user .blend scene instead of the built-in factory")
     p.add_argument("--camera-mesh", default=None,
@@ -67,17 +90,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", choices=("CPU", "GPU"), default="CPU", help="Cycles device")
     p.add_argument("--threads", type=int, default=0, help="render threads (0: all cores)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g = p.add_argument_group("render arrays (submitit)")
+    g.add_argument("--cluster", choices=CLUSTERS, default=None,
+                   help="submit --shards jobs: auto = slurm where sbatch reaches a controller, "
+                        "else local processes; debug = one by one in this process")
+    g.add_argument("--shards", type=int, default=1, help="array tasks; task i renders shard i/N")
+    add_resource_arguments(g, "shard", "default 1 with --device GPU, else 0",
+                           "Blender's render threads")
+    g.add_argument("--status", action="store_true",
+                   help="print the render array's shards in --out and exit")
     return p
+
+
+def status(out: Path) -> int:
+    rows, manifest = render_array_status(out)
+    print(format_render_status(rows))
+    done = sum(r["state"] == "finished" for r in rows)
+    print(f"{done}/{len(rows)} shards finished" + (f"; manifest: {manifest}" if manifest else ""))
+    return 0
 
 
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     try:
+        if a.status:
+            return status(Path(a.out))
+        if a.cluster is None and a.shards != 1:
+            raise RenderError("--shards needs --cluster (auto, slurm, local or debug); "
+                              "or render one shard here with --shard I/N")
+        if a.cluster is not None and a.shard != "0/1":
+            raise RenderError("--shard I/N renders one shard in this process; with --cluster "
+                              "give --shards N instead")
         w, h = parse_resolution(a.resolution)
         settings = RenderSettings(
             out=Path(a.out), num_images=a.num_images, width=w, height=h, samples=a.samples,
             denoise=a.denoise, seed=a.seed, images_per_layout=a.images_per_layout,
-            scene=a.scene, camera_mesh=a.camera_mesh, camera_group=a.camera_group,
+            people=parse_people(a.people), scene=a.scene, camera_mesh=a.camera_mesh,
+            camera_group=a.camera_group,
             camera_threshold=a.camera_threshold, hdri=a.hdri, hdri_strength=a.hdri_strength,
             min_objects=a.min_objects, min_coverage=a.min_coverage,
             yaw=parse_interval(a.yaw, "yaw"), pitch=parse_interval(a.pitch, "pitch"),
@@ -85,12 +134,33 @@ def main(argv=None) -> int:
             max_attempts=a.max_attempts, shard=parse_shard(a.shard), device=a.device,
             threads=a.threads, progress=not a.no_progress,
         )
+        if a.cluster is not None:
+            return submit(settings, a)
         summary = render_settings(settings)
-    except RenderError as e:
+    except (RenderError, ClusterError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"rendered {len(summary.rendered)} images ({len(summary.skipped)} already complete) "
           f"in {len(summary.layouts)} layouts; {summary.seconds_per_image:.2f} s/image")
+    return 0
+
+
+def submit(settings: RenderSettings, a) -> int:
+    cluster = resolve_cluster(a.cluster)
+    gpus = a.gpus_per_shard if a.gpus_per_shard is not None else int(a.device == "GPU")
+    res = resources_from_args(a, "shard", gpus)
+    print(f"render array of {a.shards} shards, {settings.num_images} images, cluster {cluster}, "
+          f"folder {settings.out}")
+    submit_render_array(settings, a.shards, cluster, res)
+    if cluster in ("local", "debug"):
+        rows, manifest = render_array_status(settings.out)
+        print(format_render_status(rows))
+        if manifest is None:
+            print("error: shards not finished: "
+                  + ", ".join(r["shard"] for r in rows if r["state"] != "finished"),
+                  file=sys.stderr)
+            return 1
+        print(f"every shard finished; manifest: {manifest}")
     return 0
 
 

@@ -9,6 +9,7 @@ import shutil
 import socket
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -88,7 +89,7 @@ class Layout:
     where: str
 
 
-def _prepare_layout(settings: RenderSettings, number: int) -> Layout:
+def prepare_layout(settings: RenderSettings, number: int) -> Layout:
     import bpy
 
     engine.reset_blender()
@@ -98,7 +99,8 @@ def _prepare_layout(settings: RenderSettings, number: int) -> Layout:
         from riskmap.render.layout import build_factory
 
         scene, cam_mesh, info = build_factory(
-            np.random.default_rng([settings.seed, number, 1]), settings.camera_group
+            np.random.default_rng([settings.seed, number, 1]), settings.camera_group,
+            tuple(settings.people),
         )
         where = f"built-in factory scene (seed {settings.seed}, layout {number})"
         source = "factory"
@@ -151,9 +153,14 @@ def _write_scene_json(raw: Path, record: dict) -> None:
     write_json(path, record, indent=1, sort_keys=True)
 
 
-def _render_image(settings: RenderSettings, lay: Layout, image: int, raw: Path,
-                  tmp_dir: Path) -> int:
-    """Render and write one image; return the number of attempts it took."""
+def render_image(settings: RenderSettings, lay: Layout, image: int, raw: Path,
+                  tmp_dir: Path, index_check: bool = True) -> int:
+    """Render and write one image; return the number of attempts it took.
+
+    ``index_check=False`` keeps the first pose that passes the ray-grid check without
+    checking the rendered index against the rules (renders of a crop of the frame, whose
+    index shows only part of it, keep the pose of the full frame that way).
+    """
     import bpy
 
     s = settings
@@ -173,7 +180,7 @@ def _render_image(settings: RenderSettings, lay: Layout, image: int, raw: Path,
         cameras.apply_to_blender_camera(lay.camera, s, pose)
         png, index, depth = engine.render(lay.scene, tmp_dir)
         n, cov = index_stats(index)
-        if n < s.min_objects or cov < s.min_coverage:
+        if index_check and (n < s.min_objects or cov < s.min_coverage):
             png.unlink()
             continue
         paths = image_paths(raw, stem)
@@ -215,8 +222,12 @@ def _remove_stale_tmp_dirs(out: Path) -> None:
             continue
 
 
-def render_settings(settings: RenderSettings) -> RenderSummary:
-    """Render this shard's images of the dataset described by ``settings``; resumable."""
+def render_settings(settings: RenderSettings,
+                    on_image: Callable[[str, int, float], None] | None = None) -> RenderSummary:
+    """Render this shard's images of the dataset described by ``settings``; resumable.
+
+    ``on_image(stem, layout, seconds)`` is called after each image is written (a job's log).
+    """
     s = settings
     summary = RenderSummary()
     mine = s.shard_images()
@@ -236,16 +247,18 @@ def render_settings(settings: RenderSettings) -> RenderSummary:
             bar.update(len(images) - len(todo))
             if not todo:
                 continue
-            lay = _prepare_layout(s, number)
+            lay = prepare_layout(s, number)
             _write_scene_json(raw, lay.record)
             summary.layouts.append(number)
             for k in todo:
                 t0, c0 = time.perf_counter(), time.process_time()
-                summary.attempts.append(_render_image(s, lay, k, raw, tmp_dir))
+                summary.attempts.append(render_image(s, lay, k, raw, tmp_dir))
                 summary.seconds.append(time.perf_counter() - t0)
                 summary.cpu_seconds.append(time.process_time() - c0)
                 summary.rendered.append(k)
                 summary.rss_mib.append(rss_mib())
+                if on_image is not None:
+                    on_image(stem_of(k, s.num_images), number, summary.seconds[-1])
                 bar.set_postfix(s_per_img=f"{summary.seconds[-1]:.2f}",
                                 layout=number, rss_mib=f"{summary.rss_mib[-1]:.0f}")
                 bar.update(1)

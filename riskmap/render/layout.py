@@ -34,6 +34,7 @@ from riskmap.render.assets import (
 )
 from riskmap.render.cameras import camera_position_mesh
 from riskmap.render.mesh import MeshBuilder
+from riskmap.render.settings import PEOPLE
 
 
 @dataclass
@@ -344,8 +345,10 @@ def _fill_board(hall: HallLayout, lib: AssetLibrary, cx, cy, z, yaw, width, dept
             lx += 0.3
 
 
-def _build_front_zone(hall: HallLayout, lib: AssetLibrary, X, Y_front, rows, aisle):
-    """Work area, office corner, pallets, trolleys, lift trucks, scooters; people everywhere."""
+def _build_front_zone(hall: HallLayout, lib: AssetLibrary, X, Y_front, rows, aisle,
+                      people: tuple[int, int] = PEOPLE):
+    """Work area, office corner, pallets, trolleys, lift trucks, scooters; people everywhere
+    (``people``: MIN, MAX of a uniform count, where free floor remains)."""
     rng = hall.rng
     front = Footprint(1.0, 1.0, X - 1.0, Y_front - 0.5)
     aisles = [Footprint(1.5, ry + 0.65, X - 1.5, ry + 0.65 + aisle) for ry in rows[:-1]]
@@ -427,7 +430,7 @@ def _build_front_zone(hall: HallLayout, lib: AssetLibrary, X, Y_front, rows, ais
         spot = hall.free_spot(zone(), (0.9, 0.5))
         if spot:
             hall.add(lib.scooter, "scooter", (spot[0], spot[1], 0.0), spot[2])
-    for i in range(int(rng.integers(2, 7))):
+    for i in range(int(rng.integers(people[0], people[1] + 1))):
         spot = hall.free_spot(zone(), (0.6, 0.6), margin=0.4)
         if spot:
             hall.add(human_mesh(hall.assets, float(rng.uniform(1.5, 1.95)), i), "human",
@@ -465,8 +468,10 @@ def _ensure_all(hall: HallLayout, lib: AssetLibrary, X, Y):
                 place(*spot)
 
 
-def build_factory(rng: np.random.Generator, camera_group: str = "camera"):
-    """Build a new factory hall from ``rng`` into the current (empty) Blender file.
+def build_factory(rng: np.random.Generator, camera_group: str = "camera",
+                  people: tuple[int, int] = PEOPLE):
+    """Build a new factory hall from ``rng`` into the current (empty) Blender file, with
+    ``people`` = (MIN, MAX) people drawn uniformly (fewer where the floor is full).
 
     Returns (scene, camera mesh object whose vertex group ``camera_group`` weights the camera
     positions, info dict with the hall size ``hall_m`` (x, y, height in metres) and the
@@ -486,7 +491,7 @@ def build_factory(rng: np.random.Generator, camera_group: str = "camera"):
     _build_doors(hall, X, Y)
     rows, aisle = _build_racks(hall, lib, X, y_front, Y)
     _build_shelves(hall, lib, X, y_front)
-    _build_front_zone(hall, lib, X, y_front, rows, aisle)
+    _build_front_zone(hall, lib, X, y_front, rows, aisle, people)
     _ensure_all(hall, lib, X, Y)
     cam = camera_position_mesh(hall.collection, rng, X, Y, hall.footprints, camera_group)
     info = {"hall_m": [round(X, 3), round(Y, 3), round(H, 3)],

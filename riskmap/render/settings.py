@@ -7,6 +7,9 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+# People per layout of the built-in scene: MIN, MAX of a uniform count.
+PEOPLE = (2, 6)
+
 
 class RenderError(RuntimeError):
     """A scene or a setting cannot produce the requested dataset."""
@@ -19,7 +22,8 @@ class RenderSettings:
     Angles are in degrees: ``yaw`` about the world z axis (0 = looking along +x), ``pitch``
     up from the horizontal, ``roll`` about the optical axis. ``focal_mm``/``sensor_mm`` give
     the pinhole intrinsics (sensor width, horizontal fit). ``min_coverage`` is the fraction
-    of image pixels (0..1) that annotated objects must cover.
+    of image pixels (0..1) that annotated objects must cover. ``people`` (MIN, MAX) applies
+    to the built-in scene only.
     """
 
     out: Path
@@ -30,6 +34,7 @@ class RenderSettings:
     denoise: bool = False
     seed: int = 0
     images_per_layout: int = 100
+    people: tuple[int, int] = PEOPLE
     scene: Path | None = None
     camera_mesh: str | None = None
     camera_group: str = "camera"
@@ -72,6 +77,9 @@ class RenderSettings:
             bad(f"--images-per-layout must be >= 1, got {self.images_per_layout}")
         if not 0.0 <= self.min_coverage <= 1.0:
             bad(f"--min-coverage is a fraction of the image in [0, 1], got {self.min_coverage}")
+        lo, hi = self.people
+        if not 0 <= lo <= hi:
+            bad(f"--people needs 0 <= MIN <= MAX, got {lo},{hi}")
         if self.min_objects < 0:
             bad(f"--min-objects must be >= 0, got {self.min_objects}")
         if not 0.0 < self.camera_threshold <= 1.0:
@@ -140,4 +148,13 @@ def parse_interval(text: str, name: str) -> tuple[float, float]:
         lo, hi = (float(v) for v in text.split(","))
     except ValueError:
         raise RenderError(f"--{name} {text!r}: expected MIN,MAX in degrees, e.g. -15,10") from None
+    return lo, hi
+
+
+def parse_people(text: str) -> tuple[int, int]:
+    """``"2,6"`` -> (2, 6) people per layout."""
+    try:
+        lo, hi = (int(v) for v in text.split(","))
+    except ValueError:
+        raise RenderError(f"--people {text!r}: expected MIN,MAX counts, e.g. 2,6") from None
     return lo, hi
