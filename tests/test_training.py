@@ -161,6 +161,25 @@ def test_images_without_annotations_are_not_counted(tmp_path, monkeypatch):
     assert count_training_images(unfiltered) == 12
 
 
+def test_cpu_autocast_only_where_the_cpu_has_native_bf16(monkeypatch):
+    from detectron2.engine import SimpleTrainer
+
+    from riskmap.engine import training
+
+    intel = "processor\t: 0\nflags\t\t: fpu sse2 avx2 avx512f avx512_bf16 amx_bf16 amx_tile\n"
+    amd = "processor\t: 0\nflags\t\t: fpu sse2 avx2 fma\n"
+    arm = "processor\t: 0\nFeatures\t: fp asimd sve bf16 i8mm\n"
+    assert training.cpu_has_native_bf16(intel) and training.cpu_has_native_bf16(arm)
+    assert not training.cpu_has_native_bf16(amd) and not training.cpu_has_native_bf16("")
+    cfg = load_config(str(REPO / "configs" / "cpu" / "safety_plain.yaml"))
+    assert cfg.SOLVER.AMP.ENABLED and cfg.MODEL.DEVICE == "cpu"
+    model = torch.nn.Linear(2, 1)
+    opt = torch.optim.SGD(model.parameters(), lr=0.1)
+    for native, expected in ((True, training.CPUAutocastTrainer), (False, SimpleTrainer)):
+        monkeypatch.setattr(training, "cpu_has_native_bf16", lambda native=native: native)
+        assert type(training.build_step_trainer(cfg, model, [], opt)) is expected
+
+
 def test_paper_preset_stage_configs_follow_matterport():
     """Clipping at global norm 5, a constant lr 1e-3 from the first iteration of each stage."""
     from detectron2.solver import build_lr_scheduler

@@ -10,6 +10,7 @@ Example:
 """
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -17,7 +18,8 @@ from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E
 
 filter_third_party_warnings()
 
-from riskmap.experiments.demo import DEMO_PRESETS, DemoSettings, run_demo  # noqa: E402
+from riskmap.experiments.demo import DEMO_PRESETS, run_demo  # noqa: E402
+from riskmap.render.settings import parse_people  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -35,6 +37,9 @@ def main(argv=None) -> int:
                    help="train,val,test: image counts (whole numbers) or fractions adding up "
                    "to 1 (with a decimal point)")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the scene layouts and split")
+    p.add_argument("--people", type=parse_people, default=d.people, metavar="MIN,MAX",
+                   help="people per layout of the built-in scene (default {},{})".format(
+                       *d.people))
     p.add_argument("--min-area", type=int, default=d.min_area,
                    help=f"drop instances under this many pixels (default {d.min_area})")
     p.add_argument("--gallery-images", type=int, default=d.gallery_images,
@@ -50,11 +55,11 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if len(a.opts) % 2:
         p.error(f"config overrides must be KEY VALUE pairs; got {a.opts}")
-    s = DemoSettings(out=a.out, images=a.images, width=a.width, height=a.height, samples=a.samples,
-                     split=a.split, min_area=a.min_area,
-                     seed=a.seed, gallery_images=a.gallery_images, sweep_opts=a.opts,
-                     cpus_per_run=a.cpus_per_run, readme_png=a.readme_png, preset=d.preset,
-                     images_per_layout=d.images_per_layout)
+    # The preset's other fields (eval period, images per layout ...) carry over.
+    s = dataclasses.replace(d, out=a.out, images=a.images, width=a.width, height=a.height,
+                            samples=a.samples, split=a.split, min_area=a.min_area, seed=a.seed,
+                            people=a.people, gallery_images=a.gallery_images, sweep_opts=a.opts,
+                            cpus_per_run=a.cpus_per_run, readme_png=a.readme_png)
     summary = run_demo(s)
     return 1 if summary["unfinished_runs"] else 0
 

@@ -239,11 +239,38 @@ class CPUAutocastTrainer(SimpleTrainer):
             super().run_step()
 
 
+def cpu_has_native_bf16(cpuinfo: str | None = None) -> bool:
+    """Whether this CPU computes bfloat16 natively (x86 ``avx512_bf16`` or ``amx_bf16``, Arm
+    ``bf16``), from ``/proc/cpuinfo``'s flags; False where they cannot be read."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            return False
+    flags = set()
+    for line in cpuinfo.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() in ("flags", "Features"):
+            flags |= set(value.split())
+    return bool(flags & {"avx512_bf16", "amx_bf16", "bf16"})
+
+
 def build_step_trainer(cfg, model, data_loader, optimizer) -> SimpleTrainer:
-    """detectron2's AMPTrainer on CUDA, CPUAutocastTrainer on CPU, as SOLVER.AMP.ENABLED says."""
+    """detectron2's AMPTrainer on CUDA, CPUAutocastTrainer on CPU, as SOLVER.AMP.ENABLED says.
+
+    On a CPU without native bfloat16, autocast is emulated and several times slower than
+    float32 (8.5x for the CPU preset's step on an AVX2-only AMD EPYC,
+    ``tools/bench_train_step.py``), so such a CPU trains in float32, with a notice.
+    """
     if not cfg.SOLVER.AMP.ENABLED:
         return SimpleTrainer(model, data_loader, optimizer)
     if cfg.MODEL.DEVICE == "cpu":
+        if not cpu_has_native_bf16():
+            logging.getLogger(__name__).warning(
+                "SOLVER.AMP.ENABLED: this CPU has no native bfloat16 (no avx512_bf16 or "
+                "amx_bf16 flag), where autocast is several times slower than float32; "
+                "training in float32")
+            return SimpleTrainer(model, data_loader, optimizer)
         return CPUAutocastTrainer(model, data_loader, optimizer)
     return AMPTrainer(model, data_loader, optimizer)
 

@@ -31,6 +31,7 @@ from riskmap.engine.run_files import run_names
 from riskmap.experiments import gallery, sweep
 from riskmap.experiments.curves import CurvesError, write_curves
 from riskmap.experiments.tables import write_tables
+from riskmap.render.settings import PEOPLE
 from riskmap.utils.atomic import atomic_path, write_json
 
 PRESET = "cpu"
@@ -52,6 +53,9 @@ class DemoSettings:
     samples: int = 4
     denoise: bool = True
     images_per_layout: int = 8
+    # People per layout of the built-in scene; 8-14 (tools/demo.py --people 8,14) lifted the
+    # person class but lowered others in one run (docs/cpu_recipe.md, section 7).
+    people: tuple[int, int] = PEOPLE
     # Counts: 96 held-out renders that no training sees (no validation split).
     split: str = "192,0,96"
     # Instances under 144 px at 256x192 (8x8 px at the CPU preset's 128 px input) are
@@ -121,9 +125,9 @@ def render_phase(s: DemoSettings, raw: Path) -> Path:
     # Few samples + denoising: clean enough and a few seconds per image on 2 cores.
     render.render_dataset(raw, num_images=s.images, resolution=(s.width, s.height),
                           samples=s.samples, denoise=s.denoise, seed=s.seed,
-                          images_per_layout=s.images_per_layout)
+                          images_per_layout=s.images_per_layout, people=s.people)
     write_json(marker, {"images": s.images, "width": s.width, "height": s.height,
-                        "samples": s.samples})
+                        "samples": s.samples, "people": list(s.people)})
     return raw
 
 
