@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from riskmap.data import exr
+from riskmap.experiments.cluster import job_state
 from riskmap.experiments.render_array import ARRAY_FILE, LOG_FOLDER, MANIFEST_FILE
 from riskmap.render.dataset import is_complete, layout_dir, stem_of
 
@@ -169,7 +170,9 @@ def test_local_array_interrupted_then_resumed_equals_one_process(tmp_path, refer
     partial = complete(out)
     assert 4 <= len(partial) < NUM
     kept = stamps(out, partial)
-    time.sleep(1)  # the stopped jobs' processes exit
+    record = json.loads((out / LOG_FOLDER / ARRAY_FILE).read_text())
+    stopped = [j for j in record["jobs"].values() if job_state(j) is not None]
+    _wait(lambda: not any(job_state(j) for j in stopped), 60, "the stopped jobs to exit")
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, first + res.stdout + res.stderr
     assert "every shard finished; manifest:" in res.stdout

@@ -506,6 +506,9 @@ def test_stage_all_starts_from_heads_and_heads_keeps_the_resnet_frozen(env, tmp_
     training.main(default_argument_parser().parse_args([
         "--config-file", str(CPU_CONFIG), *FAST, "RISKMAP.HEADS_EPOCHS", "0.5",
         "RISKMAP.ALL_EPOCHS", "0.25", "RISKMAP.WANDB.ENABLED", "False",
+        # no warm-up: at its first factors, two float32 steps can move a weight by less than
+        # its rounding step, which would look like a frozen parameter
+        "SOLVER.WARMUP_ITERS", "0",
         "SOLVER.CHECKPOINT_PERIOD", "1000", "OUTPUT_DIR", str(out)]))
     assert json.loads((out / "results.json").read_text())["iterations"] == {"heads": 2, "all": 1}
     heads_final = torch.load(out / "heads" / "model_final.pth", map_location="cpu",

@@ -151,7 +151,12 @@ def submit(settings: RenderSettings, a) -> int:
     res = resources_from_args(a, "shard", gpus)
     print(f"render array of {a.shards} shards, {settings.num_images} images, cluster {cluster}, "
           f"folder {settings.out}")
-    submit_render_array(settings, a.shards, cluster, res)
+    try:
+        submit_render_array(settings, a.shards, cluster, res)
+    except KeyboardInterrupt:
+        print("interrupted: the running shards were stopped; the same command resumes them",
+              file=sys.stderr)
+        return 130
     if cluster in ("local", "debug"):
         rows, manifest = render_array_status(settings.out)
         print(format_render_status(rows))

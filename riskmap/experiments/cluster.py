@@ -160,11 +160,17 @@ def slurm_states(job_ids: Sequence[str]) -> dict[str, str]:
 
 
 def _pid_alive(job_id: str) -> bool:
+    """Whether the local job's process runs; a zombie (exited, never reaped: its launcher died
+    where PID 1 does not reap) counts as gone."""
     try:
         os.kill(int(job_id), 0)
     except (ValueError, ProcessLookupError, PermissionError):
         return False
-    return True
+    try:
+        stat = Path(f"/proc/{int(job_id)}/stat").read_text()
+    except OSError:
+        return True  # no /proc (macOS): kill(pid, 0) is all there is
+    return stat.rsplit(")", 1)[-1].split()[0] != "Z"
 
 
 def job_state(record: dict | None, slurm: dict[str, str] | None = None) -> str | None:

@@ -162,6 +162,10 @@ def submit_render_array(settings: RenderSettings, shards: int, cluster: str, res
     """
     if shards < 1:
         raise ClusterError(f"--shards must be >= 1, got {shards}")
+    # Jobs may start in another folder (sbatch --chdir, a requeue on another node's mount).
+    settings = dataclasses.replace(settings, out=settings.out.absolute(), scene=(
+        settings.scene.absolute() if settings.scene else None), hdri=(
+        settings.hdri.absolute() if settings.hdri else None))
     out = settings.out
     options = dataset_options(settings)
     record = _read_record(out)

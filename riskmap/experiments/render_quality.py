@@ -22,7 +22,10 @@ import json
 import time
 from pathlib import Path
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
+from skimage.metrics import peak_signal_noise_ratio, structural_similarity
 
 from riskmap.data import exr
 from riskmap.render.dataset import image_paths, prepare_layout, render_image, stem_of
@@ -136,8 +139,6 @@ def summarize(out: str | Path, tolerance_db: float = TOLERANCE_DB) -> dict:
     """The table of the measurements in ``out``: PSNR/SSIM against the reference, full-image
     seconds, images per CPU-hour, whether the index EXRs are identical, and the chosen default
     (the cheapest denoised setting within ``tolerance_db`` of the most-sample denoised one)."""
-    from skimage.metrics import peak_signal_noise_ratio, structural_similarity
-
     out = Path(out)
     done = json.loads((out / RESULTS_FILE).read_text())
     key, renders = done["key"], done["renders"]
@@ -203,11 +204,6 @@ def crop_figure(out: str | Path, summary: dict, path: str | Path, zoom: float = 
     """A row of the central ``zoom`` part of the crop: the reference, the fewest samples raw
     and denoised, then denoised: the setting below the chosen one, the chosen one and the
     most samples."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     out = Path(out)
     stem = stem_of(0, 1)
     rows = summary["rows"]
@@ -216,6 +212,7 @@ def crop_figure(out: str | Path, summary: dict, path: str | Path, zoom: float = 
     chosen = summary["chosen"]
     panels = [(f"reference, {summary['reference_samples']} samples",
                _name(summary["reference_samples"], False), None)]
+    matplotlib.use("Agg")
     below = [r["samples"] for r in rows if r["denoise"] and r["samples"] < chosen["samples"]]
     shown = [(low, False), (low, True)]
     shown += [(s, True) for s in dict.fromkeys((max(below) if below else low,
