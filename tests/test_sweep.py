@@ -33,9 +33,10 @@ TINY = [
     "INPUT.MAX_SIZE_TRAIN", "64", "INPUT.MIN_SIZE_TEST", "64", "INPUT.MAX_SIZE_TEST", "64",
 ]
 # The SLURM test interrupts a run between its first checkpoint of stage "all" (4 images, so 4
-# iterations an epoch) and its end. At 0.15-0.2 s an iteration on an idle machine, 6 iterations
-# left under a second for that and 40 about 6 s (CI lost both races once); 80 leave about 12 s.
-TINY_INTERRUPTIBLE = [*TINY, "RISKMAP.ALL_EPOCHS", "20"]
+# iterations an epoch) and its end. At 0.15-0.2 s an iteration (bf16 CPU), 6 iterations left
+# under a second for that and 40 about 6 s; float32 CPUs run these steps in 0.05-0.1 s, where
+# CI lost the race with 80. 240 iterations leave at least 12 s.
+TINY_INTERRUPTIBLE = [*TINY, "RISKMAP.ALL_EPOCHS", "60"]
 
 
 @pytest.fixture(scope="module")
