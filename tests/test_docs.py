@@ -167,7 +167,8 @@ def find_commands(doc: Path, text: str | None = None) -> list[Command]:
     return sorted(found, key=lambda c: c.line)
 
 
-def _help(tool: str) -> tuple[int, str]:
+def _help(tool: str) -> tuple[int, str, str]:
+    """(exit code, stdout, stderr) of ``python <tool> --help``."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH")) if p)
     env.setdefault("MPLBACKEND", "Agg")
@@ -175,8 +176,8 @@ def _help(tool: str) -> tuple[int, str]:
         r = subprocess.run([sys.executable, str(REPO / tool), "--help"], cwd=REPO, env=env,
                            capture_output=True, text=True, timeout=HELP_TIMEOUT_S)
     except subprocess.TimeoutExpired:
-        return -1, f"--help did not finish within {HELP_TIMEOUT_S} s"
-    return r.returncode, r.stdout + r.stderr
+        return -1, "", f"--help did not finish within {HELP_TIMEOUT_S} s"
+    return r.returncode, r.stdout, r.stderr
 
 
 def check_commands(commands: list[Command], helps: dict[str, tuple[int, str]]) -> list[str]:
@@ -199,15 +200,22 @@ def check_commands(commands: list[Command], helps: dict[str, tuple[int, str]]) -
 ALL_COMMANDS = [c for doc in DOCS for c in find_commands(doc)]
 
 
-_HELPS: dict[str, tuple[int, str]] = {}
+_HELPS: dict[str, tuple[int, str, str]] = {}
+CLIS = sorted({_rel(p) for p in (REPO / "tools").glob("*.py")} | {"train_net.py"})
+
+
+def _run_helps(tools) -> dict[str, tuple[int, str, str]]:
+    """``--help`` of the tools, each once per session, one process per core at a time."""
+    todo = sorted({t for t in tools if t not in _HELPS and (REPO / t).is_file()})
+    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 1)) as pool:
+        _HELPS.update(zip(todo, pool.map(_help, todo)))
+    return _HELPS
 
 
 def helps_for(commands: list[Command]) -> dict[str, tuple[int, str]]:
-    """``--help`` of the tools the commands run, each tool once per session, two at a time."""
-    todo = sorted({c.tool for c in commands if c.tool not in _HELPS and (REPO / c.tool).is_file()})
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        _HELPS.update(zip(todo, pool.map(_help, todo)))
-    return _HELPS
+    """(exit code, stdout + stderr) of ``--help`` of the tools the commands run."""
+    runs = _run_helps(c.tool for c in commands)
+    return {tool: (rc, out + err) for tool, (rc, out, err) in runs.items()}
 
 
 @pytest.mark.parametrize("doc", DOCS, ids=_rel)
@@ -219,8 +227,19 @@ def test_documented_commands_match_the_tools(doc):
 
 def test_every_cli_is_documented():
     documented = {c.tool for c in ALL_COMMANDS}
-    clis = {_rel(p) for p in (REPO / "tools").glob("*.py")} | {"train_net.py"}
-    assert clis - documented == set(), "CLIs without a documented command line"
+    assert set(CLIS) - documented == set(), "CLIs without a documented command line"
+
+
+def test_every_cli_help_is_free_of_warnings():
+    """Each entry point filters the third-party warnings before its heavy imports."""
+    runs = _run_helps(CLIS)
+    problems = []
+    for tool in CLIS:
+        rc, _, err = runs[tool]
+        warned = [line for line in err.splitlines() if "Warning" in line]
+        if rc != 0 or warned:
+            problems.append(f"{tool} --help exited {rc}: " + ("\n".join(warned) or err[-2000:]))
+    assert not problems, "\n".join(problems)
 
 
 SAMPLE = """\

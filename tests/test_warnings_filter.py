@@ -1,14 +1,14 @@
-"""Entry points hide the known third-party warnings (torch, fvcore, detectron2), not ours."""
+"""The filter hides the known third-party warnings (torch, fvcore, detectron2), not ours.
+
+That every entry point installs it: tests/test_docs.py, test_every_cli_help_is_free_of_warnings.
+"""
 
 from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parent.parent
 
 THIRD_PARTY = ("`torch.jit.script` is deprecated", "torch.meshgrid: in an upcoming release",
                "No CUDA runtime is found", "is_fx_tracing will return true")
@@ -45,12 +45,4 @@ def test_filter_hides_third_party_warnings_only(install):
     for msg in ("a warning of our own", "a future warning of our own",
                 "another torch.fx notice"):
         assert msg in r.stderr, (msg, r.stderr)
-
-
-def test_train_net_help_is_free_of_third_party_warnings():
-    r = subprocess.run([sys.executable, str(ROOT / "train_net.py"), "--help"],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    assert "--config-file" in r.stdout
-    assert "Warning" not in r.stderr and "jit.script" not in r.stderr, r.stderr
 

@@ -12,6 +12,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
+
+filter_third_party_warnings()
+
 from riskmap.experiments.curves import CurvesError, write_curves  # noqa: E402
 
 

@@ -20,6 +20,19 @@ import argparse
 import sys
 from pathlib import Path
 
+from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
+
+filter_third_party_warnings()
+
+from riskmap.classes import SAFETY  # noqa: E402
+from riskmap.experiments.reevaluate import (  # noqa: E402
+    RunFolderError,
+    evaluate_saved,
+    lookup_comparison,
+    rewrite_run,
+    run_config,
+)
+
 
 def _cell(v) -> str:
     if v is None or v != v:
@@ -38,15 +51,6 @@ def main(argv=None) -> int:
     p.add_argument("--write", action="store_true",
                    help="rewrite results.json and inference/evaldata.npz with NMS at --nms")
     args = p.parse_args(argv)
-
-    from riskmap.classes import SAFETY
-    from riskmap.experiments.reevaluate import (
-        RunFolderError,
-        evaluate_saved,
-        lookup_comparison,
-        rewrite_run,
-        run_config,
-    )
 
     for run in args.runs:
         try:
