@@ -235,7 +235,7 @@ def test_bad_input_clear_error_no_output(tmp_path, case):
         expect = "mixes counts and fractions"
     out = tmp_path / "ds"
     r = run_cli("--src", *src, "--out", str(out), "--split", split)
-    assert r.returncode != 0
+    assert r.returncode == 2, r.stderr  # tools/build_coco.py's exit status of a bad input
     assert expect in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
     assert not (out / "annotations").exists() or not list((out / "annotations").iterdir())
