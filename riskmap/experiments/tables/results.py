@@ -1,0 +1,149 @@
+"""Reading and checking a sweep's run results: ``<sweep>/<grouping>_{plain,aug}[_s<seed>]/``.
+
+A sweep folder holds one folder per run, ``<sweep>/<grouping>_{plain,aug}/``, and a run is
+finished when its ``results.json`` exists (AP values in percent, 0-100, ``null`` for NaN).
+Runs trained with other seeds are ``<run>_s<seed>/`` beside ``<run>/`` (see
+``tools/sweep.py --seeds``); the values of a run are those of its lowest finished seed
+(``<run>/`` itself, seed 0, where finished).
+
+Missing, unfinished and unreadable runs are reported as problems; a partial sweep never
+raises. A ``results.json`` without its ``grouping`` raises ResultsError (bad input, not a
+partial sweep).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from riskmap.classes import ClassTable, load_class_table
+from riskmap.engine.run_files import RESULTS_FILE, VARIANTS, run_name, seed_run_name
+
+
+class ResultsError(ValueError):
+    """A results.json that cannot be placed in the table; the message names the file."""
+
+
+@dataclass
+class Bootstrap:
+    """Bootstrap settings: ``resamples`` (0: no intervals), numpy ``seed``, interval ``level``."""
+
+    resamples: int = 1000
+    seed: int = 0
+    level: float = 0.95
+
+
+@dataclass
+class SweepResults:
+    """The results.json of each expected run (None where missing) and the problems found.
+
+    ``results``: run name -> the results of its lowest finished seed; ``seeds``: run name ->
+    seed -> results of every finished seed; ``run_dirs``: run name -> seed -> folder.
+    """
+
+    sweep_dir: Path
+    groupings: tuple[str, ...]
+    results: dict[str, dict | None]
+    problems: dict[str, str] = field(default_factory=dict)  # run name -> why it has no values
+    notes: list[str] = field(default_factory=list)  # values missing inside finished runs
+    seeds: dict[str, dict[int, dict]] = field(default_factory=dict)
+    run_dirs: dict[str, dict[int, Path]] = field(default_factory=dict)
+
+    @property
+    def missing(self) -> list[str]:
+        return [r for r, v in self.results.items() if v is None]
+
+    def primary_seed(self, name: str) -> int | None:
+        found = self.seeds.get(name) or {}
+        return min(found) if found else None
+
+
+def _check_results(data, path: Path, grouping: str, augment: bool) -> str | None:
+    """Why ``data`` (a parsed results.json) cannot be used for this run, or None.
+
+    Raises ResultsError when the file has no ``grouping``: it cannot be a run of the table.
+    """
+    if not isinstance(data, dict):
+        return f"{path}: not a JSON object"
+    if not isinstance(data.get("grouping"), str):
+        raise ResultsError(f"{path}: no \"grouping\" key (expected {grouping!r}); rewrite it by "
+                           "evaluating the run again (train_net.py --eval-only)")
+    if data["grouping"] != grouping:
+        return f"{path}: grouping is {data.get('grouping')!r}, the folder name says {grouping!r}"
+    if "augment" in data and bool(data["augment"]) != augment:
+        return f"{path}: augment is {data['augment']!r}, the folder name says {augment}"
+    bbox = data.get("bbox")
+    if not isinstance(bbox, dict) or not isinstance(bbox.get("per_class_AP50"), dict):
+        return f"{path}: no bbox.per_class_AP50 (rerun the evaluation of this run)"
+    return None
+
+
+def _seed_folders(sweep_dir: Path, name: str) -> dict[int, Path]:
+    """seed -> folder of run ``name``: ``name`` (seed 0) and every ``name_s<seed>`` present."""
+    out = {0: sweep_dir / name}
+    pattern = re.compile(rf"{re.escape(name)}_s(\d+)")
+    if sweep_dir.is_dir():
+        for p in sweep_dir.iterdir():
+            m = pattern.fullmatch(p.name)
+            if m and p.is_dir() and int(m.group(1)) > 0:
+                out[int(m.group(1))] = p
+    return dict(sorted(out.items()))
+
+
+def _read_run(run_dir: Path, grouping: str, augment: bool) -> tuple[dict | None, str | None]:
+    """(results, None) of a finished run folder, else (None, why)."""
+    path = run_dir / RESULTS_FILE
+    if not run_dir.is_dir():
+        return None, f"{run_dir}: run folder missing (run not started)"
+    if not path.is_file():
+        return None, f"{run_dir}: no results.json (run unfinished)"
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        return None, f"{path}: unreadable ({e}); rerun the evaluation of this run"
+    why = _check_results(data, path, grouping, augment)
+    return (None, why) if why else (data, None)
+
+
+def collect_results(sweep_dir: str | os.PathLike, table: ClassTable | None = None) -> SweepResults:
+    """Read ``<sweep_dir>/<grouping>_{plain,aug}[_s<seed>]/results.json`` for every grouping.
+
+    Never raises for missing, unfinished or unreadable runs: they get ``None`` and a problem
+    (a seed folder without results only a note). Raises ResultsError for a results.json
+    without ``grouping``.
+    """
+    table = table or load_class_table()
+    sweep_dir = Path(sweep_dir)
+    out = SweepResults(sweep_dir, table.names, {})
+    for grouping in table.names:
+        for variant, augment in VARIANTS.items():
+            name = run_name(grouping, variant)
+            out.results[name] = None
+            out.seeds[name], out.run_dirs[name] = {}, {}
+            why_not: dict[int, str] = {}
+            folders = _seed_folders(sweep_dir, name)
+            for seed, run_dir in folders.items():
+                data, why = _read_run(run_dir, grouping, augment)
+                if data is None:
+                    why_not[seed] = why
+                    continue
+                out.seeds[name][seed] = data
+                out.run_dirs[name][seed] = run_dir
+            if out.seeds[name]:
+                out.results[name] = out.seeds[name][min(out.seeds[name])]
+                for seed, why in why_not.items():
+                    out.notes.append(f"{seed_run_name(name, seed)} (seed {seed}) left out: {why}")
+            else:
+                out.problems[name] = "; ".join(why_not.values())
+    return out
+
+
+def _number(value) -> float:
+    """A results.json value as float; None/NaN/non-numbers become NaN."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return math.nan
+    return float(value)
