@@ -169,8 +169,7 @@ def find_commands(doc: Path, text: str | None = None) -> list[Command]:
 
 def _help(tool: str) -> tuple[int, str, str]:
     """(exit code, stdout, stderr) of ``python <tool> --help``."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH")) if p)
+    env = dict(os.environ)  # riskmap itself comes from the editable install (pip install -e .)
     env.setdefault("MPLBACKEND", "Agg")
     try:
         r = subprocess.run([sys.executable, str(REPO / tool), "--help"], cwd=REPO, env=env,

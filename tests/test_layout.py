@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import ast
-import os
 import shutil
 import subprocess
 import sys
@@ -74,9 +73,7 @@ def test_import_layers_hold():
     cmd = [str(lint)] if lint.is_file() else [
         sys.executable, "-c", "import sys; from importlinter.cli import lint_imports_command; "
         "sys.exit(lint_imports_command())"]
-    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300,
-                         env={**os.environ, "PYTHONPATH": os.pathsep.join(
-                             filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))})
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
     assert "BROKEN" not in res.stdout and "2 kept, 0 broken" in res.stdout, res.stdout
 
@@ -129,13 +126,53 @@ def test_no_import_cycles_and_no_lazy_imports_but_optional_ones():
             assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
 
+def _path_edits(path: Path) -> list[int]:
+    """Lines of a file that edit the import path: sys.path.insert/append/extend, or that set
+    PYTHONPATH (``env["PYTHONPATH"] = ...``, ``{"PYTHONPATH": ...}``, ``PYTHONPATH=...``).
+
+    Parsed, not grepped, so strings that merely name these (as here) do not count.
+    """
+    lines = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+            f = node.func
+            if (f.attr in ("insert", "append", "extend") and isinstance(f.value, ast.Attribute)
+                    and f.value.attr == "path" and isinstance(f.value.value, ast.Name)
+                    and f.value.value.id == "sys"):
+                lines.append(node.lineno)
+        if isinstance(node, ast.Call) and any(k.arg == "PYTHONPATH" for k in node.keywords):
+            lines.append(node.lineno)
+        if isinstance(node, ast.Dict) and any(
+                isinstance(k, ast.Constant) and k.value == "PYTHONPATH" for k in node.keys):
+            lines.append(node.lineno)
+        if (isinstance(node, ast.Subscript) and isinstance(node.ctx, ast.Store)
+                and isinstance(node.slice, ast.Constant) and node.slice.value == "PYTHONPATH"):
+            lines.append(node.lineno)
+    return sorted(set(lines))
+
+
 def test_no_script_edits_the_import_path():
-    files = [REPO / "train_net.py", *(REPO / "tools").glob("*.py"), *PACKAGE.rglob("*.py")]
-    edits = [f"{p.relative_to(REPO)}:{i}" for p in files
-             for i, line in enumerate(p.read_text().splitlines(), 1)
-             if "sys.path.insert" in line or "sys.path.append" in line
-             or 'environ["PYTHONPATH"]' in line]
+    """Scripts and tests (and their subprocesses) import the editable install, not the tree."""
+    files = [REPO / "train_net.py", *(REPO / "tools").glob("*.py"), *PACKAGE.rglob("*.py"),
+             *(REPO / "tests").rglob("*.py")]
+    edits = [f"{p.relative_to(REPO)}:{i}" for p in files for i in _path_edits(p)]
     assert not edits, f"scripts must import the installed package: {edits}"
+
+
+def test_the_path_edit_check_can_fail(tmp_path):
+    """The guard above finds each planted way of editing the import path."""
+    planted = tmp_path / "planted.py"
+    planted.write_text(
+        'import os, sys\n'
+        'sys.path.insert(0, "..")\n'
+        'sys.path.append("..")\n'
+        'env = dict(os.environ)\n'
+        'env["PYTHONPATH"] = ".."\n'
+        'os.environ["PYTHONPATH"] = ".."\n'
+        'run(env={**os.environ, "PYTHONPATH": ".."})\n'
+        'run(env=dict(os.environ, PYTHONPATH=".."))\n'
+        'x = env["PYTHONPATH"]  # reading it is fine\n')
+    assert _path_edits(planted) == [2, 3, 5, 6, 7, 8]
 
 
 def test_the_cycle_check_can_fail(tmp_path, monkeypatch):
