@@ -20,6 +20,11 @@ from pathlib import Path
 BACKGROUND = "background"
 SAFETY = "safety"
 INDIVIDUAL = "individual"
+# The category of the procedural distractor objects (riskmap.render.distractors): an object of
+# no class of the table, annotated only in the class-agnostic grouping OBJECT.
+DISTRACTOR = "distractor"
+# The class-agnostic grouping: every annotated object (classes and distractors) is one class.
+OBJECT = "object"
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_TABLE = REPO_ROOT / "datasets" / "classes.csv"

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from riskmap.config import load_config
-from riskmap.experiments.base_weights import BASE_SEED, DEFAULT_WEIGHTS, OBJECT_CLASS, object_coco
+from riskmap.experiments.base_weights import BASE_SEED, DEFAULT_WEIGHTS, BaseSettings
 
 REPO = Path(__file__).resolve().parent.parent
 SMALL = ["INPUT.MIN_SIZE_TRAIN", "(72,)", "INPUT.MAX_SIZE_TRAIN", "96", "INPUT.MIN_SIZE_TEST",
@@ -49,23 +49,20 @@ def _assert_loads(weights: Path, grouping: str) -> None:
     assert saved[pred].shape[0] == 2 and state[pred].shape[0] > 2
 
 
-def test_object_coco_merges_every_class():
-    doc = {"images": [{"id": 1}], "categories": [{"id": 3, "name": "rack"},
-                                                  {"id": 5, "name": "human"}],
-           "annotations": [{"id": 1, "image_id": 1, "category_id": 3},
-                           {"id": 2, "image_id": 1, "category_id": 5}]}
-    out = object_coco(doc)
-    assert out["categories"] == [{"id": 1, "name": OBJECT_CLASS, "supercategory": OBJECT_CLASS}]
-    assert [a["category_id"] for a in out["annotations"]] == [1, 1]
-    assert [a["id"] for a in out["annotations"]] == [1, 2] and out["images"] == doc["images"]
-    assert doc["annotations"][0]["category_id"] == 3  # the input is left alone
+def test_settings_take_their_sources_defaults():
+    d = BaseSettings(objects="distractors")
+    assert d.seed == 2000 != BASE_SEED and d.out.name == "base_distractor_r18.pth"
+    assert BaseSettings().out == DEFAULT_WEIGHTS and BaseSettings(seed=5).seed == 5
+    with pytest.raises(ValueError, match="--objects"):
+        BaseSettings(objects="cats")
 
 
-@pytest.fixture(scope="module")
-def tiny_base(tmp_path_factory) -> Path:
+@pytest.fixture(scope="module", params=["classes", "distractors"])
+def tiny_base(request, tmp_path_factory) -> Path:
     work = tmp_path_factory.mktemp("base")
     out = work / "weights" / "base.pth"
     cmd = [sys.executable, str(REPO / "tools" / "pretrain_base.py"), "--work", str(work / "w"),
+           "--objects", request.param,
            "--out", str(out), "--images", "6", "--resolution", "96x72", "--samples", "2",
            "--images-per-layout", "3", "--test-images", "2", "--min-area", "4",
            "--iterations", "6", "--ims-per-batch", "2", "--warmup", "2", "--threads", "1",
@@ -78,14 +75,22 @@ def tiny_base(tmp_path_factory) -> Path:
 
 def test_tiny_pretraining_writes_weights_and_card(tiny_base):
     record = json.loads(tiny_base.with_suffix(".json").read_text())
-    assert record["settings"]["seed"] == BASE_SEED
+    objects = record["settings"]["objects"]
+    assert record["settings"]["seed"] == BaseSettings(objects=objects).seed
     assert record["settings"]["iterations"] == 6 and record["test_images"] == 2
     assert record["train_images"] >= 1
     assert set(record["metrics"]) == {"bbox_AP", "bbox_AP50", "segm_AP", "segm_AP50"}
     assert record["bytes"] == tiny_base.stat().st_size < 25e6
     card = tiny_base.with_suffix(".md").read_text()
     assert "tools/pretrain_base.py" in card and "--iterations 6" in card
-    assert f"render seed {BASE_SEED}" in " ".join(card.split())
+    assert f"render seed {record['settings']['seed']}" in " ".join(card.split())
+    raw = tiny_base.parent.parent / "w" / "raw"
+    scenes = [json.loads(p.read_text()) for p in raw.glob("layout_*/scene.json")]
+    categories = {i["category"] for s in scenes for i in s["instances"].values()}
+    if objects == "distractors":  # none of Table 1's classes was rendered
+        assert categories == {"distractor"} and "distractor hall" in card
+    else:
+        assert "distractor" not in categories and len(categories) > 3
 
 
 @pytest.mark.parametrize("grouping", GROUPINGS)

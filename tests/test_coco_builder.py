@@ -132,6 +132,25 @@ def test_groupings_merge_and_drop(simple_raw):
                for a in safety["annotations"])
 
 
+def test_object_grouping_holds_classes_and_distractors(tmp_path):
+    """"object" is every instance as one class; distractors are in no grouping of the table."""
+    raw = tmp_path / "raw" / "layout_0000"
+    idx = frame_a()
+    idx[36:40, 0:10] = 7  # a distractor
+    write_raw(raw, {"000000": idx}, {**MAP_A, 7: "distractor"})
+    out = tmp_path / "ds"
+    build_coco(tmp_path / "raw", out, split="1,0,0", min_area=2, progress=False,
+               groupings=["object", "individual"])
+    obj = json.loads((out / "annotations" / "object_train.json").read_text())
+    assert obj["categories"] == [{"id": 1, "name": "object", "supercategory": "object"}]
+    assert sorted(a["pass_index"] for a in obj["annotations"]) == [1, 2, 3, 4, 5, 7]
+    assert {a["category_id"] for a in obj["annotations"]} == {1}
+    ind = json.loads((out / "annotations" / "individual_train.json").read_text())
+    assert sorted(a["pass_index"] for a in ind["annotations"]) == [1, 2, 3, 4, 5]
+    rows = (out / "stats.csv").read_text().splitlines()
+    assert rows[-1] == "distractor,1,0,0,1" and rows[0] == "class,train,val,test,total"
+
+
 def test_splits_disjoint_deterministic_and_shared(tmp_path):
     from riskmap.data.synthetic import write_raw_dataset
 

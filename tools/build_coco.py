@@ -31,7 +31,8 @@ def main(argv=None) -> int:
                    help=f"drop instances under this many pixels (default {DEFAULT_MIN_AREA})")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--groupings", nargs="*", default=None,
-                   help="subset of groupings (default: every grouping of datasets/classes.csv)")
+                   help="subset of groupings (default: every grouping of datasets/classes.csv); "
+                   "'object' is the class-agnostic one")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:

@@ -6,9 +6,10 @@ class-agnostic ("object") annotations, trains the CPU preset's Mask R-CNN from r
 weights, evaluates it on its held-out renders and writes the weights plus a model card.
 Every step resumes: a rerun skips finished renders and continues the training.
 
-Example:
+Examples:
     python tools/pretrain_base.py --work runs/base_weights --out weights/base_object_r18.pth \
         --images 640 --iterations 4000
+    python tools/pretrain_base.py --objects distractors --iterations 4000
 """
 
 import argparse
@@ -20,7 +21,11 @@ from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E
 filter_third_party_warnings()
 
 from riskmap.config import ConfigError  # noqa: E402
-from riskmap.experiments.base_weights import BaseSettings, pretrain_base  # noqa: E402
+from riskmap.experiments.base_weights import (  # noqa: E402
+    OBJECT_SOURCES,
+    BaseSettings,
+    pretrain_base,
+)
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -34,14 +39,22 @@ def _size(text: str) -> tuple[int, int]:
 def main(argv=None) -> int:
     d = BaseSettings()
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--work", type=Path, default=d.work, help="renders, annotations, checkpoints")
-    p.add_argument("--out", type=Path, default=d.out, help="weights file (.pth; .md/.json beside)")
+    p.add_argument("--objects", choices=OBJECT_SOURCES, default=d.objects,
+                   help="what the renders hold: the class table's objects, or procedural "
+                        "distractors of no class (default %(default)s)")
+    p.add_argument("--work", type=Path, default=None,
+                   help="renders, annotations, checkpoints (default: runs/base_weights, or "
+                        "runs/base_distractors)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="weights file (.pth; .md/.json beside; default: weights/"
+                        "base_object_r18.pth, or weights/base_distractor_r18.pth)")
     p.add_argument("--images", type=int, default=d.images, help="renders to make")
     p.add_argument("--resolution", type=_size, default=d.resolution, help="WIDTHxHEIGHT")
     p.add_argument("--samples", type=int, default=d.samples, help="Cycles samples per pixel")
     p.add_argument("--images-per-layout", type=int, default=d.images_per_layout)
-    p.add_argument("--seed", type=int, default=d.seed,
-                   help="render seed (keep it apart from the demo's 0 and the tests')")
+    p.add_argument("--seed", type=int, default=None,
+                   help="render seed (default 1000, or 2000 for distractors; keep it apart "
+                        "from the demo's 0 and the tests')")
     p.add_argument("--test-images", type=int, default=d.test_images, help="held-out renders")
     p.add_argument("--min-area", type=int, default=d.min_area,
                    help="drop instances under this many pixels (render resolution)")
@@ -52,7 +65,8 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=d.threads, help="torch threads")
     p.add_argument("opts", nargs=argparse.REMAINDER, help="KEY VALUE config overrides")
     a = p.parse_args(argv)
-    s = BaseSettings(work=a.work, out=a.out, images=a.images, resolution=a.resolution,
+    s = BaseSettings(objects=a.objects, work=a.work, out=a.out, images=a.images,
+                     resolution=a.resolution,
                      samples=a.samples, images_per_layout=a.images_per_layout, seed=a.seed,
                      test_images=a.test_images, min_area=a.min_area, iterations=a.iterations,
                      ims_per_batch=a.ims_per_batch, base_lr=a.lr, warmup_iters=a.warmup,

@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     lo, hi = d["people"].default
     p.add_argument("--people", default=f"{lo},{hi}",
                    help=f"MIN,MAX people per layout of the built-in scene (default {lo},{hi})")
+    p.add_argument("--distractors", action="store_true",
+                   help="fill the built-in hall with procedural objects of no class (category "
+                        "'distractor'; for the distractor base weights)")
     p.add_argument("--scene", type=Path, default=None,
                    help="a user .blend scene instead of the built-in factory")
     p.add_argument("--camera-mesh", default=None,
@@ -125,8 +128,8 @@ def main(argv=None) -> int:
         settings = RenderSettings(
             out=Path(a.out), num_images=a.num_images, width=w, height=h, samples=a.samples,
             denoise=a.denoise, seed=a.seed, images_per_layout=a.images_per_layout,
-            people=parse_people(a.people), scene=a.scene, camera_mesh=a.camera_mesh,
-            camera_group=a.camera_group,
+            people=parse_people(a.people), distractors=a.distractors, scene=a.scene,
+            camera_mesh=a.camera_mesh, camera_group=a.camera_group,
             camera_threshold=a.camera_threshold, hdri=a.hdri, hdri_strength=a.hdri_strength,
             min_objects=a.min_objects, min_coverage=a.min_coverage,
             yaw=parse_interval(a.yaw, "yaw"), pitch=parse_interval(a.pitch, "pitch"),

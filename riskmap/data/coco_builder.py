@@ -36,7 +36,7 @@ from PIL import Image
 from pycocotools import mask as mask_utils
 from tqdm import tqdm
 
-from riskmap.classes import ClassTableError, load_class_table
+from riskmap.classes import DISTRACTOR, OBJECT, ClassTableError, load_class_table
 from riskmap.data.exr import ExrError, read_index
 from riskmap.utils.atomic import atomic_path, write_json
 
@@ -108,7 +108,8 @@ def load_scene_mapping(raw_dir: Path) -> dict[int, dict]:
         if idx <= 0:
             raise DatasetBuildError(f"{path}: pass index {idx} must be >= 1 (0 is background)")
         try:
-            table.check_individual(cat, where=f"{path} (pass index {idx})")
+            if cat != DISTRACTOR:
+                table.check_individual(cat, where=f"{path} (pass index {idx})")
         except ClassTableError as e:
             raise DatasetBuildError(str(e)) from None
         out[idx] = {"object": entry.get("object", ""), "category": cat}
@@ -450,7 +451,8 @@ def build_coco(
     """Build ``out/annotations/<grouping>_<split>.json`` and ``out/stats.csv``.
 
     ``split``: train, val, test as image counts or fractions (see ``parse_split``).
-    ``min_area`` in pixels.
+    ``min_area`` in pixels. ``groupings``: Table 1's groupings (default: all), and/or
+    ``"object"``, the class-agnostic one (every object, distractors included, is one class).
     ``workers``: processes (default: all cores). Nothing is written if any input is bad;
     per-image results are cached in ``out/.build_cache`` so an interrupted build resumes.
     Returns a summary dict (paths and counts).
@@ -460,7 +462,8 @@ def build_coco(
     names = list(groupings) if groupings else list(table.names)
     for g in names:
         try:
-            table.grouping(g)
+            if g != OBJECT:
+                table.grouping(g)
         except ClassTableError as e:
             raise DatasetBuildError(str(e)) from None
     split_vals = parse_split(split)
@@ -511,6 +514,22 @@ def _progress(total: int, done: int, enabled: bool):
                 dynamic_ncols=True)
 
 
+def _categories(table, grouping: str):
+    """COCO categories of ``grouping`` and the 0-based class id of an individual category
+    (None: no annotation in this grouping).
+
+    ``OBJECT`` is the class-agnostic grouping: every object, distractors included, is class 0.
+    Distractors have no class in the table's groupings.
+    """
+    if grouping == OBJECT:
+        return [{"id": 1, "name": OBJECT, "supercategory": OBJECT}], lambda cat: 0
+    g = table.grouping(grouping)
+    to_safety = table.to_safety(grouping) if "safety" in table.names else {}
+    categories = [{"id": i + 1, "name": c, "supercategory": to_safety.get(c) or "background"}
+                  for i, c in enumerate(g.classes)]
+    return categories, lambda cat: None if cat == DISTRACTOR else g.contiguous_id(cat)
+
+
 def _write_outputs(out, images, results, mappings, split_of, names) -> dict:
     table = load_class_table()
     ann_dir = out / "annotations"
@@ -532,12 +551,7 @@ def _write_outputs(out, images, results, mappings, split_of, names) -> dict:
     files = []
     payloads: dict[Path, dict] = {}
     for g in names:
-        grouping = table.grouping(g)
-        to_safety = table.to_safety(g) if "safety" in table.names else {}
-        categories = [
-            {"id": i + 1, "name": c, "supercategory": to_safety.get(c) or "background"}
-            for i, c in enumerate(grouping.classes)
-        ]
+        categories, class_id = _categories(table, g)
         for s in SPLITS:
             imgs, anns = [], []
             for img in images:
@@ -549,7 +563,7 @@ def _write_outputs(out, images, results, mappings, split_of, names) -> dict:
                 res = results[img.stem]
                 for inst in res["instances"]:
                     cat = mapping[inst["pass_index"]]["category"]
-                    cid = grouping.contiguous_id(cat)
+                    cid = class_id(cat)
                     if cid is None:
                         continue
                     anns.append({
@@ -576,7 +590,7 @@ def _write_outputs(out, images, results, mappings, split_of, names) -> dict:
         files.append(str(path))
 
     stats_path = out / "stats.csv"
-    counts = {c: {s: 0 for s in SPLITS} for c in table.individual_classes}
+    counts = {c: {s: 0 for s in SPLITS} for c in (*table.individual_classes, DISTRACTOR)}
     for img in images:
         s = split_of.get(img.stem)
         if s is None:
@@ -590,6 +604,9 @@ def _write_outputs(out, images, results, mappings, split_of, names) -> dict:
         for c in table.individual_classes:
             row = [counts[c][s] for s in SPLITS]
             w.writerow([c, *row, sum(row)])
+        row = [counts[DISTRACTOR][s] for s in SPLITS]
+        if sum(row):
+            w.writerow([DISTRACTOR, *row, sum(row)])
     files.append(str(stats_path))
     n_split = {s: sum(1 for v in split_of.values() if v == s) for s in SPLITS}
     return {"files": files, "images": n_split, "groupings": names, "out": str(out)}

@@ -3,8 +3,12 @@
 No ImageNet or COCO weights can be had offline, and from scratch the CPU preset learns far too
 slowly for the demo's budget. The base weights stand in for the paper's COCO initialization:
 the CPU preset's architecture trained on renders whose seeds are disjoint from the demo's and
-the tests', with every object of the class table as one class, ``object``. They favour no
-grouping: each of the three groupings starts from the same detector and learns its own classes.
+the tests', with one class, ``object``. They favour no grouping: each of the three groupings
+starts from the same detector and learns its own classes. Two kinds (``objects``):
+
+- ``classes``: the built-in factory, every object of the class table as ``object``;
+- ``distractors``: the built-in hall filled with procedural shapes of no class
+  (:mod:`riskmap.render.distractors`), so the detector has seen none of Table 1's classes.
 
 ``pretrain_base`` renders (or reuses) a raw set, builds its class-agnostic COCO annotations,
 trains one from-scratch stage (every layer, FREEZE_AT 0) with detectron2's checkpointing (an
@@ -27,7 +31,7 @@ from detectron2.data.datasets import register_coco_instances
 from detectron2.evaluation import COCOEvaluator, inference_on_dataset
 
 from riskmap import render
-from riskmap.classes import REPO_ROOT
+from riskmap.classes import OBJECT, REPO_ROOT
 from riskmap.config import load_config
 from riskmap.data.coco_builder import build_coco
 from riskmap.engine.run_files import FINAL_MODEL
@@ -38,9 +42,15 @@ logger = logging.getLogger(__name__)
 
 BASE_CONFIG = "configs/cpu/Base-CPU-MaskRCNN.yaml"
 DEFAULT_WEIGHTS = Path("weights") / "base_object_r18.pth"
-OBJECT_CLASS = "object"
-# Seeds of the base renders: the demo renders with seed 0 and the tests with small seeds.
-BASE_SEED = 1000
+OBJECT_SOURCES = ("classes", "distractors")
+# Per source: weights file, work folder and render seed. The demo renders with seed 0 and
+# the tests with seeds below 100.
+SOURCE_DEFAULTS = {
+    "classes": (DEFAULT_WEIGHTS, Path("runs/base_weights"), 1000),
+    "distractors": (Path("weights") / "base_distractor_r18.pth",
+                    Path("runs/base_distractors"), 2000),
+}
+BASE_SEED = SOURCE_DEFAULTS["classes"][2]
 DATASET_PREFIX = "riskmap_base_object"
 
 
@@ -48,17 +58,20 @@ DATASET_PREFIX = "riskmap_base_object"
 class BaseSettings:
     """What the base weights are trained on and for how long.
 
-    ``resolution`` (width, height) in pixels of the renders; ``iterations`` of one stage at
-    ``ims_per_batch`` images; ``threads``: torch threads of the training process.
+    ``objects``: what the renders hold (``OBJECT_SOURCES``); ``work``, ``out`` and ``seed``
+    default to that source's (``SOURCE_DEFAULTS``). ``resolution`` (width, height) in pixels
+    of the renders; ``iterations`` of one stage at ``ims_per_batch`` images; ``threads``:
+    torch threads of the training process.
     """
 
-    work: Path = Path("runs/base_weights")
-    out: Path = DEFAULT_WEIGHTS
+    objects: str = "classes"
+    work: Path | None = None
+    out: Path | None = None
     images: int = 640
     resolution: tuple[int, int] = (256, 192)
     samples: int = 4
     images_per_layout: int = 8
-    seed: int = BASE_SEED
+    seed: int | None = None
     test_images: int = 64
     # Instances under this many pixels (at the render resolution) are dropped, as in the
     # CPU demo: at 128 px input they would be 8x8 px or less.
@@ -70,33 +83,28 @@ class BaseSettings:
     threads: int = 2
     opts: tuple[str, ...] = ()
 
-
-def object_coco(individual: dict) -> dict:
-    """COCO dict of one grouping -> the same images with every category as ``object`` (id 1)."""
-    doc = dict(individual)
-    doc["categories"] = [{"id": 1, "name": OBJECT_CLASS, "supercategory": OBJECT_CLASS}]
-    doc["annotations"] = [{**a, "category_id": 1} for a in individual["annotations"]]
-    return doc
+    def __post_init__(self) -> None:
+        if self.objects not in SOURCE_DEFAULTS:
+            raise ValueError(f"--objects {self.objects!r}: expected one of "
+                             + ", ".join(OBJECT_SOURCES))
+        out, work, seed = SOURCE_DEFAULTS[self.objects]
+        self.out = Path(self.out) if self.out is not None else out
+        self.work = Path(self.work) if self.work is not None else work
+        self.seed = seed if self.seed is None else self.seed
 
 
 def build_object_dataset(raw: Path, out: Path, test_images: int, seed: int,
                          min_area: int) -> dict[str, Path]:
-    """Class-agnostic annotations of ``raw``: ``out/annotations/object_{train,test}.json``.
-
-    Built from the ``individual`` grouping (every class of the table is an object there).
-    """
+    """Class-agnostic annotations of ``raw``: ``out/annotations/object_{train,test}.json``."""
     anns = out / "annotations"
-    paths = {s: anns / f"{OBJECT_CLASS}_{s}.json" for s in ("train", "test")}
+    paths = {s: anns / f"{OBJECT}_{s}.json" for s in ("train", "test")}
     if all(p.is_file() for p in paths.values()):
         return paths
     n = sum(1 for _ in Path(raw).glob("layout_*/images/*.png"))
     if n <= test_images:
         raise ValueError(f"{raw}: {n} renders, need more than the {test_images} held out")
     build_coco(raw, out, split=f"{n - test_images},0,{test_images}", seed=seed,
-               min_area=min_area, groupings=["individual"])
-    for split, path in paths.items():
-        src = json.loads((anns / f"individual_{split}.json").read_text())
-        write_json(path, object_coco(src))
+               min_area=min_area, groupings=[OBJECT])
     return paths
 
 
@@ -157,19 +165,31 @@ def export_weights(checkpoint: Path, out: Path) -> int:
     return out.stat().st_size
 
 
+_WHAT = {"classes": "every object of the class table",
+         "distractors": "procedural distractor objects of no class of the table"}
+_SCENE = {"classes": "built-in scene", "distractors": "built-in distractor hall (`--distractors`)"}
+_USE = {
+    "classes": "The CPU configs fine-tune from it: it stands in for the paper's COCO weights, "
+               "which\ncannot be had offline. It favours no grouping: all three start from the "
+               "same detector.",
+    "distractors": "The alternative to the class-agnostic weights: it has seen none of Table "
+                   "1's classes,\nso it favours no grouping. Compared with them in "
+                   "`docs/cpu_recipe.md`.",
+}
+
+
 def model_card(s: BaseSettings, record: dict) -> str:
     """The Markdown model card written beside the weights."""
     ap = record["metrics"]
     w, h = s.resolution
     return f"""# Base weights `{s.out.name}`
 
-Class-agnostic Mask R-CNN (every object of the class table as one class, `{OBJECT_CLASS}`),
+Class-agnostic Mask R-CNN ({_WHAT[s.objects]} as one class, `{OBJECT}`),
 the CPU preset's architecture (`{BASE_CONFIG}`), trained from random weights on the project's
-own renders. The CPU configs fine-tune from it: it stands in for the paper's COCO weights,
-which cannot be had offline. It favours no grouping: all three start from the same detector.
+own renders. {_USE[s.objects]}
 
 - Command: `{record["command"]}`
-- Data: {s.images} renders of the built-in scene at {w}x{h}, {s.samples} samples, denoised,
+- Data: {s.images} renders of the {_SCENE[s.objects]} at {w}x{h}, {s.samples} samples, denoised,
   {s.images_per_layout} images per layout, render seed {s.seed} (the demo renders with seed 0,
   the tests with seeds below 100); {record["train_images"]} training images (after images
   without objects are dropped), {record["test_images"]} held out; instances under
@@ -199,7 +219,8 @@ def pretrain_base(s: BaseSettings, command: str = "python tools/pretrain_base.py
     if not render_marker.is_file():
         render.render_dataset(raw, num_images=s.images, resolution=s.resolution,
                               samples=s.samples, denoise=True, seed=s.seed,
-                              images_per_layout=s.images_per_layout)
+                              images_per_layout=s.images_per_layout,
+                              distractors=s.objects == "distractors")
         write_json(render_marker, {"minutes": (time.monotonic() - t0) / 60})
     render_minutes = json.loads(render_marker.read_text())["minutes"]
     paths = build_object_dataset(raw, s.work / "dataset", s.test_images, s.seed, s.min_area)

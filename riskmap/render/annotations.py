@@ -1,14 +1,16 @@
 """Which objects are annotated, their unique pass indices and the ``scene.json`` mapping.
 
 An object's category is its custom property ``category`` or, failing that, the name of a
-collection it is in that is an individual class of Table 1. Objects without either whose
-parent chain holds a categorised object are parts of that nearest ancestor and share its
-pass index (one instance); all other objects are background (pass index 0).
+collection it is in that is an individual class of Table 1 (or, for the procedural
+distractors of :mod:`riskmap.render.distractors`, :data:`riskmap.classes.DISTRACTOR`).
+Objects without either whose parent chain holds a categorised object are parts of that
+nearest ancestor and share its pass index (one instance); all other objects are background
+(pass index 0).
 """
 
 from __future__ import annotations
 
-from riskmap.classes import load_class_table
+from riskmap.classes import DISTRACTOR, load_class_table
 from riskmap.render.settings import RenderError
 
 # Object.pass_index is a signed 16-bit RNA int in Blender.
@@ -24,6 +26,8 @@ def _own_category(obj, class_names: set[str], table, where: str) -> str | None:
                 f"{where}: object {obj.name!r} has a non-text 'category' property {value!r}; "
                 "set it to an individual class name"
             )
+        if value.strip() == DISTRACTOR:
+            return DISTRACTOR
         try:
             table.check_individual(value.strip(), where=f"{where}, object {obj.name!r}")
         except ValueError as e:

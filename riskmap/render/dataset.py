@@ -94,8 +94,15 @@ def prepare_layout(settings: RenderSettings, number: int) -> Layout:
 
     engine.reset_blender()
     layout_rng = np.random.default_rng([settings.seed, number])
-    if settings.scene is None:
-        # a bpy module: imported here so that importing this module starts no Blender work
+    if settings.distractors:
+        # bpy modules: imported here so that importing this module starts no Blender work
+        from riskmap.render.distractors import build_distractor_hall
+
+        scene, cam_mesh, info = build_distractor_hall(
+            np.random.default_rng([settings.seed, number, 1]), settings.camera_group)
+        where = f"built-in distractor hall (seed {settings.seed}, layout {number})"
+        source = "distractors"
+    elif settings.scene is None:
         from riskmap.render.layout import build_factory
 
         scene, cam_mesh, info = build_factory(

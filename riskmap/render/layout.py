@@ -87,6 +87,7 @@ class HallLayout:
     counters: dict[str, int] = field(default_factory=dict)  # object name -> next number
     footprints: list[Footprint] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)  # category -> objects placed
+    size: tuple[float, float, float] = (0.0, 0.0, 0.0)  # hall x, y, height (m)
 
     def add(self, mesh, category: str | None, loc, yaw: float = 0.0, name: str | None = None,
             rot=None) -> bpy.types.Object:
@@ -163,7 +164,7 @@ def _loaded_pallet(hall: HallLayout, lib: AssetLibrary, x, y, z, yaw, load_p=0.6
         _carton_stack(hall, lib, x, y, z + EUR_PALLET[2], yaw, EUR_PALLET[:2], 4, max_h)
 
 
-def _build_hall(hall: HallLayout, X, Y, H):
+def build_hall(hall: HallLayout, X, Y, H):
     """Floor, walls and ceiling of an ``X`` x ``Y`` x ``H`` m hall, and its ceiling lights."""
     b = MeshBuilder()
     t = 0.25
@@ -468,6 +469,33 @@ def _ensure_all(hall: HallLayout, lib: AssetLibrary, X, Y):
                 place(*spot)
 
 
+def new_hall(rng: np.random.Generator, scene_name: str):
+    """The current (empty) Blender file's scene as an empty hall of random size from ``rng``.
+
+    Returns (scene, HallLayout with the materials made, (X, Y, H) hall size in metres).
+    """
+    scene = bpy.context.scene
+    scene.name = scene_name
+    assets = Assets(rng)
+    assets.make_materials()
+    hall = HallLayout(rng, scene.collection, assets)
+    X = float(rng.uniform(22, 34))
+    Y = float(rng.uniform(18, 26))
+    H = float(rng.uniform(5.5, 8.0))
+    build_hall(hall, X, Y, H)
+    hall.size = (X, Y, H)
+    return scene, hall, hall.size
+
+
+def finish_hall(hall: HallLayout, camera_group: str):
+    """The camera mesh of a filled hall and its info dict (hall size, objects per class)."""
+    X, Y, H = hall.size
+    cam = camera_position_mesh(hall.collection, hall.rng, X, Y, hall.footprints, camera_group)
+    info = {"hall_m": [round(X, 3), round(Y, 3), round(H, 3)],
+            "objects_per_class": dict(sorted(hall.counts.items()))}
+    return cam, info
+
+
 def build_factory(rng: np.random.Generator, camera_group: str = "camera",
                   people: tuple[int, int] = PEOPLE):
     """Build a new factory hall from ``rng`` into the current (empty) Blender file, with
@@ -477,23 +505,12 @@ def build_factory(rng: np.random.Generator, camera_group: str = "camera",
     positions, info dict with the hall size ``hall_m`` (x, y, height in metres) and the
     object count per class).
     """
-    scene = bpy.context.scene
-    scene.name = "factory"
-    assets = Assets(rng)
-    assets.make_materials()
-    hall = HallLayout(rng, scene.collection, assets)
-    X = float(rng.uniform(22, 34))
-    Y = float(rng.uniform(18, 26))
-    H = float(rng.uniform(5.5, 8.0))
-    _build_hall(hall, X, Y, H)
-    lib = AssetLibrary(assets)
+    scene, hall, (X, Y, _) = new_hall(rng, "factory")
+    lib = AssetLibrary(hall.assets)
     y_front = float(rng.uniform(7.0, 9.0))
     _build_doors(hall, X, Y)
     rows, aisle = _build_racks(hall, lib, X, y_front, Y)
     _build_shelves(hall, lib, X, y_front)
     _build_front_zone(hall, lib, X, y_front, rows, aisle, people)
     _ensure_all(hall, lib, X, Y)
-    cam = camera_position_mesh(hall.collection, rng, X, Y, hall.footprints, camera_group)
-    info = {"hall_m": [round(X, 3), round(Y, 3), round(H, 3)],
-            "objects_per_class": dict(sorted(hall.counts.items()))}
-    return scene, cam, info
+    return (scene, *finish_hall(hall, camera_group))

@@ -23,7 +23,8 @@ class RenderSettings:
     up from the horizontal, ``roll`` about the optical axis. ``focal_mm``/``sensor_mm`` give
     the pinhole intrinsics (sensor width, horizontal fit). ``min_coverage`` is the fraction
     of image pixels (0..1) that annotated objects must cover. ``people`` (MIN, MAX) applies
-    to the built-in scene only.
+    to the built-in scene only. ``distractors``: the built-in hall holds procedural objects of
+    no class instead (:mod:`riskmap.render.distractors`; for the distractor base weights).
     """
 
     out: Path
@@ -35,6 +36,7 @@ class RenderSettings:
     seed: int = 0
     images_per_layout: int = 100
     people: tuple[int, int] = PEOPLE
+    distractors: bool = False
     scene: Path | None = None
     camera_mesh: str | None = None
     camera_group: str = "camera"
@@ -95,6 +97,8 @@ class RenderSettings:
             bad(f"--shard I/N needs 0 <= I < N, got {i}/{n}")
         if self.scene is not None and not self.scene.is_file():
             bad(f"--scene {self.scene}: file not found")
+        if self.scene is not None and self.distractors:
+            bad("--distractors fills the built-in hall; it cannot be combined with --scene")
         if self.scene is not None and self.scene.suffix.lower() != ".blend":
             bad(f"--scene {self.scene}: expected a .blend file")
         if self.hdri is not None:
