@@ -20,6 +20,7 @@ from detectron2.modeling import build_model
 
 from riskmap.classes import load_class_table
 from riskmap.config import add_riskmap_config
+from riskmap.engine.run_files import CONFIG_FILE
 from riskmap.engine.training import final_weights
 
 
@@ -28,7 +29,7 @@ class RunPredictor:
 
     def __init__(self, run_dir: str | os.PathLike, score_thresh: float = 0.5):
         self.run_dir = Path(run_dir)
-        cfg_file = self.run_dir / "config.yaml"
+        cfg_file = self.run_dir / CONFIG_FILE
         if not cfg_file.is_file():
             raise FileNotFoundError(f"{cfg_file} not found: {run_dir} is not a training run folder")
         weights = final_weights(self.run_dir)

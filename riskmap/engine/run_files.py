@@ -15,7 +15,9 @@ from pathlib import Path
 
 from riskmap.classes import load_class_table
 
-STAGES = ("heads", "all")  # training stages, in order (paper: heads, then all layers)
+HEADS_STAGE = "heads"  # first stage: the ResNet frozen, FPN, RPN and ROI heads train
+ALL_STAGE = "all"  # second stage: every layer trains, from the heads' final weights
+STAGES = (HEADS_STAGE, ALL_STAGE)  # training stages, in order (paper: heads, then all layers)
 FINAL_MODEL = "model_final.pth"  # detectron2's name for a stage's final weights
 LAST_CHECKPOINT = "last_checkpoint"  # detectron2's tag of the newest checkpoint of a stage
 METRICS_FILE = "metrics.json"  # detectron2's JSON lines per logged iteration (per stage)

@@ -67,9 +67,11 @@ from riskmap.engine.evaluation import (
     write_results,
 )
 from riskmap.engine.run_files import (
+    ALL_STAGE,
     CONFIG_FILE,
     EVALUATIONS_FILE,
     FINAL_MODEL,
+    HEADS_STAGE,
     RESULTS_FILE,
     STAGES,
     final_weights,
@@ -80,7 +82,7 @@ from riskmap.utils.atomic import write_text
 
 logger = logging.getLogger("riskmap.engine.training")
 
-FREEZE_AT = {"heads": 5, "all": 0}
+FREEZE_AT = {HEADS_STAGE: 5, ALL_STAGE: 0}
 # Checkpoints kept per stage besides model_final.pth (older ones are deleted).
 KEEP_CHECKPOINTS = 2
 
@@ -111,11 +113,16 @@ def count_training_images(cfg) -> int:
     return len(dicts)
 
 
+def stage_epochs(cfg) -> dict[str, float]:
+    """Stage name -> its epochs (RISKMAP.HEADS_EPOCHS, RISKMAP.ALL_EPOCHS)."""
+    return {HEADS_STAGE: cfg.RISKMAP.HEADS_EPOCHS, ALL_STAGE: cfg.RISKMAP.ALL_EPOCHS}
+
+
 def stage_iterations(cfg, num_images: int | None) -> OrderedDict[str, int]:
     """Stage name -> iterations: ``ceil(epochs * RISKMAP.STEPS_PER_EPOCH)``, or with
     STEPS_PER_EPOCH 0 a full pass over ``num_images`` per epoch (then ``num_images`` is needed).
     """
-    epochs = {"heads": cfg.RISKMAP.HEADS_EPOCHS, "all": cfg.RISKMAP.ALL_EPOCHS}
+    epochs = stage_epochs(cfg)
     steps = cfg.RISKMAP.STEPS_PER_EPOCH
     if steps > 0:
         return OrderedDict((s, epochs_to_iterations(epochs[s], steps, 1)) for s in STAGES)
@@ -210,7 +217,7 @@ def describe_schedule(cfg) -> list[str]:
             epoch += f" ({images} images with annotations)"
             iterations = stage_iterations(cfg, images)
     lines = [f"schedule: SOLVER.IMS_PER_BATCH {cfg.SOLVER.IMS_PER_BATCH}, {epoch}"]
-    epochs = {"heads": cfg.RISKMAP.HEADS_EPOCHS, "all": cfg.RISKMAP.ALL_EPOCHS}
+    epochs = stage_epochs(cfg)
     init = cfg.MODEL.WEIGHTS or "(random)"
     for stage in STAGES:
         n = None if iterations is None else iterations[stage]
@@ -369,7 +376,7 @@ class Trainer(DefaultTrainer):
     iterations (for TEST.EVAL_PERIOD; None = every period, the last iteration included).
     """
 
-    def __init__(self, cfg, stage: str = "all", wandb_run=None, step_offset: int = 0,
+    def __init__(self, cfg, stage: str = ALL_STAGE, wandb_run=None, step_offset: int = 0,
                  total_iters: int | None = None):
         self.stage = stage
         self.wandb_run = wandb_run

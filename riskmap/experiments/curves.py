@@ -30,7 +30,15 @@ import numpy as np
 from matplotlib import colormaps
 
 from riskmap.classes import load_class_table
-from riskmap.engine.run_files import EVALUATIONS_FILE, METRICS_FILE, RESULTS_FILE, STAGES, run_names
+from riskmap.engine.run_files import (
+    ALL_STAGE,
+    EVALUATIONS_FILE,
+    HEADS_STAGE,
+    METRICS_FILE,
+    RESULTS_FILE,
+    STAGES,
+    run_names,
+)
 from riskmap.engine.wandb_writer import STEP_KEY
 from riskmap.utils.atomic import atomic_path, write_text
 
@@ -220,12 +228,12 @@ def curves_figure(curves: list[RunCurves], threads_per_run: int = 1, title: str 
         if c.final_ap50 is not None:
             ax_ap.plot([c.final_ap50[0]], [c.final_ap50[1]], marker="*", markersize=11,
                        color=st["color"], linestyle="none")
-    heads_ends = {c.stage_ends["heads"] for c in curves if "heads" in c.stage_ends
-                  and "all" in c.stage_ends}
+    heads_ends = {c.stage_ends[HEADS_STAGE] for c in curves if HEADS_STAGE in c.stage_ends
+                  and ALL_STAGE in c.stage_ends}
     for x in sorted(heads_ends):
         for ax in (ax_loss, ax_ap):
             ax.axvline(x, color="0.5", linestyle=":", linewidth=1)
-        ax_loss.annotate("heads | all", (x, 1), xycoords=("data", "axes fraction"),
+        ax_loss.annotate(f"{HEADS_STAGE} | {ALL_STAGE}", (x, 1), xycoords=("data", "axes fraction"),
                          xytext=(3, -12), textcoords="offset points", color="0.4", fontsize=8)
     ax_loss.set_ylabel("total_loss (median of 20 iterations)")
     ax_ap.set_ylabel("held-out bbox AP50 [%]")

@@ -25,11 +25,10 @@ from riskmap.engine.evaluation import (
     build_results,
     write_results,
 )
-from riskmap.engine.run_files import RESULTS_FILE
+from riskmap.engine.run_files import CONFIG_FILE, RESULTS_FILE
 from riskmap.engine.training import build_evaluator
 
 PREDICTIONS_FILE = "instances_predictions.pth"
-CONFIG_FILE = "config.yaml"
 
 
 class RunFolderError(ValueError):

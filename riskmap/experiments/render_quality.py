@@ -40,7 +40,7 @@ REFERENCE_SAMPLES = 2048
 CROP = "auto"
 CROP_SIZE = 0.25  # of the frame's width and height: 1/16 of its pixels
 TOLERANCE_DB = 0.5
-RESULTS_FILE = "render_quality.json"
+QUALITY_FILE = "render_quality.json"  # the study's measurements (one JSON) in its --out folder
 
 
 def _name(samples: int, denoise: bool) -> str:
@@ -96,7 +96,7 @@ def measure(out: str | Path, width: int = 1280, height: int = 720, crop=CROP,
     out.mkdir(parents=True, exist_ok=True)
     settings = RenderSettings(out=out, num_images=1, width=width, height=height, samples=1,
                               seed=seed, images_per_layout=1, threads=threads, progress=False)
-    path = out / RESULTS_FILE
+    path = out / QUALITY_FILE
     key = {"width": width, "height": height, "crop": crop if crop == "auto" else list(crop),
            "seed": seed, "threads": threads}
     done = json.loads(path.read_text()) if path.is_file() else {}
@@ -140,7 +140,7 @@ def summarize(out: str | Path, tolerance_db: float = TOLERANCE_DB) -> dict:
     seconds, images per CPU-hour, whether the index EXRs are identical, and the chosen default
     (the cheapest denoised setting within ``tolerance_db`` of the most-sample denoised one)."""
     out = Path(out)
-    done = json.loads((out / RESULTS_FILE).read_text())
+    done = json.loads((out / QUALITY_FILE).read_text())
     key, renders = done["key"], done["renders"]
     stem = stem_of(0, 1)
 
