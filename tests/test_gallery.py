@@ -93,6 +93,15 @@ def test_render_gallery_grid_html_and_wandb(tmp_path, raw_renders, monkeypatch):
     assert any(read_rgb(m).shape == grid.shape for m in media)
 
 
+def test_rerun_replaces_the_cells_folder_whole(tmp_path, raw_renders):
+    out = tmp_path / "g.png"
+    cli = _load_tool(TOOL)
+    assert cli.main(["--renders", str(raw_renders), "--out", str(out), "--max-images", "3"]) == 0
+    assert cli.main(["--renders", str(raw_renders), "--out", str(out), "--max-images", "1"]) == 0
+    assert len(list((tmp_path / "g_files").glob("row*.png"))) == 2  # no cells of the first run
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["g.html", "g.png", "g_files"]
+
+
 def test_ground_truth_drawn_in_safety_colours(raw_renders):
     """Inside each ground-truth mask the drawn pixel is the blend of the render and the
     instance's safety colour (grey for classes that are background in safety)."""

@@ -31,7 +31,7 @@ from riskmap.data.ground_truth import load_ground_truth, render_stems
 from riskmap.engine.predictor import RunPredictor
 from riskmap.engine.run_files import RESULTS_FILE
 from riskmap.engine.wandb_writer import wandb_mode
-from riskmap.utils.atomic import write_text
+from riskmap.utils.atomic import replace_dir, write_text
 from riskmap.utils.image import read_rgb
 from riskmap.utils.visualizer import (
     compose_grid,
@@ -134,8 +134,7 @@ def write_gallery(rows: Iterable[tuple[str, list[np.ndarray], Path | None]],
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
-    shutil.rmtree(files_dir, ignore_errors=True)
-    os.replace(staging, files_dir)
+    replace_dir(staging, files_dir)
     legend = {name or "background": c for name, c in safety_colors(table).items()}
     legend = {k: legend[k] for k in [*list(legend)[1:], "background"]}  # background last
     grid, boxes = compose_grid(thumbs, col_titles, row_titles, cell_width, legend)

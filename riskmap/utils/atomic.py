@@ -6,7 +6,8 @@ file or the complete new one, never a half-written file. The file's fsync makes 
 durable before the rename; the folder's fsync makes the rename itself durable, so a crash
 right after a write cannot bring back the old file (or no file). Temp files are named
 ``.<name>.tmp<pid><suffix>`` (the suffix kept for writers that pick a format by it, such
-as OpenCV and matplotlib) and are removed when the write fails.
+as OpenCV and matplotlib) and are removed when the write fails. A whole folder is replaced
+by a staged one with ``replace_dir``.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -55,6 +57,39 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def replace_dir(staged: str | os.PathLike, target: str | os.PathLike) -> Path:
+    """Replace folder ``target`` (if any) by the complete folder ``staged``; returns ``target``.
+
+    Both must be on one file system (``staged`` is best a hidden sibling of ``target``).
+    Every file and folder of ``staged`` is fsynced first; then the old ``target`` is renamed
+    aside, ``staged`` renamed in, the parent fsynced and only then the old one removed, so a
+    reader finds no ``target`` only between two renames. A crash in that window leaves the old
+    folder whole at ``.<name>.old<pid>`` beside it; a failed second rename puts it back.
+    """
+    staged, target = Path(staged), Path(target)
+    for f in staged.rglob("*"):
+        if f.is_file() and not f.is_symlink():
+            _fsync_file(f)
+        elif f.is_dir():
+            fsync_dir(f)
+    fsync_dir(staged)
+    old = target.with_name(f".{target.name}.old{os.getpid()}")
+    shutil.rmtree(old, ignore_errors=True)
+    had_old = os.path.lexists(target)
+    if had_old:
+        os.replace(target, old)
+    try:
+        os.replace(staged, target)
+    except BaseException:
+        if had_old:
+            os.replace(old, target)
+        raise
+    fsync_dir(target.parent)
+    if had_old:
+        shutil.rmtree(old, ignore_errors=True)
+    return target
 
 
 def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
