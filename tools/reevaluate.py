@@ -20,6 +20,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from tabulate import tabulate
+
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -65,11 +67,10 @@ def main(argv=None) -> int:
                 titles = ["no NMS" if t <= 0 else f"NMS IoU>{t:g}" for t in threshs]
                 print(f"{run} ({cfg.RISKMAP.GROUPING}): lookup (b), bbox AP50 [%] of the "
                       "relabelled saved predictions")
-                rows = lookup_comparison(evals)
-                width = max(len(r[0]) for r in rows)
-                print("  ".join(["safety class".ljust(width), *(t.rjust(12) for t in titles)]))
-                for r in rows:
-                    print("  ".join([r[0].ljust(width), *(_cell(v).rjust(12) for v in r[1:])]))
+                rows = [[r[0], *map(_cell, r[1:])] for r in lookup_comparison(evals)]
+                print(tabulate(rows, headers=["safety class", *titles], tablefmt="plain",
+                               colalign=("left", *("right",) * len(titles)),
+                               disable_numparse=True))
             if args.write:
                 path = rewrite_run(run, evals[-1])
                 print(f"{run}: wrote {path} and its evaldata.npz (lookup NMS "
