@@ -20,6 +20,7 @@ import pytest
 from riskmap.config import load_config
 from riskmap.data.coco_builder import build_coco
 from riskmap.data.synthetic import write_raw_dataset
+from riskmap.engine import training
 from riskmap.engine.run_files import STAGES, run_names
 from riskmap.experiments import sweep
 
@@ -154,6 +155,26 @@ def test_dry_run_prints_configs_and_commands_and_submits_nothing(tmp_path, datas
     assert bad.returncode == 2 and "SOLVER.NO_SUCH_KEY" in bad.stderr
     bad = _cli(["--preset", "nosuch", "--dry-run"], env, tmp_path)
     assert bad.returncode == 2 and "nosuch" in bad.stderr
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_cpu_presets_turn_bf16_on_only_on_a_native_bf16_cpu(tmp_path, monkeypatch, native):
+    """The plan records the choice in each run's overrides (so in its resolved config and the
+    dry run); the user's own SOLVER.AMP.ENABLED wins; the paper preset is left alone."""
+    monkeypatch.setattr(training, "cpu_has_native_bf16", lambda: native)
+    for preset in sweep.CPU_PRESETS:
+        plan = sweep.plan_sweep("s", tmp_path, preset, only=["type_aug"])
+        spec = plan.runs[0]
+        assert ("SOLVER.AMP.ENABLED" in spec.overrides()) is native
+        assert sweep.resolved_config(spec).SOLVER.AMP.ENABLED is native
+        assert f"SOLVER.AMP.ENABLED = {native}" in sweep.describe_run(
+            spec, sweep.resolved_config(spec))
+    own = sweep.plan_sweep("s", tmp_path, "cpu", only=["type_aug"],
+                           opts=["SOLVER.AMP.ENABLED", str(not native)])
+    assert own.runs[0].overrides().count("SOLVER.AMP.ENABLED") == 1
+    assert sweep.resolved_config(own.runs[0]).SOLVER.AMP.ENABLED is not native
+    paper = sweep.plan_sweep("s", tmp_path, "paper", only=["type_aug"])
+    assert "SOLVER.AMP.ENABLED" not in paper.runs[0].overrides()
 
 
 def test_seeds_plan_distinct_runs(tmp_path, dataset_root):

@@ -161,7 +161,8 @@ def test_images_without_annotations_are_not_counted(tmp_path, monkeypatch):
     assert count_training_images(unfiltered) == 12
 
 
-def test_cpu_autocast_only_where_the_cpu_has_native_bf16(monkeypatch):
+def test_amp_config_is_honoured_on_cpu_with_a_warning_where_bf16_is_emulated(monkeypatch,
+                                                                            caplog):
     from detectron2.engine import SimpleTrainer
 
     from riskmap.engine import training
@@ -172,12 +173,25 @@ def test_cpu_autocast_only_where_the_cpu_has_native_bf16(monkeypatch):
     assert training.cpu_has_native_bf16(intel) and training.cpu_has_native_bf16(arm)
     assert not training.cpu_has_native_bf16(amd) and not training.cpu_has_native_bf16("")
     cfg = load_config(str(REPO / "configs" / "cpu" / "safety_plain.yaml"))
-    assert cfg.SOLVER.AMP.ENABLED and cfg.MODEL.DEVICE == "cpu"
+    assert not cfg.SOLVER.AMP.ENABLED and cfg.MODEL.DEVICE == "cpu"  # the presets opt in
+    amp = load_config(str(REPO / "configs" / "cpu" / "safety_plain.yaml"),
+                      ["SOLVER.AMP.ENABLED", "True"])
     model = torch.nn.Linear(2, 1)
     opt = torch.optim.SGD(model.parameters(), lr=0.1)
-    for native, expected in ((True, training.CPUAutocastTrainer), (False, SimpleTrainer)):
+    for native in (True, False):
         monkeypatch.setattr(training, "cpu_has_native_bf16", lambda native=native: native)
-        assert type(training.build_step_trainer(cfg, model, [], opt)) is expected
+        caplog.clear()
+        assert type(training.build_step_trainer(cfg, model, [], opt)) is SimpleTrainer
+        assert type(training.build_step_trainer(amp, model, [], opt)) is \
+            training.CPUAutocastTrainer
+        warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+        if native:
+            assert not warned, warned
+        else:
+            assert len(warned) == 1 and "emulated" in warned[0] and "8.5x" in warned[0]
+            assert "SOLVER.AMP.ENABLED False" in warned[0]
+        assert training.cpu_amp_opts() == (["SOLVER.AMP.ENABLED", "True"] if native else [])
+        assert training.cpu_amp_opts(["SOLVER.AMP.ENABLED", "False"]) == []
 
 
 def test_paper_preset_stage_configs_follow_matterport():

@@ -71,10 +71,12 @@ SOLVER:
   CLIP_GRADIENTS:
     ENABLED: False
   CHECKPOINT_PERIOD: 20
-  # bfloat16 autocast on CPU (riskmap.engine.training.CPUAutocastTrainer): 1.6x faster steps on
-  # AVX-512 bf16 / AMX processors (tools/bench_train_step.py).
+  # bfloat16 autocast on CPU (riskmap.engine.training.CPUAutocastTrainer) gives 1.6x faster
+  # steps on AVX-512 bf16 / AMX processors but is emulated, 8.5x slower, elsewhere
+  # (tools/bench_train_step.py): off here; the sweep's CPU presets (tools/sweep.py, the demo)
+  # enable it where the CPU has native bf16 (riskmap.engine.training.cpu_amp_opts).
   AMP:
-    ENABLED: True
+    ENABLED: False
 TEST:
   DETECTIONS_PER_IMAGE: 50
   # Evaluate on the held-out split every N iterations over both stages (learning curves,

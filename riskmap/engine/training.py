@@ -263,23 +263,37 @@ def cpu_has_native_bf16(cpuinfo: str | None = None) -> bool:
 
 
 def build_step_trainer(cfg, model, data_loader, optimizer) -> SimpleTrainer:
-    """detectron2's AMPTrainer on CUDA, CPUAutocastTrainer on CPU, as SOLVER.AMP.ENABLED says.
+    """detectron2's AMPTrainer on CUDA, CPUAutocastTrainer on CPU, exactly as SOLVER.AMP.ENABLED
+    says.
 
-    On a CPU without native bfloat16, autocast is emulated and several times slower than
+    On a CPU without native bfloat16 autocast is emulated and several times slower than
     float32 (8.5x for the CPU preset's step on an AVX2-only AMD EPYC,
-    ``tools/bench_train_step.py``), so such a CPU trains in float32, with a notice.
+    ``tools/bench_train_step.py``): it still runs, with a warning. The CPU presets' configs
+    leave AMP off; a sweep turns it on where the CPU has native bfloat16 (``cpu_amp_opts``).
     """
     if not cfg.SOLVER.AMP.ENABLED:
         return SimpleTrainer(model, data_loader, optimizer)
     if cfg.MODEL.DEVICE == "cpu":
         if not cpu_has_native_bf16():
-            logging.getLogger(__name__).warning(
-                "SOLVER.AMP.ENABLED: this CPU has no native bfloat16 (no avx512_bf16 or "
-                "amx_bf16 flag), where autocast is several times slower than float32; "
-                "training in float32")
-            return SimpleTrainer(model, data_loader, optimizer)
+            logger.warning(
+                "SOLVER.AMP.ENABLED True on a CPU without native bfloat16 (no avx512_bf16, "
+                "amx_bf16 or Arm bf16 flag): bf16 autocast is emulated here, several times "
+                "slower than float32 (8.5x for the CPU preset, tools/bench_train_step.py); "
+                "set SOLVER.AMP.ENABLED False to train in float32")
         return CPUAutocastTrainer(model, data_loader, optimizer)
     return AMPTrainer(model, data_loader, optimizer)
+
+
+def cpu_amp_opts(opts: list[str] | tuple[str, ...] = ()) -> list[str]:
+    """``["SOLVER.AMP.ENABLED", "True"]`` where this machine's CPU has native bfloat16 and the
+    ``KEY VALUE`` overrides ``opts`` leave SOLVER.AMP.ENABLED alone, else ``[]``.
+
+    What a CPU preset (AMP off in its configs) adds to its runs' overrides. It judges the CPU
+    that calls it, so runs on other machines (a cluster) need SOLVER.AMP.ENABLED set for them.
+    """
+    if "SOLVER.AMP.ENABLED" in list(opts)[::2] or not cpu_has_native_bf16():
+        return []
+    return ["SOLVER.AMP.ENABLED", "True"]
 
 
 def clip_full_model(optimizer: torch.optim.Optimizer, max_norm: float,

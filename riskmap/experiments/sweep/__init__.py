@@ -35,6 +35,7 @@ from riskmap.experiments.cluster import (
     slurm_states,
 )
 from riskmap.experiments.sweep.plan import (
+    CPU_PRESETS,
     DRY_RUN_KEYS,
     PRESETS,
     RunSpec,
@@ -61,8 +62,9 @@ from riskmap.experiments.sweep.submit import (
 )
 
 __all__ = [
-    "ACTIVE_SLURM_STATES", "CLUSTERS", "ClusterError", "DRY_RUN_KEYS", "PRESETS", "Resources",
-    "RunSpec", "Sweep", "SweepError", "TrainingJob", "check_configs", "describe_run",
+    "ACTIVE_SLURM_STATES", "CLUSTERS", "CPU_PRESETS", "ClusterError", "DRY_RUN_KEYS",
+    "PRESETS", "Resources", "RunSpec", "Sweep", "SweepError", "TrainingJob", "check_configs",
+    "describe_run",
     "format_status", "job_record", "job_state", "make_executor", "parse_seeds", "plan_sweep",
     "preset_dir", "resolve_cluster", "resolved_config", "run_local", "run_names",
     "run_progress", "seed_run_name", "slurm_states", "submit_sweep", "sweep_status",

@@ -16,11 +16,14 @@ from pathlib import Path
 from riskmap.classes import REPO_ROOT
 from riskmap.config import ConfigError, load_config
 from riskmap.engine.run_files import RESULTS_FILE, run_names, seed_run_name
-from riskmap.engine.training import describe_schedule
+from riskmap.engine.training import cpu_amp_opts, describe_schedule
 from riskmap.experiments.cluster import ClusterError, relative_path
 
 PRESETS = {"paper": "configs", "default": "configs", "cpu": "configs/cpu",
            "cpu-long": "configs/cpu_long"}
+# Presets whose configs train on the CPU with SOLVER.AMP.ENABLED False: the plan turns bf16
+# autocast on only where this CPU has it natively (emulated it is 8.5x slower than float32).
+CPU_PRESETS = ("cpu", "cpu-long")
 LOG_FOLDER = "submitit"  # submitit's logs and pickles, in the sweep folder
 
 
@@ -132,7 +135,9 @@ def plan_sweep(
     ``opts`` are ``KEY VALUE`` config overrides given to every run; ``gpus_per_run`` = 0 means
     CPU training (one process); ``seeds``: one run per config and seed (folders
     :func:`~riskmap.engine.run_files.seed_run_name`), None: one run per config without a
-    SEED override.
+    SEED override. A preset of ``CPU_PRESETS`` gets ``SOLVER.AMP.ENABLED True`` in ``opts``
+    where this machine's CPU has native bfloat16, unless ``opts`` set it
+    (:func:`~riskmap.engine.training.cpu_amp_opts`).
     """
     if not name or "/" in name or name.startswith("."):
         raise SweepError(f"bad sweep name {name!r}: use a plain folder name such as 'paper'")
@@ -148,6 +153,8 @@ def plan_sweep(
         keys = [k for k in opts[::2] if k in ("SEED", "RISKMAP.RUN_NAME")]
         if keys:
             raise SweepError(f"{keys} are set per seed by --seeds; drop them")
+    if preset in CPU_PRESETS:
+        opts = [*opts, *cpu_amp_opts(opts)]
     names = run_names()
     if only:
         unknown = [n for n in only if n not in names]
@@ -195,8 +202,8 @@ def check_configs(sweep: Sweep) -> dict:
 DRY_RUN_KEYS = (
     "SEED",
     "MODEL.DEVICE", "MODEL.WEIGHTS", "MODEL.RESNETS.NORM", "MODEL.FPN.NORM", "DATASETS.TRAIN",
-    "DATASETS.TEST", "SOLVER.IMS_PER_BATCH", "SOLVER.BASE_LR", "INPUT.MIN_SIZE_TRAIN",
-    "DATALOADER.NUM_WORKERS",
+    "DATASETS.TEST", "SOLVER.IMS_PER_BATCH", "SOLVER.BASE_LR", "SOLVER.AMP.ENABLED",
+    "INPUT.MIN_SIZE_TRAIN", "DATALOADER.NUM_WORKERS",
 )
 
 
