@@ -35,7 +35,7 @@ from riskmap.classes import OBJECT, REPO_ROOT
 from riskmap.config import load_config
 from riskmap.data.coco_builder import build_coco
 from riskmap.engine.run_files import FINAL_MODEL
-from riskmap.engine.training import Trainer, _load_model
+from riskmap.engine.training import Trainer, _load_model, cpu_amp_opts
 from riskmap.utils.atomic import atomic_path, write_json, write_text
 
 logger = logging.getLogger(__name__)
@@ -123,7 +123,8 @@ def register_object_dataset(paths: dict[str, Path]) -> dict[str, str]:
 
 def base_config(s: BaseSettings, names: dict[str, str], output_dir: Path):
     """The CPU preset's model as a one-class detector trained from scratch on every layer."""
-    cfg = load_config(str(REPO_ROOT / BASE_CONFIG), list(s.opts))
+    # bfloat16 where the CPU has it natively, as the sweep's CPU presets (cpu_amp_opts).
+    cfg = load_config(str(REPO_ROOT / BASE_CONFIG), [*cpu_amp_opts(s.opts), *s.opts])
     cfg.MODEL.WEIGHTS = ""
     cfg.MODEL.BACKBONE.FREEZE_AT = 0
     cfg.MODEL.ROI_HEADS.NUM_CLASSES = 1

@@ -44,13 +44,16 @@ def preset_dataset(preset: str = PRESET) -> str:
 
 @dataclass
 class DemoSettings:
-    """Sizes of the demo; the defaults take about 12 minutes on a 2-core CPU (limit: 20)."""
+    """Sizes of the demo; the defaults take about 19 minutes on a 2-core CPU without native
+    bfloat16 (limit: 20; docs/cpu_recipe.md, section 8)."""
 
     out: Path = Path("runs/demo")
     images: int = 288
     width: int = 256
     height: int = 192
-    samples: int = 4
+    # 2 samples + OIDN render 1.7x faster than 4 at 256x192 and look alike (docs/cpu_recipe.md,
+    # section 8); the base weights were pretrained on 4-sample renders.
+    samples: int = 2
     denoise: bool = True
     images_per_layout: int = 8
     # People per layout of the built-in scene; 8-14 (tools/demo.py --people 8,14) lifted the
@@ -74,8 +77,9 @@ class DemoSettings:
     # Sweep preset of the six runs (riskmap.experiments.sweep.PRESETS).
     preset: str = PRESET
     # Held-out evaluations during training, for the learning curves (TEST.EVAL_PERIOD,
-    # counted over both stages; 0 = only the final one). Each costs one pass over the test set.
-    eval_period: int = 100
+    # counted over both stages; 0 = only the final one). Each costs one pass over the test set:
+    # every 168 of the 336 iterations, two points per run.
+    eval_period: int = 168
 
 
 # ``tools/demo.py --preset NAME``: the demo (about 20 minutes) and the CPU-scale experiment
@@ -85,7 +89,7 @@ DEMO_PRESETS = {
     # 2592 iterations a run: a held-out evaluation every 2 epochs (432) keeps the curves at
     # 6 points, so evaluation costs a few minutes of the 2 hours rather than half an hour.
     "cpu-long": DemoSettings(out=Path("runs/cpu_long"), images=1056, split="864,0,192",
-                             preset="cpu-long", eval_period=432),
+                             preset="cpu-long", eval_period=432, samples=4),
 }
 
 
