@@ -141,6 +141,22 @@ def test_people_per_layout(tmp_path):
     assert not (tmp_path / "raw").exists()
 
 
+def test_denoise_prefilter_reaches_cycles(tmp_path):
+    import bpy
+
+    from riskmap.render.engine import configure_render, reset_blender
+    from riskmap.render.settings import RenderSettings
+
+    reset_blender()
+    scene = bpy.context.scene
+    for prefilter in ("FAST", "NONE", "ACCURATE"):
+        s = RenderSettings(out=tmp_path, denoise=True, denoise_prefilter=prefilter)
+        configure_render(scene, s, builtin=True)
+        assert scene.cycles.use_denoising and scene.cycles.denoising_prefilter == prefilter
+    with pytest.raises(RenderError, match="--denoise-prefilter must be one of"):
+        RenderSettings(out=tmp_path, denoise_prefilter="fast")
+
+
 def test_unsatisfiable_rules_fail_clearly(tmp_path):
     with pytest.raises(RenderError, match=r"built-in factory scene.*--min-objects"):
         render_dataset(tmp_path / "a", num_images=1, resolution=(W, H), samples=4,

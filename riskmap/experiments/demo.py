@@ -51,10 +51,12 @@ class DemoSettings:
     images: int = 288
     width: int = 256
     height: int = 192
-    # 2 samples + OIDN render 1.7x faster than 4 at 256x192 and look alike (docs/cpu_recipe.md,
-    # section 8); the base weights were pretrained on 4-sample renders.
+    # 2 samples + OIDN with the FAST prefilter: 0.59 s per image against 1.39 s for 4 samples
+    # with the ACCURATE one (the base weights' renders), alike to the eye (docs/cpu_recipe.md,
+    # section 8).
     samples: int = 2
     denoise: bool = True
+    denoise_prefilter: str = "FAST"
     images_per_layout: int = 8
     # People per layout of the built-in scene; 8-14 (tools/demo.py --people 8,14) lifted the
     # person class but lowered others in one run (docs/cpu_recipe.md, section 7).
@@ -89,7 +91,8 @@ DEMO_PRESETS = {
     # 2592 iterations a run: a held-out evaluation every 2 epochs (432) keeps the curves at
     # 6 points, so evaluation costs a few minutes of the 2 hours rather than half an hour.
     "cpu-long": DemoSettings(out=Path("runs/cpu_long"), images=1056, split="864,0,192",
-                             preset="cpu-long", eval_period=432, samples=4),
+                             preset="cpu-long", eval_period=432, samples=4,
+                             denoise_prefilter="ACCURATE"),
 }
 
 
@@ -128,7 +131,8 @@ def render_phase(s: DemoSettings, raw: Path) -> Path:
 
     # Few samples + denoising: clean enough and a few seconds per image on 2 cores.
     render.render_dataset(raw, num_images=s.images, resolution=(s.width, s.height),
-                          samples=s.samples, denoise=s.denoise, seed=s.seed,
+                          samples=s.samples, denoise=s.denoise,
+                          denoise_prefilter=s.denoise_prefilter, seed=s.seed,
                           images_per_layout=s.images_per_layout, people=s.people)
     write_json(marker, {"images": s.images, "width": s.width, "height": s.height,
                         "samples": s.samples, "people": list(s.people)})

@@ -63,6 +63,7 @@ def configure_render(scene, settings: RenderSettings, builtin: bool) -> None:
     c.device = settings.device
     c.samples = settings.samples
     c.use_denoising = settings.denoise
+    c.denoising_prefilter = settings.denoise_prefilter
     c.use_adaptive_sampling = True
     if builtin:
         # Few bounces: the hall is diffuse; indirect light beyond two bounces adds little.

@@ -9,6 +9,7 @@ from pathlib import Path
 
 # People per layout of the built-in scene: MIN, MAX of a uniform count.
 PEOPLE = (2, 6)
+DENOISE_PREFILTERS = ("ACCURATE", "FAST", "NONE")
 
 
 class RenderError(RuntimeError):
@@ -33,6 +34,10 @@ class RenderSettings:
     height: int = 720
     samples: int = 600
     denoise: bool = False
+    # Cycles' OIDN prefilter of the albedo and normal passes (DENOISE_PREFILTERS). FAST skips
+    # the cleaning of those passes: 0.86 vs 1.39 s per 256x192 image at 4 samples, a fixed
+    # cost per render (docs/rendering.md).
+    denoise_prefilter: str = "ACCURATE"
     seed: int = 0
     images_per_layout: int = 100
     people: tuple[int, int] = PEOPLE
@@ -75,6 +80,9 @@ class RenderSettings:
             bad(f"--resolution must be at least 8x8 pixels, got {self.width}x{self.height}")
         if self.samples < 1:
             bad(f"--samples must be >= 1, got {self.samples}")
+        if self.denoise_prefilter not in DENOISE_PREFILTERS:
+            bad(f"--denoise-prefilter must be one of {', '.join(DENOISE_PREFILTERS)}, got "
+                f"{self.denoise_prefilter!r}")
         if self.images_per_layout < 1:
             bad(f"--images-per-layout must be >= 1, got {self.images_per_layout}")
         if not 0.0 <= self.min_coverage <= 1.0:
