@@ -109,3 +109,15 @@ def test_bench_render_separates_fixed_and_per_pixel_cost(tmp_path):
     est = res["fixed_seconds_per_render"] + res["per_pixel_microseconds"] * 1e-6 * 160 * 90
     assert res["estimated_seconds_per_image"] == pytest.approx(est, abs=0.1)
     assert res["fixed_seconds_per_render"] <= res["tiny_crop_seconds"]
+
+
+def test_bench_fusion_times_the_update_and_the_full_recompute_in_one_run():
+    out = run_tool("bench_fusion.py", "--cells", 200, "--resolution", 0.5, "--frames", 12,
+                   "--full-every", 4).stdout
+    assert "(world-fixed)" in out and "640 rays over 90 deg" in out
+    for line in ("incremental update (wall): median", "incremental update (CPU):  median",
+                 "full recompute (wall):", "full recompute (CPU):",
+                 "full recompute / incremental update, medians:", "target >= 10 Hz",
+                 "incremental equals full recompute at every check: yes"):
+        assert line in out, line
+    assert "(3 times)" in out  # frames 4, 8 and 12

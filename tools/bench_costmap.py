@@ -44,6 +44,7 @@ filter_third_party_warnings()
 
 import numpy as np  # noqa: E402
 
+from riskmap.costmap.benchmark import add_grid_options, one_core  # noqa: E402
 from riskmap.costmap.geometry import GridSpec  # noqa: E402
 from riskmap.costmap.inflation import (  # noqa: E402
     cost_of_distance,
@@ -195,8 +196,7 @@ def formula_check(single: np.ndarray, radius: float, k: float, inscribed: float,
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--cells", type=int, default=2000, help="grid side in cells (default 2000)")
-    p.add_argument("--resolution", type=float, default=0.05, help="cell size m (default 0.05)")
+    add_grid_options(p)
     p.add_argument("--repeat", type=int, default=20,
                    help="timed rounds (one run of each implementation per round)")
     p.add_argument("--reference-repeat", type=int, default=None,
@@ -204,20 +204,11 @@ def main(argv=None) -> int:
                         "reference runs interleaved in the first rounds")
     p.add_argument("--scenes", nargs="+", default=["hall", "clutter"],
                    choices=["hall", "clutter"])
-    p.add_argument("--cpu", type=int, default=None, help="CPU to pin to (default: the first "
-                                                         "allowed one)")
     args = p.parse_args(argv)
     ref_repeat = args.repeat if args.reference_repeat is None else args.reference_repeat
     if args.repeat < 1 or not 1 <= ref_repeat <= args.repeat:
         p.error("--repeat must be >= 1 and --reference-repeat in 1..--repeat")
-    if hasattr(os, "sched_setaffinity"):
-        cpu = args.cpu if args.cpu is not None else min(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {cpu})
-    import cv2
-    import numba
-
-    numba.set_num_threads(1)
-    cv2.setNumThreads(1)
+    one_core(args.cpu)
     params = CostmapParams()
     grid = GridSpec(args.cells, args.cells, args.resolution, 0.0, 0.0)
     n = grid.width * grid.height

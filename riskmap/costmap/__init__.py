@@ -6,7 +6,9 @@ world (x, y) in metres of cell (0, 0)'s lower-left corner. Modules: ``params`` (
 margins), ``geometry`` (camera, back-projection, grid), ``inflation`` (fast and reference
 inflation), ``layers`` (class layers, semantic and classic costmaps), ``social`` (proxemic
 cost, tracker), ``io`` (map_server, .npy), ``figure`` (comparison figure), ``frame`` (one
-RGB-D frame end to end).
+RGB-D frame end to end), ``raytrace`` (cells a depth ray crosses), ``fusion`` (frames fused over
+time with ray-trace clearing, per-class persistence and incremental updates, world-fixed or
+rolling), ``benchmark`` (what the costmap benchmarks share).
 """
 
 from riskmap.costmap.frame import (
@@ -21,6 +23,13 @@ from riskmap.costmap.frame import (
     save_costmaps,
     write_costmap_outputs,
 )
+from riskmap.costmap.fusion import (
+    FrameObservation,
+    FusedCostmap,
+    FusionError,
+    FusionUpdate,
+    frame_observation,
+)
 from riskmap.costmap.geometry import Camera, GridSpec, load_camera
 from riskmap.costmap.layers import ObstacleGrid, classic_costmap, semantic_costmap
 from riskmap.costmap.params import CostmapParams, Inflation, SocialParams, load_params
@@ -32,6 +41,10 @@ __all__ = [
     "Detection",
     "FrameChoice",
     "FrameCostmap",
+    "FrameObservation",
+    "FusedCostmap",
+    "FusionError",
+    "FusionUpdate",
     "GridSpec",
     "Human",
     "HumanTracker",
@@ -43,6 +56,7 @@ __all__ = [
     "costmap_from_frame",
     "detections_from_ground_truth",
     "detections_from_run",
+    "frame_observation",
     "load_camera",
     "load_params",
     "pick_contrast_frame",

@@ -214,14 +214,11 @@ def read_laser(path: str | os.PathLike) -> np.ndarray:
 
 # ---------------------------------------------------------------------------- costmaps
 
-def obstacles_from_detections(detections: list[Detection], depth: np.ndarray, camera: Camera,
-                              grid: GridSpec, params: CostmapParams,
-                              laser_xy: np.ndarray | None = None
-                              ) -> tuple[ObstacleGrid, list[Human]]:
-    """Obstacle cells per class, and one person per human instance with points in the band."""
+def detection_points(detections: list[Detection], depth: np.ndarray, camera: Camera,
+                     params: CostmapParams) -> list[tuple[str | None, np.ndarray]]:
+    """Per detection, its safety class and its points (N, 3, world m) in the height band."""
     depth = check_depth(depth)
-    obstacles = ObstacleGrid.empty(grid)
-    humans = []
+    out = []
     for i, det in enumerate(detections):
         if det.safety is not None:
             check_class_name(det.safety, f"detection {i}")
@@ -230,11 +227,29 @@ def obstacles_from_detections(detections: list[Detection], depth: np.ndarray, ca
                 f"detection {i} ({det.label or det.safety}): mask is {det.mask.shape[1]}x"
                 f"{det.mask.shape[0]} px but depth is {depth.shape[1]}x{depth.shape[0]} px; "
                 "masks and depth must come from the same frame and resolution")
-        pts = points_in_band(backproject(camera, depth, det.mask), params.min_height,
-                             params.max_height)
-        obstacles.add_points(det.safety, pts)
-        if det.safety == params.social.human_class and len(pts):
-            humans.append(Human(float(pts[:, 0].mean()), float(pts[:, 1].mean())))
+        out.append((det.safety, points_in_band(backproject(camera, depth, det.mask),
+                                               params.min_height, params.max_height)))
+    return out
+
+
+def people_of(class_points: list[tuple[str | None, np.ndarray]], params: CostmapParams
+              ) -> list[Human]:
+    """One person (no motion yet) at the centroid of each human instance's points."""
+    return [Human(float(pts[:, 0].mean()), float(pts[:, 1].mean()))
+            for safety, pts in class_points
+            if safety == params.social.human_class and len(pts)]
+
+
+def obstacles_from_detections(detections: list[Detection], depth: np.ndarray, camera: Camera,
+                              grid: GridSpec, params: CostmapParams,
+                              laser_xy: np.ndarray | None = None
+                              ) -> tuple[ObstacleGrid, list[Human]]:
+    """Obstacle cells per class, and one person per human instance with points in the band."""
+    obstacles = ObstacleGrid.empty(grid)
+    class_points = detection_points(detections, depth, camera, params)
+    for safety, pts in class_points:
+        obstacles.add_points(safety, pts)
+    humans = people_of(class_points, params)
     if laser_xy is not None and len(laser_xy):
         obstacles.add_points(None, laser_xy)
     return obstacles, humans

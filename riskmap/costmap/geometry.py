@@ -174,6 +174,17 @@ def mark_cells(grid: GridSpec, xy: np.ndarray, out: np.ndarray | None = None,
     return out
 
 
+def ray_pixels(depth: np.ndarray, max_rays: int) -> np.ndarray:
+    """Bool (H, W): at most ``max_rays`` valid-depth pixels, evenly spread in row-major order."""
+    v, u = np.nonzero(valid_depth(depth))
+    if len(v) > max_rays:
+        keep = np.linspace(0, len(v) - 1, max_rays).astype(np.int64)
+        v, u = v[keep], u[keep]
+    sel = np.zeros(depth.shape, dtype=bool)
+    sel[v, u] = True
+    return sel
+
+
 def observed_cells(grid: GridSpec, camera: Camera, depth: np.ndarray, max_rays: int = 100000
                    ) -> np.ndarray:
     """Bool grid of cells some depth ray saw: the cells with a reading, and those before it.
@@ -184,13 +195,7 @@ def observed_cells(grid: GridSpec, camera: Camera, depth: np.ndarray, max_rays: 
     cell is seen when its centre is at most one cell farther from the camera than its bin's
     reach.
     """
-    v, u = np.nonzero(valid_depth(depth))
-    if len(v) > max_rays:
-        keep = np.linspace(0, len(v) - 1, max_rays).astype(np.int64)
-        v, u = v[keep], u[keep]
-    sel = np.zeros(depth.shape, dtype=bool)
-    sel[v, u] = True
-    pts = backproject(camera, depth, sel)
+    pts = backproject(camera, depth, ray_pixels(depth, max_rays))
     seen = np.zeros(grid.shape, dtype=bool)
     if not len(pts):
         return seen

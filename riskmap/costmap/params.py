@@ -20,12 +20,18 @@ from riskmap.classes import SAFETY, load_class_table
 
 DEFAULT_CLASS = "default"
 
+INF = float("inf")
+
 # Margins of the paper's Fig. 2b: static things small, dynamic larger, humans large.
+# Persistence (s) of the fused map: static things stay until a ray clears them (costmap_2d's
+# obstacle layer); a pallet or lift truck that left the view may have moved, 2 s is 20 frames
+# at 10 Hz and the 2 m a robot drives at 1 m/s meanwhile; a walking person (~1.4 m/s) is
+# 1.4 m off after 1 s, when the tracker's prediction has long been the better estimate.
 # Keyed by safety class name; a class table with other safety names gets DEFAULT_CLASS's.
 _CLASS_DEFAULTS = {
-    "static": (0.5, 8.0),
-    "dynamic": (1.0, 3.0),
-    "human": (2.0, 1.5),
+    "static": (0.5, 8.0, INF),
+    "dynamic": (1.0, 3.0, 2.0),
+    "human": (2.0, 1.5, 1.0),
 }
 
 
@@ -38,17 +44,25 @@ class Inflation:
     """costmap_2d inflation of one class: cost 252·exp(−k·(d − r_inscribed)) for d ≤ radius.
 
     ``inflation_radius`` in metres (cells whose centre is at most this far from an obstacle
-    cell centre get a cost); ``cost_scaling_factor`` k in 1/m.
+    cell centre get a cost); ``cost_scaling_factor`` k in 1/m. ``persistence_s``: in the
+    fused map (:mod:`riskmap.costmap.fusion`), seconds a mark of the class stays unseen
+    before it decays (inf: until a ray clears it); single frames ignore it.
     """
 
     inflation_radius: float
     cost_scaling_factor: float
+    persistence_s: float = INF
 
     def check(self, name: str) -> None:
         if not (self.inflation_radius >= 0 and self.cost_scaling_factor >= 0):
             raise CostmapParamError(
                 f"class {name!r}: inflation_radius ({self.inflation_radius}) and "
                 f"cost_scaling_factor ({self.cost_scaling_factor}) must be >= 0"
+            )
+        if not self.persistence_s >= 0:
+            raise CostmapParamError(
+                f"class {name!r}: persistence_s ({self.persistence_s}) must be >= 0 seconds "
+                "(inf: marks stay until a ray clears them)"
             )
 
 
@@ -84,9 +98,9 @@ class SocialParams:
 def _default_classes() -> dict[str, Inflation]:
     classes = {}
     for name in safety_class_names():
-        r, k = _CLASS_DEFAULTS.get(name, (1.0, 3.0))
-        classes[name] = Inflation(r, k)
-    classes[DEFAULT_CLASS] = Inflation(1.0, 3.0)
+        r, k, persist = _CLASS_DEFAULTS.get(name, (1.0, 3.0, INF))
+        classes[name] = Inflation(r, k, persist)
+    classes[DEFAULT_CLASS] = Inflation(1.0, 3.0, INF)
     return classes
 
 
@@ -99,6 +113,9 @@ class CostmapParams:
     ``classic``: the single margin of the classic costmap (every obstacle alike).
     ``min_height``/``max_height``: band above the floor (m, world z) whose points are
     obstacles. ``track_unknown``: cells no depth ray saw are 255 (unknown).
+    ``obstacle_max_range``/``raytrace_max_range``: the fused map's costmap_2d ranges (m, in
+    the floor plane from the sensor): points farther than the first mark nothing, rays clear
+    no farther than the second.
     """
 
     inscribed_radius: float = 0.3
@@ -108,6 +125,8 @@ class CostmapParams:
     min_height: float = 0.05
     max_height: float = 2.0
     track_unknown: bool = True
+    obstacle_max_range: float = 2.5
+    raytrace_max_range: float = 3.0
 
     def __post_init__(self):
         valid = valid_class_names()
@@ -122,6 +141,11 @@ class CostmapParams:
         self.social.check()
         if self.inscribed_radius < 0:
             raise CostmapParamError(f"inscribed_radius must be >= 0, got {self.inscribed_radius}")
+        if not (self.obstacle_max_range > 0 and self.raytrace_max_range > 0):
+            raise CostmapParamError(
+                f"obstacle_max_range ({self.obstacle_max_range}) and raytrace_max_range "
+                f"({self.raytrace_max_range}) must be > 0 m"
+            )
         if not self.min_height < self.max_height:
             raise CostmapParamError(
                 f"min_height ({self.min_height}) must be below max_height ({self.max_height})"

@@ -68,24 +68,53 @@ def _add_gaussian(out, r0, r1, c0, c1, ox, oy, res, hx, hy, ch, sh, var_front, v
                     orow[c] = np.uint8(cost)
 
 
-def add_proxemic_cost(grid: GridSpec, human: Human, params: SocialParams,
-                      out: np.ndarray) -> np.ndarray:
-    """Max one person's proxemic Gaussian (uint8, at cell centres) into ``out``.
-
-    Nothing happens for a person without known motion; costs below ``params.cutoff`` are 0.
-    """
+def _reach(human: Human, params: SocialParams) -> tuple[float, float, float] | None:
+    """(speed m/s, heading rad, reach m beyond which the cost is below cutoff), or None."""
     motion = human.motion(params.assumed_speed)
     if motion is None or not params.enabled or params.amplitude <= params.cutoff:
-        return out
+        return None
     speed, heading = motion
     var_front = params.covariance * (1.0 + speed * params.velocity_factor)
-    var_side = params.covariance
-    reach = math.sqrt(2.0 * max(var_front, var_side) * math.log(params.amplitude / params.cutoff))
-    res = grid.resolution
+    reach = math.sqrt(2.0 * max(var_front, params.covariance)
+                      * math.log(params.amplitude / params.cutoff))
+    return speed, heading, reach
+
+
+def proxemic_box(grid: GridSpec, human: Human, params: SocialParams
+                 ) -> tuple[int, int, int, int] | None:
+    """Cells (row0, row1, col0, col1, half-open, clipped to the grid) that a person's proxemic
+    cost may touch; None for a person without motion or outside the grid."""
+    motion = _reach(human, params)
+    if motion is None:
+        return None
+    reach, res = motion[2], grid.resolution
     c0 = max(0, int(math.floor((human.x - reach - grid.origin_x) / res)))
     c1 = min(grid.width, int(math.floor((human.x + reach - grid.origin_x) / res)) + 1)
     r0 = max(0, int(math.floor((human.y - reach - grid.origin_y) / res)))
     r1 = min(grid.height, int(math.floor((human.y + reach - grid.origin_y) / res)) + 1)
+    return (r0, r1, c0, c1) if r0 < r1 and c0 < c1 else None
+
+
+def add_proxemic_cost(grid: GridSpec, human: Human, params: SocialParams,
+                      out: np.ndarray, window: tuple[int, int, int, int] | None = None
+                      ) -> np.ndarray:
+    """Max one person's proxemic Gaussian (uint8, at cell centres) into ``out``.
+
+    Nothing happens for a person without known motion; costs below ``params.cutoff`` are 0.
+    ``window``: only cells (row0, row1, col0, col1, half-open) of it are written; each cell's
+    cost is the same as without a window.
+    """
+    box = proxemic_box(grid, human, params)
+    if box is None:
+        return out
+    speed, heading, _ = _reach(human, params)
+    var_front = params.covariance * (1.0 + speed * params.velocity_factor)
+    var_side = params.covariance
+    res = grid.resolution
+    r0, r1, c0, c1 = box
+    if window is not None:
+        r0, r1 = max(r0, window[0]), min(r1, window[1])
+        c0, c1 = max(c0, window[2]), min(c1, window[3])
     if c0 < c1 and r0 < r1:
         _add_gaussian(out, r0, r1, c0, c1, grid.origin_x, grid.origin_y, res, human.x, human.y,
                       math.cos(heading), math.sin(heading), var_front, var_side,
@@ -93,10 +122,12 @@ def add_proxemic_cost(grid: GridSpec, human: Human, params: SocialParams,
     return out
 
 
-def add_social_costs(grid: GridSpec, humans, params: SocialParams, out: np.ndarray) -> np.ndarray:
-    """Max the proxemic cost of every human with known motion into the uint8 grid ``out``."""
+def add_social_costs(grid: GridSpec, humans, params: SocialParams, out: np.ndarray,
+                     window: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """Max the proxemic cost of every human with known motion into the uint8 grid ``out``
+    (only within ``window``, cells (row0, row1, col0, col1), when given)."""
     for h in humans:
-        add_proxemic_cost(grid, h, params, out)
+        add_proxemic_cost(grid, h, params, out, window)
     return out
 
 
@@ -116,13 +147,15 @@ class HumanTracker:
     """Nearest-neighbour tracker of human positions over frames; estimates velocity.
 
     ``max_distance``: the farthest (m) a person may move between two frames and keep its
-    track; ``max_missed``: frames a track survives unseen; ``smoothing``: weight of the new
-    velocity in the exponential average (1 = no smoothing).
+    track; ``max_missed``: frames a track survives unseen (None: no limit); ``max_age_s``:
+    seconds a track survives unseen; ``smoothing``: weight of the new velocity in the
+    exponential average (1 = no smoothing).
     """
 
     max_distance: float = 1.0
-    max_missed: int = 2
+    max_missed: int | None = 2
     smoothing: float = 0.6
+    max_age_s: float = math.inf
     _tracks: list[_Track] = field(default_factory=list)
     _next_id: int = 0
 
@@ -163,7 +196,25 @@ class HumanTracker:
         for ti, tr in enumerate(self._tracks):
             if ti not in used_tracks:
                 tr.missed += 1
-        self._tracks = [tr for tr in self._tracks if tr.missed <= self.max_missed]
+        self._tracks = [tr for tr in self._tracks
+                        if (self.max_missed is None or tr.missed <= self.max_missed)
+                        and t - tr.t <= self.max_age_s]
+        return out
+
+    def predict(self, t: float) -> list[Human]:
+        """Every live track at time ``t`` (s): seen ones where last seen plus velocity times
+        the time since (constant velocity), in track order; no velocity yet: where seen.
+        Tracks unseen for longer than ``max_age_s`` at ``t`` are left out."""
+        out = []
+        for tr in self._tracks:
+            dt = t - tr.t
+            if dt > self.max_age_s:
+                continue
+            if tr.vx is None:
+                out.append(Human(tr.x, tr.y, None, None, None, tr.track_id))
+            else:
+                out.append(Human(tr.x + tr.vx * dt, tr.y + tr.vy * dt, tr.vx, tr.vy, None,
+                                 tr.track_id))
         return out
 
 
