@@ -10,7 +10,12 @@ Example:
         --cluster auto --shards 40 --partition cpu --cpus-per-shard 16 --timeout-min 240
     python tools/render_dataset.py --out datasets/industrial/raw --status
 
-Writes <out>/layout_NNNN/{scene.json,images,index,depth,cameras}; rerunning the same command
+    # 100 consecutive frames of one robot drive, 10 frames per second, people walking
+    python tools/render_dataset.py --out datasets/sequence/raw --sequence --num-images 100 \
+        --fps 10 --resolution 640x480 --samples 16 --denoise --seed 7
+
+Writes <out>/layout_NNNN/{scene.json,images,index,depth,cameras} (--sequence: also
+sequence.json, and the people's walks in scene.json); rerunning the same command
 skips complete images. --cluster runs shard i/N of --shards N as task i of a job array (logs in
 <out>/submitit/); requeued tasks resume, and <out>/manifest.json lists the finished dataset.
 Without --cluster, this process renders --shard I/N (default: all images).
@@ -56,8 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Cycles samples per pixel")
     p.add_argument("--denoise", action="store_true", help="denoise the colour image (OIDN)")
     p.add_argument("--seed", type=int, default=0, help="seed of layouts and camera poses")
-    p.add_argument("--images-per-layout", type=int, default=d["images_per_layout"].default,
-                   help="a new factory layout (and raw folder) every N images")
+    p.add_argument("--images-per-layout", type=int, default=None,
+                   help="a new factory layout (and raw folder) every N images (default "
+                        f"{d['images_per_layout'].default}; with --sequence: --num-images)")
     lo, hi = d["people"].default
     p.add_argument("--people", default=f"{lo},{hi}",
                    help=f"MIN,MAX people per layout of the built-in scene (default {lo},{hi})")
@@ -88,6 +94,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lens focal length in mm (36 mm wide sensor)")
     p.add_argument("--max-attempts", type=int, default=d["max_attempts"].default,
                    help="camera poses tried per image before giving up")
+    g = p.add_argument_group("sequences (--sequence)")
+    g.add_argument("--sequence", action="store_true",
+                   help="render --num-images consecutive frames of one robot drive through "
+                        "layout 0 of the built-in factory, its people walking; the view "
+                        "rules and angle intervals do not apply")
+    g.add_argument("--fps", type=float, default=None,
+                   help=f"frames per second of --sequence (default {d['fps'].default:g})")
+    g.add_argument("--speed", type=float, default=None,
+                   help=f"robot speed of --sequence in m/s (default {d['robot_speed'].default:g})")
     p.add_argument("--shard", default="0/1",
                    help="I/N: render images k with k mod N == I; 'auto' reads the SLURM array")
     p.add_argument("--device", choices=("CPU", "GPU"), default="CPU", help="Cycles device")
@@ -125,9 +140,18 @@ def main(argv=None) -> int:
             raise RenderError("--shard I/N renders one shard in this process; with --cluster "
                               "give --shards N instead")
         w, h = parse_resolution(a.resolution)
+        d = RenderSettings.__dataclass_fields__
+        if not a.sequence and (a.fps is not None or a.speed is not None):
+            raise RenderError("--fps and --speed set the frames of a --sequence render; add "
+                              "--sequence or drop them")
+        if a.sequence and a.images_per_layout is not None and a.images_per_layout < a.num_images:
+            raise RenderError(f"--sequence renders all --num-images {a.num_images} frames into "
+                              "one layout; drop --images-per-layout or make it >= --num-images")
         settings = RenderSettings(
             out=Path(a.out), num_images=a.num_images, width=w, height=h, samples=a.samples,
-            denoise=a.denoise, seed=a.seed, images_per_layout=a.images_per_layout,
+            denoise=a.denoise, seed=a.seed,
+            images_per_layout=(d["images_per_layout"].default if a.images_per_layout is None
+                               else a.images_per_layout),
             people=parse_people(a.people), distractors=a.distractors, scene=a.scene,
             camera_mesh=a.camera_mesh, camera_group=a.camera_group,
             camera_threshold=a.camera_threshold, hdri=a.hdri, hdri_strength=a.hdri_strength,
@@ -135,7 +159,9 @@ def main(argv=None) -> int:
             yaw=parse_interval(a.yaw, "yaw"), pitch=parse_interval(a.pitch, "pitch"),
             roll=parse_interval(a.roll, "roll"), focal_mm=a.focal_mm,
             max_attempts=a.max_attempts, shard=parse_shard(a.shard), device=a.device,
-            threads=a.threads, progress=not a.no_progress,
+            threads=a.threads, progress=not a.no_progress, sequence=a.sequence,
+            fps=d["fps"].default if a.fps is None else a.fps,
+            robot_speed=d["robot_speed"].default if a.speed is None else a.speed,
         )
         if a.cluster is not None:
             return submit(settings, a)

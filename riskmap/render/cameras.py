@@ -20,22 +20,24 @@ CV_FROM_BLENDER_CAM = np.diag([1.0, -1.0, -1.0, 1.0])
 # Camera positions of the built-in hall keep this distance (m) from every object footprint
 # so that no camera stands inside or right against an object.
 CAMERA_CLEARANCE_M = 0.45
+# Spacing (m) of the built-in hall's camera positions along x and y.
+CAMERA_GRID_M = 1.0
 
 
 def camera_position_mesh(collection, rng: np.random.Generator, size_x: float, size_y: float,
                          footprints, group: str = "camera"):
     """A hidden mesh object ``camera_positions`` of candidate camera positions over a floor.
 
-    One vertex per 1 m cell from x, y = 1 m up to 0.9 m short of ``size_x``, ``size_y`` (world
-    frame, metres) at a random height of 0.3 to 1.5 m drawn from ``rng``. Its weight in vertex
-    group ``group`` is 1 where the vertex keeps ``CAMERA_CLEARANCE_M`` from every footprint,
-    else 0. ``footprints``: floor rectangles with ``contains(x, y, margin)``
+    One vertex per 1 m cell (``CAMERA_GRID_M``) from x, y = 1 m up to 0.9 m short of ``size_x``,
+    ``size_y`` (world frame, metres) at a random height of 0.3 to 1.5 m drawn from ``rng``. Its
+    weight in vertex group ``group`` is 1 where the vertex keeps ``CAMERA_CLEARANCE_M`` from
+    every footprint, else 0. ``footprints``: floor rectangles with ``contains(x, y, margin)``
     (:class:`riskmap.render.layout.Footprint`). The object is linked to ``collection``.
     """
     import bpy
 
-    xs = np.arange(1.0, size_x - 0.9, 1.0)
-    ys = np.arange(1.0, size_y - 0.9, 1.0)
+    xs = np.arange(1.0, size_x - 0.9, CAMERA_GRID_M)
+    ys = np.arange(1.0, size_y - 0.9, CAMERA_GRID_M)
     verts, weights = [], []
     for x in xs:
         for y in ys:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import resource
 import shutil
@@ -19,6 +20,7 @@ from tqdm import tqdm
 from riskmap.data import exr
 from riskmap.render import cameras, engine
 from riskmap.render.annotations import annotate
+from riskmap.render.sequence import CAMERA_PITCH_DEG, SequencePlan, plan_sequence
 from riskmap.render.settings import RenderError, RenderSettings
 from riskmap.render.user_scene import load_user_scene
 from riskmap.render.visibility import index_stats, ray_grid_stats
@@ -87,6 +89,7 @@ class Layout:
     sampler: cameras.PoseSampler
     record: dict
     where: str
+    sequence: SequencePlan | None = None
 
 
 def prepare_layout(settings: RenderSettings, number: int) -> Layout:
@@ -140,24 +143,78 @@ def prepare_layout(settings: RenderSettings, number: int) -> Layout:
         **info,
     }
     sampler = cameras.PoseSampler(positions, settings, layout_rng)
-    return Layout(number, scene, cam, sampler, record, where)
+    plan = _plan_sequence(settings, number, positions, record) if settings.sequence else None
+    return Layout(number, scene, cam, sampler, record, where, plan)
+
+
+def _plan_sequence(settings: RenderSettings, number: int, positions: np.ndarray,
+                   record: dict) -> SequencePlan:
+    """Plan the sequence of a built layout, turn its people to face where they walk and add
+    their per-frame records to ``record`` (``people``)."""
+    import bpy
+
+    people = [(int(k), v["object"], np.array(bpy.data.objects[v["object"]].location, float))
+              for k, v in record["instances"].items() if v["category"] == "human"]
+    plan = plan_sequence(settings, number, positions, record["hall_m"][:2], people)
+    for p in plan.people:  # a figure's forward is its local +x
+        bpy.data.objects[p.object].rotation_euler = (0.0, 0.0, p.walk.heading)
+    record["people"] = plan.people_record(sequence_stems(settings))
+    return plan
+
+
+def sequence_stems(settings: RenderSettings) -> list[str]:
+    """The stems of all frames of a sequence, frame 0 first."""
+    return [stem_of(k, settings.num_images) for k in range(settings.num_images)]
+
+
+def _read_json(path: Path):
+    """The JSON content of ``path``, or None when it is missing or not JSON."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
 
 
 def _write_scene_json(raw: Path, record: dict) -> None:
     path = raw / "scene.json"
-    if path.is_file():
-        try:
-            old = json.loads(path.read_text())
-        except ValueError:
-            old = None
-        if old == json.loads(json.dumps(record)):
-            return
-        if old is not None and old.get("instances") != record["instances"]:
-            raise RenderError(
-                f"{path} holds a different layout (another seed, scene or class table?); "
-                "render into a new --out folder or delete this one"
-            )
+    old = _read_json(path) if path.is_file() else None
+    if old == json.loads(json.dumps(record)):
+        return
+    if old is not None and (old.get("instances") != record["instances"]
+                            or old.get("people") != record.get("people")):
+        raise RenderError(
+            f"{path} holds a different layout (another seed, scene or class table?)"
+            + (" or sequence (other --sequence, --fps, --speed or --num-images?)"
+               if "people" in old or "people" in record else "")
+            + "; render into a new --out folder or delete this one"
+        )
     write_json(path, record, indent=1, sort_keys=True)
+
+
+def _write_sequence_json(raw: Path, record: dict) -> None:
+    """``sequence.json`` of a sequence; shards write the same content, so an equal file stays."""
+    path = raw / "sequence.json"
+    old = _read_json(path) if path.is_file() else None
+    if old == json.loads(json.dumps(record)):
+        return
+    if old is not None:
+        raise RenderError(f"{path} holds another sequence (other --fps, --speed or "
+                          "--num-images?); render into a new --out folder or delete this one")
+    write_json(path, record, indent=1, sort_keys=True)
+
+
+def _write_image(raw: Path, stem: str, png: Path, index: np.ndarray, depth: np.ndarray,
+                 camera: dict) -> None:
+    """Write the four files of one rendered image (the PNG is moved from its temp path)."""
+    paths = image_paths(raw, stem)
+    for p in paths.values():
+        p.parent.mkdir(parents=True, exist_ok=True)
+    exr.write_exr(paths["index"], {"index": index.astype(np.float32)})
+    exr.write_exr(paths["depth"], {"depth": depth})
+    write_json(paths["cameras"], camera, indent=1, sort_keys=True)
+    # Blender wrote the PNG into a temp folder inside the output (same file system), so a
+    # rename puts it in place atomically; a temp name inside images/ would look like a render.
+    os.replace(png, paths["images"])
 
 
 def render_image(settings: RenderSettings, lay: Layout, image: int, raw: Path,
@@ -190,19 +247,11 @@ def render_image(settings: RenderSettings, lay: Layout, image: int, raw: Path,
         if index_check and (n < s.min_objects or cov < s.min_coverage):
             png.unlink()
             continue
-        paths = image_paths(raw, stem)
-        for p in paths.values():
-            p.parent.mkdir(parents=True, exist_ok=True)
-        exr.write_exr(paths["index"], {"index": index.astype(np.float32)})
-        exr.write_exr(paths["depth"], {"depth": depth})
         camera = cameras.camera_record(
             s, pose, layout=lay.number, vertex=vertex, position=[float(v) for v in pos],
             yaw_deg=yaw, pitch_deg=pitch, roll_deg=roll, attempts=attempt + 1,
             visible_objects=n, coverage=cov)
-        write_json(paths["cameras"], camera, indent=1, sort_keys=True)
-        # Blender wrote the PNG into a temp folder inside the output (same file system), so a
-        # rename puts it in place atomically; a temp name inside images/ would look like a render.
-        os.replace(png, paths["images"])
+        _write_image(raw, stem, png, index, depth, camera)
         return attempt + 1
     raise RenderError(
         f"{lay.where}: image {stem}: none of {s.max_attempts} camera poses shows >= "
@@ -211,6 +260,34 @@ def render_image(settings: RenderSettings, lay: Layout, image: int, raw: Path,
         f"{max(best[1], 0):.1%}. Lower the rules, paint camera positions that face annotated "
         "objects, widen the angle intervals or raise --max-attempts"
     )
+
+
+def render_frame(settings: RenderSettings, lay: Layout, image: int, raw: Path,
+                 tmp_dir: Path) -> int:
+    """Render and write frame ``image`` of a sequence; return 1 (one attempt).
+
+    People stand where their walks put them at t = image / fps and the camera rides on the
+    robot, whatever frame was rendered before, so frames may be rendered in any order. The
+    view rules (--min-objects, --min-coverage) do not apply: the path fixes the pose.
+    """
+    import bpy
+
+    plan = lay.sequence
+    t = plan.time(image)
+    for p in plan.people:
+        bpy.data.objects[p.object].location = [float(c) for c in p.walk.position(t)]
+    pose = plan.camera_pose(image)
+    cameras.apply_to_blender_camera(lay.camera, settings, pose)
+    png, index, depth = engine.render(lay.scene, tmp_dir)
+    n, cov = index_stats(index)
+    x, y, yaw = plan.robot(image)
+    _, _, z = pose[:3, 3]
+    camera = cameras.camera_record(
+        settings, pose, layout=lay.number, frame=image, t=t, position=[x, y, float(z)],
+        yaw_deg=math.degrees(yaw), pitch_deg=CAMERA_PITCH_DEG, roll_deg=0.0,
+        robot={"x": x, "y": y, "yaw": yaw}, visible_objects=n, coverage=cov)
+    _write_image(raw, stem_of(image, settings.num_images), png, index, depth, camera)
+    return 1
 
 
 def _tmp_prefix() -> str:
@@ -256,10 +333,14 @@ def render_settings(settings: RenderSettings,
                 continue
             lay = prepare_layout(s, number)
             _write_scene_json(raw, lay.record)
+            if lay.sequence is not None:
+                _write_sequence_json(raw, lay.sequence.sequence_record(
+                    sequence_stems(s), number, s.seed))
+            render = render_frame if s.sequence else render_image
             summary.layouts.append(number)
             for k in todo:
                 t0, c0 = time.perf_counter(), time.process_time()
-                summary.attempts.append(render_image(s, lay, k, raw, tmp_dir))
+                summary.attempts.append(render(s, lay, k, raw, tmp_dir))
                 summary.seconds.append(time.perf_counter() - t0)
                 summary.cpu_seconds.append(time.process_time() - c0)
                 summary.rendered.append(k)

@@ -26,6 +26,12 @@ class RenderSettings:
     of image pixels (0..1) that annotated objects must cover. ``people`` (MIN, MAX) applies
     to the built-in scene only. ``distractors``: the built-in hall holds procedural objects of
     no class instead (:mod:`riskmap.render.distractors`; for the distractor base weights).
+
+    ``sequence``: the images are the consecutive frames of one robot drive through one
+    built-in factory layout (:mod:`riskmap.render.sequence`), frame k at k / ``fps`` seconds,
+    the robot at ``robot_speed`` m/s, its people walking. All frames are in layout 0:
+    ``images_per_layout`` is raised to ``num_images``. The camera pose follows the path, so
+    ``min_objects``, ``min_coverage``, ``max_attempts`` and the angle intervals do not apply.
     """
 
     out: Path
@@ -58,6 +64,9 @@ class RenderSettings:
     max_attempts: int = 60
     check_grid: tuple[int, int] = (16, 9)
     shard: tuple[int, int] = (0, 1)
+    sequence: bool = False
+    fps: float = 10.0
+    robot_speed: float = 1.0
     device: str = "CPU"
     threads: int = 0
     progress: bool = True
@@ -68,6 +77,8 @@ class RenderSettings:
             self.scene = Path(self.scene)
         if self.hdri is not None:
             self.hdri = Path(self.hdri)
+        if self.sequence:  # one layout holds the whole sequence
+            self.images_per_layout = max(self.images_per_layout, self.num_images)
         self.validate()
 
     def validate(self) -> None:
@@ -118,6 +129,16 @@ class RenderSettings:
             bad(f"--max-attempts must be >= 1, got {self.max_attempts}")
         if self.device not in ("CPU", "GPU"):
             bad(f"--device must be CPU or GPU, got {self.device}")
+        if not (math.isfinite(self.fps) and self.fps > 0):
+            bad(f"--fps must be a positive number of frames per second, got {self.fps}")
+        if not (math.isfinite(self.robot_speed) and self.robot_speed > 0):
+            bad(f"--speed must be a positive robot speed in m/s, got {self.robot_speed}")
+        if self.sequence and self.scene is not None:
+            bad("--sequence drives through the built-in factory hall; it cannot be combined "
+                "with --scene")
+        if self.sequence and self.distractors:
+            bad("--sequence drives among the built-in factory's people; it cannot be combined "
+                "with --distractors")
 
     def layout_of(self, image: int) -> int:
         return image // self.images_per_layout
