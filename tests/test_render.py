@@ -155,6 +155,25 @@ def test_denoise_prefilter_reaches_cycles(tmp_path):
         assert scene.cycles.use_denoising and scene.cycles.denoising_prefilter == prefilter
     with pytest.raises(RenderError, match="--denoise-prefilter must be one of"):
         RenderSettings(out=tmp_path, denoise_prefilter="fast")
+    # the CLI option reaches the settings (its render stopped before Blender starts)
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("cli_render_dataset",
+                                                  ROOT / "tools" / "render_dataset.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    seen = []
+
+    def stop(settings):
+        seen.append(settings.denoise_prefilter)
+        raise RenderError("stopped by the test")
+
+    tool.render_settings = stop
+    for argv, want in (([], "ACCURATE"), (["--denoise-prefilter", "FAST"], "FAST")):
+        assert tool.main(["--out", str(tmp_path / "cli"), "--denoise", *argv]) == 2
+        assert seen.pop() == want
+    p = run_cli("--out", tmp_path / "cli", "--denoise-prefilter", "fast", check=False)
+    assert p.returncode == 2 and "invalid choice: 'fast'" in p.stderr
 
 
 def test_unsatisfiable_rules_fail_clearly(tmp_path):

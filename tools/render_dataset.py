@@ -43,6 +43,7 @@ from riskmap.experiments.render_array import (  # noqa: E402
 )
 from riskmap.render import RenderError, RenderSettings, render_settings  # noqa: E402
 from riskmap.render.settings import (  # noqa: E402
+    DENOISE_PREFILTERS,
     parse_interval,
     parse_people,
     parse_resolution,
@@ -60,6 +61,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=d["samples"].default,
                    help="Cycles samples per pixel")
     p.add_argument("--denoise", action="store_true", help="denoise the colour image (OIDN)")
+    p.add_argument("--denoise-prefilter", choices=DENOISE_PREFILTERS,
+                   default=d["denoise_prefilter"].default,
+                   help="OIDN prefilter of the albedo and normal passes with --denoise (FAST: "
+                        "a cheaper fixed cost per render)")
     p.add_argument("--seed", type=int, default=0, help="seed of layouts and camera poses")
     p.add_argument("--images-per-layout", type=int, default=None,
                    help="a new factory layout (and raw folder) every N images (default "
@@ -149,7 +154,7 @@ def main(argv=None) -> int:
                               "one layout; drop --images-per-layout or make it >= --num-images")
         settings = RenderSettings(
             out=Path(a.out), num_images=a.num_images, width=w, height=h, samples=a.samples,
-            denoise=a.denoise, seed=a.seed,
+            denoise=a.denoise, denoise_prefilter=a.denoise_prefilter, seed=a.seed,
             images_per_layout=(d["images_per_layout"].default if a.images_per_layout is None
                                else a.images_per_layout),
             people=parse_people(a.people), distractors=a.distractors, scene=a.scene,
