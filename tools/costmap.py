@@ -1,14 +1,21 @@
 #!/usr/bin/env python
-r"""One RGB-D frame -> semantic (per safety class) and classic costmaps, costmap_2d convention.
+r"""One RGB-D frame, or a rendered sequence fused over time (--sequence) -> semantic (per safety
+class) and classic costmaps, costmap_2d convention.
 
 Writes <name>_{semantic,classic}.{pgm,yaml} (map_server, mode raw), <name>_*_costs.npy (uint8
-costs 0..255), <name>_*_occupancy.npy (int8, -1 unknown, 0..100) and <name>_comparison.png.
+costs 0..255), <name>_*_occupancy.npy (int8, -1 unknown, 0..100) and <name>_comparison.png;
+with --sequence those of the map after the last frame, and <name>_fusion.json (per frame:
+time, pose, grid origin, what the update changed, its time; the tracker's velocity error
+against the ground truth, also printed).
 
 Examples:
     python tools/costmap.py --run runs/<sweep>/safety_aug --image X.png --depth X.exr \
         --camera X.json --out costmap/
     python tools/costmap.py --ground-truth datasets/industrial/raw/layout_0000 --stem 000123 \
         --out costmap/ --set human.inflation_radius=2.5
+    python tools/costmap.py --sequence datasets/sequence/raw --ground-truth --out fused/
+    python tools/costmap.py --sequence datasets/sequence/raw --run runs/<sweep>/safety_aug \
+        --rolling --size 10 10 --out fused/
 """
 
 import argparse
@@ -16,12 +23,15 @@ import logging
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
 from riskmap.classes import ClassTableError  # noqa: E402
 from riskmap.costmap.frame import (  # noqa: E402
+    FrameCostmap,
     FrameError,
     costmap_from_frame,
     detections_from_run,
@@ -32,6 +42,7 @@ from riskmap.costmap.frame import (  # noqa: E402
     save_costmaps,
     write_costmap_outputs,
 )
+from riskmap.costmap.fusion import FusedCostmap, FusionError, fuse_sequence  # noqa: E402
 from riskmap.costmap.geometry import GeometryError, GridSpec, load_camera  # noqa: E402
 from riskmap.costmap.io import MapFileError  # noqa: E402
 from riskmap.costmap.params import (  # noqa: E402
@@ -40,8 +51,23 @@ from riskmap.costmap.params import (  # noqa: E402
     load_params,
     valid_class_names,
 )
+from riskmap.costmap.sequence import (  # noqa: E402
+    TrackingQuality,
+    ground_truth_detector,
+    path_grid,
+    run_detector,
+    sequence_frames,
+    truth_at,
+    velocity_errors,
+)
 from riskmap.costmap.social import Human, HumanTracker  # noqa: E402
 from riskmap.data.exr import ExrError  # noqa: E402
+from riskmap.data.sequence import SequenceError, read_sequence  # noqa: E402
+from riskmap.utils.atomic import write_json  # noqa: E402
+
+# Options of single frames that a sequence takes from its sequence.json instead.
+FRAME_ONLY = ("stem", "image", "depth", "camera", "robot", "laser", "human", "prev",
+              "prev_frame", "dt")
 
 log = logging.getLogger("costmap")
 
@@ -50,9 +76,19 @@ def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--run", help="finished training run folder (predictions of its model)")
-    src.add_argument("--ground-truth", metavar="RAW",
+    src.add_argument("--ground-truth", metavar="RAW", nargs="?", const="",
                      help="raw dataset folder (layout folder or its parent): use the frame's "
-                          "annotated instances instead of a model")
+                          "annotated instances instead of a model; with --sequence, give it "
+                          "without a folder (the sequence's own ground truth)")
+    p.add_argument("--sequence", metavar="RAW_SEQUENCE_DIR",
+                   help="a rendered sequence (the --out folder of tools/render_dataset.py "
+                        "--sequence, or its layout_0000): fuse its frames over time")
+    p.add_argument("--rolling", action="store_true",
+                   help="--sequence: a robot-centred rolling window of --size (default: a "
+                        "world-fixed map over the robot's path, or --origin and --size)")
+    p.add_argument("--max-frames", type=int, help="--sequence: fuse only the first N frames")
+    p.add_argument("--max-rays", type=int, default=20000,
+                   help="--sequence: depth rays per frame for clearing (default 20000)")
     p.add_argument("--stem", help="frame stem in the raw folder (with --ground-truth)")
     p.add_argument("--image", help="RGB image (with --run)")
     p.add_argument("--depth", help="depth EXR (channel 'depth', metres) or .npy (with --run)")
@@ -82,12 +118,29 @@ def parse_args(argv=None):
     p.add_argument("--prev-frame", nargs=3, action="append", default=[],
                    metavar=("IMAGE", "DEPTH", "CAMERA"),
                    help="an earlier frame for the people tracker (--run; repeatable, oldest first)")
-    p.add_argument("--dt", type=float, default=0.1, help="seconds between frames (default 0.1)")
+    p.add_argument("--dt", type=float, help="seconds between frames (default 0.1)")
     p.add_argument("--score-thresh", type=float, default=0.5,
                    help="detection score threshold (--run, default 0.5)")
     p.add_argument("--no-track-unknown", action="store_true",
                    help="treat cells no depth ray saw as free instead of unknown (255)")
     args = p.parse_args(argv)
+    if args.sequence:
+        given = [f"--{k.replace('_', '-')}" for k in FRAME_ONLY if getattr(args, k)]
+        if given:
+            p.error(f"--sequence takes frames, poses and times from its sequence.json; drop "
+                    f"{', '.join(given)}")
+        if args.ground_truth:
+            p.error("with --sequence, give --ground-truth without a folder: the sequence's own "
+                    "ground truth is used")
+        if (args.max_frames is not None and args.max_frames < 1) or args.max_rays < 1:
+            p.error("--max-frames and --max-rays must be >= 1")
+        if args.rolling and args.origin is not None:
+            p.error("--rolling centres the window on the robot; drop --origin")
+        return args
+    if args.rolling or args.max_frames is not None:
+        p.error("--rolling and --max-frames need --sequence")
+    if args.ground_truth == "":
+        p.error("--ground-truth needs a raw folder (or --sequence)")
     if args.ground_truth and not args.stem:
         p.error("--ground-truth needs --stem")
     if args.run and not (args.image and args.depth and args.camera):
@@ -100,6 +153,9 @@ def run(args) -> dict:
     overrides = list(args.set) + (["track_unknown=false"] if args.no_track_unknown else [])
     if overrides:
         params = apply_overrides(params, overrides)
+    if args.sequence:
+        return run_sequence(args, params)
+    args.dt = 0.1 if args.dt is None else args.dt
     robot = robot_from_args(args.robot)
     grid = None
     if args.origin is not None:
@@ -132,13 +188,77 @@ def run(args) -> dict:
                          title=f"{name}: {Path(args.run).name} (score >= {args.score_thresh})")
 
 
+def run_sequence(args, params) -> dict:
+    """Fuse the frames of ``args.sequence``; write the last map and ``<name>_fusion.json``."""
+    seq = read_sequence(args.sequence)
+    n = len(seq) if args.max_frames is None else min(len(seq), args.max_frames)
+    if args.rolling:
+        grid = GridSpec.centred(float(seq.robot[0, 0]), float(seq.robot[0, 1]), *args.size,
+                                args.resolution)
+    elif args.origin is not None:
+        grid = GridSpec(int(round(args.size[0] / args.resolution)),
+                        int(round(args.size[1] / args.resolution)), args.resolution,
+                        args.origin[0], args.origin[1])
+    else:
+        grid = path_grid(seq.robot[:n, :2], params, args.resolution)
+    if args.run:
+        from riskmap.engine.predictor import RunPredictor
+
+        detect = run_detector(RunPredictor(args.run, score_thresh=args.score_thresh))
+        source = f"{Path(args.run).name} (score >= {args.score_thresh})"
+    else:
+        detect, source = ground_truth_detector(seq), "ground truth"
+    fusion = FusedCostmap(params, grid, rolling=args.rolling)
+    records, errors, last = [], [], None
+    for fused in fuse_sequence(sequence_frames(seq, detect, range(n)), params, grid,
+                               max_rays=args.max_rays, copy=False, fusion=fusion):
+        err = velocity_errors(fused.observed, *truth_at(seq, fused.index))
+        errors.append(err)
+        upd, g, r = fused.update, fused.grid, fused.robot
+        records.append({
+            "stem": fused.name, "t": fused.t_s, "robot": [r.x, r.y, r.yaw],
+            "origin": [g.origin_x, g.origin_y], "shift": list(upd.shift),
+            "windows": len(upd.windows), "marked": upd.marked, "cleared": upd.cleared,
+            "decayed": upd.decayed, "people_seen": len(fused.observed),
+            "people_tracked": len(fused.humans), "update_ms": fused.seconds * 1e3,
+            "velocity_errors_mps": err.tolist()})
+        log.info("frame %s (t = %.2f s): %d marked, %d cleared, %d decayed, %d people, %.1f ms",
+                 fused.name, fused.t_s, upd.marked, upd.cleared, upd.decayed,
+                 len(fused.humans), fused.seconds * 1e3)
+        last = fused
+    quality = TrackingQuality.of(errors)
+    name = args.name or "fused"
+    result = FrameCostmap(last.grid, last.semantic, last.classic, fusion.obstacles(),
+                          list(fusion.humans), last.robot,
+                          ~fusion.seen if params.track_unknown else None, params)
+    paths = save_costmaps(result, args.out, name,
+                          title=f"{name}: {n} frames fused, {source}"
+                                f"{', rolling window' if args.rolling else ''}")
+    ms = np.array([rec["update_ms"] for rec in records])
+    g = last.grid
+    summary = {
+        "sequence": str(seq.raw), "source": source, "frames": n, "rolling": args.rolling,
+        "grid": {"width": g.width, "height": g.height, "resolution": g.resolution,
+                 "origin": [g.origin_x, g.origin_y]},
+        "update_ms": {"median": float(np.median(ms)), "p90": float(np.percentile(ms, 90)),
+                      "max": float(ms.max())},
+        "tracking_velocity_error": quality.as_dict(),
+        "per_frame": records,
+    }
+    paths["fusion_json"] = write_json(Path(args.out) / f"{name}_fusion.json", summary, indent=1)
+    print(f"fused {n} frames of {seq.raw} ({source}) on {g.width}x{g.height} cells of "
+          f"{g.resolution} m: update median {np.median(ms):.1f} ms")
+    print(f"tracking velocity error: {quality.describe()}")
+    return paths
+
+
 def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     args = parse_args(argv)
     try:
         paths = run(args)
     except (FrameError, GeometryError, CostmapParamError, ClassTableError, ExrError,
-            MapFileError, FileNotFoundError) as e:
+            MapFileError, SequenceError, FusionError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     for key, path in paths.items():

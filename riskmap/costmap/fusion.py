@@ -34,13 +34,14 @@ with ``track_unknown``. Distances and positions are world metres; boxes are cell
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+import time
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 
-from riskmap.costmap.frame import Detection, detection_points, people_of
+from riskmap.costmap.frame import Detection, RobotPose, detection_points, people_of
 from riskmap.costmap.geometry import Camera, GridSpec, backproject, check_depth, ray_pixels
 from riskmap.costmap.inflation import (
     INSCRIBED,
@@ -254,7 +255,8 @@ class FusedCostmap:
     rolling_window). ``tracker``: the people tracker (default: one that drops a person unseen
     for longer than the human class's ``persistence_s``). ``semantic`` and ``classic`` are
     the current uint8 costmaps (H, W), ``grid`` the current grid, ``humans`` the people as
-    predicted for the last update's time, ``social`` their proxemic costs (uint8 layer),
+    predicted for the last update's time, ``observed`` the tracks the last update saw (their
+    positions then, velocities as estimated), ``social`` their proxemic costs (uint8 layer),
     ``seen`` the known cells (bool); treat them as read-only.
     """
 
@@ -284,6 +286,7 @@ class FusedCostmap:
         self.tracker = (HumanTracker(max_missed=None, max_age_s=human) if tracker is None
                         else tracker)
         self.humans: list[Human] = []
+        self.observed: list[Human] = []
         self.t_s: float | None = None
         self._t0: float | None = None
         self._res = res
@@ -487,7 +490,7 @@ class FusedCostmap:
     def _track(self, t_s: float, people: np.ndarray) -> list[Box]:
         """Update the tracker and the proxemic layer; the boxes of the old and new people."""
         old = self.humans
-        self.tracker.update(t_s, people)
+        self.observed = self.tracker.update(t_s, people)
         self.humans = self.tracker.predict(t_s)
         social = self.params.social
         # One cell more: after a shift an old person's box, now computed from the new
@@ -588,3 +591,65 @@ def _pose_xy(pose) -> tuple[float, float]:
     if not (math.isfinite(x) and math.isfinite(y)):
         raise FusionError(f"robot_pose: position must be finite, got ({x}, {y})")
     return x, y
+
+
+# ---------------------------------------------------------------------------- sequences
+
+@dataclass(frozen=True)
+class FusionFrame:
+    """One RGB-D frame to fuse: its time ``t_s`` (s), detections, depth (H, W, m), camera,
+    the robot's pose (world; None: the camera's floor position and heading) and a name (the
+    frame's stem, for messages)."""
+
+    t_s: float
+    detections: list[Detection]
+    depth: np.ndarray
+    camera: Camera
+    robot: RobotPose | None = None
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class FusedFrame:
+    """The fused map after frame ``index``: ``semantic`` and ``classic`` uint8 (H, W) on
+    ``grid`` (its origin moves with a rolling window), the robot's pose, ``humans`` (every
+    track at ``t_s``, predicted at constant velocity, with ``track_id``), ``observed`` (the
+    tracks this frame saw), the :class:`FusionUpdate` and ``seconds``, the wall time of the
+    whole update (projection of the frame included)."""
+
+    index: int
+    name: str
+    t_s: float
+    grid: GridSpec
+    semantic: np.ndarray
+    classic: np.ndarray
+    robot: RobotPose
+    humans: list[Human]
+    observed: list[Human]
+    update: FusionUpdate
+    seconds: float
+
+
+def fuse_sequence(frames: Iterable[FusionFrame], params: CostmapParams, grid: GridSpec, *,
+                  rolling: bool = False, max_rays: int = 20000, copy: bool = True,
+                  fusion: FusedCostmap | None = None) -> Iterator[FusedFrame]:
+    """Fuse ``frames`` (strictly increasing ``t_s``) one by one into a :class:`FusedCostmap`
+    on ``grid`` (world-fixed, or with ``rolling`` the window's size and anchor) and yield the
+    map after each. ``copy=False`` yields the live arrays (valid until the next frame);
+    ``fusion``: continue an existing map instead (``params``, ``grid`` and ``rolling`` are
+    then its own)."""
+    fusion = FusedCostmap(params, grid, rolling=rolling) if fusion is None else fusion
+    for i, fr in enumerate(frames):
+        robot = fr.robot or RobotPose(float(fr.camera.position[0]),
+                                      float(fr.camera.position[1]), fr.camera.yaw)
+        start = time.perf_counter()
+        try:
+            upd = fusion.update_frame(fr.detections, fr.depth, fr.camera, fr.t_s, robot,
+                                      max_rays)
+        except FusionError as e:
+            raise FusionError(f"frame {fr.name or i}: {e}") from None
+        seconds = time.perf_counter() - start
+        semantic, classic = ((fusion.semantic.copy(), fusion.classic.copy()) if copy
+                             else (fusion.semantic, fusion.classic))
+        yield FusedFrame(i, fr.name, float(fr.t_s), fusion.grid, semantic, classic, robot,
+                         list(fusion.humans), list(fusion.observed), upd, seconds)
