@@ -40,7 +40,7 @@ ROBOT_COLOR = "tab:blue"
 PERSON_COLOR = "tab:purple"
 
 
-def _rgb(costs: np.ndarray) -> np.ndarray:
+def cost_rgb(costs: np.ndarray) -> np.ndarray:
     """costmap_2d costs -> RGB float image: free white, decay via the colour map, lethal black,
     inscribed dark red, unknown grey."""
     cmap = colormaps[COST_CMAP]
@@ -100,7 +100,7 @@ def comparison_figure(grid: GridSpec, classic: np.ndarray, semantic: np.ndarray,
     for ax, costs, name in ((axes[0], classic, f"classic: one margin{classic_r} for every "
                              "obstacle"),
                             (axes[1], semantic, "semantic: margin per safety class")):
-        rgb = _rgb(costs)
+        rgb = cost_rgb(costs)
         for n in safety:  # later classes (human last) win shared cells
             rgb[masks[n]] = colors[n]
         ax.imshow(rgb, origin="lower", extent=grid.extent, interpolation="nearest")

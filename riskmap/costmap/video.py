@@ -1,0 +1,350 @@
+"""Video and frame strip of a fused sequence: the classic and the semantic costmap side by
+side, with the robot's path, the people's tracks and a legend.
+
+Frames are objects with ``t_s`` (s), ``grid`` (:class:`~riskmap.costmap.geometry.GridSpec`,
+may move: a rolling window), ``semantic`` and ``classic`` (uint8 costs, row 0 = lowest y),
+``robot`` ((x m, y m, yaw rad) or None), ``humans`` (objects with ``x``, ``y`` m and
+optional ``vx``, ``vy`` m/s, ``track_id``) and optionally ``obstacles`` (an
+:class:`~riskmap.costmap.layers.ObstacleGrid` whose lethal cells are drawn in their safety
+class's colour), e.g. :class:`riskmap.costmap.bag.CostmapFrame`. Costs are coloured as in
+:mod:`riskmap.costmap.figure`. The MP4 is H.264 (yuv420p) through imageio-ffmpeg's own
+ffmpeg binary; without an encoder a GIF (Pillow) is written instead.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import math
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import imageio.v2 as imageio
+import imageio_ffmpeg
+import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.collections import LineCollection
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+from PIL import Image
+
+from riskmap.costmap.figure import (
+    FREE_RGB,
+    INSCRIBED_RGB,
+    LETHAL_RGB,
+    PERSON_COLOR,
+    ROBOT_COLOR,
+    UNKNOWN_RGB,
+    class_colors,
+    cost_rgb,
+)
+from riskmap.costmap.params import DEFAULT_CLASS, valid_class_names
+from riskmap.utils.atomic import atomic_path, write_bytes
+
+log = logging.getLogger(__name__)
+
+VIDEO_SIZE = (1280, 720)  # pixels; multiples of 16, as H.264's macroblocks want
+MAX_PANEL_CELLS = 640  # larger grids are max-pooled to at most this many cells a side
+_DPI = 100
+
+
+class VideoError(ValueError):
+    """Bad frames or video options."""
+
+
+def video_encoder() -> str | None:
+    """The ffmpeg binary that writes MP4 (imageio-ffmpeg's own or one on PATH), or None."""
+    try:
+        return imageio_ffmpeg.get_ffmpeg_exe()
+    except RuntimeError:
+        return None
+
+
+def _pool(costs: np.ndarray, f: int) -> np.ndarray:
+    """Max over f x f blocks, unknown (255) only where a whole block is unknown, so thin
+    obstacles and margins stay visible when a large map is shrunk."""
+    if f <= 1:
+        return costs
+    h, w = costs.shape
+    H, W = -(-h // f) * f, -(-w // f) * f
+    a = np.full((H, W), -1, np.int16)
+    a[:h, :w] = np.where(costs == 255, -1, costs)
+    a = a.reshape(H // f, f, W // f, f).max(axis=(1, 3))
+    return np.where(a < 0, 255, a).astype(np.uint8)
+
+
+def _pool_mask(mask: np.ndarray, f: int) -> np.ndarray:
+    if f <= 1:
+        return mask
+    h, w = mask.shape
+    H, W = -(-h // f) * f, -(-w // f) * f
+    a = np.zeros((H, W), bool)
+    a[:h, :w] = mask
+    return a.reshape(H // f, f, W // f, f).any(axis=(1, 3))
+
+
+def _panel_rgb(costs: np.ndarray, obstacles, colors: dict) -> np.ndarray:
+    """RGB float (H', W', 3) of a costmap, pooled if large, lethal cells in class colours."""
+    f = max(1, math.ceil(max(costs.shape) / MAX_PANEL_CELLS))
+    pooled = _pool(np.asarray(costs, np.uint8), f)
+    rgb = cost_rgb(pooled)
+    if obstacles is not None:
+        lethal = pooled == 254
+        for n in obstacles.names:  # later classes (human last) win shared cells
+            if n == DEFAULT_CLASS:
+                continue
+            mask = _pool_mask(obstacles.mask(n), f) & lethal
+            rgb[mask] = colors[n]
+    return rgb
+
+
+def _heading(h) -> float | None:
+    vx, vy = getattr(h, "vx", None), getattr(h, "vy", None)
+    if vx is not None and vy is not None and math.hypot(vx, vy) > 1e-6:
+        return math.atan2(vy, vx)
+    return getattr(h, "heading", None)
+
+
+class _History:
+    """The robot's path and each tracked person's positions up to the current frame."""
+
+    def __init__(self):
+        self.path: list[tuple[float, float]] = []
+        self.tracks: dict[int, list[tuple[float, float]]] = {}
+
+    def add(self, frame) -> None:
+        if frame.robot is not None:
+            self.path.append((float(frame.robot[0]), float(frame.robot[1])))
+        for h in getattr(frame, "humans", ()) or ():
+            tid = getattr(h, "track_id", None)
+            if tid is not None:
+                self.tracks.setdefault(int(tid), []).append((float(h.x), float(h.y)))
+
+
+def _legend_entries(names: Sequence[str], colors: dict, params) -> list:
+    out = []
+    for n in names:
+        if n == DEFAULT_CLASS:
+            continue
+        label = n
+        if params is not None and n in params.classes:
+            label = f"{n} (margin {params.classes[n].inflation_radius:.1f} m)"
+        out.append((Patch(facecolor=colors[n], edgecolor="k"), label))
+    mid = matplotlib.colormaps["YlOrRd"](0.5)
+    out += [(Patch(facecolor=LETHAL_RGB), "lethal (254)"),
+            (Patch(facecolor=INSCRIBED_RGB), "inscribed (253)"),
+            (Patch(facecolor=mid), "inflation 1..252"),
+            (Patch(facecolor=FREE_RGB, edgecolor="0.5"), "free (0)"),
+            (Patch(facecolor=UNKNOWN_RGB), "unknown (255)"),
+            (Line2D([], [], color=ROBOT_COLOR, marker="+", mew=2.5, markersize=10, lw=1.5),
+             "robot, path"),
+            (Line2D([], [], color=PERSON_COLOR, marker="o", markersize=5, lw=1.2),
+             "person, track, motion")]
+    return out
+
+
+class _Panel:
+    """One costmap axes whose artists are made once and updated per frame (clearing and
+    redrawing an axes costs most of a frame's time)."""
+
+    def __init__(self, ax, colors: dict):
+        self.ax, self.colors = ax, colors
+        self.image = None
+        self.path = ax.plot([], [], color=ROBOT_COLOR, lw=1.5, alpha=0.8)[0]
+        self.tracks = LineCollection([], colors=[PERSON_COLOR], linewidths=1.2, alpha=0.8)
+        ax.add_collection(self.tracks)
+        self.robot = ax.plot([], [], marker="+", color=ROBOT_COLOR, markersize=14, mew=2.5,
+                             linestyle="none")[0]
+        self.people = ax.plot([], [], marker="o", color=PERSON_COLOR, markersize=5,
+                              markeredgecolor="w", linestyle="none")[0]
+        self.arrows: list = []
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=7)
+
+    def _arrow(self, x, y, heading, length, color) -> None:
+        self.arrows.append(self.ax.arrow(x, y, length * math.cos(heading),
+                                         length * math.sin(heading), color=color, width=0.03,
+                                         length_includes_head=True))
+
+    def update(self, frame, costs: np.ndarray, history: _History) -> None:
+        grid = frame.grid
+        rgb = _panel_rgb(costs, getattr(frame, "obstacles", None), self.colors)
+        if self.image is None:
+            self.image = self.ax.imshow(rgb, origin="lower", extent=grid.extent,
+                                        interpolation="nearest", zorder=0)
+        else:
+            self.image.set_data(rgb)
+            self.image.set_extent(grid.extent)
+        xy = np.array(history.path).reshape(-1, 2)
+        self.path.set_data(xy[:, 0], xy[:, 1])
+        self.tracks.set_segments([np.array(t) for t in history.tracks.values() if len(t) > 1])
+        for a in self.arrows:
+            a.remove()
+        self.arrows = []
+        if frame.robot is not None:
+            x, y, yaw = (float(v) for v in frame.robot)
+            self.robot.set_data([x], [y])
+            self._arrow(x, y, yaw, 0.5, ROBOT_COLOR)
+        else:
+            self.robot.set_data([], [])
+        humans = list(getattr(frame, "humans", ()) or ())
+        self.people.set_data([float(h.x) for h in humans], [float(h.y) for h in humans])
+        for h in humans:
+            hd = _heading(h)
+            if hd is not None:
+                self._arrow(float(h.x), float(h.y), hd, 0.6, PERSON_COLOR)
+        x0, x1, y0, y1 = grid.extent
+        self.ax.set_xlim(x0, x1)  # tracks or arrows outside the map must not widen the view
+        self.ax.set_ylim(y0, y1)
+
+
+def _check(frame, k: int) -> None:
+    for name in ("semantic", "classic"):
+        a = getattr(frame, name)
+        if a.shape != frame.grid.shape or a.dtype != np.uint8:
+            raise VideoError(f"frame {k}: {name} must be uint8 of the grid's shape "
+                             f"{frame.grid.shape}, got {a.dtype} {a.shape}")
+
+
+def _class_names(frame) -> tuple[str, ...]:
+    obs = getattr(frame, "obstacles", None)
+    return tuple(obs.names) if obs is not None else valid_class_names()
+
+
+class FrameRenderer:
+    """Draws frames of one sequence into RGB uint8 images of ``size`` (W, H) pixels; keeps
+    the robot's path and the people's tracks between calls."""
+
+    def __init__(self, size: tuple[int, int] = VIDEO_SIZE, params=None, title: str = ""):
+        matplotlib.use("Agg")
+        w, h = size
+        if w < 160 or h < 160:
+            raise VideoError(f"video size {w}x{h} px is too small; at least 160x160")
+        # H.264 (yuv420p) and its macroblocks want multiples of 16: round down, not resize.
+        self.size = (w // 16 * 16, h // 16 * 16)
+        self.params, self.title = params, title
+        self.history = _History()
+        self.fig = plt.figure(figsize=(self.size[0] / _DPI, self.size[1] / _DPI), dpi=_DPI)
+        # fixed axes (no layout engine): every frame has exactly the same geometry
+        self.axes = [self.fig.add_axes((0.04, 0.13, 0.44, 0.77)),
+                     self.fig.add_axes((0.54, 0.13, 0.44, 0.77))]
+        self._legend = None
+        self._panels: list[_Panel] = []
+        self._time = self.fig.text(0.5, 0.96, "", ha="center", va="center", fontsize=11,
+                                   family="monospace")
+        self.count = 0
+
+    def render(self, frame) -> np.ndarray:
+        _check(frame, self.count)
+        if self._legend is None:
+            names = _class_names(frame)
+            self.colors = class_colors(names)
+            entries = _legend_entries(names, self.colors, self.params)
+            self._legend = self.fig.legend([e for e, _ in entries], [t for _, t in entries],
+                                           loc="lower center", ncol=5, fontsize=8,
+                                           frameon=False)
+            classic_r = ""
+            if self.params is not None:
+                classic_r = f" ({self.params.classic.inflation_radius:.1f} m)"
+            self.axes[0].set_title(f"classic: one margin{classic_r}", fontsize=10)
+            self.axes[1].set_title("semantic: margin per safety class", fontsize=10)
+            self._panels = [_Panel(ax, self.colors) for ax in self.axes]
+        self.history.add(frame)
+        self._panels[0].update(frame, frame.classic, self.history)
+        self._panels[1].update(frame, frame.semantic, self.history)
+        head = f"{self.title}   " if self.title else ""
+        self._time.set_text(f"{head}t = {float(frame.t_s):6.2f} s")
+        self.fig.canvas.draw()
+        self.count += 1
+        rgba = np.asarray(self.fig.canvas.buffer_rgba())
+        return np.ascontiguousarray(rgba[..., :3])
+
+    def close(self) -> None:
+        plt.close(self.fig)
+
+
+def write_video(path: str | os.PathLike, frames: Iterable, *, fps: float = 10.0,
+                size: tuple[int, int] = VIDEO_SIZE, params=None, title: str = "") -> Path:
+    """Write the side-by-side video of ``frames`` (drawn one at a time, so a generator of
+    fused updates streams) and return its path, written atomically.
+
+    ``path`` ending in ``.mp4``: H.264 at ``fps`` frames per second, ``size`` (W, H) pixels
+    rounded down to multiples of 16. Without an ffmpeg binary, or for a ``.gif`` path, a
+    GIF (Pillow) at ``path`` with suffix ``.gif``. ``params``: the CostmapParams whose
+    margins the legend names.
+    """
+    path = Path(path)
+    if not fps > 0:
+        raise VideoError(f"fps must be positive, got {fps}")
+    gif = path.suffix.lower() == ".gif"
+    if not gif and video_encoder() is None:
+        log.warning("no ffmpeg binary (imageio-ffmpeg): writing a GIF instead of %s", path)
+        gif = True
+    if gif:
+        path = path.with_suffix(".gif")
+    renderer = FrameRenderer(size, params, title)
+    try:
+        if gif:
+            images = [Image.fromarray(renderer.render(f)) for f in frames]
+            if not images:
+                raise VideoError(f"{path}: no frames to write")
+            buf = io.BytesIO()
+            images[0].save(buf, format="GIF", save_all=True, append_images=images[1:],
+                           duration=max(20, int(round(1000 / fps))), loop=0)
+            return write_bytes(path, buf.getvalue())
+        with atomic_path(path) as tmp:
+            writer = imageio.get_writer(str(tmp), format="FFMPEG", mode="I", fps=fps,
+                                        codec="libx264", pixelformat="yuv420p", quality=7,
+                                        macro_block_size=16, ffmpeg_log_level="error")
+            try:
+                for f in frames:
+                    writer.append_data(renderer.render(f))
+            finally:
+                writer.close()
+            if renderer.count == 0:
+                raise VideoError(f"{path}: no frames to write")
+        return path
+    finally:
+        renderer.close()
+
+
+def write_frame_strip(path: str | os.PathLike, frames: Sequence, *, count: int = 4,
+                      params=None, title: str = "") -> Path:
+    """PNG of ``count`` frames evenly spread over ``frames`` (first and last included):
+    one column per frame, classic on top, semantic below, with the path and tracks up to
+    that frame and one legend; written atomically."""
+    frames = list(frames)
+    if not frames:
+        raise VideoError(f"{path}: no frames for a strip")
+    count = max(1, min(count, len(frames)))
+    picks = sorted({int(round(i)) for i in np.linspace(0, len(frames) - 1, count)})
+    matplotlib.use("Agg")
+    names = _class_names(frames[0])
+    colors = class_colors(names)
+    fig, axes = plt.subplots(2, len(picks), figsize=(3.0 * len(picks), 6.6), squeeze=False,
+                             constrained_layout=True)
+    history, k = _History(), 0
+    try:
+        for col, pick in enumerate(picks):
+            while k <= pick:  # the path and tracks up to this frame
+                _check(frames[k], k)
+                history.add(frames[k])
+                k += 1
+            f = frames[pick]
+            for row, (costs, name) in enumerate(((f.classic, "classic"),
+                                                 (f.semantic, "semantic"))):
+                ax = axes[row][col]
+                _Panel(ax, colors).update(f, costs, history)
+                ax.set_title(f"{name}, t = {float(f.t_s):.1f} s", fontsize=9)
+        entries = _legend_entries(names, colors, params)
+        fig.legend([e for e, _ in entries], [t for _, t in entries], loc="outside lower center",
+                   ncol=min(5, len(entries)), fontsize=8, frameon=False)
+        if title:
+            fig.suptitle(title)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=100)
+    finally:
+        plt.close(fig)
+    return write_bytes(path, buf.getvalue())

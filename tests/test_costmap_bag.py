@@ -1,0 +1,333 @@
+"""ROS 2 bags: fused costmaps written and read back, a raw sequence folder exported and read
+back frame for frame, conventions (REP 103 optical frame, OccupancyGrid order) and errors."""
+
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader, Writer
+
+from riskmap.costmap.bag import (
+    CLASSIC_TOPIC,
+    DEFAULT_START_NS,
+    LINK_FROM_OPTICAL,
+    SEMANTIC_TOPIC,
+    TYPESTORE,
+    BagError,
+    CostmapFrame,
+    Topics,
+    export_sequence_bag,
+    matrix_from_quaternion,
+    quaternion_from_matrix,
+    read_costmap_bag,
+    read_pose_bag,
+    read_rgbd_bag,
+    write_costmap_bag,
+)
+from riskmap.costmap.geometry import GridSpec
+from riskmap.costmap.inflation import translate_to_occupancy
+from riskmap.costmap.social import Human
+from riskmap.data.exr import read_depth, write_exr
+from riskmap.utils.atomic import write_json
+
+
+def _camera_rotation(yaw, pitch_deg=-5.0):
+    """4x4 world-from-camera rotation (OpenCV axes) of a camera looking along ``yaw``,
+    pitched down by -pitch_deg: the renderer's convention, built independently here."""
+    fwd = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    left = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+    p = math.radians(pitch_deg)
+    z = math.cos(p) * fwd + math.sin(p) * np.array([0, 0, 1.0])  # optical axis
+    x = -left  # image right
+    y = np.cross(z, x)  # image down
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2] = x, y, z
+    return T
+
+
+def make_sequence(raw, n=4, w=32, h=24, fps=10.0, seed=0):
+    """A raw sequence folder as the renderer writes it (sequence.json, images, depth EXR,
+    camera files), with random pixels, depth with holes and a robot driving a curve."""
+    rng = np.random.default_rng(seed)
+    K = [[30.0, 0.0, (w - 1) / 2], [0.0, 31.0, (h - 1) / 2], [0.0, 0.0, 1.0]]
+    frames = []
+    for k in range(n):
+        stem = f"{k:06d}"
+        t = k / fps
+        x, y, yaw = 1.0 + 0.1 * k, 2.0 + 0.02 * k * k, 0.3 + 0.05 * k
+        T = _camera_rotation(yaw)
+        T[:3, 3] = (x + 0.1 * math.cos(yaw), y + 0.1 * math.sin(yaw), 1.2)
+        rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+        (raw / "images").mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(raw / "images" / f"{stem}.png"), rgb[..., ::-1])
+        depth = rng.uniform(0.5, 8.0, (h, w)).astype(np.float32)
+        depth[rng.random((h, w)) < 0.1] = np.inf
+        (raw / "depth").mkdir(exist_ok=True)
+        write_exr(raw / "depth" / f"{stem}.exr", {"depth": depth})
+        write_json(raw / "cameras" / f"{stem}.json",
+                   {"width": w, "height": h, "K": K, "world_from_camera": T.tolist()})
+        frames.append({"stem": stem, "frame": k, "t": t, "robot": {"x": x, "y": y, "yaw": yaw},
+                       "camera_file": f"cameras/{stem}.json", "world_from_camera": T.tolist()})
+    write_json(raw / "sequence.json", {"fps": fps, "num_frames": n, "frames": frames})
+    return frames
+
+
+@pytest.fixture
+def sequence(tmp_path):
+    raw = tmp_path / "layout_0000"
+    frames = make_sequence(raw)
+    return raw, frames
+
+
+def test_optical_frame_rotation_is_rep103():
+    # camera_link x forward, y left, z up; optical z forward, x right, y down.
+    R = LINK_FROM_OPTICAL[:3, :3]
+    assert np.allclose(R @ [0, 0, 1], [1, 0, 0])  # optical z = link x (forward)
+    assert np.allclose(R @ [1, 0, 0], [0, -1, 0])  # optical x = right = -link y
+    assert np.allclose(R @ [0, 1, 0], [0, 0, -1])  # optical y = down = -link z
+    assert np.allclose(quaternion_from_matrix(R), (-0.5, 0.5, -0.5, 0.5))
+
+
+def test_quaternion_round_trip():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q = rng.normal(size=4)
+        R = matrix_from_quaternion(*q)
+        assert np.allclose(matrix_from_quaternion(*quaternion_from_matrix(R)), R, atol=1e-12)
+
+
+def _frames(n=3):
+    rng = np.random.default_rng(7)
+    out = []
+    for k in range(n):
+        # a rolling window: the origin moves with the robot
+        grid = GridSpec(40, 30, 0.05, -1.0 + 0.05 * k, -0.75)
+        sem = rng.integers(0, 256, grid.shape, dtype=np.uint8)
+        sem[0, :3] = (0, 254, 255)
+        cla = rng.integers(0, 256, grid.shape, dtype=np.uint8)
+        out.append(CostmapFrame(0.1 * k, grid, sem, cla, (0.05 * k, 0.0, 0.2 * k),
+                                (Human(0.5, 0.2 * k, 1.0, 0.0, track_id=1),)))
+    return out
+
+
+def test_costmap_bag_reads_back_to_the_same_grids(tmp_path):
+    frames = _frames()
+    bag = write_costmap_bag(tmp_path / "costmaps", frames)
+    assert (bag / "metadata.yaml").is_file()
+    for topic, attr in ((SEMANTIC_TOPIC, "semantic"), (CLASSIC_TOPIC, "classic")):
+        msgs = read_costmap_bag(bag, topic)
+        assert len(msgs) == len(frames)
+        for m, f in zip(msgs, frames):
+            assert m.frame_id == "map"
+            assert m.stamp_ns == DEFAULT_START_NS + round(f.t_s * 1e9)
+            assert m.grid == f.grid
+            assert np.array_equal(m.occupancy, translate_to_occupancy(getattr(f, attr)))
+    # Nav2's translation: row-major from the origin, 0 -> 0, 254 -> 100, 255 -> -1
+    first = read_costmap_bag(bag, SEMANTIC_TOPIC)[0].occupancy
+    assert list(first[0, :3]) == [0, 100, -1]
+    poses = read_pose_bag(bag)
+    assert np.allclose([p for _, p in poses], [f.robot for f in frames], atol=1e-12)
+
+
+def test_costmap_bag_replaces_an_old_bag_and_leaves_no_temp(tmp_path):
+    out = tmp_path / "costmaps"
+    write_costmap_bag(out, _frames(2))
+    write_costmap_bag(out, _frames(3))
+    assert len(read_costmap_bag(out)) == 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["costmaps"]
+
+
+def test_costmap_bag_refuses_frames_out_of_time_order(tmp_path):
+    frames = _frames(2)
+    with pytest.raises(BagError, match="times must increase"):
+        write_costmap_bag(tmp_path / "bad", frames[::-1])
+    assert not any(tmp_path.iterdir())  # nothing half-written left
+
+
+@pytest.mark.parametrize("encoding", ["32FC1", "16UC1"])
+def test_exported_sequence_reads_back_to_the_same_frames(tmp_path, sequence, encoding):
+    raw, records = sequence
+    bag = export_sequence_bag(raw, tmp_path / "walk", depth_encoding=encoding)
+    frames = read_rgbd_bag(bag)
+    assert len(frames) == len(records)
+    for f, r in zip(frames, records):
+        stem = r["stem"]
+        cam = json.loads((raw / "cameras" / f"{stem}.json").read_text())
+        assert f.t_s == pytest.approx(r["t"], abs=1e-9)
+        rgb = cv2.imread(str(raw / "images" / f"{stem}.png"))[..., ::-1]
+        assert np.array_equal(f.rgb, rgb)
+        assert np.array_equal(f.image_bgr, rgb[..., ::-1])
+        depth = read_depth(raw / "depth" / f"{stem}.exr")
+        if encoding == "32FC1":
+            assert np.array_equal(f.depth, depth)  # exact, inf kept
+        else:
+            ok = np.isfinite(depth)
+            assert np.all(np.isinf(f.depth[~ok]))
+            assert np.abs(f.depth[ok] - depth[ok]).max() <= 0.0005 + 1e-6  # mm rounding
+        assert np.array_equal(f.camera.K, np.array(cam["K"]))
+        assert (f.camera.width, f.camera.height) == (cam["width"], cam["height"])
+        assert np.allclose(f.camera.world_from_camera, np.array(cam["world_from_camera"]),
+                           atol=1e-9)
+        assert f.robot == pytest.approx((r["robot"]["x"], r["robot"]["y"], r["robot"]["yaw"]))
+
+
+def test_camera_pose_from_a_pose_topic_and_tf_interpolation(tmp_path, sequence):
+    raw, records = sequence
+    bag = export_sequence_bag(raw, tmp_path / "walk")
+    # Rewrite the bag: the optical frame's pose on a PoseStamped topic, the tf tree dropped.
+    out = tmp_path / "posed"
+    with Reader(bag) as r, Writer(out, version=9) as w:
+        conns = {}
+        for c in r.connections:
+            if c.topic != "/tf":
+                conns[c.id] = w.add_connection(c.topic, c.msgtype, typestore=TYPESTORE)
+        pose_c = w.add_connection("/camera/pose", "geometry_msgs/msg/PoseStamped",
+                                  typestore=TYPESTORE)
+        for c, t, raw_msg in r.messages():
+            if c.id in conns:
+                w.write(conns[c.id], t, raw_msg)
+        T_ = TYPESTORE.types
+        # only every other pose: the frames between are interpolated (slerp + linear)
+        for rec in records[::2] + ([records[-1]] if len(records) % 2 == 0 else []):
+            T = np.array(rec["world_from_camera"])
+            stamp = DEFAULT_START_NS + round(rec["t"] * 1e9)
+            q = quaternion_from_matrix(T[:3, :3])
+            msg = T_["geometry_msgs/msg/PoseStamped"](
+                header=T_["std_msgs/msg/Header"](
+                    stamp=T_["builtin_interfaces/msg/Time"](sec=stamp // 10**9,
+                                                            nanosec=stamp % 10**9),
+                    frame_id="map"),
+                pose=T_["geometry_msgs/msg/Pose"](
+                    position=T_["geometry_msgs/msg/Point"](x=T[0, 3], y=T[1, 3], z=T[2, 3]),
+                    orientation=T_["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2],
+                                                                   w=q[3])))
+            w.write(pose_c, stamp, TYPESTORE.serialize_cdr(msg, msg.__msgtype__))
+    with pytest.raises(BagError, match="no transform from frame 'camera_color_optical_frame'"):
+        read_rgbd_bag(out)
+    frames = read_rgbd_bag(out, pose_topic="/camera/pose")
+    assert frames[0].robot is None  # no base_link in this bag
+    for f, rec in zip(frames, records):
+        T = np.array(rec["world_from_camera"])
+        # sampled poses exact; interpolated ones within the curve's deviation from a chord
+        assert np.allclose(f.camera.world_from_camera, T, atol=0.02)
+    assert np.allclose(frames[0].camera.world_from_camera,
+                       np.array(records[0]["world_from_camera"]), atol=1e-9)
+
+
+def test_missing_topic_names_the_topic_and_the_bag(tmp_path, sequence):
+    raw, _ = sequence
+    bag = export_sequence_bag(raw, tmp_path / "walk")
+    with pytest.raises(BagError) as e:
+        read_rgbd_bag(bag, Topics(depth="/camera/depth/image_rect_raw"))
+    msg = str(e.value)
+    assert "/camera/depth/image_rect_raw" in msg and str(bag) in msg
+    assert "/camera/aligned_depth_to_color/image_raw" in msg  # lists what the bag has
+    with pytest.raises(BagError, match="no topic /missing/pose"):
+        read_rgbd_bag(bag, pose_topic="/missing/pose")
+    with pytest.raises(BagError, match="is sensor_msgs/msg/CameraInfo, expected"):
+        read_rgbd_bag(bag, Topics(rgb="/camera/color/camera_info"))
+    with pytest.raises(BagError, match="not found"):
+        read_rgbd_bag(tmp_path / "nope")
+
+
+def test_mismatched_camera_info_is_refused(tmp_path, sequence):
+    raw, records = sequence
+    cam = raw / "cameras" / f"{records[1]['stem']}.json"
+    data = json.loads(cam.read_text())
+    data["width"] = 64
+    write_json(cam, data)
+    with pytest.raises(BagError, match="disagree"):
+        export_sequence_bag(raw, tmp_path / "walk")
+    assert not (tmp_path / "walk").exists()
+
+
+def test_frames_out_of_time_order_are_refused(tmp_path, sequence):
+    raw, _ = sequence
+    seq = json.loads((raw / "sequence.json").read_text())
+    seq["frames"][1]["t"], seq["frames"][2]["t"] = seq["frames"][2]["t"], seq["frames"][1]["t"]
+    write_json(raw / "sequence.json", seq)
+    with pytest.raises(BagError, match="sequence.json: frame 000002 .* time order"):
+        export_sequence_bag(raw, tmp_path / "walk")
+
+
+def test_unsorted_stamps_in_a_bag_are_refused(tmp_path, sequence):
+    raw, _ = sequence
+    bag = export_sequence_bag(raw, tmp_path / "walk")
+    out = tmp_path / "shuffled"
+    with Reader(bag) as r, Writer(out, version=9) as w:
+        conns = {c.id: w.add_connection(c.topic, c.msgtype, typestore=TYPESTORE)
+                 for c in r.connections}
+        msgs = list(r.messages())
+        rgb = [m for m in msgs if m[0].topic == Topics().rgb]
+        rest = [m for m in msgs if m[0].topic != Topics().rgb]
+        # the bag orders by receive time: frame 1's image arrives first, then frame 0's
+        swapped = [(rgb[0][0], rgb[0][1], rgb[1][2]), (rgb[1][0], rgb[1][1], rgb[0][2])]
+        for c, t, data in rest + swapped + rgb[2:]:
+            w.write(conns[c.id], t, data)
+    with pytest.raises(BagError, match=r"/camera/color/image_raw: header stamps out of time"):
+        read_rgbd_bag(out)
+
+
+def test_a_bag_in_an_unknown_format_gives_a_clear_error(tmp_path):
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "metadata.yaml").write_text("not: a bag\n")
+    with pytest.raises(BagError, match="unreadable"):
+        read_rgbd_bag(tmp_path / "junk")
+
+
+def _rewrite(bag, out, edit):
+    """Copy a bag, passing each deserialized message of a topic through ``edit(topic, msg)``."""
+    with Reader(bag) as r, Writer(out, version=9) as w:
+        conns = {c.id: w.add_connection(c.topic, c.msgtype, typestore=TYPESTORE)
+                 for c in r.connections}
+        for c, t, data in r.messages():
+            msg = edit(c.topic, TYPESTORE.deserialize_cdr(data, c.msgtype))
+            w.write(conns[c.id], t, TYPESTORE.serialize_cdr(msg, c.msgtype))
+    return out
+
+
+def test_camera_info_of_another_camera_is_refused(tmp_path, sequence):
+    raw, _ = sequence
+    bag = export_sequence_bag(raw, tmp_path / "walk")
+
+    def wider(topic, msg):
+        if topic == Topics().info:
+            msg.width = 64
+        return msg
+
+    with pytest.raises(BagError) as e:
+        read_rgbd_bag(_rewrite(bag, tmp_path / "wide", wider))
+    assert "camera_info topic /camera/color/camera_info is for a 64x24 px camera" in str(e.value)
+    assert str(tmp_path / "wide") in str(e.value)
+
+
+def test_depth_in_another_frame_is_refused(tmp_path, sequence):
+    raw, _ = sequence
+    bag = export_sequence_bag(raw, tmp_path / "walk")
+
+    def other_frame(topic, msg):
+        if topic == Topics().depth:
+            msg.header.frame_id = "camera_depth_optical_frame"
+        return msg
+
+    with pytest.raises(BagError, match="is not registered to colour topic"):
+        read_rgbd_bag(_rewrite(bag, tmp_path / "depth", other_frame))
+
+
+def test_bgr8_and_padded_rows_decode_to_the_same_rgb(tmp_path, sequence):
+    raw, _ = sequence
+    bag = export_sequence_bag(raw, tmp_path / "walk")
+    want = [f.rgb for f in read_rgbd_bag(bag)]
+
+    def bgr_padded(topic, msg):
+        if topic == Topics().rgb:
+            img = np.asarray(msg.data).reshape(msg.height, msg.width, 3)[..., ::-1]
+            pad = np.zeros((msg.height, msg.width * 3 + 4), np.uint8)
+            pad[:, :msg.width * 3] = img.reshape(msg.height, -1)
+            msg.encoding, msg.step, msg.data = "bgr8", msg.width * 3 + 4, pad.ravel()
+        return msg
+
+    got = [f.rgb for f in read_rgbd_bag(_rewrite(bag, tmp_path / "bgr", bgr_padded))]
+    assert all(np.array_equal(a, b) for a, b in zip(got, want))
