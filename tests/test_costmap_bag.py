@@ -26,10 +26,15 @@ from riskmap.costmap.bag import (
     read_rgbd_bag,
     write_costmap_bag,
 )
+from riskmap.costmap.frame import Detection, RobotPose
+from riskmap.costmap.fusion import FusionFrame, fuse_sequence
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.inflation import translate_to_occupancy
+from riskmap.costmap.params import CostmapParams
+from riskmap.costmap.sequence import sequence_frames
 from riskmap.costmap.social import Human
 from riskmap.data.exr import read_depth, write_exr
+from riskmap.data.sequence import SequenceError, read_sequence
 from riskmap.utils.atomic import write_json
 
 
@@ -71,6 +76,7 @@ def make_sequence(raw, n=4, w=32, h=24, fps=10.0, seed=0):
         frames.append({"stem": stem, "frame": k, "t": t, "robot": {"x": x, "y": y, "yaw": yaw},
                        "camera_file": f"cameras/{stem}.json", "world_from_camera": T.tolist()})
     write_json(raw / "sequence.json", {"fps": fps, "num_frames": n, "frames": frames})
+    write_json(raw / "scene.json", {"instances": {}, "people": {}})
     return frames
 
 
@@ -238,9 +244,18 @@ def test_mismatched_camera_info_is_refused(tmp_path, sequence):
     data = json.loads(cam.read_text())
     data["width"] = 64
     write_json(cam, data)
-    with pytest.raises(BagError, match="disagree"):
+    with pytest.raises(SequenceError, match="a sequence has one camera"):
         export_sequence_bag(raw, tmp_path / "walk")
     assert not (tmp_path / "walk").exists()
+
+
+def test_image_and_camera_of_different_sizes_are_refused(tmp_path, sequence):
+    raw, records = sequence
+    small = np.zeros((10, 12, 3), np.uint8)
+    cv2.imwrite(str(raw / "images" / f"{records[2]['stem']}.png"), small)
+    with pytest.raises(BagError, match=r"frame 000002 .*image 12x10.* disagree"):
+        export_sequence_bag(raw, tmp_path / "walk")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["layout_0000"]
 
 
 def test_frames_out_of_time_order_are_refused(tmp_path, sequence):
@@ -248,7 +263,7 @@ def test_frames_out_of_time_order_are_refused(tmp_path, sequence):
     seq = json.loads((raw / "sequence.json").read_text())
     seq["frames"][1]["t"], seq["frames"][2]["t"] = seq["frames"][2]["t"], seq["frames"][1]["t"]
     write_json(raw / "sequence.json", seq)
-    with pytest.raises(BagError, match="sequence.json: frame 000002 .* time order"):
+    with pytest.raises(SequenceError, match="sequence.json: frames out of time order"):
         export_sequence_bag(raw, tmp_path / "walk")
 
 
@@ -331,3 +346,25 @@ def test_bgr8_and_padded_rows_decode_to_the_same_rgb(tmp_path, sequence):
 
     got = [f.rgb for f in read_rgbd_bag(_rewrite(bag, tmp_path / "bgr", bgr_padded))]
     assert all(np.array_equal(a, b) for a, b in zip(got, want))
+
+
+def test_exported_bag_fuses_to_the_same_costmaps_as_the_raw_folder(tmp_path):
+    raw = tmp_path / "layout_0000"
+    make_sequence(raw, n=5, w=64, h=48)
+    bag = export_sequence_bag(raw, tmp_path / "walk")
+    mask = np.zeros((48, 64), bool)
+    mask[10:30, 20:40] = True
+    dets = [Detection(mask, "static"), Detection(~mask, "dynamic")]
+    params = CostmapParams()
+    grid = GridSpec.centred(1.5, 2.2, 12.0, 12.0, 0.05)
+    from_raw = sequence_frames(read_sequence(raw), lambda paths: dets)
+    from_bag = (FusionFrame(f.t_s, dets, f.depth, f.camera, RobotPose(*f.robot), str(k))
+                for k, f in enumerate(read_rgbd_bag(bag)))
+    a = list(fuse_sequence(from_raw, params, grid))
+    b = list(fuse_sequence(from_bag, params, grid))
+    assert len(a) == len(b) == 5
+    assert a[-1].update.marked or any(x.update.marked for x in a)  # the frames mark cells
+    for x, y in zip(a, b):
+        assert x.t_s == pytest.approx(y.t_s, abs=1e-9)
+        assert np.array_equal(x.semantic, y.semantic)
+        assert np.array_equal(x.classic, y.classic)

@@ -8,6 +8,7 @@ from PIL import Image
 
 from riskmap.costmap import video
 from riskmap.costmap.bag import CostmapFrame
+from riskmap.costmap.frame import RobotPose
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.layers import ObstacleGrid, classic_costmap, semantic_costmap
 from riskmap.costmap.params import CostmapParams
@@ -33,10 +34,11 @@ def walk(n=5, rolling=False):
         hx = -1.0 + 0.2 * k
         obs.add_points("human", np.array([[hx, -1.0]]))
         people = (Human(hx, -1.0, 2.0, 0.0, track_id=4),)
+        robot = (-2.0 + 0.2 * k, 0.0, 0.1 * k)
+        if k % 2:  # poses as RobotPose objects too (the fusion's)
+            robot = RobotPose(*robot)
         out.append(CostmapFrame(0.1 * k, grid, semantic_costmap(obs, params, list(people)),
-                                classic_costmap(obs, params), (-2.0 + 0.2 * k, 0.0, 0.1 * k),
-                                people))
-        object.__setattr__(out[-1], "obstacles", obs)
+                                classic_costmap(obs, params), robot, people, obs))
     return out, params
 
 
@@ -110,6 +112,8 @@ def test_bad_frame_is_refused_and_leaves_no_file(tmp_path):
     bad = CostmapFrame(0.2, frames[0].grid, frames[0].semantic[:-1], frames[0].classic)
     with pytest.raises(VideoError, match="frame 2: semantic must be uint8"):
         write_video(tmp_path / "bad.mp4", frames + [bad], size=(320, 192))
+    with pytest.raises(VideoError, match="no frames"):
+        write_video(tmp_path / "empty.mp4", [], size=(320, 192))
     assert not any(tmp_path.iterdir())
 
 

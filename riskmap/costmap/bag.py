@@ -22,7 +22,6 @@ sequence's t = 0 is :data:`DEFAULT_START_NS` unless told otherwise.
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import math
 import os
@@ -37,9 +36,10 @@ from rosbags.interfaces import QosTime as _QosTime
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_typestore
 
-from riskmap.costmap.geometry import Camera, GeometryError, GridSpec, load_camera
+from riskmap.costmap.geometry import Camera, GridSpec
 from riskmap.costmap.inflation import translate_to_occupancy
 from riskmap.data.exr import ExrError, read_depth
+from riskmap.data.sequence import read_sequence
 from riskmap.utils.atomic import replace_dir
 from riskmap.utils.image import ImageReadError, read_rgb
 
@@ -100,16 +100,19 @@ class Topics:
 class CostmapFrame:
     """One fused update to write: time ``t_s`` (s from the sequence's start), its ``grid``,
     uint8 costs ``semantic`` and ``classic`` (H, W; row 0 = lowest y), the robot's floor pose
-    (x m, y m, yaw rad) or None, and the people (objects with ``x``, ``y`` m and optional
-    ``vx``, ``vy`` m/s, ``heading`` rad, ``track_id``; e.g. :class:`~riskmap.costmap.Human`).
-    Any object with these attributes will do."""
+    ((x m, y m, yaw rad), a :class:`~riskmap.costmap.frame.RobotPose` or None), the people
+    (objects with ``x``, ``y`` m and optional ``vx``, ``vy`` m/s, ``heading`` rad,
+    ``track_id``; e.g. :class:`~riskmap.costmap.social.Human`) and, for the video's class
+    colours, the :class:`~riskmap.costmap.layers.ObstacleGrid` of the marks (or None). Any
+    object with these attributes will do (e.g. a ``fusion.FusedFrame``)."""
 
     t_s: float
     grid: GridSpec
     semantic: np.ndarray
     classic: np.ndarray
-    robot: tuple[float, float, float] | None = None
+    robot: object = None
     humans: tuple = ()
+    obstacles: object = None
 
 
 @dataclass(frozen=True)
@@ -402,47 +405,88 @@ def _pose_array(humans, stamp_ns: int):
     return _T["geometry_msgs/msg/PoseArray"](header=_header(stamp_ns, MAP_FRAME), poses=poses)
 
 
-def write_costmap_bag(path: str | os.PathLike, frames: Iterable, *,
-                      start_ns: int = DEFAULT_START_NS, storage: str = "mcap",
-                      semantic_topic: str = SEMANTIC_TOPIC,
-                      classic_topic: str = CLASSIC_TOPIC) -> Path:
-    """Write a ROS 2 bag of fused costmaps; replaces ``path`` (a folder) atomically.
+def floor_pose(robot) -> tuple[float, float, float] | None:
+    """(x m, y m, yaw rad) of a pose given as a tuple or an object with ``x``, ``y``, ``yaw``
+    (e.g. :class:`~riskmap.costmap.frame.RobotPose`); None stays None."""
+    if robot is None:
+        return None
+    if hasattr(robot, "x"):
+        return float(robot.x), float(robot.y), float(getattr(robot, "yaw", 0.0))
+    x, y, yaw = (float(v) for v in robot)
+    return x, y, yaw
 
-    ``frames``: :class:`CostmapFrame` s (or objects with their attributes), times strictly
-    increasing. Per frame at ``start_ns + t_s``: an OccupancyGrid on ``semantic_topic`` and
+
+class CostmapBagWriter:
+    """Streams fused costmaps into a ROS 2 bag at ``path`` (a folder), replaced atomically
+    on :meth:`close`; use as a context manager (an error leaves the old bag, if any).
+
+    Per :meth:`add` (a :class:`CostmapFrame` or an object with its attributes, times
+    strictly increasing) at ``start_ns + t_s``: an OccupancyGrid on ``semantic_topic`` and
     ``classic_topic`` (latched QoS, frame ``map``), the robot on ``/robot_pose``
     (PoseStamped in ``map``) and in ``/tf`` (``map`` -> ``odom`` identity, ``odom`` ->
-    ``base_link``), and the people on ``/tracked_people`` (PoseArray, heading = direction of
-    motion). ``storage``: ``mcap`` (ROS 2 Jazzy's default, opened by Foxglove as it is) or
-    ``sqlite3``.
+    ``base_link``), and the people on ``/tracked_people`` (PoseArray in ``map``, each
+    orientation the direction of motion). ``storage``: ``mcap`` (ROS 2 Jazzy's default;
+    Foxglove opens it as it is) or ``sqlite3``.
     """
-    out = _BagWriter(path, storage)
-    try:
-        last, n = None, 0
+
+    def __init__(self, path: str | os.PathLike, *, start_ns: int = DEFAULT_START_NS,
+                 storage: str = "mcap", semantic_topic: str = SEMANTIC_TOPIC,
+                 classic_topic: str = CLASSIC_TOPIC):
+        self.path = Path(path)
+        self.start_ns = int(start_ns)
+        self.topics = (semantic_topic, classic_topic)
+        self._out = _BagWriter(path, storage)
+        self._last: float | None = None
+        self.count = 0
+
+    def add(self, frame) -> None:
+        t = float(frame.t_s)
+        if self._last is not None and not t > self._last:
+            raise BagError(f"{self.path}: frame times must increase, got t = {t} s after "
+                           f"{self._last} s")
+        self._last = t
+        stamp = self.start_ns + int(round(t * 1e9))
+        out = self._out
+        for topic, costs in zip(self.topics, (frame.semantic, frame.classic)):
+            out.write(topic, stamp, occupancy_grid_msg(costs, frame.grid, stamp), LATCHED_QOS)
+        robot = floor_pose(frame.robot)
+        if robot is not None:
+            T = pose_matrix(*robot)
+            out.write(ROBOT_POSE_TOPIC, stamp, _T["geometry_msgs/msg/PoseStamped"](
+                header=_header(stamp, MAP_FRAME), pose=_pose_msg(T)))
+            out.write(TF_TOPIC, stamp, _T["tf2_msgs/msg/TFMessage"](transforms=[
+                _transform_msg(stamp, MAP_FRAME, ODOM_FRAME, np.eye(4)),
+                _transform_msg(stamp, ODOM_FRAME, BASE_FRAME, T)]))
+        out.write(PEOPLE_TOPIC, stamp, _pose_array(getattr(frame, "humans", ()) or (), stamp))
+        self.count += 1
+
+    def close(self) -> Path:
+        """Finish the bag and move it to ``path``."""
+        if self.count == 0:
+            self.abort()
+            raise BagError(f"{self.path}: no frames to write")
+        return self._out.commit()
+
+    def abort(self) -> None:
+        """Drop the staged bag; ``path`` stays as it was."""
+        self._out.abort()
+
+    def __enter__(self) -> CostmapBagWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+def write_costmap_bag(path: str | os.PathLike, frames: Iterable, **options) -> Path:
+    """Write ``frames`` with a :class:`CostmapBagWriter` (same options); returns ``path``."""
+    with CostmapBagWriter(path, **options) as w:
         for fr in frames:
-            t = float(fr.t_s)
-            if last is not None and not t > last:
-                raise BagError(f"{path}: frame times must increase, got t = {t} s after "
-                               f"{last} s")
-            last, n = t, n + 1
-            stamp = int(start_ns) + int(round(t * 1e9))
-            for topic, costs in ((semantic_topic, fr.semantic), (classic_topic, fr.classic)):
-                out.write(topic, stamp, occupancy_grid_msg(costs, fr.grid, stamp), LATCHED_QOS)
-            if fr.robot is not None:
-                x, y, yaw = (float(v) for v in fr.robot)
-                T = pose_matrix(x, y, yaw)
-                out.write(ROBOT_POSE_TOPIC, stamp, _T["geometry_msgs/msg/PoseStamped"](
-                    header=_header(stamp, MAP_FRAME), pose=_pose_msg(T)))
-                out.write(TF_TOPIC, stamp, _T["tf2_msgs/msg/TFMessage"](transforms=[
-                    _transform_msg(stamp, MAP_FRAME, ODOM_FRAME, np.eye(4)),
-                    _transform_msg(stamp, ODOM_FRAME, BASE_FRAME, T)]))
-            out.write(PEOPLE_TOPIC, stamp, _pose_array(getattr(fr, "humans", ()) or (), stamp))
-        if n == 0:
-            raise BagError(f"{path}: no frames to write")
-        return out.commit()
-    except BaseException:
-        out.abort()
-        raise
+            w.add(fr)
+    return w.path
 
 
 # ---------------------------------------------------------------------------- reading
@@ -758,59 +802,13 @@ def camera_info_msg(camera: Camera, stamp_ns: int, frame_id: str = OPTICAL_FRAME
         p=P.ravel(), binning_x=0, binning_y=0, roi=roi)
 
 
-@dataclass(frozen=True)
-class SequenceFrame:
-    """One frame of a raw sequence folder: stem, time (s), the robot's floor pose
-    (x m, y m, yaw rad) and the paths of its image, depth and camera files."""
-
-    stem: str
-    t_s: float
-    robot: tuple[float, float, float]
-    image: Path
-    depth: Path
-    camera: Path
-
-
-def sequence_frames(raw_dir: str | os.PathLike) -> list[SequenceFrame]:
-    """The frames listed by a raw folder's ``sequence.json`` (docs/dataset.md), checked:
-    times strictly increasing and every frame's files present."""
-    raw = Path(raw_dir)
-    seq = raw / "sequence.json"
-    if not seq.is_file():
-        raise BagError(f"{seq} not found; pass the raw folder of a sequence render "
-                       "(tools/render_dataset.py --sequence)")
-    try:
-        data = json.loads(seq.read_text())
-        records = data["frames"]
-        frames = [SequenceFrame(str(r["stem"]), float(r["t"]),
-                                (float(r["robot"]["x"]), float(r["robot"]["y"]),
-                                 float(r["robot"]["yaw"])),
-                                raw / "images" / f"{r['stem']}.png",
-                                raw / "depth" / f"{r['stem']}.exr",
-                                raw / r.get("camera_file", f"cameras/{r['stem']}.json"))
-                  for r in records]
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-        raise BagError(f"{seq}: needs frames with stem, t and robot {{x, y, yaw}} ({e!r})"
-                       ) from None
-    if not frames:
-        raise BagError(f"{seq}: no frames")
-    for a, b in zip(frames, frames[1:]):
-        if not b.t_s > a.t_s:
-            raise BagError(f"{seq}: frame {b.stem} at t = {b.t_s} s is not after frame "
-                           f"{a.stem} at t = {a.t_s} s; frames must be in time order")
-    for f in frames:
-        for p, what in ((f.image, "image"), (f.depth, "depth"), (f.camera, "camera file")):
-            if not p.is_file():
-                raise BagError(f"{p} not found: frame {f.stem} of {seq} has no {what}; "
-                               "re-render the sequence with depth and cameras")
-    return frames
-
-
 def export_sequence_bag(raw_dir: str | os.PathLike, out: str | os.PathLike, *,
                         topics: Topics = Topics(), depth_encoding: str = "32FC1",
                         start_ns: int = DEFAULT_START_NS, storage: str = "mcap") -> Path:
-    """Write a raw sequence folder (``sequence.json``, images, depth, cameras) as a ROS 2
-    camera recording that :func:`read_rgbd_bag` reads back; replaces ``out`` atomically.
+    """Write a raw sequence folder (``sequence.json``, images, depth, cameras; read and
+    checked by :func:`riskmap.data.sequence.read_sequence`, whose SequenceError names the bad
+    file) as a ROS 2 camera recording that :func:`read_rgbd_bag` reads back; replaces
+    ``out`` atomically.
 
     Per frame at ``start_ns + t``: colour (rgb8) on ``topics.rgb``, depth on ``topics.depth``
     (``32FC1`` metres exactly, or ``16UC1`` millimetres, 0 = none), CameraInfo on
@@ -823,24 +821,25 @@ def export_sequence_bag(raw_dir: str | os.PathLike, out: str | os.PathLike, *,
     if depth_encoding not in DEPTH_ENCODINGS:
         raise BagError(f"depth encoding {depth_encoding!r}: use one of "
                        f"{', '.join(DEPTH_ENCODINGS)}")
-    frames = sequence_frames(raw_dir)
+    seq = read_sequence(raw_dir)
     writer = _BagWriter(out, storage)
     try:
         optical_from_link = np.linalg.inv(LINK_FROM_OPTICAL)
-        for f in frames:
-            stamp = int(start_ns) + int(round(f.t_s * 1e9))
+        for k in range(len(seq)):
+            paths = seq.paths(k)
+            stamp = int(start_ns) + int(round(float(seq.times[k]) * 1e9))
             try:
-                rgb = read_rgb(f.image)
-                depth = read_depth(f.depth)
-                camera = load_camera(f.camera)
-            except (ImageReadError, ExrError, GeometryError, OSError) as e:
-                raise BagError(f"frame {f.stem} of {raw_dir}: {e}") from None
+                rgb = read_rgb(paths["images"])
+                depth = read_depth(paths["depth"])
+            except (ImageReadError, ExrError, OSError) as e:
+                raise BagError(f"frame {seq.stems[k]} of {seq.raw}: {e}") from None
+            camera = Camera(seq.width, seq.height, seq.K, seq.world_from_camera[k])
             if rgb.shape[:2] != (camera.height, camera.width) or depth.shape != rgb.shape[:2]:
                 raise BagError(
-                    f"frame {f.stem} of {raw_dir}: image {rgb.shape[1]}x{rgb.shape[0]}, depth "
-                    f"{depth.shape[1]}x{depth.shape[0]} and camera file {f.camera} "
+                    f"frame {seq.stems[k]} of {seq.raw}: image {rgb.shape[1]}x{rgb.shape[0]}, "
+                    f"depth {depth.shape[1]}x{depth.shape[0]} and camera {paths['cameras']} "
                     f"({camera.width}x{camera.height}) disagree; re-render the frame")
-            base = pose_matrix(*f.robot)
+            base = pose_matrix(*(float(v) for v in seq.robot[k]))
             base_from_link = np.linalg.inv(base) @ camera.world_from_camera @ optical_from_link
             writer.write(TF_TOPIC, stamp, _T["tf2_msgs/msg/TFMessage"](transforms=[
                 _transform_msg(stamp, MAP_FRAME, ODOM_FRAME, np.eye(4)),

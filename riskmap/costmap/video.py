@@ -30,6 +30,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from PIL import Image
 
+from riskmap.costmap.bag import floor_pose
 from riskmap.costmap.figure import (
     FREE_RGB,
     INSCRIBED_RGB,
@@ -115,8 +116,9 @@ class _History:
         self.tracks: dict[int, list[tuple[float, float]]] = {}
 
     def add(self, frame) -> None:
-        if frame.robot is not None:
-            self.path.append((float(frame.robot[0]), float(frame.robot[1])))
+        robot = floor_pose(frame.robot)
+        if robot is not None:
+            self.path.append(robot[:2])
         for h in getattr(frame, "humans", ()) or ():
             tid = getattr(h, "track_id", None)
             if tid is not None:
@@ -183,8 +185,9 @@ class _Panel:
         for a in self.arrows:
             a.remove()
         self.arrows = []
-        if frame.robot is not None:
-            x, y, yaw = (float(v) for v in frame.robot)
+        robot = floor_pose(frame.robot)
+        if robot is not None:
+            x, y, yaw = robot
             self.robot.set_data([x], [y])
             self._arrow(x, y, yaw, 0.5, ROBOT_COLOR)
         else:
@@ -265,49 +268,100 @@ class FrameRenderer:
         plt.close(self.fig)
 
 
-def write_video(path: str | os.PathLike, frames: Iterable, *, fps: float = 10.0,
-                size: tuple[int, int] = VIDEO_SIZE, params=None, title: str = "") -> Path:
-    """Write the side-by-side video of ``frames`` (drawn one at a time, so a generator of
-    fused updates streams) and return its path, written atomically.
+class VideoWriter:
+    """Streams frames into a video at ``path``, written atomically on :meth:`close`; use as
+    a context manager (an error leaves no file).
 
-    ``path`` ending in ``.mp4``: H.264 at ``fps`` frames per second, ``size`` (W, H) pixels
-    rounded down to multiples of 16. Without an ffmpeg binary, or for a ``.gif`` path, a
-    GIF (Pillow) at ``path`` with suffix ``.gif``. ``params``: the CostmapParams whose
-    margins the legend names.
+    ``path`` ending in ``.mp4``: H.264 (yuv420p) at ``fps`` frames per second, ``size``
+    (W, H) pixels rounded down to multiples of 16. Without an ffmpeg binary, or for a
+    ``.gif`` path, a GIF (Pillow) at ``path`` with suffix ``.gif`` (:attr:`path` says which).
+    ``params``: the CostmapParams whose margins the legend names.
     """
-    path = Path(path)
-    if not fps > 0:
-        raise VideoError(f"fps must be positive, got {fps}")
-    gif = path.suffix.lower() == ".gif"
-    if not gif and video_encoder() is None:
-        log.warning("no ffmpeg binary (imageio-ffmpeg): writing a GIF instead of %s", path)
-        gif = True
-    if gif:
-        path = path.with_suffix(".gif")
-    renderer = FrameRenderer(size, params, title)
-    try:
-        if gif:
-            images = [Image.fromarray(renderer.render(f)) for f in frames]
-            if not images:
-                raise VideoError(f"{path}: no frames to write")
-            buf = io.BytesIO()
-            images[0].save(buf, format="GIF", save_all=True, append_images=images[1:],
-                           duration=max(20, int(round(1000 / fps))), loop=0)
-            return write_bytes(path, buf.getvalue())
-        with atomic_path(path) as tmp:
-            writer = imageio.get_writer(str(tmp), format="FFMPEG", mode="I", fps=fps,
-                                        codec="libx264", pixelformat="yuv420p", quality=7,
-                                        macro_block_size=16, ffmpeg_log_level="error")
-            try:
-                for f in frames:
-                    writer.append_data(renderer.render(f))
-            finally:
-                writer.close()
-            if renderer.count == 0:
-                raise VideoError(f"{path}: no frames to write")
-        return path
-    finally:
-        renderer.close()
+
+    def __init__(self, path: str | os.PathLike, *, fps: float = 10.0,
+                 size: tuple[int, int] = VIDEO_SIZE, params=None, title: str = ""):
+        path = Path(path)
+        if not fps > 0:
+            raise VideoError(f"fps must be positive, got {fps}")
+        self.gif = path.suffix.lower() == ".gif"
+        if not self.gif and video_encoder() is None:
+            log.warning("no ffmpeg binary (imageio-ffmpeg): writing a GIF instead of %s", path)
+            self.gif = True
+        self.path = path.with_suffix(".gif") if self.gif else path
+        self.fps = fps
+        self.renderer = FrameRenderer(size, params, title)
+        self._images: list[Image.Image] = []
+        self._tmp = None
+        self._writer = None
+        if not self.gif:
+            self._atomic = atomic_path(self.path)
+            self._tmp = self._atomic.__enter__()
+            self._writer = imageio.get_writer(
+                str(self._tmp), format="FFMPEG", mode="I", fps=fps, codec="libx264",
+                pixelformat="yuv420p", quality=7, macro_block_size=16,
+                ffmpeg_log_level="error")
+
+    @property
+    def count(self) -> int:
+        return self.renderer.count
+
+    def add(self, frame) -> None:
+        image = self.renderer.render(frame)
+        if self.gif:
+            self._images.append(Image.fromarray(image))
+        else:
+            self._writer.append_data(image)
+
+    def close(self) -> Path:
+        """Finish the video and move it to :attr:`path`."""
+        try:
+            if self.count == 0:
+                raise VideoError(f"{self.path}: no frames to write")
+            if self.gif:
+                buf = io.BytesIO()
+                self._images[0].save(buf, format="GIF", save_all=True,
+                                     append_images=self._images[1:],
+                                     duration=max(20, int(round(1000 / self.fps))), loop=0)
+                write_bytes(self.path, buf.getvalue())
+            else:
+                self._writer.close()
+                self._writer = None
+                self._atomic.__exit__(None, None, None)
+            return self.path
+        except BaseException:
+            self.abort()
+            raise
+        finally:
+            self.renderer.close()
+
+    def abort(self) -> None:
+        """Drop what was written; no file is left."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+        if self._tmp is not None:
+            self._tmp.unlink(missing_ok=True)
+            self._tmp = None
+        self.renderer.close()
+
+    def __enter__(self) -> VideoWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+def write_video(path: str | os.PathLike, frames: Iterable, **options) -> Path:
+    """Write ``frames`` (drawn one at a time, so a generator of fused updates streams) with
+    a :class:`VideoWriter` (same options); returns the path written (``.gif`` without an
+    encoder)."""
+    with VideoWriter(path, **options) as w:
+        for f in frames:
+            w.add(f)
+    return w.path
 
 
 def write_frame_strip(path: str | os.PathLike, frames: Sequence, *, count: int = 4,
