@@ -416,7 +416,40 @@ def floor_pose(robot) -> tuple[float, float, float] | None:
     return x, y, yaw
 
 
-class CostmapBagWriter:
+class StreamWriter:
+    """A writer of frames, one :meth:`add` at a time, finished by :meth:`close` or dropped
+    by :meth:`abort`; as a context manager it closes on success and aborts on an error."""
+
+    path: Path
+
+    def add(self, frame) -> None:
+        raise NotImplementedError
+
+    def close(self) -> Path:
+        raise NotImplementedError
+
+    def abort(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    @classmethod
+    def write_all(cls, path: str | os.PathLike, frames: Iterable, **options) -> Path:
+        """Add every frame of ``frames`` to a new writer; returns the path written."""
+        with cls(path, **options) as w:
+            for f in frames:
+                w.add(f)
+        return w.path
+
+
+class CostmapBagWriter(StreamWriter):
     """Streams fused costmaps into a ROS 2 bag at ``path`` (a folder), replaced atomically
     on :meth:`close`; use as a context manager (an error leaves the old bag, if any).
 
@@ -471,22 +504,10 @@ class CostmapBagWriter:
         """Drop the staged bag; ``path`` stays as it was."""
         self._out.abort()
 
-    def __enter__(self) -> CostmapBagWriter:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
-
 
 def write_costmap_bag(path: str | os.PathLike, frames: Iterable, **options) -> Path:
     """Write ``frames`` with a :class:`CostmapBagWriter` (same options); returns ``path``."""
-    with CostmapBagWriter(path, **options) as w:
-        for fr in frames:
-            w.add(fr)
-    return w.path
+    return CostmapBagWriter.write_all(path, frames, **options)
 
 
 # ---------------------------------------------------------------------------- reading

@@ -30,7 +30,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from PIL import Image
 
-from riskmap.costmap.bag import floor_pose
+from riskmap.costmap.bag import StreamWriter, floor_pose
 from riskmap.costmap.figure import (
     FREE_RGB,
     INSCRIBED_RGB,
@@ -268,7 +268,7 @@ class FrameRenderer:
         plt.close(self.fig)
 
 
-class VideoWriter:
+class VideoWriter(StreamWriter):
     """Streams frames into a video at ``path``, written atomically on :meth:`close`; use as
     a context manager (an error leaves no file).
 
@@ -344,24 +344,12 @@ class VideoWriter:
             self._tmp = None
         self.renderer.close()
 
-    def __enter__(self) -> VideoWriter:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
-
 
 def write_video(path: str | os.PathLike, frames: Iterable, **options) -> Path:
     """Write ``frames`` (drawn one at a time, so a generator of fused updates streams) with
     a :class:`VideoWriter` (same options); returns the path written (``.gif`` without an
     encoder)."""
-    with VideoWriter(path, **options) as w:
-        for f in frames:
-            w.add(f)
-    return w.path
+    return VideoWriter.write_all(path, frames, **options)
 
 
 def write_frame_strip(path: str | os.PathLike, frames: Sequence, *, count: int = 4,
