@@ -1,10 +1,13 @@
 """ROS 2 bags: fused costmaps written and read back, a raw sequence folder exported and read
 back frame for frame, conventions (REP 103 optical frame, OccupancyGrid order) and errors."""
 
+import importlib.util
 import json
 import math
+from pathlib import Path
 
 import cv2
+import imageio.v2 as imageio
 import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, Writer
@@ -368,3 +371,93 @@ def test_exported_bag_fuses_to_the_same_costmaps_as_the_raw_folder(tmp_path):
         assert x.t_s == pytest.approx(y.t_s, abs=1e-9)
         assert np.array_equal(x.semantic, y.semantic)
         assert np.array_equal(x.classic, y.classic)
+
+
+# ---------------------------------------------------------------------------- the CLI
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def load_cli():
+    spec = importlib.util.spec_from_file_location("cli_costmap", REPO / "tools" / "costmap.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+class BoxPredictor:
+    """A stand-in for a trained run: the same static box in every image."""
+
+    def __init__(self, run, score_thresh=0.5):
+        self.run = run
+
+    def predict_safety(self, image_bgr):
+        mask = np.zeros(image_bgr.shape[:2], bool)
+        mask[8:40, 16:48] = True
+        return [{"safety": "static", "mask": mask, "score": 0.9, "cls": "rack",
+                 "box": [16, 8, 48, 40]}]
+
+
+@pytest.fixture
+def cli(monkeypatch):
+    import riskmap.engine.predictor
+
+    monkeypatch.setattr(riskmap.engine.predictor, "RunPredictor", BoxPredictor)
+    return load_cli()
+
+
+def test_cli_sequence_and_its_exported_bag_give_the_same_costmap_bags(tmp_path, cli, capsys):
+    raw = tmp_path / "raw" / "layout_0000"
+    make_sequence(raw, n=5, w=64, h=48)
+    a, b = tmp_path / "a", tmp_path / "b"
+    common = ["--run", str(tmp_path / "run"), "--score-thresh", "0", "--resolution", "0.1"]
+    assert cli.main(["--sequence", str(raw.parent), *common, "--out", str(a),
+                     "--rosbag", str(a / "costmaps"), "--video", str(a / "walk.mp4"),
+                     "--export-rosbag", str(a / "camera")]) == 0
+    out = capsys.readouterr().out
+    assert f"rosbag: {a / 'costmaps'}" in out and f"video: {a / 'walk.mp4'}" in out
+    assert cli.main(["--from-rosbag", str(a / "camera"), *common, "--out", str(b),
+                     "--rosbag", str(b / "costmaps")]) == 0
+    for topic in (SEMANTIC_TOPIC, CLASSIC_TOPIC):
+        ga, gb = read_costmap_bag(a / "costmaps", topic), read_costmap_bag(b / "costmaps", topic)
+        assert len(ga) == len(gb) == 5
+        assert any((m.occupancy == 100).any() for m in ga)  # the box was fused
+        for x, y in zip(ga, gb):
+            assert x.stamp_ns == y.stamp_ns and x.grid == y.grid
+            assert np.array_equal(x.occupancy, y.occupancy)
+    # the bag's last semantic map is the map the tool saved
+    last = np.load(a / "fused_semantic_costs.npy")
+    assert np.array_equal(translate_to_occupancy(last),
+                          read_costmap_bag(a / "costmaps")[-1].occupancy)
+    poses = read_pose_bag(b / "costmaps")
+    assert len(poses) == 5
+    reader = imageio.get_reader(a / "walk.mp4", format="FFMPEG")
+    try:
+        assert reader.count_frames() == 5
+        assert tuple(reader.get_meta_data()["size"]) == (1280, 720)
+    finally:
+        reader.close()
+
+
+def test_cli_bag_errors_exit_2_naming_the_topic(tmp_path, cli, capsys):
+    raw = tmp_path / "raw" / "layout_0000"
+    make_sequence(raw, n=2)
+    bag = export_sequence_bag(raw, tmp_path / "camera")
+    code = cli.main(["--from-rosbag", str(bag), "--run", str(tmp_path / "run"),
+                     "--depth-topic", "/camera/depth/image_rect_raw", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("error: bag ") and "Traceback" not in err
+    assert "no topic /camera/depth/image_rect_raw" in err and "--depth-topic" in err
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--from-rosbag", "b", "--ground-truth"], "--from-rosbag needs --run"),
+    (["--from-rosbag", "b", "--run", "r", "--sequence", "s"], "give one"),
+    (["--from-rosbag", "b", "--run", "r", "--export-rosbag", "o"], "a bag already"),
+    (["--run", "r", "--image", "i", "--depth", "d", "--camera", "c", "--rosbag", "o"],
+     "need --sequence"),
+])
+def test_cli_bag_option_conflicts_exit_2(tmp_path, capsys, args, message):
+    with pytest.raises(SystemExit) as e:
+        load_cli().parse_args([*args, "--out", str(tmp_path)])
+    assert e.value.code == 2 and message in capsys.readouterr().err

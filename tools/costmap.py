@@ -6,7 +6,10 @@ Writes <name>_{semantic,classic}.{pgm,yaml} (map_server, mode raw), <name>_*_cos
 costs 0..255), <name>_*_occupancy.npy (int8, -1 unknown, 0..100) and <name>_comparison.png;
 with --sequence those of the map after the last frame, and <name>_fusion.json (per frame:
 time, pose, grid origin, what the update changed, its time; the tracker's velocity error
-against the ground truth, also printed).
+against the ground truth, also printed). A ROS 2 camera recording (--from-rosbag, with --run)
+is fused like a sequence. With --sequence or --from-rosbag: --rosbag OUT writes every fused map
+as a ROS 2 bag (OccupancyGrid, robot pose, tf), --video OUT.mp4 the classic and semantic maps
+side by side, --export-rosbag OUT the sequence as a camera recording.
 
 Examples:
     python tools/costmap.py --run runs/<sweep>/safety_aug --image X.png --depth X.exr \
@@ -16,9 +19,14 @@ Examples:
     python tools/costmap.py --sequence datasets/sequence/raw --ground-truth --out fused/
     python tools/costmap.py --sequence datasets/sequence/raw --run runs/<sweep>/safety_aug \
         --rolling --size 10 10 --out fused/
+    python tools/costmap.py --sequence datasets/sequence/raw --ground-truth --out fused/ \
+        --rosbag fused/costmaps --video fused/costmaps.mp4 --export-rosbag fused/camera
+    python tools/costmap.py --from-rosbag fused/camera --run runs/<sweep>/safety_aug \
+        --out fused_bag/ --rosbag fused_bag/costmaps
 """
 
 import argparse
+import contextlib
 import logging
 import sys
 from pathlib import Path
@@ -30,9 +38,20 @@ from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E
 filter_third_party_warnings()
 
 from riskmap.classes import ClassTableError  # noqa: E402
+from riskmap.costmap.bag import (  # noqa: E402
+    DEPTH_ENCODINGS,
+    MAP_FRAME,
+    BagError,
+    CostmapBagWriter,
+    CostmapFrame,
+    Topics,
+    export_sequence_bag,
+    read_rgbd_bag,
+)
 from riskmap.costmap.frame import (  # noqa: E402
     FrameCostmap,
     FrameError,
+    RobotPose,
     costmap_from_frame,
     detections_from_run,
     read_depth_file,
@@ -42,7 +61,12 @@ from riskmap.costmap.frame import (  # noqa: E402
     save_costmaps,
     write_costmap_outputs,
 )
-from riskmap.costmap.fusion import FusedCostmap, FusionError, fuse_sequence  # noqa: E402
+from riskmap.costmap.fusion import (  # noqa: E402
+    FusedCostmap,
+    FusionError,
+    FusionFrame,
+    fuse_sequence,
+)
 from riskmap.costmap.geometry import GeometryError, GridSpec, load_camera  # noqa: E402
 from riskmap.costmap.io import MapFileError  # noqa: E402
 from riskmap.costmap.params import (  # noqa: E402
@@ -61,6 +85,7 @@ from riskmap.costmap.sequence import (  # noqa: E402
     velocity_errors,
 )
 from riskmap.costmap.social import Human, HumanTracker  # noqa: E402
+from riskmap.costmap.video import VideoError, VideoWriter  # noqa: E402
 from riskmap.data.exr import ExrError  # noqa: E402
 from riskmap.data.sequence import SequenceError, read_sequence  # noqa: E402
 from riskmap.utils.atomic import write_json  # noqa: E402
@@ -86,7 +111,40 @@ def parse_args(argv=None):
     p.add_argument("--rolling", action="store_true",
                    help="--sequence: a robot-centred rolling window of --size (default: a "
                         "world-fixed map over the robot's path, or --origin and --size)")
-    p.add_argument("--max-frames", type=int, help="--sequence: fuse only the first N frames")
+    p.add_argument("--from-rosbag", metavar="BAG",
+                   help="a ROS 2 bag of an RGB-D camera (colour, depth, camera_info, tf or a "
+                        "pose topic): fuse its frames over time, detections by --run")
+    p.add_argument("--rgb-topic", default=Topics.rgb,
+                   help=f"--from-rosbag: colour images, rgb8/bgr8 (default {Topics.rgb})")
+    p.add_argument("--depth-topic", default=Topics.depth,
+                   help="--from-rosbag: depth registered to the colour camera, 16UC1 mm or "
+                        f"32FC1 m (default {Topics.depth})")
+    p.add_argument("--camera-info-topic", default=Topics.info,
+                   help=f"--from-rosbag: the colour camera's CameraInfo (default {Topics.info})")
+    p.add_argument("--pose-topic",
+                   help="--from-rosbag: the camera pose from this PoseStamped, "
+                        "PoseWithCovarianceStamped or Odometry topic instead of tf")
+    p.add_argument("--pose-frame",
+                   help="--from-rosbag with --pose-topic: the frame whose pose the topic "
+                        "gives (default: Odometry's child frame, else the image's frame)")
+    p.add_argument("--world-frame", default=MAP_FRAME,
+                   help=f"--from-rosbag: the fixed frame of tf lookups (default {MAP_FRAME})")
+    p.add_argument("--sync-tolerance", type=float, default=0.01, metavar="S",
+                   help="--from-rosbag: the most seconds between a colour image and its "
+                        "depth and camera_info (default 0.01)")
+    p.add_argument("--rosbag", metavar="OUT_BAG",
+                   help="--sequence/--from-rosbag: write every fused map to this ROS 2 bag "
+                        "folder (OccupancyGrid, robot pose, tf, people)")
+    p.add_argument("--video", metavar="OUT_MP4",
+                   help="--sequence/--from-rosbag: write the classic and semantic maps side "
+                        "by side as an MP4 (a GIF where no encoder exists)")
+    p.add_argument("--export-rosbag", metavar="OUT_BAG",
+                   help="--sequence: also write the sequence's frames as a ROS 2 camera "
+                        "recording (what --from-rosbag reads)")
+    p.add_argument("--depth-encoding", choices=DEPTH_ENCODINGS, default="32FC1",
+                   help="--export-rosbag: depth as 32FC1 metres (exact) or 16UC1 mm")
+    p.add_argument("--max-frames", type=int,
+                   help="--sequence/--from-rosbag: fuse only the first N frames")
     p.add_argument("--max-rays", type=int, default=20000,
                    help="--sequence: depth rays per frame for clearing (default 20000)")
     p.add_argument("--stem", help="frame stem in the raw folder (with --ground-truth)")
@@ -124,11 +182,22 @@ def parse_args(argv=None):
     p.add_argument("--no-track-unknown", action="store_true",
                    help="treat cells no depth ray saw as free instead of unknown (255)")
     args = p.parse_args(argv)
-    if args.sequence:
+    if args.from_rosbag:
+        if args.sequence:
+            p.error("--from-rosbag and --sequence are two sources of frames; give one")
+        if args.export_rosbag:
+            p.error("--export-rosbag writes a --sequence as a bag; the input is a bag already")
+        if not args.run:
+            p.error("--from-rosbag needs --run: a bag holds no annotations")
+        if not args.sync_tolerance >= 0:
+            p.error("--sync-tolerance must be >= 0 seconds")
+    elif args.pose_frame and not args.pose_topic:
+        p.error("--pose-frame needs --pose-topic")
+    if args.sequence or args.from_rosbag:
         given = [f"--{k.replace('_', '-')}" for k in FRAME_ONLY if getattr(args, k)]
         if given:
-            p.error(f"--sequence takes frames, poses and times from its sequence.json; drop "
-                    f"{', '.join(given)}")
+            p.error(f"{'--sequence' if args.sequence else '--from-rosbag'} takes frames, "
+                    f"poses and times from its input; drop {', '.join(given)}")
         if args.ground_truth:
             p.error("with --sequence, give --ground-truth without a folder: the sequence's own "
                     "ground truth is used")
@@ -139,6 +208,8 @@ def parse_args(argv=None):
         return args
     if args.rolling or args.max_frames is not None:
         p.error("--rolling and --max-frames need --sequence")
+    if args.rosbag or args.video or args.export_rosbag:
+        p.error("--rosbag, --video and --export-rosbag need --sequence (or --from-rosbag)")
     if args.ground_truth == "":
         p.error("--ground-truth needs a raw folder (or --sequence)")
     if args.ground_truth and not args.stem:
@@ -153,7 +224,7 @@ def run(args) -> dict:
     overrides = list(args.set) + (["track_unknown=false"] if args.no_track_unknown else [])
     if overrides:
         params = apply_overrides(params, overrides)
-    if args.sequence:
+    if args.sequence or args.from_rosbag:
         return run_sequence(args, params)
     args.dt = 0.1 if args.dt is None else args.dt
     robot = robot_from_args(args.robot)
@@ -188,46 +259,93 @@ def run(args) -> dict:
                          title=f"{name}: {Path(args.run).name} (score >= {args.score_thresh})")
 
 
+def bag_frames(args) -> list:
+    """The RGB-D frames of ``args.from_rosbag`` (:func:`riskmap.costmap.bag.read_rgbd_bag`)."""
+    return read_rgbd_bag(args.from_rosbag,
+                         Topics(args.rgb_topic, args.depth_topic, args.camera_info_topic),
+                         world_frame=args.world_frame, pose_topic=args.pose_topic,
+                         pose_frame=args.pose_frame, sync_tolerance_s=args.sync_tolerance,
+                         max_frames=args.max_frames)
+
+
 def run_sequence(args, params) -> dict:
-    """Fuse the frames of ``args.sequence``; write the last map and ``<name>_fusion.json``."""
-    seq = read_sequence(args.sequence)
-    n = len(seq) if args.max_frames is None else min(len(seq), args.max_frames)
+    """Fuse the frames of ``args.sequence`` (or ``args.from_rosbag``); write the last map and
+    ``<name>_fusion.json``, and with ``--rosbag``/``--video``/``--export-rosbag`` those."""
+    seq, recorded = None, None
+    if args.from_rosbag:
+        recorded = bag_frames(args)
+        n = len(recorded)
+        # the robot's floor position from tf's base_link, else the camera's
+        xy = np.array([f.robot[:2] if f.robot is not None else f.camera.position[:2]
+                       for f in recorded], np.float64)
+        times = np.array([f.t_s for f in recorded])
+        label = str(args.from_rosbag)
+    else:
+        seq = read_sequence(args.sequence)
+        n = len(seq) if args.max_frames is None else min(len(seq), args.max_frames)
+        xy, times, label = seq.robot[:n, :2], seq.times[:n], str(seq.raw)
+    # the video plays at the recording's rate
+    fps = 1.0 / float(np.median(np.diff(times))) if n > 1 else 10.0
     if args.rolling:
-        grid = GridSpec.centred(float(seq.robot[0, 0]), float(seq.robot[0, 1]), *args.size,
-                                args.resolution)
+        grid = GridSpec.centred(float(xy[0, 0]), float(xy[0, 1]), *args.size, args.resolution)
     elif args.origin is not None:
         grid = GridSpec(int(round(args.size[0] / args.resolution)),
                         int(round(args.size[1] / args.resolution)), args.resolution,
                         args.origin[0], args.origin[1])
     else:
-        grid = path_grid(seq.robot[:n, :2], params, args.resolution)
+        grid = path_grid(xy, params, args.resolution)
     if args.run:
         from riskmap.engine.predictor import RunPredictor
 
-        detect = run_detector(RunPredictor(args.run, score_thresh=args.score_thresh))
+        predictor = RunPredictor(args.run, score_thresh=args.score_thresh)
+        detect = run_detector(predictor)
         source = f"{Path(args.run).name} (score >= {args.score_thresh})"
     else:
         detect, source = ground_truth_detector(seq), "ground truth"
+    if recorded is not None:
+        frames = (FusionFrame(f.t_s, detections_from_run(predictor, f.image_bgr), f.depth,
+                              f.camera, None if f.robot is None else RobotPose(*f.robot),
+                              f"{f.stamp_ns}")
+                  for f in recorded)
+    else:
+        frames = sequence_frames(seq, detect, range(n))
+    exported = {}
+    if args.export_rosbag:  # first: a frame it cannot export fails before the fusion's work
+        exported["export_rosbag"] = export_sequence_bag(seq.raw, args.export_rosbag,
+                                                        depth_encoding=args.depth_encoding)
     fusion = FusedCostmap(params, grid, rolling=args.rolling)
-    records, errors, last = [], [], None
-    for fused in fuse_sequence(sequence_frames(seq, detect, range(n)), params, grid,
-                               max_rays=args.max_rays, copy=False, fusion=fusion):
-        err = velocity_errors(fused.observed, *truth_at(seq, fused.index))
-        errors.append(err)
-        upd, g, r = fused.update, fused.grid, fused.robot
-        records.append({
-            "stem": fused.name, "t": fused.t_s, "robot": [r.x, r.y, r.yaw],
-            "origin": [g.origin_x, g.origin_y], "shift": list(upd.shift),
-            "windows": len(upd.windows), "marked": upd.marked, "cleared": upd.cleared,
-            "decayed": upd.decayed, "people_seen": len(fused.observed),
-            "people_tracked": len(fused.humans), "update_ms": fused.seconds * 1e3,
-            "velocity_errors_mps": err.tolist()})
-        log.info("frame %s (t = %.2f s): %d marked, %d cleared, %d decayed, %d people, %.1f ms",
-                 fused.name, fused.t_s, upd.marked, upd.cleared, upd.decayed,
-                 len(fused.humans), fused.seconds * 1e3)
-        last = fused
-    quality = TrackingQuality.of(errors)
     name = args.name or "fused"
+    records, errors, last = [], [], None
+    with contextlib.ExitStack() as sinks:
+        bag = sinks.enter_context(CostmapBagWriter(args.rosbag)) if args.rosbag else None
+        video = (sinks.enter_context(VideoWriter(args.video, fps=fps, params=params,
+                                                 title=f"{name}: {source}"))
+                 if args.video else None)
+        for fused in fuse_sequence(frames, params, grid, max_rays=args.max_rays, copy=False,
+                                   fusion=fusion):
+            upd, g, r = fused.update, fused.grid, fused.robot
+            record = {
+                "stem": fused.name, "t": fused.t_s, "robot": [r.x, r.y, r.yaw],
+                "origin": [g.origin_x, g.origin_y], "shift": list(upd.shift),
+                "windows": len(upd.windows), "marked": upd.marked, "cleared": upd.cleared,
+                "decayed": upd.decayed, "people_seen": len(fused.observed),
+                "people_tracked": len(fused.humans), "update_ms": fused.seconds * 1e3}
+            if seq is not None:  # a bag has no ground truth to compare with
+                err = velocity_errors(fused.observed, *truth_at(seq, fused.index))
+                errors.append(err)
+                record["velocity_errors_mps"] = err.tolist()
+            records.append(record)
+            if bag is not None or video is not None:
+                out = CostmapFrame(fused.t_s, g, fused.semantic, fused.classic, r,
+                                   tuple(fused.humans),
+                                   fusion.obstacles() if video is not None else None)
+                for sink in (bag, video):
+                    if sink is not None:
+                        sink.add(out)
+            log.info("frame %s (t = %.2f s): %d marked, %d cleared, %d decayed, %d people, "
+                     "%.1f ms", fused.name, fused.t_s, upd.marked, upd.cleared, upd.decayed,
+                     len(fused.humans), fused.seconds * 1e3)
+            last = fused
     result = FrameCostmap(last.grid, last.semantic, last.classic, fusion.obstacles(),
                           list(fusion.humans), last.robot,
                           ~fusion.seen if params.track_unknown else None, params)
@@ -237,18 +355,26 @@ def run_sequence(args, params) -> dict:
     ms = np.array([rec["update_ms"] for rec in records])
     g = last.grid
     summary = {
-        "sequence": str(seq.raw), "source": source, "frames": n, "rolling": args.rolling,
+        "sequence": label, "source": source, "frames": n, "rolling": args.rolling,
         "grid": {"width": g.width, "height": g.height, "resolution": g.resolution,
                  "origin": [g.origin_x, g.origin_y]},
         "update_ms": {"median": float(np.median(ms)), "p90": float(np.percentile(ms, 90)),
                       "max": float(ms.max())},
-        "tracking_velocity_error": quality.as_dict(),
-        "per_frame": records,
     }
+    quality = TrackingQuality.of(errors) if seq is not None else None
+    if quality is not None:
+        summary["tracking_velocity_error"] = quality.as_dict()
+    summary["per_frame"] = records
     paths["fusion_json"] = write_json(Path(args.out) / f"{name}_fusion.json", summary, indent=1)
-    print(f"fused {n} frames of {seq.raw} ({source}) on {g.width}x{g.height} cells of "
+    if args.rosbag:
+        paths["rosbag"] = bag.path
+    if args.video:
+        paths["video"] = video.path
+    paths.update(exported)
+    print(f"fused {n} frames of {label} ({source}) on {g.width}x{g.height} cells of "
           f"{g.resolution} m: update median {np.median(ms):.1f} ms")
-    print(f"tracking velocity error: {quality.describe()}")
+    if quality is not None:
+        print(f"tracking velocity error: {quality.describe()}")
     return paths
 
 
@@ -258,7 +384,8 @@ def main(argv=None) -> int:
     try:
         paths = run(args)
     except (FrameError, GeometryError, CostmapParamError, ClassTableError, ExrError,
-            MapFileError, SequenceError, FusionError, FileNotFoundError) as e:
+            MapFileError, SequenceError, FusionError, BagError, VideoError,
+            FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     for key, path in paths.items():

@@ -849,6 +849,10 @@ def export_sequence_bag(raw_dir: str | os.PathLike, out: str | os.PathLike, *,
         for k in range(len(seq)):
             paths = seq.paths(k)
             stamp = int(start_ns) + int(round(float(seq.times[k]) * 1e9))
+            for key, what in (("images", "colour image"), ("depth", "depth EXR")):
+                if not paths[key].is_file():
+                    raise BagError(f"{paths[key]} not found: frame {seq.stems[k]} of {seq.raw} "
+                                   f"has no {what}, which a camera recording needs")
             try:
                 rgb = read_rgb(paths["images"])
                 depth = read_depth(paths["depth"])
