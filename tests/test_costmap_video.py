@@ -1,5 +1,9 @@
 """The side-by-side video and frame strip of a fused sequence: a decodable MP4 with the
-expected frame count and size, the GIF fallback, the strip PNG, pooling of large maps."""
+expected frame count and size, the GIF fallback, the strip PNG, pooling of large maps, the
+video of a rendered sequence."""
+
+import importlib.util
+from pathlib import Path
 
 import imageio.v2 as imageio
 import numpy as np
@@ -16,6 +20,7 @@ from riskmap.costmap.social import Human
 from riskmap.costmap.video import (
     FrameRenderer,
     VideoError,
+    sequence_video,
     write_frame_strip,
     write_video,
 )
@@ -123,3 +128,29 @@ def test_pooling_keeps_thin_obstacles_and_unknown_only_where_all_unknown():
     costs[5, 6] = 254
     pooled = video._pool(costs, 4)
     assert pooled.tolist() == [[0, 255], [255, 254]]
+
+
+def _synthetic_sequence(raw):
+    """tests/test_costmap_sequence.py's rendered walk (a rack, a lift truck that moves, a
+    person walking at 1 m/s), loaded from its file: one synthetic sequence for both."""
+    spec = importlib.util.spec_from_file_location(
+        "costmap_sequence_tests", Path(__file__).with_name("test_costmap_sequence.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.write_sequence(raw), module.FRAMES
+
+
+def test_sequence_video_of_a_rendered_walk(tmp_path):
+    raw, frames = _synthetic_sequence(tmp_path / "raw" / "layout_0000")
+    out = sequence_video(raw.parent, tmp_path / "walk.mp4", tmp_path / "strip.png",
+                         video_size=(480, 272), strip_count=3, title="walk")
+    assert out["video"] == tmp_path / "walk.mp4" and out["frames"] == frames
+    reader = imageio.get_reader(out["video"], format="FFMPEG")
+    try:
+        assert reader.count_frames() == frames
+        assert tuple(reader.get_meta_data()["size"]) == (480, 272)
+    finally:
+        reader.close()
+    with Image.open(out["strip"]) as im:
+        assert im.size[0] > im.size[1]
+    assert out["tracking"].samples == frames - 1 and out["tracking"].mean_mps < 0.1

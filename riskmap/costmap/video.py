@@ -30,7 +30,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from PIL import Image
 
-from riskmap.costmap.bag import StreamWriter, floor_pose
+from riskmap.costmap.bag import CostmapFrame, StreamWriter, floor_pose
 from riskmap.costmap.figure import (
     FREE_RGB,
     INSCRIBED_RGB,
@@ -41,7 +41,18 @@ from riskmap.costmap.figure import (
     class_colors,
     cost_rgb,
 )
-from riskmap.costmap.params import DEFAULT_CLASS, valid_class_names
+from riskmap.costmap.fusion import FusedCostmap, fuse_sequence
+from riskmap.costmap.geometry import GridSpec
+from riskmap.costmap.params import DEFAULT_CLASS, CostmapParams, valid_class_names
+from riskmap.costmap.sequence import (
+    TrackingQuality,
+    ground_truth_detector,
+    path_grid,
+    sequence_frames,
+    truth_at,
+    velocity_errors,
+)
+from riskmap.data.sequence import read_sequence
 from riskmap.utils.atomic import atomic_path, write_bytes
 
 log = logging.getLogger(__name__)
@@ -352,18 +363,24 @@ def write_video(path: str | os.PathLike, frames: Iterable, **options) -> Path:
     return VideoWriter.write_all(path, frames, **options)
 
 
+def strip_picks(n: int, count: int) -> list[int]:
+    """Indices of ``count`` frames evenly spread over ``n`` (first and last included)."""
+    count = max(1, min(count, n))
+    return sorted({int(round(i)) for i in np.linspace(0, n - 1, count)})
+
+
 def write_frame_strip(path: str | os.PathLike, frames: Sequence, *, count: int = 4,
                       params=None, title: str = "") -> Path:
-    """PNG of ``count`` frames evenly spread over ``frames`` (first and last included):
-    one column per frame, classic on top, semantic below, with the path and tracks up to
-    that frame and one legend; written atomically."""
+    """PNG of ``count`` frames evenly spread over ``frames`` (:func:`strip_picks`): one
+    column per frame, classic on top, semantic below, with the path and tracks up to that
+    frame and one legend; written atomically. Frames that are not picked need only ``t_s``,
+    ``robot`` and ``humans`` (their costs may be None)."""
     frames = list(frames)
     if not frames:
         raise VideoError(f"{path}: no frames for a strip")
-    count = max(1, min(count, len(frames)))
-    picks = sorted({int(round(i)) for i in np.linspace(0, len(frames) - 1, count)})
+    picks = strip_picks(len(frames), count)
     matplotlib.use("Agg")
-    names = _class_names(frames[0])
+    names = _class_names(frames[picks[0]])
     colors = class_colors(names)
     fig, axes = plt.subplots(2, len(picks), figsize=(3.0 * len(picks), 6.6), squeeze=False,
                              constrained_layout=True)
@@ -371,10 +388,10 @@ def write_frame_strip(path: str | os.PathLike, frames: Sequence, *, count: int =
     try:
         for col, pick in enumerate(picks):
             while k <= pick:  # the path and tracks up to this frame
-                _check(frames[k], k)
                 history.add(frames[k])
                 k += 1
             f = frames[pick]
+            _check(f, pick)
             for row, (costs, name) in enumerate(((f.classic, "classic"),
                                                  (f.semantic, "semantic"))):
                 ax = axes[row][col]
@@ -390,3 +407,52 @@ def write_frame_strip(path: str | os.PathLike, frames: Sequence, *, count: int =
     finally:
         plt.close(fig)
     return write_bytes(path, buf.getvalue())
+
+
+def sequence_video(raw_dir: str | os.PathLike, video_path: str | os.PathLike,
+                   strip_path: str | os.PathLike | None = None, *, params=None, detect=None,
+                   rolling: bool = False, resolution: float = 0.05,
+                   size_m: tuple[float, float] = (10.0, 10.0), max_frames: int | None = None,
+                   video_size: tuple[int, int] = VIDEO_SIZE, strip_count: int = 4,
+                   title: str = "") -> dict:
+    """Fuse a rendered sequence (the ``--out`` folder of ``tools/render_dataset.py
+    --sequence`` or its ``layout_0000``) and write its video and, optionally, frame strip.
+
+    Detections: ``detect`` (a :mod:`riskmap.costmap.sequence` detector such as
+    ``run_detector(predictor)``), default the sequence's ground truth. The map is world-fixed
+    over the robot's path (``path_grid``), or with ``rolling`` a ``size_m`` window on the
+    robot; ``params`` default :class:`~riskmap.costmap.params.CostmapParams`. The video plays
+    at the sequence's fps. Returns ``{"video": Path, "strip": Path | None, "frames": n,
+    "tracking": TrackingQuality}`` (the tracker's velocity error against the ground truth).
+    """
+    params = CostmapParams() if params is None else params
+    seq = read_sequence(raw_dir)
+    n = len(seq) if max_frames is None else min(len(seq), max_frames)
+    if rolling:
+        grid = GridSpec.centred(float(seq.robot[0, 0]), float(seq.robot[0, 1]), *size_m,
+                                resolution)
+    else:
+        grid = path_grid(seq.robot[:n, :2], params, resolution)
+    detect = ground_truth_detector(seq) if detect is None else detect
+    fusion = FusedCostmap(params, grid, rolling=rolling)
+    picks = set(strip_picks(n, strip_count)) if strip_path is not None else set()
+    kept, errors = [], []
+    with VideoWriter(video_path, fps=seq.fps, size=video_size, params=params,
+                     title=title) as video:
+        for fused in fuse_sequence(sequence_frames(seq, detect, range(n)), params, grid,
+                                   copy=False, fusion=fusion):
+            errors.append(velocity_errors(fused.observed, *truth_at(seq, fused.index)))
+            obstacles = fusion.obstacles()
+            frame = CostmapFrame(fused.t_s, fused.grid, fused.semantic, fused.classic,
+                                 fused.robot, tuple(fused.humans), obstacles)
+            video.add(frame)
+            # only the strip's frames keep their maps (copies: the fusion's arrays change)
+            kept.append(CostmapFrame(fused.t_s, fused.grid, fused.semantic.copy(),
+                                     fused.classic.copy(), fused.robot, tuple(fused.humans),
+                                     obstacles) if fused.index in picks
+                        else CostmapFrame(fused.t_s, fused.grid, None, None, fused.robot,
+                                          tuple(fused.humans)))
+    strip = (write_frame_strip(strip_path, kept, count=strip_count, params=params, title=title)
+             if strip_path is not None else None)
+    return {"video": video.path, "strip": strip, "frames": n,
+            "tracking": TrackingQuality.of(errors)}
