@@ -119,6 +119,8 @@ def test_bad_frame_is_refused_and_leaves_no_file(tmp_path):
         write_video(tmp_path / "bad.mp4", frames + [bad], size=(320, 192))
     with pytest.raises(VideoError, match="no frames"):
         write_video(tmp_path / "empty.mp4", [], size=(320, 192))
+    with pytest.raises(VideoError, match=r"walk.avi: name it .mp4 \(H.264\) or .gif"):
+        write_video(tmp_path / "walk.avi", frames)
     assert not any(tmp_path.iterdir())
 
 

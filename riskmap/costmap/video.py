@@ -294,6 +294,8 @@ class VideoWriter(StreamWriter):
         path = Path(path)
         if not fps > 0:
             raise VideoError(f"fps must be positive, got {fps}")
+        if path.suffix.lower() not in (".mp4", ".gif"):
+            raise VideoError(f"video {path}: name it .mp4 (H.264) or .gif")
         self.gif = path.suffix.lower() == ".gif"
         if not self.gif and video_encoder() is None:
             log.warning("no ffmpeg binary (imageio-ffmpeg): writing a GIF instead of %s", path)
