@@ -113,8 +113,8 @@ def test_bench_render_separates_fixed_and_per_pixel_cost(tmp_path):
 
 def test_bench_fusion_times_the_update_and_the_full_recompute_in_one_run():
     out = run_tool("bench_fusion.py", "--cells", 200, "--resolution", 0.5, "--frames", 12,
-                   "--full-every", 4).stdout
-    assert "(world-fixed)" in out and "640 rays over 90 deg" in out
+                   "--full-every", 4, "--image", "64x48").stdout
+    assert "(world-fixed)" in out and "depth camera 64x48 px over 90 deg" in out
     for line in ("incremental update (wall): median", "incremental update (CPU):  median",
                  "full recompute (wall):", "full recompute (CPU):",
                  "full recompute / incremental update, medians:", "target >= 10 Hz",

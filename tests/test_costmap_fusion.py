@@ -8,7 +8,15 @@ import pytest
 
 from riskmap.costmap.frame import Detection
 from riskmap.costmap.fusion import FusedCostmap, FusionError
-from riskmap.costmap.geometry import Camera, GridSpec
+from riskmap.costmap.geometry import (
+    Camera,
+    GridSpec,
+    backproject,
+    band_points,
+    points_in_band,
+    ray_pixels,
+    ray_points,
+)
 from riskmap.costmap.inflation import inflate_layers
 from riskmap.costmap.params import CostmapParamError, CostmapParams, apply_overrides, load_params
 from riskmap.costmap.raytrace import crossed_cells
@@ -155,6 +163,34 @@ def test_moved_box_in_depth_frames_is_cleared_and_marked_again():
     # The floor of the camera's footprint (8 m x 6 m) is known, beyond it unknown.
     assert f.semantic[grid.world_to_cell(0.0, 2.0)] == 0
     assert f.semantic[grid.world_to_cell(4.5, 4.5)] == 255
+
+
+def test_one_pass_projection_gives_the_points_of_backproject():
+    rng = np.random.default_rng(3)
+    yaw, pitch = 0.7, -0.3  # a camera 1.2 m up, pitched down: points span the band's edges
+    fwd = np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw),
+                    math.sin(pitch)])
+    right = np.array([math.sin(yaw), -math.cos(yaw), 0.0])
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([right, np.cross(fwd, right), fwd])
+    T[:3, 3] = (1.0, -2.0, 1.2)
+    camera = Camera(90, 70, np.array([[60.0, 0, 44.5], [0, 60.0, 34.5], [0, 0, 1]]), T)
+    depth = rng.uniform(0.2, 8.0, (70, 90)).astype(np.float32)
+    bad = rng.random(depth.shape)
+    depth[bad < 0.05], depth[(bad > 0.05) & (bad < 0.1)] = np.nan, np.inf
+    depth[(bad > 0.1) & (bad < 0.12)] = -1.0
+    for _ in range(5):
+        mask = rng.random(depth.shape) < rng.uniform(0.05, 0.9)
+        want = points_in_band(backproject(camera, depth, mask), 0.05, 2.0)
+        assert 0 < len(want) < mask.sum()
+        np.testing.assert_allclose(band_points(camera, depth, mask, 0.05, 2.0), want,
+                                   rtol=0, atol=1e-12)
+    for max_rays in (50, 3000, 10 ** 6):  # fewer and more than the valid pixels
+        want = backproject(camera, depth, ray_pixels(depth, max_rays))
+        want = want[want[:, 2] <= 2.0]
+        got = ray_points(camera, depth, max_rays, 2.0)
+        assert len(got) == len(want) and len(want) < max_rays
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
 
 
 # ---------------------------------------------------------------------------- persistence

@@ -5,17 +5,22 @@ full recompute of the same state in the same run.
 Scene (metres scale with the grid: the default 2000 x 2000 cells of 5 cm is 100 m x 100 m):
 a hall with outer walls, two blocks of rack rows, pillars and boxes (static); parked pallets
 (dynamic) and carts driving up and down the aisles (dynamic, discs of 0.4 m radius); people
-walking along and across the aisles (human, discs of 0.25 m, 1.0-1.4 m/s). A robot drives at
-1 m/s along the aisles (0.1 m per frame, 10 Hz) with a forward-facing sensor: ``--rays`` rays
-(default 640) evenly over a 90 deg field of view, ``--range`` m (default 5), cast against the
-ground truth of that instant (untimed; it stands for the depth camera and the detector). A
-ray that hits something gives an obstacle point of that class just inside it; one that hits
-nothing gives an endpoint at the sensor's range (a depth camera's floor points: free space);
-people hit by a ray are seen at their centre.
+walking along and across the aisles (human, discs of 0.25 m, 1.0-1.4 m/s); things stand
+STATIC_M, DYNAMIC_M and HUMAN_M high. A robot drives at 1 m/s along the aisles (0.1 m per
+frame, 10 Hz) with a forward-facing depth camera as the renderer's sequences have it
+(CAMERA_HEIGHT_M above the floor, pitched CAMERA_PITCH_DEG): ``--image`` pixels (default
+640x480) over a ``--fov`` (default 90 deg) horizontal field of view, readings up to
+``--range`` m (default 5) in the floor plane. Each frame's planar depth image and instance
+masks (one per class, one per person) are rendered from the ground truth of that instant
+(untimed; they stand for the camera and the detector): each pixel's ray runs over the hall's
+raster and discs and stops at the first thing it meets below that thing's height, else on
+the floor, else it has no reading.
 
-Timed per frame: ``FusedCostmap.update`` as a whole: the frame's points projected to cells,
-decay, ray-trace clearing, marking, the people tracker, every class layer re-inflated in
-its changed windows, and the semantic and classic masters. Every ``--full-every`` frames the
+Timed per frame: ``FusedCostmap.update_frame`` as a whole: the masks' valid-depth pixels
+back-projected into the world and kept in the height band, at most ``--max-rays`` rays
+(default 20000) back-projected, the points projected to cells, decay, ray-trace clearing,
+marking, the people tracker, every class layer re-inflated in its changed windows, and the
+semantic and classic masters. Every ``--full-every`` frames the
 full recompute of the same state (every layer over the whole grid, proxemic costs, unknown
 cells, both masters) is timed too and must equal the incremental costmaps cell for cell (the
 script exits 1 otherwise). Pinned to one CPU with numba, OpenCV and BLAS threads at 1.
@@ -43,11 +48,17 @@ import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
 from riskmap.costmap.benchmark import add_grid_options, one_core  # noqa: E402
-from riskmap.costmap.fusion import FusedCostmap  # noqa: E402
-from riskmap.costmap.geometry import GridSpec  # noqa: E402
+from riskmap.costmap.frame import Detection  # noqa: E402
+from riskmap.costmap.fusion import FusedCostmap, frame_observation  # noqa: E402
+from riskmap.costmap.geometry import Camera, GridSpec  # noqa: E402
 from riskmap.costmap.params import CostmapParams  # noqa: E402
 
 CLASSES = ("static", "dynamic", "human")  # ground-truth ids 1, 2, 3
+# Heights (m) of the raster's classes 1, 2 and of people: racks and walls are taller than
+# the band's 2 m top, pallets and carts about 1 m, people 1.7 m.
+STATIC_M, DYNAMIC_M, HUMAN_M = 3.0, 1.0, 1.7
+# The renderer's sequence camera (riskmap.render.sequence): 1.2 m up, 5 deg down.
+CAMERA_HEIGHT_M, CAMERA_PITCH_DEG = 1.2, -5.0
 TARGET_HZ = 10.0
 
 
@@ -121,11 +132,21 @@ class Hall:
 
 
 @njit(cache=True, nogil=True)
-def _cast(raster, ox, oy, res, sx, sy, angles, max_range, discs, out_xy, out_cls, out_who):
-    """First hit of each ray on the raster (exact grid walk) or a disc; none: max range."""
+def _render(raster, ox, oy, res, sx, sy, cam_h, dirs, max_range, heights, discs, out_depth,
+            out_cls, out_who):
+    """Planar depth of each pixel's ray (camera frame z = 1 in ``dirs``, world axes), its
+    class (0: floor or none) and disc (-1: none); no reading: inf."""
     h, w = raster.shape
-    for i in range(angles.shape[0]):
-        dx, dy = math.cos(angles[i]), math.sin(angles[i])
+    for i in range(dirs.shape[0]):
+        out_depth[i], out_cls[i], out_who[i] = np.inf, 0, -1
+        horiz = math.hypot(dirs[i, 0], dirs[i, 1])
+        if horiz < 1e-9:
+            continue
+        dx, dy, tan_e = dirs[i, 0] / horiz, dirs[i, 1] / horiz, dirs[i, 2] / horiz
+        s_floor = cam_h / -tan_e if tan_e < 0 else math.inf
+        limit = min(max_range, s_floor)
+        # Exact grid walk from the camera's cell; a thing is hit where the ray is below its
+        # height on entering its cell.
         fx, fy = (sx - ox) / res, (sy - oy) / res
         cx, cy = int(math.floor(fx)), int(math.floor(fy))
         stx = 1 if dx > 0 else -1
@@ -134,13 +155,14 @@ def _cast(raster, ox, oy, res, sx, sy, angles, max_range, discs, out_xy, out_cls
         tdy = abs(res / dy) if dy != 0 else math.inf
         tmx = ((cx + (dx > 0)) - fx) * res / dx if dx != 0 else math.inf
         tmy = ((cy + (dy > 0)) - fy) * res / dy if dy != 0 else math.inf
-        t_hit, cls, who = max_range, 0, -1
+        t_hit, cls, who = math.inf, 0, -1
         t = 0.0
-        while t <= max_range:
+        while t <= limit:
             if not (0 <= cx < w and 0 <= cy < h):
                 break
-            if raster[cy, cx]:
-                t_hit, cls = t, raster[cy, cx]
+            c = raster[cy, cx]
+            if c and cam_h + t * tan_e <= heights[c]:
+                t_hit, cls = t, c
                 break
             if tmx < tmy:
                 t, tmx, cx = tmx, tmx + tdx, cx + stx
@@ -152,14 +174,42 @@ def _cast(raster, ox, oy, res, sx, sy, angles, max_range, discs, out_xy, out_cls
             disc = b * b - (px * px + py * py - discs[k, 4] ** 2)
             if disc >= 0:
                 tk = -b - math.sqrt(disc)
-                if 0 < tk < t_hit:
-                    t_hit, cls, who = tk, np.uint8(discs[k, 5]), k
+                kc = int(discs[k, 5])
+                if 0 < tk < min(t_hit, limit) and cam_h + tk * tan_e <= heights[kc]:
+                    t_hit, cls, who = tk, kc, k
         if cls:
             t_hit += 0.25 * res  # just inside the thing hit
-        out_xy[i, 0] = sx + dx * t_hit
-        out_xy[i, 1] = sy + dy * t_hit
+        elif s_floor <= max_range:
+            t_hit = s_floor
+        else:
+            continue
+        out_depth[i] = t_hit / horiz  # planar depth: the ray's camera z is 1 per unit
         out_cls[i] = cls
         out_who[i] = who
+
+
+class DepthCamera:
+    """The robot's forward camera: ``width`` x ``height`` px, horizontal field of view
+    ``fov`` rad, square pixels, CAMERA_HEIGHT_M up, pitched CAMERA_PITCH_DEG."""
+
+    def __init__(self, width: int, height: int, fov: float):
+        f = width / 2 / math.tan(fov / 2)
+        self.K = np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2],
+                           [0.0, 0.0, 1.0]])
+        v, u = np.mgrid[0:height, 0:width]
+        self.rays = np.stack([(u - self.K[0, 2]) / f, (v - self.K[1, 2]) / f,
+                              np.ones(u.shape)], axis=-1).reshape(-1, 3)
+        self.width, self.height = width, height
+
+    def at(self, x: float, y: float, yaw: float) -> Camera:
+        """The camera on a robot at (x, y) m heading ``yaw`` rad (OpenCV camera axes)."""
+        p = math.radians(CAMERA_PITCH_DEG)
+        fwd = np.array([math.cos(p) * math.cos(yaw), math.cos(p) * math.sin(yaw), math.sin(p)])
+        right = np.array([math.sin(yaw), -math.cos(yaw), 0.0])
+        T = np.eye(4)
+        T[:3, :3] = np.column_stack([right, np.cross(fwd, right), fwd])
+        T[:3, 3] = (x, y, CAMERA_HEIGHT_M)
+        return Camera(self.width, self.height, self.K, T)
 
 
 def robot_path(hall: Hall, frames: int, speed: float, dt: float):
@@ -181,21 +231,24 @@ def robot_path(hall: Hall, frames: int, speed: float, dt: float):
     return out
 
 
-def frame(hall: Hall, pose, t: float, rays: int, fov: float, max_range: float):
-    """The sensor's observation at pose (x, y, yaw), time t: points per class, ray ends,
-    people's positions."""
-    x, y, yaw = pose
-    angles = yaw + np.linspace(-fov / 2, fov / 2, rays)
+def frame(hall: Hall, cam: DepthCamera, pose, t: float, max_range: float):
+    """The camera's frame at pose (x, y, yaw), time t: its Camera, planar depth (H, W, m)
+    and detections (one mask per class, one per person)."""
+    camera = cam.at(*pose)
+    dirs = cam.rays @ camera.world_from_camera[:3, :3].T
     movers = hall.movers(t)
-    xy = np.empty((rays, 2))
-    cls = np.empty(rays, np.uint8)
-    who = np.empty(rays, np.int64)
+    n = len(dirs)
+    depth, cls, who = np.empty(n, np.float32), np.empty(n, np.uint8), np.empty(n, np.int64)
     g = hall.grid
-    _cast(hall.raster, g.origin_x, g.origin_y, g.resolution, x, y, angles, max_range, movers,
-          xy, cls, who)
-    points = {name: xy[cls == i + 1] for i, name in enumerate(CLASSES)}
-    seen = np.unique(who[(who >= 0) & (cls == 3)])
-    return points, (x, y), xy, movers[seen, :2]
+    _render(hall.raster, g.origin_x, g.origin_y, g.resolution, pose[0], pose[1],
+            CAMERA_HEIGHT_M, dirs, max_range, np.array([0.0, STATIC_M, DYNAMIC_M, HUMAN_M]),
+            movers, depth, cls, who)
+    shape = (cam.height, cam.width)
+    cls, who = cls.reshape(shape), who.reshape(shape)
+    dets = [Detection(cls == i + 1, name) for i, name in enumerate(CLASSES[:2])
+            if (cls == i + 1).any()]
+    dets += [Detection(who == k, "human") for k in np.unique(who[cls == 3])]
+    return camera, depth.reshape(shape), dets
 
 
 def stats(ms: np.ndarray) -> str:
@@ -208,31 +261,38 @@ def main(argv=None) -> int:
     add_grid_options(p)
     for flag, default, what in (
             ("--frames", 300, "frames driven, 0.1 s apart"),
-            ("--rays", 640, "rays per frame"),
-            ("--fov", 90.0, "the sensor's field of view, degrees"),
-            ("--range", 5.0, "the sensor's range, m"),
+            ("--fov", 90.0, "the camera's horizontal field of view, degrees"),
+            ("--range", 5.0, "the camera's range in the floor plane, m"),
+            ("--max-rays", 20000, "depth rays per frame for clearing"),
             ("--full-every", 10, "time (and check) the full recompute every N frames")):
         p.add_argument(flag, type=type(default), default=default, help=f"{what} (default "
                                                                        f"{default:g})")
+    p.add_argument("--image", default="640x480", metavar="WxH",
+                   help="the depth image's size in pixels (default 640x480)")
     p.add_argument("--rolling", action="store_true",
                    help="a robot-centred rolling window of the same size, not a world-fixed map")
     args = p.parse_args(argv)
-    if args.frames < 1 or args.full_every < 1 or args.rays < 1:
-        p.error("--frames, --full-every and --rays must be >= 1")
+    try:
+        width, height = (int(v) for v in args.image.lower().split("x"))
+    except ValueError:
+        p.error(f"--image must be WIDTHxHEIGHT in pixels, got {args.image!r}")
+    if args.frames < 1 or args.full_every < 1 or args.max_rays < 1 or min(width, height) < 1:
+        p.error("--frames, --full-every, --max-rays and the --image size must be >= 1")
     one_core(args.cpu)
     params = CostmapParams()
     grid = GridSpec(args.cells, args.cells, args.resolution, 0.0, 0.0)
     hall = Hall(grid)
     dt, speed = 0.1, 1.0
     path = robot_path(hall, args.frames, speed, dt)
-    fov = math.radians(args.fov)
+    cam = DepthCamera(width, height, math.radians(args.fov))
     print(f"grid {grid.width}x{grid.height} cells of {grid.resolution} m "
           f"({'rolling window' if args.rolling else 'world-fixed'}); hall with "
           f"{int((hall.raster == 1).sum())} static and {int((hall.raster == 2).sum())} dynamic "
           f"cells, {int((hall.movers0[:, 5] == 2).sum())} moving carts, "
           f"{int((hall.movers0[:, 5] == 3).sum())} people; robot at {speed} m/s, "
-          f"{args.frames} frames {dt} s apart; sensor {args.rays} rays over {args.fov:g} deg, "
-          f"{args.range:g} m; obstacle_max_range {params.obstacle_max_range} m, "
+          f"{args.frames} frames {dt} s apart; depth camera {width}x{height} px over {args.fov:g} "
+          f"deg, {CAMERA_HEIGHT_M} m up, pitch {CAMERA_PITCH_DEG:g} deg, {args.range:g} m, at "
+          f"most {args.max_rays} rays per frame; obstacle_max_range {params.obstacle_max_range} m, "
           f"raytrace_max_range {params.raytrace_max_range} m; persistence (s): "
           + ", ".join(f"{k} {v.persistence_s:g}" for k, v in params.classes.items())
           + "; one core (pinned), numba and OpenCV threads 1")
@@ -241,19 +301,24 @@ def main(argv=None) -> int:
     warm = FusedCostmap(params, GridSpec(200, 200, args.resolution, x0, y0),
                         rolling=args.rolling)
     for i in range(3):
-        pts, sensor, ends, people = frame(hall, path[0], i * dt, args.rays, fov, args.range)
-        warm.update(pts, sensor, ends, i * dt, path[0], people)
+        camera, depth, dets = frame(hall, cam, path[0], i * dt, args.range)
+        warm.update_frame(dets, depth, camera, i * dt, path[0], args.max_rays)
     warm.full_recompute()
     fusion = FusedCostmap(params, grid, rolling=args.rolling)
-    wall, cpu, full_wall, full_cpu, cells, boxes, tracked = [], [], [], [], [], [], []
+    wall, cpu, proj, full_wall, full_cpu, cells, boxes, tracked = ([] for _ in range(8))
     equal = True
     for i, pose in enumerate(path):
         t = i * dt
-        pts, sensor, ends, people = frame(hall, pose, t, args.rays, fov, args.range)
+        camera, depth, dets = frame(hall, cam, pose, t, args.range)
+        # update_frame's two steps, timed apart: the frame's projection, then the fusion.
         t0, c0 = time.perf_counter(), time.thread_time()
-        upd = fusion.update(pts, sensor, ends, t, pose, people)
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.thread_time() - c0)
+        obs = frame_observation(dets, depth, camera, params, args.max_rays)
+        c1 = time.thread_time()
+        upd = fusion.update(obs.points, obs.sensor_xy, obs.ray_ends_xy, t, pose, obs.humans)
+        t2, c2 = time.perf_counter(), time.thread_time()
+        wall.append(t2 - t0)
+        cpu.append(c2 - c0)
+        proj.append(c1 - c0)
         cells.append(sum((b[1] - b[0]) * (b[3] - b[2]) for b in upd.windows))
         boxes.append(len(upd.windows))
         tracked.append(len(fusion.humans))
@@ -281,6 +346,9 @@ def main(argv=None) -> int:
           "of the grid)")
     print(f"incremental update (wall): {stats(wall)} -> {1e3 / np.median(wall):.1f} Hz")
     print(f"incremental update (CPU):  {stats(cpu)} -> {1e3 / np.median(cpu):.1f} Hz")
+    proj = np.array(proj) * 1e3
+    print(f"  of which projection (CPU): {stats(proj)}; fusion (CPU): "
+          f"{stats(cpu - proj)}")
     print(f"full recompute (wall):     {stats(full_wall)} ({len(full_wall)} times)")
     print(f"full recompute (CPU):      {stats(full_cpu)}")
     print("full recompute / incremental update, medians: "

@@ -214,11 +214,8 @@ def read_laser(path: str | os.PathLike) -> np.ndarray:
 
 # ---------------------------------------------------------------------------- costmaps
 
-def detection_points(detections: list[Detection], depth: np.ndarray, camera: Camera,
-                     params: CostmapParams) -> list[tuple[str | None, np.ndarray]]:
-    """Per detection, its safety class and its points (N, 3, world m) in the height band."""
-    depth = check_depth(depth)
-    out = []
+def check_detections(detections: list[Detection], depth: np.ndarray) -> None:
+    """Raise unless each detection has a valid class name (or None) and depth's size."""
     for i, det in enumerate(detections):
         if det.safety is not None:
             check_class_name(det.safety, f"detection {i}")
@@ -227,9 +224,16 @@ def detection_points(detections: list[Detection], depth: np.ndarray, camera: Cam
                 f"detection {i} ({det.label or det.safety}): mask is {det.mask.shape[1]}x"
                 f"{det.mask.shape[0]} px but depth is {depth.shape[1]}x{depth.shape[0]} px; "
                 "masks and depth must come from the same frame and resolution")
-        out.append((det.safety, points_in_band(backproject(camera, depth, det.mask),
-                                               params.min_height, params.max_height)))
-    return out
+
+
+def detection_points(detections: list[Detection], depth: np.ndarray, camera: Camera,
+                     params: CostmapParams) -> list[tuple[str | None, np.ndarray]]:
+    """Per detection, its safety class and its points (N, 3, world m) in the height band."""
+    depth = check_depth(depth)
+    check_detections(detections, depth)
+    return [(det.safety, points_in_band(backproject(camera, depth, det.mask),
+                                        params.min_height, params.max_height))
+            for det in detections]
 
 
 def people_of(class_points: list[tuple[str | None, np.ndarray]], params: CostmapParams

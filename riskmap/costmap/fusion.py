@@ -41,8 +41,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from riskmap.costmap.frame import Detection, RobotPose, detection_points, people_of
-from riskmap.costmap.geometry import Camera, GridSpec, backproject, check_depth, ray_pixels
+from riskmap.costmap.frame import Detection, RobotPose, check_detections, people_of
+from riskmap.costmap.geometry import Camera, GridSpec, band_points, check_depth, ray_points
 from riskmap.costmap.inflation import (
     INSCRIBED,
     UNKNOWN,
@@ -115,12 +115,15 @@ def frame_observation(detections: list[Detection], depth: np.ndarray, camera: Ca
     a ray to the ceiling would clear the cells under it).
     """
     depth = check_depth(depth)
-    class_points = detection_points(detections, depth, camera, params)
+    check_detections(detections, depth)
+    # The numba passes of band_points and ray_points: the same points as detection_points
+    # and backproject(ray_pixels), at a tenth of the time on a 640 x 480 frame.
+    class_points = [(det.safety, band_points(camera, depth, det.mask, params.min_height,
+                                             params.max_height)) for det in detections]
     points: dict[str | None, list[np.ndarray]] = {}
     for safety, pts in class_points:
         points.setdefault(safety, []).append(pts[:, :2])
-    rays = backproject(camera, depth, ray_pixels(depth, max_rays))
-    rays = rays[rays[:, 2] <= params.max_height, :2]
+    rays = ray_points(camera, depth, max_rays, params.max_height)[:, :2]
     people = people_of(class_points, params)
     return FrameObservation({k: np.concatenate(v) for k, v in points.items()},
                             (float(camera.position[0]), float(camera.position[1])), rays,
@@ -171,6 +174,36 @@ def _decay(last, bits, mask, r0, r1, c0, c1, t, persistence, boxes):
             boxes[b, 2] = min(boxes[b, 2], c)
             boxes[b, 3] = max(boxes[b, 3], c + 1)
     return n
+
+
+@njit(cache=True, nogil=True)
+def _clear_cells(idx, bits, classic_bits, seen, width, found, box):
+    """Clear the flat cells ``idx`` (repeats allowed): each cell that held class or classic
+    marks goes into ``found`` once as (cell, old bits, old classic bits) and loses them all;
+    every cell becomes seen, ``box`` = (row0, row1, col0, col1) of the newly seen ones
+    (row1 = -1: none). Returns the number of rows of ``found``."""
+    k = 0
+    box[0] = np.iinfo(np.int64).max
+    box[1] = -1
+    box[2] = np.iinfo(np.int64).max
+    box[3] = -1
+    for i in range(idx.shape[0]):
+        c = idx[i]
+        if bits[c] | classic_bits[c]:
+            found[k, 0] = c
+            found[k, 1] = bits[c]
+            found[k, 2] = classic_bits[c]
+            k += 1
+            bits[c] = 0
+            classic_bits[c] = 0
+        if not seen[c]:
+            seen[c] = True
+            r, col = c // width, c % width
+            box[0] = min(box[0], r)
+            box[1] = max(box[1], r + 1)
+            box[2] = min(box[2], col)
+            box[3] = max(box[3], col + 1)
+    return k
 
 
 def _union(boxes: Iterable[Box]) -> Box:
@@ -418,32 +451,31 @@ class FusedCostmap:
         g = self.grid
         w = g.width
         idx = crossed_cells(g, sensor, ends, self.params.raytrace_max_range)
-        n = 0
-        if len(idx):
-            for bits, channels in ((self.bits, self._channels),
-                                   (self.classic_bits, [self._classic])):
-                flat = bits.reshape(-1)
-                b = flat[idx]
-                hit = b != 0
-                if not hit.any():
+        # One pass in numba over the (many, repeated) crossed cells; the few cells that held
+        # marks come back for the per-channel bookkeeping.
+        found = np.empty((min(len(idx), g.width * g.height), 3), np.int64)
+        box = np.empty(4, np.int64)
+        k = _clear_cells(idx, self.bits.reshape(-1), self.classic_bits.reshape(-1),
+                         self.seen.reshape(-1), w, found, box)
+        if box[1] >= 0:
+            extra.append(tuple(int(v) for v in box))
+        cells, n = found[:k, 0], 0
+        for old, channels in ((found[:k, 1], self._channels), (found[:k, 2], [self._classic])):
+            for ch in channels:
+                sel = cells[(old & ch.mask) != 0]
+                if not len(sel):
                     continue
-                cells, b = idx[hit], b[hit]
-                for ch in channels:
-                    sel = np.unique(cells[(b & ch.mask) != 0])
-                    if not len(sel):
-                        continue
-                    flat[sel] &= ~ch.mask
-                    if ch.last is not None:
-                        ch.last.reshape(-1)[sel] = np.nan
-                    ch.dirty.append(_box_of(sel, w))
-                    if bits is self.bits:
-                        n += len(sel)
-        # Known: the crossed cells and the endpoints' cells within the ray-trace range.
+                if ch.last is not None:
+                    ch.last.reshape(-1)[sel] = np.nan
+                ch.dirty.append(_box_of(sel, w))
+                if ch is not self._classic:
+                    n += len(sel)
+        # Known as well: the endpoints' cells within the ray-trace range.
         dist = np.hypot(ends[:, 0] - sensor[0], ends[:, 1] - sensor[1])
         near = ends[dist <= self.params.raytrace_max_range]
         row, col = g.world_to_cell(near[:, 0], near[:, 1])
         ok = (row >= 0) & (row < g.height) & (col >= 0) & (col < w)
-        self._see(np.concatenate([idx, row[ok] * w + col[ok]]), extra)
+        self._see(row[ok] * w + col[ok], extra)
         return n
 
     def _see(self, idx: np.ndarray, extra: list[Box]) -> None:

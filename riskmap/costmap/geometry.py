@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 from scipy.ndimage import maximum_filter1d
 
 
@@ -127,24 +128,29 @@ def valid_depth(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
 
 
+def check_sizes(camera: Camera, depth: np.ndarray, pixels: np.ndarray | None = None) -> None:
+    """GeometryError unless depth (and the mask ``pixels``) have the camera's size."""
+    if depth.shape != (camera.height, camera.width):
+        raise GeometryError(
+            f"depth is {depth.shape[1]}x{depth.shape[0]} px but the camera file says "
+            f"{camera.width}x{camera.height}; use the camera file of the same frame"
+        )
+    if pixels is not None and pixels.shape != depth.shape:
+        raise GeometryError(
+            f"mask is {pixels.shape[1]}x{pixels.shape[0]} px but depth is "
+            f"{depth.shape[1]}x{depth.shape[0]} px; masks and depth must be of one frame"
+        )
+
+
 def backproject(camera: Camera, depth: np.ndarray, pixels: np.ndarray | None = None
                 ) -> np.ndarray:
     """World points (N, 3) in metres of the valid-depth pixels selected by bool ``pixels``.
 
     ``pixels`` (H, W) bool, or None for every pixel; invalid depth is skipped.
     """
-    if depth.shape != (camera.height, camera.width):
-        raise GeometryError(
-            f"depth is {depth.shape[1]}x{depth.shape[0]} px but the camera file says "
-            f"{camera.width}x{camera.height}; use the camera file of the same frame"
-        )
+    check_sizes(camera, depth, pixels)
     sel = valid_depth(depth)
     if pixels is not None:
-        if pixels.shape != depth.shape:
-            raise GeometryError(
-                f"mask is {pixels.shape[1]}x{pixels.shape[0]} px but depth is "
-                f"{depth.shape[1]}x{depth.shape[0]} px; masks and depth must be of one frame"
-            )
         sel &= pixels
     v, u = np.nonzero(sel)
     z = depth[v, u].astype(np.float64)
@@ -183,6 +189,89 @@ def ray_pixels(depth: np.ndarray, max_rays: int) -> np.ndarray:
     sel = np.zeros(depth.shape, dtype=bool)
     sel[v, u] = True
     return sel
+
+
+@njit(cache=True, nogil=True)
+def _to_world(T, K, u, v, z, out, n):
+    """out[n] = world point (m) of pixel (u, v) at planar depth z (m)."""
+    xc = (u - K[0, 2]) / K[0, 0] * z
+    yc = (v - K[1, 2]) / K[1, 1] * z
+    for a in range(3):
+        out[n, a] = T[a, 0] * xc + T[a, 1] * yc + T[a, 2] * z + T[a, 3]
+
+
+@njit(cache=True, nogil=True)
+def _project_masked(depth, mask, K, T, zmin, zmax, out):
+    """World points of the valid-depth pixels of ``mask`` with z in [zmin, zmax]; count."""
+    n = 0
+    for v in range(depth.shape[0]):
+        for u in range(depth.shape[1]):
+            z = np.float64(depth[v, u])
+            if mask[v, u] and z > 0.0 and z < np.inf:  # NaN fails both
+                _to_world(T, K, u, v, z, out, n)
+                if zmin <= out[n, 2] <= zmax:
+                    n += 1
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _count_valid(depth):
+    n = 0
+    for v in range(depth.shape[0]):
+        for u in range(depth.shape[1]):
+            z = depth[v, u]
+            n += z > 0.0 and z < np.inf
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _project_picked(depth, keep, K, T, zmax, out):
+    """World points of the valid-depth pixels whose row-major rank among them is in the
+    sorted ``keep``, with z <= zmax; count."""
+    n = 0
+    rank = 0
+    p = 0
+    for v in range(depth.shape[0]):
+        for u in range(depth.shape[1]):
+            if p == keep.shape[0]:
+                return n
+            z = np.float64(depth[v, u])
+            if not (z > 0.0 and z < np.inf):
+                continue
+            if rank == keep[p]:
+                p += 1
+                _to_world(T, K, u, v, z, out, n)
+                if out[n, 2] <= zmax:
+                    n += 1
+            rank += 1
+    return n
+
+
+def band_points(camera: Camera, depth: np.ndarray, mask: np.ndarray, min_height: float,
+                max_height: float) -> np.ndarray:
+    """:func:`points_in_band` of :func:`backproject` (world m, (N, 3)) in one pass."""
+    depth = np.ascontiguousarray(depth, dtype=np.float32)
+    check_sizes(camera, depth, mask)
+    out = np.empty((int(np.count_nonzero(mask)), 3), np.float64)
+    n = _project_masked(depth, np.ascontiguousarray(mask, dtype=np.bool_), camera.K,
+                        camera.world_from_camera, float(min_height), float(max_height), out)
+    return out[:n]
+
+
+def ray_points(camera: Camera, depth: np.ndarray, max_rays: int, max_height: float
+               ) -> np.ndarray:
+    """World points (N, 3, m) of the pixels :func:`ray_pixels` picks, those above
+    ``max_height`` m left out; in one pass."""
+    depth = np.ascontiguousarray(depth, dtype=np.float32)
+    check_sizes(camera, depth)
+    valid = _count_valid(depth)
+    # ray_pixels' pick: evenly spread over the valid pixels in row-major order
+    keep = (np.linspace(0, valid - 1, max_rays).astype(np.int64) if valid > max_rays
+            else np.arange(valid, dtype=np.int64))
+    out = np.empty((len(keep), 3), np.float64)
+    n = _project_picked(depth, keep, camera.K, camera.world_from_camera, float(max_height),
+                        out)
+    return out[:n]
 
 
 def observed_cells(grid: GridSpec, camera: Camera, depth: np.ndarray, max_rays: int = 100000
