@@ -461,3 +461,24 @@ def test_cli_bag_option_conflicts_exit_2(tmp_path, capsys, args, message):
     with pytest.raises(SystemExit) as e:
         load_cli().parse_args([*args, "--out", str(tmp_path)])
     assert e.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_max_frames_reads_the_first_frames_only(tmp_path):
+    raw = tmp_path / "layout_0000"
+    records = make_sequence(raw, n=6, fps=0.5)  # 2 s apart: beyond the 1 s read-ahead
+    bag = export_sequence_bag(raw, tmp_path / "walk")
+    # frames 4 and 5 swapped: a full read refuses the bag, the first two never get there
+    out = tmp_path / "late_swap"
+    with Reader(bag) as r, Writer(out, version=9) as w:
+        conns = {c.id: w.add_connection(c.topic, c.msgtype, typestore=TYPESTORE)
+                 for c in r.connections}
+        msgs = list(r.messages())
+        rgb = [m for m in msgs if m[0].topic == Topics().rgb]
+        swapped = [(rgb[4][0], rgb[4][1], rgb[5][2]), (rgb[5][0], rgb[5][1], rgb[4][2])]
+        for c, t, data in [m for m in msgs if m[0].topic != Topics().rgb] + rgb[:4] + swapped:
+            w.write(conns[c.id], t, data)
+    with pytest.raises(BagError, match="out of time order"):
+        read_rgbd_bag(out)
+    frames = read_rgbd_bag(out, max_frames=2)
+    assert [f.t_s for f in frames] == pytest.approx([r["t"] for r in records[:2]])
+    assert np.allclose(frames[1].camera.world_from_camera, records[1]["world_from_camera"])

@@ -80,6 +80,9 @@ LATCHED_QOS = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE,
                   False)
 
 _STORAGE = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+# With max_frames, messages up to this long (ns of receive time) after the last colour image
+# still count: its depth, camera_info and the tf that brackets its stamp come a little later.
+_READ_AHEAD_NS = 10**9
 DEPTH_ENCODINGS = ("32FC1", "16UC1")
 
 
@@ -645,8 +648,10 @@ def read_rgbd_bag(path: str | os.PathLike, topics: Topics = Topics(), *,
     ``/tf_static``), or with ``pose_topic`` (PoseStamped, PoseWithCovarianceStamped or
     Odometry; its header frame is the world) the pose of ``pose_frame`` (default: the
     Odometry's child frame, else the image's frame), joined to the image's frame by tf.
-    Raises :class:`BagError` naming the bag and topic for a missing topic, a mismatched
-    camera or depth, stamps out of order or a missing transform.
+    ``max_frames``: decode only the first N colour images (and what arrives up to 1 s after
+    the last); all frames are held in memory. Raises :class:`BagError` naming the bag and
+    topic for a missing topic, a mismatched camera or depth, stamps out of order or a
+    missing transform.
     """
     bag = Path(path)
     tol = int(round(sync_tolerance_s * 1e9))
@@ -668,13 +673,22 @@ def read_rgbd_bag(path: str | os.PathLike, topics: Topics = Topics(), *,
         sink = {}
         for conns, msgs in ((rgb_c, rgb), (depth_c, depth), (info_c, infos), (pose_c, poses)):
             sink.update({c.id: msgs for c in conns})
-        for conn, _, raw in reader.messages(connections=rgb_c + depth_c + info_c + pose_c
-                                            + tf_c):
+        rgb_ids, enough_ns = {c.id for c in rgb_c}, None
+        for conn, log_ns, raw in reader.messages(connections=rgb_c + depth_c + info_c + pose_c
+                                                 + tf_c):
+            if enough_ns is not None and log_ns > enough_ns:
+                break  # --max-frames: what comes this long after the last image is not needed
+            if conn.id in rgb_ids and enough_ns is not None:
+                continue
             m = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
             if conn.id in sink:
                 sink[conn.id].append(m)
             else:
                 tf.add(m, conn.topic == TF_STATIC_TOPIC)
+            if conn.id in rgb_ids and max_frames is not None and len(rgb) >= max_frames:
+                # depth, camera_info and tf of the last frame may arrive later; a frame
+                # dropped for want of them leaves fewer than max_frames frames
+                enough_ns = log_ns + tol + _READ_AHEAD_NS
     tf.finish()
     for msgs, topic in ((rgb, topics.rgb), (depth, topics.depth), (infos, topics.info)):
         if not msgs:
