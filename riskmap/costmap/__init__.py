@@ -8,7 +8,9 @@ inflation), ``layers`` (class layers, semantic and classic costmaps), ``social``
 cost, tracker), ``io`` (map_server, .npy), ``figure`` (comparison figure), ``frame`` (one
 RGB-D frame end to end), ``raytrace`` (cells a depth ray crosses), ``fusion`` (frames fused over
 time with ray-trace clearing, per-class persistence and incremental updates, world-fixed or
-rolling), ``benchmark`` (what the costmap benchmarks share).
+rolling; ``fuse_sequence`` frame by frame), ``sequence`` (a rendered sequence as fusion input,
+the tracker's velocity error against its ground truth), ``benchmark`` (what the costmap
+benchmarks share).
 """
 
 from riskmap.costmap.frame import (
@@ -26,9 +28,12 @@ from riskmap.costmap.frame import (
 from riskmap.costmap.fusion import (
     FrameObservation,
     FusedCostmap,
+    FusedFrame,
     FusionError,
+    FusionFrame,
     FusionUpdate,
     frame_observation,
+    fuse_sequence,
 )
 from riskmap.costmap.geometry import Camera, GridSpec, load_camera
 from riskmap.costmap.layers import ObstacleGrid, classic_costmap, semantic_costmap
@@ -43,7 +48,9 @@ __all__ = [
     "FrameCostmap",
     "FrameObservation",
     "FusedCostmap",
+    "FusedFrame",
     "FusionError",
+    "FusionFrame",
     "FusionUpdate",
     "GridSpec",
     "Human",
@@ -57,6 +64,7 @@ __all__ = [
     "detections_from_ground_truth",
     "detections_from_run",
     "frame_observation",
+    "fuse_sequence",
     "load_camera",
     "load_params",
     "pick_contrast_frame",

@@ -35,7 +35,12 @@ from riskmap.costmap.geometry import (
 from riskmap.costmap.inflation import translate_to_occupancy
 from riskmap.costmap.io import save_npy, write_map_server
 from riskmap.costmap.layers import ObstacleGrid, classic_costmap, semantic_costmap
-from riskmap.costmap.params import CostmapParams, check_class_name, safety_class_names
+from riskmap.costmap.params import (
+    CostmapParams,
+    check_class_name,
+    safety_class_names,
+    valid_class_names,
+)
 from riskmap.costmap.social import Human, HumanTracker, match_motions
 from riskmap.data.exr import ExrError, read_depth, read_index
 
@@ -216,8 +221,9 @@ def read_laser(path: str | os.PathLike) -> np.ndarray:
 
 def check_detections(detections: list[Detection], depth: np.ndarray) -> None:
     """Raise unless each detection has a valid class name (or None) and depth's size."""
+    valid = valid_class_names()  # once: reading the class table costs 0.1 ms a call
     for i, det in enumerate(detections):
-        if det.safety is not None:
+        if det.safety is not None and det.safety not in valid:
             check_class_name(det.safety, f"detection {i}")
         if det.mask.shape != depth.shape:
             raise GeometryError(
