@@ -10,9 +10,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
+import riskmap.engine.predictor
 from riskmap.costmap.fusion import fuse_sequence
 from riskmap.costmap.params import CostmapParams
 from riskmap.costmap.sequence import (
@@ -59,7 +61,7 @@ def render(cx, objects):
 
 def write_sequence(raw: Path) -> Path:
     """The raw layout folder of the synthetic sequence (docs/dataset.md, Sequences)."""
-    for sub in ("depth", "index", "cameras"):
+    for sub in ("depth", "index", "cameras", "images"):
         (raw / sub).mkdir(parents=True, exist_ok=True)
     stems = [f"{k:06d}" for k in range(FRAMES)]
     frames, person = [], {}
@@ -72,6 +74,10 @@ def write_sequence(raw: Path) -> Path:
                                   (3, tuple(walker), 0.15, 1.7)])
         write_exr(raw / "depth" / f"{stem}.exr", {"depth": depth})
         write_exr(raw / "index" / f"{stem}.exr", {"index": index})
+        # The image carries the index for FakePredictor: blue = 60 x pass index.
+        image = np.zeros((H, W, 3), np.uint8)
+        image[..., 0] = (index * 60).astype(np.uint8)
+        cv2.imwrite(str(raw / "images" / f"{stem}.png"), image)
         cam = camera(x)
         (raw / "cameras" / f"{stem}.json").write_text(json.dumps(cam))
         frames.append({"stem": stem, "frame": k, "t": t, "robot": {"x": x, "y": 0.0, "yaw": 0.0},
@@ -100,6 +106,26 @@ def load_cli():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+CATEGORIES = {1: ("rack", "static"), 2: ("lift truck", "dynamic"), 3: ("human", "human")}
+
+
+class FakePredictor:
+    """RunPredictor's interface: the pass indices that write_sequence put into the image's
+    blue channel, as perfect predictions."""
+
+    def __init__(self, run, score_thresh=0.5):
+        self.run = run
+
+    def predict_safety(self, image_bgr):
+        out = []
+        for idx, (cls, safety) in CATEGORIES.items():
+            mask = image_bgr[..., 0] == idx * 60
+            if mask.any():
+                out.append({"mask": mask, "box": [0.0, 0.0, 1.0, 1.0], "score": 0.9,
+                            "cls": cls, "safety": safety})
+        return out
 
 
 def cell(grid, xy):
@@ -235,3 +261,18 @@ def test_cli_sequence_option_conflicts_exit_2(seq_raw, tmp_path, capsys, args, m
     with pytest.raises(SystemExit) as e:
         load_cli().parse_args(argv)
     assert e.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_cli_sequence_from_a_run_uses_its_detections(seq_raw, tmp_path, monkeypatch):
+    """--run: each frame's image goes through the run's predictor; perfect predictions give
+    the ground truth's costmaps."""
+    monkeypatch.setattr(riskmap.engine.predictor, "RunPredictor", FakePredictor)
+    cli = load_cli()
+    common = ["--sequence", str(seq_raw), "--max-frames", "6", "--resolution", "0.1"]
+    assert cli.main([*common, "--run", str(tmp_path / "run"), "--out", str(tmp_path / "r")]) == 0
+    assert cli.main([*common, "--ground-truth", "--out", str(tmp_path / "g")]) == 0
+    run = json.loads((tmp_path / "r" / "fused_fusion.json").read_text())
+    assert run["source"] == "run (score >= 0.5)"
+    assert run["tracking_velocity_error"]["samples"] == 5
+    got, want = (np.load(tmp_path / d / "fused_semantic_costs.npy") for d in ("r", "g"))
+    assert np.array_equal(got, want) and (got == 254).any()
