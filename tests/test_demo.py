@@ -6,6 +6,7 @@ import importlib.util
 from pathlib import Path
 from types import SimpleNamespace
 
+import imageio.v2 as imageio
 import numpy as np
 from PIL import Image
 
@@ -54,3 +55,34 @@ def test_gallery_phase_copies_for_the_readme_only_on_request(tmp_path, monkeypat
     demo.gallery_phase(s, tmp_path / "ds", plan)
     with Image.open(tmp_path / "docs" / "demo_gallery.png") as im:
         assert im.mode == "P" and im.size == (30, 20)
+
+
+def test_sequence_phase_writes_the_costmap_video_and_strip(tmp_path, monkeypatch):
+    """A tiny real drive (Blender, 3 frames at 64x48) becomes an MP4 of 3 frames and a strip;
+    the README copy of the strip is written only on request."""
+    monkeypatch.chdir(tmp_path)
+    s = demo.DemoSettings(out=tmp_path / "demo", width=64, height=48, sequence_frames=3)
+    out = demo.sequence_phase(s)
+    reader = imageio.get_reader(out["video"], format="FFMPEG")
+    try:
+        assert reader.count_frames() == 3
+    finally:
+        reader.close()
+    with Image.open(out["strip"]) as im:
+        assert im.size[0] > im.size[1] > 0
+    assert not (tmp_path / "docs").exists()
+    s.readme_strip = Path("docs/demo_costmap_strip.png")
+    demo.sequence_phase(s)  # the renders are kept: only the video is drawn again
+    with Image.open(tmp_path / "docs" / "demo_costmap_strip.png") as im:
+        assert im.mode == "P"
+
+
+def test_cli_refuses_negative_sequence_frames(capsys):
+    cli = _demo_cli()
+    try:
+        cli.main(["--sequence-frames", "-1"])
+    except SystemExit as e:
+        assert e.code == 2
+    else:
+        raise AssertionError("--sequence-frames -1 was accepted")
+    assert "--sequence-frames" in capsys.readouterr().err

@@ -50,16 +50,25 @@ def main(argv=None) -> int:
     p.add_argument("--readme-png", type=Path, default=d.readme_png, metavar="PNG",
                    help="also write a small palette copy of the gallery here (maintainers "
                    "refreshing the README: docs/demo_gallery.png); default: none")
+    p.add_argument("--sequence-frames", type=int, default=d.sequence_frames,
+                   help="frames of the robot drive fused into the costmap video (default "
+                   f"{d.sequence_frames}; 0 = none)")
+    p.add_argument("--readme-strip", type=Path, default=d.readme_strip, metavar="PNG",
+                   help="also write a palette copy of the costmap video's frame strip here "
+                   "(maintainers: docs/demo_costmap_strip.png); default: none")
     p.add_argument("opts", nargs=argparse.REMAINDER, metavar="KEY VALUE",
                    help="config overrides for every run, e.g. RISKMAP.ALL_EPOCHS 2")
     a = p.parse_args(argv)
     if len(a.opts) % 2:
         p.error(f"config overrides must be KEY VALUE pairs; got {a.opts}")
+    if a.sequence_frames < 0:
+        p.error(f"--sequence-frames must be 0 (no video) or more, got {a.sequence_frames}")
     # The preset's other fields (eval period, images per layout ...) carry over.
     s = dataclasses.replace(d, out=a.out, images=a.images, width=a.width, height=a.height,
                             samples=a.samples, split=a.split, min_area=a.min_area, seed=a.seed,
                             people=a.people, gallery_images=a.gallery_images, sweep_opts=a.opts,
-                            cpus_per_run=a.cpus_per_run, readme_png=a.readme_png)
+                            cpus_per_run=a.cpus_per_run, readme_png=a.readme_png,
+                            sequence_frames=a.sequence_frames, readme_strip=a.readme_strip)
     summary = run_demo(s)
     return 1 if summary["unfinished_runs"] else 0
 

@@ -26,6 +26,7 @@ from PIL import Image
 from riskmap import render
 from riskmap.config import load_config
 from riskmap.costmap import pick_contrast_frame, write_costmap_outputs
+from riskmap.costmap.video import sequence_video
 from riskmap.data.coco_builder import build_coco
 from riskmap.engine.run_files import run_names
 from riskmap.experiments import gallery, sweep
@@ -82,6 +83,12 @@ class DemoSettings:
     # counted over both stages; 0 = only the final one). Each costs one pass over the test set:
     # every 168 of the 336 iterations, two points per run.
     eval_period: int = 168
+    # The costmap over time: a robot drive of this many frames at ``sequence_fps`` through one
+    # layout (render seed ``seed``), fused from its ground truth into a video (0 = skipped).
+    sequence_frames: int = 30
+    sequence_fps: float = 5.0
+    # A palette copy of the video's frame strip for the README (docs/demo_costmap_strip.png).
+    readme_strip: Path | None = None
 
 
 # ``tools/demo.py --preset NAME``: the demo (about 20 minutes) and the CPU-scale experiment
@@ -228,6 +235,28 @@ def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path) -> dict:
     return write_costmap_outputs(raw_dir, stem, s.out / "costmap")
 
 
+def sequence_phase(s: DemoSettings) -> dict:
+    """Renders a short robot drive and writes the classic and semantic costmaps over time
+    (``<out>/costmap/sequence.mp4`` and its frame strip) with the tracker's velocity error."""
+    raw = s.out / "sequence_raw"
+    marker = _done_marker(raw)
+    if not marker.is_file():
+        render.render_dataset(raw, num_images=s.sequence_frames, resolution=(s.width, s.height),
+                              samples=s.samples, denoise=s.denoise,
+                              denoise_prefilter=s.denoise_prefilter, seed=s.seed,
+                              people=s.people, sequence=True, fps=s.sequence_fps)
+        write_json(marker, {"frames": s.sequence_frames, "fps": s.sequence_fps})
+    media = sequence_video(raw, s.out / "costmap" / "sequence.mp4",
+                           s.out / "costmap" / "sequence_strip.png",
+                           title="demo drive (ground truth)", video_size=(960, 544),
+                           strip_count=4)
+    print(f"costmap over time: {media['frames']} frames; tracking velocity error: "
+          f"{media['tracking'].describe()}")
+    if s.readme_strip is not None:
+        write_small_png(media["strip"], s.readme_strip)
+    return {"video": media["video"], "strip": media["strip"]}
+
+
 def curves_phase(s: DemoSettings) -> Path | None:
     """Loss and held-out AP50 against iteration of the six runs (``<out>/curves.png``)."""
     try:
@@ -264,8 +293,10 @@ def run_demo(s: DemoSettings | None = None) -> dict:
         if gallery:
             outputs["gallery"] = gallery
             outputs["gallery_html"] = gallery.with_suffix(".html")
-    with phases.phase("6/6 costmap figure"):
+    with phases.phase("6/6 costmap figure, costmap over time (video)"):
         outputs.update({f"costmap_{k}": v for k, v in costmap_phase(s, dataset_dir, raw).items()})
+        if s.sequence_frames:
+            outputs.update({f"costmap_{k}": v for k, v in sequence_phase(s).items()})
     unfinished = [r.name for r in plan.runs if not r.finished]
     summary = {"outputs": {k: str(v) for k, v in outputs.items()}, "times": phases.times,
                "total_s": phases.total, "unfinished_runs": unfinished}
