@@ -9,8 +9,9 @@ cost, tracker), ``io`` (map_server, .npy), ``figure`` (comparison figure), ``fra
 RGB-D frame end to end), ``raytrace`` (cells a depth ray crosses), ``fusion`` (frames fused over
 time with ray-trace clearing, per-class persistence and incremental updates, world-fixed or
 rolling; ``fuse_sequence`` frame by frame), ``sequence`` (a rendered sequence as fusion input,
-the tracker's velocity error against its ground truth), ``benchmark`` (what the costmap
-benchmarks share).
+the tracker's velocity error against its ground truth), ``bag`` (ROS 2 bags: OccupancyGrid
+out, RGB-D + camera_info + tf in), ``video`` (classic | semantic video and frame strip),
+``benchmark`` (what the costmap benchmarks share).
 """
 
 from riskmap.costmap.frame import (

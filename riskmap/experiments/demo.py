@@ -13,6 +13,7 @@ pipeline works, not the paper's results (those need GPUs and COCO weights:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -26,6 +27,7 @@ from PIL import Image
 from riskmap import render
 from riskmap.config import load_config
 from riskmap.costmap import pick_contrast_frame, write_costmap_outputs
+from riskmap.costmap.params import CostmapParams
 from riskmap.costmap.video import sequence_video
 from riskmap.data.coco_builder import build_coco
 from riskmap.engine.run_files import run_names
@@ -87,6 +89,9 @@ class DemoSettings:
     # layout (render seed ``seed``), fused from its ground truth into a video (0 = skipped).
     sequence_frames: int = 30
     sequence_fps: float = 5.0
+    # Marking and clearing ranges of the drive's fused map (m). Nav2's defaults, 2.5 and 3.0,
+    # mark nothing on this drive: its aisle keeps the racks and carts farther away.
+    sequence_ranges: tuple[float, float] = (8.0, 10.0)
     # A palette copy of the video's frame strip for the README (docs/demo_costmap_strip.png).
     readme_strip: Path | None = None
 
@@ -246,8 +251,11 @@ def sequence_phase(s: DemoSettings) -> dict:
                               denoise_prefilter=s.denoise_prefilter, seed=s.seed,
                               people=s.people, sequence=True, fps=s.sequence_fps)
         write_json(marker, {"frames": s.sequence_frames, "fps": s.sequence_fps})
+    obstacle_range, raytrace_range = s.sequence_ranges
+    params = dataclasses.replace(CostmapParams(), obstacle_max_range=obstacle_range,
+                                 raytrace_max_range=raytrace_range)
     media = sequence_video(raw, s.out / "costmap" / "sequence.mp4",
-                           s.out / "costmap" / "sequence_strip.png",
+                           s.out / "costmap" / "sequence_strip.png", params=params,
                            title="demo drive (ground truth)", video_size=(960, 544),
                            strip_count=4)
     print(f"costmap over time: {media['frames']} frames; tracking velocity error: "
