@@ -47,7 +47,7 @@ def preset_dataset(preset: str = PRESET) -> str:
 
 @dataclass
 class DemoSettings:
-    """Sizes of the demo; the defaults take about 19 minutes on a 2-core CPU without native
+    """Sizes of the demo; the defaults took 20 min 6 s on a 2-core CPU without native
     bfloat16 (limit: 20; docs/cpu_recipe.md, section 8)."""
 
     out: Path = Path("runs/demo")
