@@ -382,7 +382,13 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
                                      f" widen TINY_INTERRUPTIBLE\n{_diagnostics(folder, env)}")
             if not _checkpoints(folder / name):
                 continue
-            done = subprocess.run(interrupt[name], env=env, capture_output=True, text=True)
+            try:
+                # scancel retries a refused signal ("Job can not be altered now") for up to a
+                # minute: cut it short so the other run is still polled and interrupted.
+                done = subprocess.run(interrupt[name], env=env, capture_output=True, text=True,
+                                      timeout=3)
+            except subprocess.TimeoutExpired as e:
+                done = subprocess.CompletedProcess(e.cmd, 1, "", f"{e.cmd[0]}: timed out")
             if done.returncode == 0:
                 del interrupt[name]
             else:
