@@ -177,17 +177,27 @@ def test_instances_coloured_by_safety_class_in_every_grouping(grouping):
     assert len(set(colors.values())) == len(colors)
 
 
-def test_bad_inputs_fail_clearly(tmp_path, raw_renders):
+def test_bad_inputs_fail_clearly(tmp_path, raw_renders, capsys):
     proc = run_tool("--renders", tmp_path, "--out", tmp_path / "x.png")
     assert proc.returncode == 2 and "scene.json" in proc.stderr
+    assert "Traceback" not in proc.stderr
     assert not (tmp_path / "x.png").exists()
-    proc = run_tool("--images", tmp_path, "--out", tmp_path / "x.png")
-    assert proc.returncode != 0 and "--runs" in proc.stderr
-    proc = run_tool("--images", tmp_path, "--runs", tmp_path / "nope", "--out", tmp_path / "x.png")
-    assert proc.returncode == 2 and "no .png/.jpg/.jpeg" in proc.stderr
+    main = _load_tool(TOOL).main  # the other cases in this process: no detectron2 import each
+
+    def call(*args) -> tuple[int, str]:
+        try:
+            rc = main([str(a) for a in args])
+        except SystemExit as e:  # argparse's own errors
+            rc = e.code
+        return rc, capsys.readouterr().err
+
+    rc, err = call("--images", tmp_path, "--out", tmp_path / "x.png")
+    assert rc != 0 and "--runs" in err
+    rc, err = call("--images", tmp_path, "--runs", tmp_path / "nope", "--out", tmp_path / "x.png")
+    assert rc == 2 and "no .png/.jpg/.jpeg" in err
     (tmp_path / "a.png").write_bytes(cv2.imencode(".png", np.zeros((8, 8, 3), np.uint8))[1])
-    proc = run_tool("--images", tmp_path, "--runs", tmp_path / "nope", "--out", tmp_path / "x.png")
-    assert proc.returncode == 2 and "not a finished run" in proc.stderr
+    rc, err = call("--images", tmp_path, "--runs", tmp_path / "nope", "--out", tmp_path / "x.png")
+    assert rc == 2 and "not a finished run" in err
     assert not (tmp_path / "x.png").exists() and not (tmp_path / "x.html").exists()
 
 

@@ -333,21 +333,24 @@ def test_timeout_signal_reaches_submitits_handler_once():
 def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_root, slurm):
     env = _env(dataset_root, {"SLURM_CONF": str(slurm.conf)})
     runs_dir = tmp_path / "runs"
+    # Three of the six runs: two to interrupt, one that runs straight through (each costs
+    # 240 iterations; all six took 112-209 s of the suite).
+    names = [*run_names()[:2], run_names()[-1]]
     args = ["--cluster", "slurm", "--preset", "cpu", "--name", "slurmtest", "--runs-dir",
-            str(runs_dir), "--cpus-per-run", "1", "--mem-gb", "3", "--timeout-min", "60",
-            *TINY_INTERRUPTIBLE, "RISKMAP.WANDB.ENABLED", "False"]
+            str(runs_dir), "--only", ",".join(names), "--cpus-per-run", "1", "--mem-gb", "3",
+            "--timeout-min", "60", *TINY_INTERRUPTIBLE, "RISKMAP.WANDB.ENABLED", "False"]
     res = _cli(args, env, tmp_path, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
     folder = runs_dir / "slurmtest"
     jobs = {json.loads((folder / n / "job.json").read_text())["run"]:
-            json.loads((folder / n / "job.json").read_text()) for n in run_names()}
+            json.loads((folder / n / "job.json").read_text()) for n in names}
     assert len({j["job_id"].split("_")[0] for j in jobs.values()}) == 1, "one job array"
     assert "job array" in res.stdout
 
     # Interrupt two runs after their first checkpoint: SLURM's own requeue (SIGTERM, then
     # SIGKILL) and the preemption/timeout signal that makes submitit call checkpoint().
     # The first two array tasks start together (two cores, one per run).
-    requeued, signalled = run_names()[:2]
+    requeued, signalled = names[:2]
     interrupt = {
         requeued: ["scontrol", "requeue", jobs[requeued]["job_id"]],
         signalled: ["scancel", "--signal=USR2", jobs[signalled]["job_id"]],
@@ -413,7 +416,7 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
     _wait(queue_empty, 420, "the sweep's jobs to leave the queue", poll_s=2)
     status = _cli(["--status", "--name", "slurmtest", "--runs-dir", str(runs_dir)], env, tmp_path)
     assert status.returncode == 0, status.stderr
-    for name in run_names():
+    for name in names:
         run = folder / name
         assert (run / "results.json").is_file(), (
             f"{name} unfinished:\n{status.stdout}\n{_diagnostics(folder, env, lines=30)}"
@@ -432,4 +435,4 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
 
     again = _cli(args, env, tmp_path, timeout=120)
     assert again.returncode == 0, again.stderr
-    assert again.stdout.count("skipped") == 6 and "job array" not in again.stdout
+    assert again.stdout.count("skipped") == len(names) and "job array" not in again.stdout
