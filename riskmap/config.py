@@ -20,6 +20,8 @@ from riskmap.classes import REPO_ROOT, ClassTableError, load_class_table
 from riskmap.data.coco_builder import SPLITS
 
 OPTIMIZERS = ("SGD", "AdamW")
+# Kernels of the ROI heads' ROIAlign on CPU (riskmap.modeling.roi_align).
+CPU_ROI_ALIGNS = ("sparse", "torchvision")
 # detectron2's per-parameter clip types, and "full_model": one norm over all gradients
 # (riskmap.engine.training builds that one; detectron2 itself has only the first two).
 CLIP_TYPES = ("value", "norm", "full_model")
@@ -55,6 +57,10 @@ def add_riskmap_config(cfg: CN) -> CN:
     # Optimizer: "SGD" (detectron2's, SOLVER.MOMENTUM) or "AdamW" (betas 0.9/0.999); both
     # take SOLVER.BASE_LR, WEIGHT_DECAY and CLIP_GRADIENTS.
     _C.RISKMAP.OPTIMIZER = "SGD"
+    # ROIAlign of the ROI heads when MODEL.DEVICE is cpu: "sparse" (two sparse matrix
+    # products: torchvision's values and gradients, a 3.5x faster backward) or "torchvision".
+    # Needs a fixed POOLER_SAMPLING_RATIO >= 1 (0 falls back to torchvision).
+    _C.RISKMAP.CPU_ROI_ALIGN = "sparse"
     # Lookup (b) of the individual/type runs: IoU threshold of the class-wise NMS applied to
     # the detections after relabelling them to safety classes (one object seen as "rack"
     # and "shelf" would otherwise count once right and once wrong); 0.5 as detectron2's
@@ -159,6 +165,9 @@ def check_config(cfg: CN) -> None:
     if cfg.RISKMAP.OPTIMIZER not in OPTIMIZERS:
         raise ConfigError(f"unknown RISKMAP.OPTIMIZER {cfg.RISKMAP.OPTIMIZER!r}; valid: "
                           + ", ".join(OPTIMIZERS))
+    if cfg.RISKMAP.CPU_ROI_ALIGN not in CPU_ROI_ALIGNS:
+        raise ConfigError(f"unknown RISKMAP.CPU_ROI_ALIGN {cfg.RISKMAP.CPU_ROI_ALIGN!r}; valid: "
+                          + ", ".join(CPU_ROI_ALIGNS))
     if cfg.TEST.EVAL_PERIOD < 0:
         raise ConfigError(f"TEST.EVAL_PERIOD must be >= 0 (0 = no periodic evaluation), got "
                           f"{cfg.TEST.EVAL_PERIOD}")

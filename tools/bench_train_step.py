@@ -2,9 +2,12 @@
 """Time one CPU training step (forward + backward) of the CPU preset's Mask R-CNN variants.
 
 Compares, in one process and interleaved (so machine noise hits every variant alike): the
-float32 step against bfloat16 autocast (SOLVER.AMP.ENABLED on CPU), and the preset's ResNet-18
+float32 step against bfloat16 autocast (SOLVER.AMP.ENABLED on CPU), the preset's ResNet-18
 up to res4 (riskmap/modeling/backbone.py) against the same network with res5 and detectron2's
-ResNet-FPN. Prints the median seconds per step and the ratios against the float32 res5 model.
+ResNet-FPN, and the sparse ROIAlign (riskmap/modeling/roi_align.py, the preset's) against
+torchvision's. Prints the median seconds per step and the ratios against the float32 res5
+model with torchvision's ROIAlign (detectron2's own model). bfloat16 is timed only where the
+CPU has it natively (emulated it is 8x slower) unless --bf16 asks for it.
 
 Example:
     python tools/bench_train_step.py --threads 1 --repeat 8
@@ -30,10 +33,12 @@ WITH_RES5 = ["MODEL.BACKBONE.NAME", "build_resnet_fpn_backbone",
              "MODEL.ROI_HEADS.IN_FEATURES", "['p2','p3','p4','p5']"]
 
 
-def build(opts: list[str]):
-    from detectron2.modeling import build_model
+TORCHVISION_ROI_ALIGN = ["RISKMAP.CPU_ROI_ALIGN", "torchvision"]
 
+
+def build(opts: list[str]):
     from riskmap.config import load_config
+    from riskmap.modeling import build_model
 
     cfg = load_config(CONFIG, ["MODEL.WEIGHTS", "", *opts])
     cfg.MODEL.BACKBONE.FREEZE_AT = 0
@@ -78,18 +83,26 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=4, help="images per step")
     p.add_argument("--size", default="171x128", help="WIDTHxHEIGHT of the input images")
     p.add_argument("--objects", type=int, default=16, help="instances per image")
+    p.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
+                   help="time the bfloat16 variants (default: where the CPU has native bf16)")
     a = p.parse_args(argv)
     from detectron2.utils.events import EventStorage
+
+    from riskmap.engine.training import cpu_has_native_bf16
 
     torch.set_num_threads(a.threads)
     w, h = (int(v) for v in a.size.split("x"))
     data = batch(a.batch, h, w, a.objects)
+    tv = TORCHVISION_ROI_ALIGN
     variants = {
-        "res5, float32": (WITH_RES5, False),
-        "res5, bfloat16": (WITH_RES5, True),
-        "res4 (preset), float32": ([], False),
-        "res4 (preset), bfloat16": ([], True),
+        "res5, float32": ([*WITH_RES5, *tv], False),
+        "res5, bfloat16": ([*WITH_RES5, *tv], True),
+        "res4, float32": (tv, False),
+        "res4, bfloat16": (tv, True),
+        "res4, float32, sparse ROIAlign (preset)": ([], False),
     }
+    if not (cpu_has_native_bf16() if a.bf16 is None else a.bf16):
+        variants = {k: v for k, v in variants.items() if not v[1]}
     models = {name: build(opts) for name, (opts, _) in variants.items()}
     times: dict[str, list[float]] = {name: [] for name in variants}
     with EventStorage():
@@ -104,7 +117,7 @@ def main(argv=None) -> int:
     for name, t in times.items():
         params = sum(q.numel() for q in models[name].parameters()) / 1e6
         med = statistics.median(t)
-        print(f"  {name:26s} {med:6.3f} s/step  {base / med:4.2f}x  ({params:.1f} M parameters)")
+        print(f"  {name:40s} {med:6.3f} s/step  {base / med:4.2f}x  ({params:.1f} M parameters)")
     return 0
 
 

@@ -16,12 +16,12 @@ import torch
 from detectron2.checkpoint import DetectionCheckpointer
 from detectron2.config import get_cfg
 from detectron2.data import transforms as T
-from detectron2.modeling import build_model
 
 from riskmap.classes import load_class_table
 from riskmap.config import add_riskmap_config
 from riskmap.engine.run_files import CONFIG_FILE
 from riskmap.engine.training import final_weights
+from riskmap.modeling import build_model
 
 
 class RunPredictor:

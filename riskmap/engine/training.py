@@ -78,6 +78,7 @@ from riskmap.engine.run_files import (
 )
 from riskmap.engine.wandb_writer import WandbWriter, init_wandb, log_evaluation
 from riskmap.engine.weights import RiskmapCheckpointer, check_weights
+from riskmap.modeling import build_model
 from riskmap.utils.atomic import write_text
 
 logger = logging.getLogger("riskmap.engine.training")
@@ -413,6 +414,13 @@ class Trainer(DefaultTrainer):
         self.max_iter = cfg.SOLVER.MAX_ITER
         self.cfg = cfg
         self.register_hooks(self.build_hooks())
+
+    @classmethod
+    def build_model(cls, cfg):
+        """detectron2's model; on CPU with the ROIAlign kernel of RISKMAP.CPU_ROI_ALIGN."""
+        model = build_model(cfg)
+        logging.getLogger(__name__).info("Model:\n%s", model)
+        return model
 
     @classmethod
     def build_optimizer(cls, cfg, model):

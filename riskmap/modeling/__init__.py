@@ -1,1 +1,18 @@
-"""Model components registered with detectron2 (the CPU preset's ResNet-18 FPN backbone)."""
+"""Model components registered with detectron2 (the CPU preset's ResNet-18 FPN backbone)
+and :func:`build_model`, detectron2's model with the CPU ROIAlign kernel of the config."""
+
+from __future__ import annotations
+
+from detectron2.modeling import build_model as build_detectron2_model
+from torch import nn
+
+from riskmap.modeling.roi_align import use_sparse_roi_align
+
+
+def build_model(cfg) -> nn.Module:
+    """detectron2's ``build_model``; on CPU, with ``RISKMAP.CPU_ROI_ALIGN "sparse"``, its ROI
+    poolers use :class:`riskmap.modeling.roi_align.SparseROIAlign` (same outputs, faster)."""
+    model = build_detectron2_model(cfg)
+    if cfg.MODEL.DEVICE == "cpu" and cfg.RISKMAP.CPU_ROI_ALIGN == "sparse":
+        use_sparse_roi_align(model)
+    return model
