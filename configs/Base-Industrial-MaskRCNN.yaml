@@ -87,6 +87,9 @@ RISKMAP:
   HEADS_EPOCHS: 10.0
   ALL_EPOCHS: 5.0
   STEPS_PER_EPOCH: 1000
+# A fixed seed (detectron2's default, -1, draws one per run): a rerun repeats the run's
+# sampling, initialisation and augmentation. tools/sweep.py --seeds S,... sets other seeds.
+SEED: 0
 # "" = runs/<config path below configs/, without .yaml>, e.g. runs/safety_aug.
 OUTPUT_DIR: ""
 VERSION: 2
