@@ -4,7 +4,7 @@ gallery, costmap. Outputs go to runs/demo/; a rerun skips finished phases and ru
 --preset cpu-long is the CPU-scale experiment (1056 renders, about 2 hours, runs/cpu_long/).
 
 Example:
-    python tools/demo.py                      # the default (at most 20 minutes on 2 cores)
+    python tools/demo.py                      # the default (about 16 minutes on 2 cores)
     python tools/demo.py --preset cpu-long    # the CPU-scale experiment
     python tools/demo.py --images 24 --split 16,0,8 --out runs/demo-small
 """

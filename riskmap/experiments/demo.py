@@ -47,8 +47,8 @@ def preset_dataset(preset: str = PRESET) -> str:
 
 @dataclass
 class DemoSettings:
-    """Sizes of the demo; the defaults took 20 min 6 s on a 2-core CPU without native
-    bfloat16 (limit: 20; docs/cpu_recipe.md, section 8)."""
+    """Sizes of the demo; the defaults took 16 min 5 s on a 2-core CPU without native
+    bfloat16 (limit: 20; docs/cpu_recipe.md, section 9)."""
 
     out: Path = Path("runs/demo")
     images: int = 288
@@ -96,7 +96,7 @@ class DemoSettings:
     readme_strip: Path | None = None
 
 
-# ``tools/demo.py --preset NAME``: the demo (about 20 minutes) and the CPU-scale experiment
+# ``tools/demo.py --preset NAME``: the demo (about 16 minutes) and the CPU-scale experiment
 # (configs/cpu_long/: 1056 renders, about 2 hours on 2 cores).
 DEMO_PRESETS = {
     "cpu": DemoSettings(),
