@@ -112,3 +112,23 @@ def test_unknown_kernel_is_a_config_error():
     with pytest.raises(ConfigError, match="RISKMAP.CPU_ROI_ALIGN"):
         load_config(str(REPO / "configs" / "cpu" / "safety_plain.yaml"),
                     ["RISKMAP.CPU_ROI_ALIGN", "fast"])
+
+
+def test_bf16_autocast_forward_and_backward_match_torchvisions():
+    """The CPU bf16 trainer runs forward and backward inside autocast: the sparse products
+    stay in float32 there (MKL has no bf16 sparse kernel) and give torchvision's results."""
+    x = torch.randn(2, 8, 12, 16, generator=torch.Generator().manual_seed(5), requires_grad=True)
+    rois = _rois(2, 64, 48, 40, seed=7)
+    results = []
+    for fn in (roi_align, sparse_roi_align):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            features = torch.nn.functional.conv2d(x, torch.ones(8, 8, 1, 1) / 8)  # bf16 here
+            out = fn(features, rois, (7, 7), 0.25, 2, True)
+            loss = (out.float() * torch.arange(out[0].numel()).view(out[0].shape)).sum()
+            (grad,) = torch.autograd.grad(loss, x)
+        results.append((out, grad))
+    (expected, expected_grad), (got, got_grad) = results
+    assert features.dtype == torch.bfloat16 and got.dtype == expected.dtype
+    assert torch.allclose(got.float(), expected.float(), atol=1e-2, rtol=1e-2)
+    assert torch.allclose(got_grad, expected_grad, atol=1e-2, rtol=1e-2)
+    assert expected_grad.abs().sum() > 0

@@ -74,7 +74,12 @@ class _SparseROIAlignFunction(torch.autograd.Function):
         crow = torch.zeros(ctx.n_cells + 1, dtype=torch.int64)
         crow[1:] = torch.bincount(col, minlength=ctx.n_cells).cumsum(0)
         rows = torch.div(order, ctx.taps, rounding_mode="floor")
-        grad_features = _csr(crow, rows, val[order], (ctx.n_cells, grad.shape[0])) @ grad
+        # CPU backward runs on the caller's thread, inside the trainer's bf16 autocast, which
+        # would cast this product to bf16: MKL's sparse kernel has no bf16 (and float32 is
+        # what torchvision's autocast ROIAlign computes in).
+        with torch.autocast("cpu", enabled=False):
+            matrix = _csr(crow, rows, val[order], (ctx.n_cells, grad.shape[0]))
+            grad_features = matrix @ grad.float()
         return grad_features, None, None, None, None
 
 
