@@ -132,3 +132,23 @@ def test_bf16_autocast_forward_and_backward_match_torchvisions():
     assert torch.allclose(got.float(), expected.float(), atol=1e-2, rtol=1e-2)
     assert torch.allclose(got_grad, expected_grad, atol=1e-2, rtol=1e-2)
     assert expected_grad.abs().sum() > 0
+
+
+def test_a_bf16_training_step_of_the_cpu_model_runs_with_it():
+    """One step of the CPU trainer under bf16 autocast (SOLVER.AMP.ENABLED on CPU), as a sweep
+    runs it where the CPU has native bf16: finite losses, and the step moves the weights."""
+    from riskmap.engine.training import CPUAutocastTrainer
+
+    model = _cpu_model("sparse")
+    model.train()
+    before = {k: p.detach().clone() for k, p in model.named_parameters()}
+    trainer = CPUAutocastTrainer(model, [_batch()], torch.optim.SGD(model.parameters(), lr=0.01))
+    with EventStorage(0) as trainer.storage:
+        trainer.iter = 0
+        trainer.run_step()
+        losses = trainer.storage.latest()
+    assert "loss_mask" in losses and all(torch.isfinite(torch.tensor(v[0]))
+                                         for k, v in losses.items() if k.startswith("loss"))
+    moved = [k for k, p in model.named_parameters() if not torch.equal(p, before[k])]
+    assert any(k.startswith("roi_heads.mask_head") for k in moved)
+    assert any(k.startswith("backbone") for k in moved)  # through the poolers' backward
