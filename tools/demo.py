@@ -1,10 +1,11 @@
 #!/usr/bin/env python
 """The whole pipeline at CPU scale (`make demo`): render, build, six-run sweep, table,
 gallery, costmap. Outputs go to runs/demo/; a rerun skips finished phases and runs.
---preset cpu-long is the CPU-scale experiment (1056 renders, about 2 hours, runs/cpu_long/).
+--preset cpu-long is the CPU-scale experiment (1056 renders, runs/cpu_long/; 1 h 14 min on 2
+cores with native bf16).
 
 Example:
-    python tools/demo.py                      # the default (about 16 minutes on 2 cores)
+    python tools/demo.py                      # the default (13-16 minutes on 2 cores)
     python tools/demo.py --preset cpu-long    # the CPU-scale experiment
     python tools/demo.py --images 24 --split 16,0,8 --out runs/demo-small
 """

@@ -47,8 +47,8 @@ def preset_dataset(preset: str = PRESET) -> str:
 
 @dataclass
 class DemoSettings:
-    """Sizes of the demo; the defaults took 16 min 5 s on a 2-core CPU without native
-    bfloat16 (limit: 20; docs/cpu_recipe.md, section 9)."""
+    """Sizes of the demo; the defaults took 12 min 45 s on a 2-core CPU with native bfloat16
+    and 16 min 5 s on one without (limit: 20; docs/cpu_recipe.md, sections 9 and 10)."""
 
     out: Path = Path("runs/demo")
     images: int = 288
@@ -96,15 +96,15 @@ class DemoSettings:
     readme_strip: Path | None = None
 
 
-# ``tools/demo.py --preset NAME``: the demo (about 16 minutes) and the CPU-scale experiment
-# (configs/cpu_long/: 1056 renders, about 2 hours on 2 cores).
+# ``tools/demo.py --preset NAME``: the demo (13-16 minutes) and the CPU-scale experiment
+# (configs/cpu_long/: 1056 renders, 1 h 14 min on 2 cores with native bf16; limit 2 hours).
 DEMO_PRESETS = {
     "cpu": DemoSettings(),
     # 2592 iterations a run: a held-out evaluation every 2 epochs (432) keeps the curves at
     # 6 points, so evaluation costs a few minutes of the 2 hours rather than half an hour.
+    # Renders as the demo does (2 samples, FAST prefilter): about 12 minutes instead of 26.
     "cpu-long": DemoSettings(out=Path("runs/cpu_long"), images=1056, split="864,0,192",
-                             preset="cpu-long", eval_period=432, samples=4,
-                             denoise_prefilter="ACCURATE"),
+                             preset="cpu-long", eval_period=432),
 }
 
 
