@@ -160,8 +160,11 @@ def test_local_array_interrupted_then_resumed_equals_one_process(tmp_path, refer
     out = tmp_path / "raw"
     cmd = [*CLI, "--out", str(out), *DATASET, "--cluster", "local", *ARRAY]
     # Two cores, one per shard: two tasks at a time. Ctrl-C the launcher mid-way.
+    # As from a terminal: SIGINT at its default even where this run inherited it ignored (a
+    # shell without job control starts background commands so, and children keep it).
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     _wait(lambda: len(complete(out)) >= 4 or proc.poll() is not None, 300, "four images")
     os.kill(proc.pid, signal.SIGINT)
     first = proc.communicate(timeout=120)[0]
