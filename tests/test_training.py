@@ -418,7 +418,12 @@ def test_learns_from_scratch_and_logs_to_wandb(env, tmp_path):
     assert (out / "heads" / "model_final.pth").is_file()
     assert (out / "all" / "model_final.pth").is_file()
 
-    # The offline wandb run holds the training scalars and the evaluation table.
+    # The offline wandb run holds the training scalars and the evaluation table. finish()
+    # only informs wandb's service, which closes the run file later; its teardown waits for
+    # that (a process's atexit does the same), else the last records can still be unwritten.
+    import wandb
+
+    wandb.teardown()
     runs = list((tmp_path / "wandb").glob("wandb/offline-run-*/run-*.wandb"))
     assert len(runs) == 1
     keys, config = set(), {}
