@@ -50,6 +50,8 @@ MODEL:
     CONV_DIM: 64
     POOLER_SAMPLING_RATIO: 2
 INPUT:
+  # The 256x192 renders downscaled 1.5x. Their own 192 px lifted safety_plain's people but
+  # lowered the individual and type runs, for 1.3x the time (docs/cpu_recipe.md, section 11).
   MIN_SIZE_TRAIN: (128,)
   MAX_SIZE_TRAIN: 256
   MIN_SIZE_TEST: 128
