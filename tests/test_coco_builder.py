@@ -14,6 +14,7 @@ from pycocotools.coco import COCO
 
 from riskmap.data.coco_builder import (
     DatasetBuildError,
+    assign_splits,
     build_coco,
     encode_instances,
     parse_split,
@@ -384,6 +385,51 @@ def test_index_exr_exact_range_and_uint_channels(tmp_path):
         f.write(str(path))
     got = read_index(path)
     assert got.dtype == np.int64 and np.array_equal(got, u.astype(np.int64))
+
+
+def test_group_split_keeps_groups_whole_and_nearest_counts():
+    stems = [f"{k:03d}" for k in range(36 * 8)]
+    groups = [k // 8 for k in range(36 * 8)]       # 36 layouts of 8 images
+    a = assign_splits(stems, "192,0,96", 0, groups=groups)
+    assert a == assign_splits(stems, "192,0,96", 0, groups=groups)
+    assert a != assign_splits(stems, "192,0,96", 1, groups=groups)
+    by_group = {}
+    for stem, g in zip(stems, groups):
+        by_group.setdefault(g, set()).add(a[stem])
+    assert all(len(v) == 1 for v in by_group.values())
+    assert [sum(v == s for v in a.values()) for s in ("train", "val", "test")] == [192, 0, 96]
+    # 4 groups of 3 images, 6/3/3 asked: a group goes where its midpoint falls
+    b = assign_splits(list("abcdefghijkl"), "6,3,3", 2, groups=[k // 3 for k in range(12)])
+    assert [sum(v == s for v in b.values()) for s in ("train", "val", "test")] == [6, 3, 3]
+    # 5 images asked of 2 groups of 3: the second group's midpoint (4.5) is inside
+    c = assign_splits(list("abcdef"), "5,0,0", 0, groups=[0, 0, 0, 1, 1, 1])
+    assert len(c) == 6
+    # 4 asked: the second group's midpoint is past the end, so it is left out
+    d = assign_splits(list("abcdef"), "4,0,0", 0, groups=[0, 0, 0, 1, 1, 1])
+    assert len(d) == 3 and len({v for v in d.values()}) == 1
+
+
+def test_split_by_layout_holds_out_whole_layouts(tmp_path):
+    from riskmap.data.synthetic import write_raw_dataset
+
+    for k in range(4):
+        write_raw_dataset(tmp_path / "raw" / f"layout_{k:04d}", 5, 32, 24, seed=k,
+                          first_stem=5 * k)
+    r = run_cli("--src", str(tmp_path / "raw"), "--out", str(tmp_path / "ds"), "--split",
+                "10,5,5", "--split-by", "layout")
+    assert r.returncode == 0, r.stderr
+    layouts = {}
+    for s in ("train", "val", "test"):
+        d = json.loads((tmp_path / "ds" / "annotations" / f"safety_{s}.json").read_text())
+        layouts[s] = {Path(i["file_name"]).parts[-3] for i in d["images"]}
+        assert len(d["images"]) == 5 * len(layouts[s])
+    assert [len(layouts[s]) for s in ("train", "val", "test")] == [2, 1, 1]
+    assert not (layouts["train"] & (layouts["val"] | layouts["test"]))
+    # a split that gets no whole layout: clear error, exit 2, nothing written
+    r = run_cli("--src", str(tmp_path / "raw"), "--out", str(tmp_path / "bad"), "--split",
+                "18,1,1", "--split-by", "layout")
+    assert r.returncode == 2 and "get no whole layout" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "bad" / "annotations").exists()
 
 
 @pytest.mark.parametrize("spec, n, counts", [

@@ -14,7 +14,12 @@ from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E
 
 filter_third_party_warnings()
 
-from riskmap.data.coco_builder import DEFAULT_MIN_AREA, DatasetBuildError, build_coco  # noqa: E402
+from riskmap.data.coco_builder import (  # noqa: E402
+    DEFAULT_MIN_AREA,
+    SPLIT_BY,
+    DatasetBuildError,
+    build_coco,
+)
 
 
 def main(argv=None) -> int:
@@ -26,6 +31,10 @@ def main(argv=None) -> int:
                    help="train,val,test: whole numbers are image counts (7500,1000,1500; "
                    "1,0,0 is one image),\nnumbers with a decimal point are fractions adding "
                    "up to 1 (0.75,0.1,0.15);\na mix of both is an error (default %(default)s)")
+    p.add_argument("--split-by", choices=SPLIT_BY, default="image",
+                   help="image: any image in any split (the paper's); layout: the images of one "
+                   "layout\n(one raw folder) stay in one split, so held-out images show unseen "
+                   "layouts (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the image split")
     p.add_argument("--min-area", type=int, default=DEFAULT_MIN_AREA,
                    help=f"drop instances under this many pixels (default {DEFAULT_MIN_AREA})")
@@ -38,7 +47,7 @@ def main(argv=None) -> int:
     try:
         summary = build_coco(args.src, args.out, split=args.split, seed=args.seed,
                              min_area=args.min_area, workers=args.workers,
-                             groupings=args.groupings)
+                             groupings=args.groupings, split_by=args.split_by)
     except DatasetBuildError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

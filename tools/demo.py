@@ -19,6 +19,7 @@ from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E
 
 filter_third_party_warnings()
 
+from riskmap.data.coco_builder import SPLIT_BY  # noqa: E402
 from riskmap.experiments.demo import DEMO_PRESETS, run_demo  # noqa: E402
 from riskmap.render.settings import parse_people  # noqa: E402
 
@@ -37,6 +38,8 @@ def main(argv=None) -> int:
     p.add_argument("--split", default=d.split,
                    help="train,val,test: image counts (whole numbers) or fractions adding up "
                    "to 1 (with a decimal point)")
+    p.add_argument("--split-by", choices=SPLIT_BY, default=d.split_by,
+                   help="keep each image or each layout in one split (default %(default)s)")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the scene layouts and split")
     p.add_argument("--people", type=parse_people, default=d.people, metavar="MIN,MAX",
                    help="people per layout of the built-in scene (default {},{})".format(
@@ -66,7 +69,8 @@ def main(argv=None) -> int:
         p.error(f"--sequence-frames must be 0 (no video) or more, got {a.sequence_frames}")
     # The preset's other fields (eval period, images per layout ...) carry over.
     s = dataclasses.replace(d, out=a.out, images=a.images, width=a.width, height=a.height,
-                            samples=a.samples, split=a.split, min_area=a.min_area, seed=a.seed,
+                            samples=a.samples, split=a.split, split_by=a.split_by,
+                            min_area=a.min_area, seed=a.seed,
                             people=a.people, gallery_images=a.gallery_images, sweep_opts=a.opts,
                             cpus_per_run=a.cpus_per_run, readme_png=a.readme_png,
                             sequence_frames=a.sequence_frames, readme_strip=a.readme_strip)

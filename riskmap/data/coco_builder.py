@@ -361,18 +361,62 @@ def split_counts(split: str | Sequence[int | float] | Split, n: int) -> tuple[in
     return tuple(counts)  # type: ignore[return-value]
 
 
-def assign_splits(stems: Sequence[str], split: str | Sequence[int | float] | Split, seed: int
-                  ) -> dict[str, str]:
-    """stem -> split name; disjoint, deterministic for ``seed``; unassigned images left out."""
+SPLIT_BY = ("image", "layout")
+
+
+def assign_splits(stems: Sequence[str], split: str | Sequence[int | float] | Split, seed: int,
+                  groups: Sequence[object] | None = None) -> dict[str, str]:
+    """stem -> split name; disjoint, deterministic for ``seed``; unassigned images left out.
+
+    ``groups`` (one key per stem, e.g. its layout) keeps each group's images in one split:
+    the groups are shuffled and laid end to end, and a group goes to the split in whose image
+    range its midpoint falls, so each split gets the whole groups nearest its count.
+    """
     counts = split_counts(split, len(stems))
-    order = np.random.default_rng(seed).permutation(len(stems))
-    out: dict[str, str] = {}
+    rng = np.random.default_rng(seed)
+    if groups is None:
+        order = rng.permutation(len(stems))
+        out: dict[str, str] = {}
+        pos = 0
+        for name, c in zip(SPLITS, counts):
+            for k in order[pos : pos + c]:
+                out[stems[k]] = name
+            pos += c
+        return out
+    members: dict[object, list[int]] = {}
+    for k, g in enumerate(groups):
+        members.setdefault(g, []).append(k)
+    keys = list(members)
+    ends = np.cumsum(counts)
+    out = {}
     pos = 0
-    for name, c in zip(SPLITS, counts):
-        for k in order[pos : pos + c]:
-            out[stems[k]] = name
-        pos += c
+    for g in (keys[i] for i in rng.permutation(len(keys))):
+        size = len(members[g])
+        k = int(np.searchsorted(ends, pos + size / 2, side="right"))
+        pos += size
+        if k < len(SPLITS):
+            for i in members[g]:
+                out[stems[i]] = SPLITS[k]
     return out
+
+
+def layout_split(images: Sequence[RawImage], split: Split, seed: int) -> dict[str, str]:
+    """``assign_splits`` by layout: every raw folder (one ``scene.json``) is one layout.
+
+    Raises DatasetBuildError when a split asked for images receives no whole layout.
+    """
+    split_of = assign_splits([i.stem for i in images], split, seed,
+                             groups=[i.raw_dir for i in images])
+    got = {s: sum(v == s for v in split_of.values()) for s in SPLITS}
+    asked = split_counts(split, len(images))
+    empty = [s for s, c in zip(SPLITS, asked) if c and not got[s]]
+    if empty:
+        n_layouts = len({i.raw_dir for i in images})
+        raise DatasetBuildError(
+            f"--split {split} --split-by layout: split(s) {', '.join(empty)} get no whole layout "
+            f"of the {n_layouts} raw folders ({len(images)} images); render more layouts or "
+            "ask for at least half a layout's images per split")
+    return split_of
 
 
 # ---------------------------------------------------------------------------- cache
@@ -447,6 +491,7 @@ def build_coco(
     workers: int | None = None,
     groupings: Sequence[str] | None = None,
     progress: bool = True,
+    split_by: str = "image",
 ) -> dict:
     """Build ``out/annotations/<grouping>_<split>.json`` and ``out/stats.csv``.
 
@@ -455,6 +500,8 @@ def build_coco(
     ``"object"``, the class-agnostic one (every object, distractors included, is one class).
     ``workers``: processes (default: all cores). Nothing is written if any input is bad;
     per-image results are cached in ``out/.build_cache`` so an interrupted build resumes.
+    ``split_by``: "image" (any image in any split, as the paper's) or "layout" (a layout's
+    images stay in one split: the held-out images show layouts no training image shows).
     Returns a summary dict (paths and counts).
     """
     out = Path(out)
@@ -467,13 +514,18 @@ def build_coco(
         except ClassTableError as e:
             raise DatasetBuildError(str(e)) from None
     split_vals = parse_split(split)
+    if split_by not in SPLIT_BY:
+        raise DatasetBuildError(f"--split-by {split_by!r}: choose one of {', '.join(SPLIT_BY)}")
     raw_dirs = find_raw_dirs(src)
     mappings = {raw: load_scene_mapping(raw) for raw in raw_dirs}
     digests = {raw: input_digest(raw, table.path) for raw in raw_dirs}
     images = list_images(raw_dirs)
     if not images:
         raise DatasetBuildError(f"no images found under {', '.join(map(str, raw_dirs))}")
-    split_of = assign_splits([i.stem for i in images], split_vals, seed)
+    if split_by == "layout":
+        split_of = layout_split(images, split_vals, seed)
+    else:
+        split_of = assign_splits([i.stem for i in images], split_vals, seed)
 
     cache = _Cache(out, min_area)
     results: dict[str, dict] = {}

@@ -66,6 +66,9 @@ class DemoSettings:
     people: tuple[int, int] = PEOPLE
     # Counts: 96 held-out renders that no training sees (no validation split).
     split: str = "192,0,96"
+    # "image" (as the paper's: held-out renders are other views of the training layouts) or
+    # "layout" (held-out renders show layouts that no training render shows).
+    split_by: str = "image"
     # Instances under 144 px at 256x192 (8x8 px at the CPU preset's 128 px input) are
     # dropped: most cartons on the racks are smaller than that (see docs/cpu_recipe.md).
     min_area: int = 144
@@ -159,8 +162,9 @@ def build_phase(s: DemoSettings, raw: Path, datasets: Path) -> Path:
         print(f"annotations already in {target}/annotations, skipped")
         return target
 
-    summary = build_coco(raw, target, split=s.split, seed=s.seed, min_area=s.min_area)
-    write_json(marker, {"split": s.split, "min_area": s.min_area})
+    summary = build_coco(raw, target, split=s.split, seed=s.seed, min_area=s.min_area,
+                         split_by=s.split_by)
+    write_json(marker, {"split": s.split, "split_by": s.split_by, "min_area": s.min_area})
     print(f"images per split: {summary['images']}; annotations in {target / 'annotations'}")
     return target
 
