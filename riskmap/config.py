@@ -61,6 +61,11 @@ def add_riskmap_config(cfg: CN) -> CN:
     # products: torchvision's values and gradients, a 3.5x faster backward) or "torchvision".
     # Needs a fixed POOLER_SAMPLING_RATIO >= 1 (0 falls back to torchvision).
     _C.RISKMAP.CPU_ROI_ALIGN = "sparse"
+    # Class-weighted box-head classification loss (riskmap.modeling.class_weights): class c
+    # weighs (mean count / count_c) ** POWER over the training set's instances, background 1,
+    # clipped to [1 / MAX, MAX]. 0 = detectron2's unweighted loss.
+    _C.RISKMAP.CLASS_WEIGHT_POWER = 0.0
+    _C.RISKMAP.CLASS_WEIGHT_MAX = 10.0
     # Lookup (b) of the individual/type runs: IoU threshold of the class-wise NMS applied to
     # the detections after relabelling them to safety classes (one object seen as "rack"
     # and "shelf" would otherwise count once right and once wrong); 0.5 as detectron2's
@@ -145,7 +150,10 @@ def check_config(cfg: CN) -> None:
             f"unknown RISKMAP.GROUPING {cfg.RISKMAP.GROUPING!r}; valid choices: "
             + ", ".join(table.names)
         ) from None
-    for key in ("HEADS_EPOCHS", "ALL_EPOCHS", "STEPS_PER_EPOCH"):
+    if cfg.RISKMAP.CLASS_WEIGHT_MAX < 1:
+        raise ConfigError(f"RISKMAP.CLASS_WEIGHT_MAX must be >= 1, got "
+                          f"{cfg.RISKMAP.CLASS_WEIGHT_MAX}")
+    for key in ("HEADS_EPOCHS", "ALL_EPOCHS", "STEPS_PER_EPOCH", "CLASS_WEIGHT_POWER"):
         if cfg.RISKMAP[key] < 0:
             raise ConfigError(f"RISKMAP.{key} must be >= 0, got {cfg.RISKMAP[key]}")
     clip = cfg.SOLVER.CLIP_GRADIENTS

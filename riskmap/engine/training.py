@@ -33,6 +33,7 @@ from pathlib import Path
 import torch
 from detectron2.data import (
     DatasetCatalog,
+    MetadataCatalog,
     build_detection_test_loader,
     build_detection_train_loader,
 )
@@ -79,6 +80,7 @@ from riskmap.engine.run_files import (
 from riskmap.engine.wandb_writer import WandbWriter, init_wandb, log_evaluation
 from riskmap.engine.weights import RiskmapCheckpointer, check_weights
 from riskmap.modeling import build_model
+from riskmap.modeling.class_weights import class_counts, class_weights, use_class_weights
 from riskmap.utils.atomic import write_text
 
 logger = logging.getLogger("riskmap.engine.training")
@@ -384,6 +386,23 @@ class PeriodicEvaluation(HookBase):
         comm.synchronize()
 
 
+def _weigh_classes(cfg, model) -> None:
+    """The class-weighted box loss of RISKMAP.CLASS_WEIGHT_POWER, from the training set's counts."""
+    dicts = [d for name in cfg.DATASETS.TRAIN for d in DatasetCatalog.get(name)]
+    counts = class_counts(dicts, cfg.MODEL.ROI_HEADS.NUM_CLASSES)
+    weights = class_weights(counts, cfg.RISKMAP.CLASS_WEIGHT_POWER, cfg.RISKMAP.CLASS_WEIGHT_MAX)
+    use_class_weights(model, weights)
+    logging.getLogger(__name__).info(
+        "Box classification loss weighted by class (power %g): %s", cfg.RISKMAP.CLASS_WEIGHT_POWER,
+        ", ".join(f"{n}: {c} instances, {w:.2f}" for n, c, w in zip(
+            _class_names(cfg), counts, weights.tolist())))
+
+
+def _class_names(cfg) -> list[str]:
+    names = MetadataCatalog.get(cfg.DATASETS.TRAIN[0]).get("thing_classes", None)
+    return list(names) if names else [str(k) for k in range(cfg.MODEL.ROI_HEADS.NUM_CLASSES)]
+
+
 class Trainer(DefaultTrainer):
     """DefaultTrainer for one stage: our mapper, evaluator, checkpointer and writers.
 
@@ -402,6 +421,8 @@ class Trainer(DefaultTrainer):
             setup_logger()
         cfg = DefaultTrainer.auto_scale_workers(cfg, comm.get_world_size())
         model = self.build_model(cfg)
+        if cfg.RISKMAP.CLASS_WEIGHT_POWER > 0:
+            _weigh_classes(cfg, model)
         optimizer = self.build_optimizer(cfg, model)
         data_loader = self.build_train_loader(cfg)
         # CPU processes (gloo) take no device_ids; on CUDA, detectron2's default (local rank).
