@@ -417,6 +417,8 @@ def test_learns_from_scratch_and_logs_to_wandb(env, tmp_path):
     assert doc["lookup_remapped"]["bbox"]["AP50"] is not None
     assert (out / "heads" / "model_final.pth").is_file()
     assert (out / "all" / "model_final.pth").is_file()
+    # the CPU preset's class-weighted loss, from the training set's counts
+    assert "Box classification loss weighted by class (power 0.5)" in (out / "log.txt").read_text()
 
     # The offline wandb run holds the training scalars and the evaluation table. finish()
     # only informs wandb's service, which closes the run file later; its teardown waits for

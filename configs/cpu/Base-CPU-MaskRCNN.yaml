@@ -86,6 +86,11 @@ TEST:
   EVAL_PERIOD: 0
 RISKMAP:
   DATASET: "cpu_demo"
+  # The box head's classification loss weighted by inverse square-root class frequency
+  # (riskmap.modeling.class_weights; the same rule for every grouping): people, 2.5 % of the
+  # instances, weigh 3.7 in the safety runs. safety_plain 35.4 -> 40.2, people 7.9 -> 23.2 on
+  # two seeds (docs/cpu_recipe.md, section 12).
+  CLASS_WEIGHT_POWER: 0.5
   # From the base weights: one epoch with the ResNet frozen (the new class heads settle),
   # then every layer. At the demo's 192 training images: 48 + 288 iterations of batch 4.
   HEADS_EPOCHS: 1.0

@@ -47,8 +47,9 @@ def preset_dataset(preset: str = PRESET) -> str:
 
 @dataclass
 class DemoSettings:
-    """Sizes of the demo; the defaults took 12 min 45 s on a 2-core CPU with native bfloat16
-    and 16 min 5 s on one without (limit: 20; docs/cpu_recipe.md, sections 9 and 10)."""
+    """Sizes of the demo; the defaults took 17 min 54 s on a 2-core CPU without native
+    bfloat16 (limit: 20; docs/cpu_recipe.md, section 12), 12 min 45 s on one with it before
+    the class-weighted loss (section 10)."""
 
     out: Path = Path("runs/demo")
     images: int = 288
@@ -99,7 +100,7 @@ class DemoSettings:
     readme_strip: Path | None = None
 
 
-# ``tools/demo.py --preset NAME``: the demo (13-16 minutes) and the CPU-scale experiment
+# ``tools/demo.py --preset NAME``: the demo (13-18 minutes) and the CPU-scale experiment
 # (configs/cpu_long/: 1056 renders, 1 h 14 min on 2 cores with native bf16; limit 2 hours).
 DEMO_PRESETS = {
     "cpu": DemoSettings(),
