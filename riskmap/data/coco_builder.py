@@ -373,30 +373,21 @@ def assign_splits(stems: Sequence[str], split: str | Sequence[int | float] | Spl
     range its midpoint falls, so each split gets the whole groups nearest its count.
     """
     counts = split_counts(split, len(stems))
-    rng = np.random.default_rng(seed)
-    if groups is None:
-        order = rng.permutation(len(stems))
-        out: dict[str, str] = {}
-        pos = 0
-        for name, c in zip(SPLITS, counts):
-            for k in order[pos : pos + c]:
-                out[stems[k]] = name
-            pos += c
-        return out
+    # One image per group is the by-image split: the same permutation, the same assignment.
     members: dict[object, list[int]] = {}
-    for k, g in enumerate(groups):
+    for k, g in enumerate(range(len(stems)) if groups is None else groups):
         members.setdefault(g, []).append(k)
     keys = list(members)
     ends = np.cumsum(counts)
-    out = {}
+    out: dict[str, str] = {}
     pos = 0
-    for g in (keys[i] for i in rng.permutation(len(keys))):
-        size = len(members[g])
-        k = int(np.searchsorted(ends, pos + size / 2, side="right"))
-        pos += size
+    for i in np.random.default_rng(seed).permutation(len(keys)):
+        group = members[keys[i]]
+        k = int(np.searchsorted(ends, pos + len(group) / 2, side="right"))
+        pos += len(group)
         if k < len(SPLITS):
-            for i in members[g]:
-                out[stems[i]] = SPLITS[k]
+            for j in group:
+                out[stems[j]] = SPLITS[k]
     return out
 
 

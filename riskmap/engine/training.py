@@ -395,12 +395,7 @@ def _weigh_classes(cfg, model) -> None:
     logging.getLogger(__name__).info(
         "Box classification loss weighted by class (power %g): %s", cfg.RISKMAP.CLASS_WEIGHT_POWER,
         ", ".join(f"{n}: {c} instances, {w:.2f}" for n, c, w in zip(
-            _class_names(cfg), counts, weights.tolist())))
-
-
-def _class_names(cfg) -> list[str]:
-    names = MetadataCatalog.get(cfg.DATASETS.TRAIN[0]).get("thing_classes", None)
-    return list(names) if names else [str(k) for k in range(cfg.MODEL.ROI_HEADS.NUM_CLASSES)]
+            MetadataCatalog.get(cfg.DATASETS.TRAIN[0]).thing_classes, counts, weights.tolist())))
 
 
 class Trainer(DefaultTrainer):
