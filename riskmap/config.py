@@ -22,6 +22,8 @@ from riskmap.data.coco_builder import SPLITS
 OPTIMIZERS = ("SGD", "AdamW")
 # Kernels of the ROI heads' ROIAlign on CPU (riskmap.modeling.roi_align).
 CPU_ROI_ALIGNS = ("sparse", "torchvision")
+# RISKMAP.CLASS_HEAD_INIT: how class heads that MODEL.WEIGHTS does not fit start.
+CLASS_HEAD_INITS = ("random", "agnostic")
 # detectron2's per-parameter clip types, and "full_model": one norm over all gradients
 # (riskmap.engine.training builds that one; detectron2 itself has only the first two).
 CLIP_TYPES = ("value", "norm", "full_model")
@@ -51,9 +53,12 @@ def add_riskmap_config(cfg: CN) -> CN:
     _C.RISKMAP.RUN_NAME = ""
     # Epochs of stage "heads" (ResNet frozen, FREEZE_AT 5: FPN, RPN and ROI heads train).
     _C.RISKMAP.HEADS_EPOCHS = 10.0
-    # Epochs of stage "all" (every layer, FREEZE_AT 0), started from the heads' final weights.
+    # Epochs of stage "all" (every layer unless ALL_FREEZE_AT), from the heads' final weights.
     # 0 skips a stage; a stage runs ceil(epochs * STEPS_PER_EPOCH) iterations.
     _C.RISKMAP.ALL_EPOCHS = 5.0
+    # MODEL.BACKBONE.FREEZE_AT of stage "all" (detectron2's meaning: 1 = the stem frozen,
+    # 2 = stem and res2, ...); 0 = every layer trains, as in the paper.
+    _C.RISKMAP.ALL_FREEZE_AT = 0
     # Optimizer: "SGD" (detectron2's, SOLVER.MOMENTUM) or "AdamW" (betas 0.9/0.999); both
     # take SOLVER.BASE_LR, WEIGHT_DECAY and CLIP_GRADIENTS.
     _C.RISKMAP.OPTIMIZER = "SGD"
@@ -66,6 +71,11 @@ def add_riskmap_config(cfg: CN) -> CN:
     # clipped to [1 / MAX, MAX]. 0 = detectron2's unweighted loss.
     _C.RISKMAP.CLASS_WEIGHT_POWER = 0.0
     _C.RISKMAP.CLASS_WEIGHT_MAX = 10.0
+    # Class heads (box classifier, box regressor, mask predictor) whose shape differs from
+    # MODEL.WEIGHTS': "random" = detectron2's fresh initialization; "agnostic" = where the
+    # initial weights hold one-class heads (the class-agnostic base weights), every class
+    # starts as a copy of that one class (riskmap.engine.weights.tile_agnostic_heads).
+    _C.RISKMAP.CLASS_HEAD_INIT = "random"
     # Lookup (b) of the individual/type runs: IoU threshold of the class-wise NMS applied to
     # the detections after relabelling them to safety classes (one object seen as "rack"
     # and "shelf" would otherwise count once right and once wrong); 0.5 as detectron2's
@@ -173,6 +183,12 @@ def check_config(cfg: CN) -> None:
     if cfg.RISKMAP.OPTIMIZER not in OPTIMIZERS:
         raise ConfigError(f"unknown RISKMAP.OPTIMIZER {cfg.RISKMAP.OPTIMIZER!r}; valid: "
                           + ", ".join(OPTIMIZERS))
+    if not 0 <= cfg.RISKMAP.ALL_FREEZE_AT <= 5:
+        raise ConfigError(f"RISKMAP.ALL_FREEZE_AT is detectron2's FREEZE_AT (0 to 5), got "
+                          f"{cfg.RISKMAP.ALL_FREEZE_AT}")
+    if cfg.RISKMAP.CLASS_HEAD_INIT not in CLASS_HEAD_INITS:
+        raise ConfigError(f"unknown RISKMAP.CLASS_HEAD_INIT {cfg.RISKMAP.CLASS_HEAD_INIT!r}; "
+                          "valid: " + ", ".join(CLASS_HEAD_INITS))
     if cfg.RISKMAP.CPU_ROI_ALIGN not in CPU_ROI_ALIGNS:
         raise ConfigError(f"unknown RISKMAP.CPU_ROI_ALIGN {cfg.RISKMAP.CPU_ROI_ALIGN!r}; valid: "
                           + ", ".join(CPU_ROI_ALIGNS))

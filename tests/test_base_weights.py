@@ -117,3 +117,40 @@ def test_committed_base_weights(tmp_path, monkeypatch):
 def test_scratch_still_possible():
     cfg = load_config(str(REPO / "configs" / "cpu" / "safety_plain.yaml"), ["MODEL.WEIGHTS", ""])
     assert cfg.MODEL.WEIGHTS == ""
+
+
+@pytest.mark.parametrize("grouping", ["individual", "safety"])
+def test_agnostic_init_copies_the_one_class_heads_into_every_class(grouping):
+    """RISKMAP.CLASS_HEAD_INIT agnostic: each class starts as the base weights' one class."""
+    from detectron2.modeling import build_model
+
+    from riskmap.engine.weights import RiskmapCheckpointer
+
+    weights = REPO / DEFAULT_WEIGHTS
+    saved = torch.load(weights, map_location="cpu", weights_only=False)["model"]
+    cfg = load_config(str(REPO / "configs" / "cpu" / f"{grouping}_plain.yaml"),
+                      ["RISKMAP.CLASS_HEAD_INIT", "agnostic"])
+    model = build_model(cfg)
+    RiskmapCheckpointer(model, class_head_init=cfg.RISKMAP.CLASS_HEAD_INIT).load(str(weights))
+    state, k = model.state_dict(), cfg.MODEL.ROI_HEADS.NUM_CLASSES
+    base = {n: t.float() for n, t in saved.items()}
+    cls, box = "roi_heads.box_predictor.cls_score.", "roi_heads.box_predictor.bbox_pred."
+    mask = "roi_heads.mask_head.predictor."
+    assert state[cls + "weight"].shape == (k + 1, saved[cls + "weight"].shape[1])
+    for c in range(k):
+        assert torch.equal(state[cls + "weight"][c], base[cls + "weight"][0])
+        assert state[cls + "bias"][c] == base[cls + "bias"][0]
+        assert torch.equal(state[box + "weight"][4 * c:4 * c + 4], base[box + "weight"])
+        assert torch.equal(state[box + "bias"][4 * c:4 * c + 4], base[box + "bias"])
+        assert torch.equal(state[mask + "weight"][c], base[mask + "weight"][0])
+    assert torch.equal(state[cls + "weight"][k], base[cls + "weight"][1])
+    # Background keeps the one-class head's probability; "object" is shared by the K classes.
+    x = torch.randn(5, state[cls + "weight"].shape[1])
+    ours = torch.softmax(x @ state[cls + "weight"].T + state[cls + "bias"], 1)
+    one = torch.softmax(x @ base[cls + "weight"].T + base[cls + "bias"], 1)
+    assert torch.allclose(ours[:, k], one[:, 1], atol=1e-5)
+    assert torch.allclose(ours[:, :k].sum(1), one[:, 0], atol=1e-5)
+    # The default leaves them at detectron2's fresh initialization.
+    fresh = build_model(load_config(str(REPO / "configs" / "cpu" / f"{grouping}_plain.yaml")))
+    RiskmapCheckpointer(fresh).load(str(weights))
+    assert not torch.equal(fresh.state_dict()[box + "weight"][:4], base[box + "weight"])

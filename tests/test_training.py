@@ -224,6 +224,19 @@ def test_paper_preset_stage_configs_follow_matterport():
     assert not cpu.SOLVER.CLIP_GRADIENTS.ENABLED
 
 
+def test_stage_all_freezes_what_all_freeze_at_says():
+    from riskmap.engine.training import describe_schedule, stage_config
+
+    cfg = load_config(str(CPU_CONFIG), ["RISKMAP.ALL_FREEZE_AT", "3",
+                                        "RISKMAP.STEPS_PER_EPOCH", "10"])
+    assert stage_config(cfg, "all", 5, "w.pth").MODEL.BACKBONE.FREEZE_AT == 3
+    assert stage_config(cfg, "heads", 5, "w.pth").MODEL.BACKBONE.FREEZE_AT == 5
+    assert any("stage all: 6 epochs = 60 iterations, FREEZE_AT 3" in line
+               for line in describe_schedule(cfg))
+    with pytest.raises(ConfigError, match="RISKMAP.ALL_FREEZE_AT.*0 to 5"):
+        load_config(str(CPU_CONFIG), ["RISKMAP.ALL_FREEZE_AT", "6"])
+
+
 def test_full_model_clipping_scales_all_gradients_by_one_global_norm():
     from riskmap.engine.training import Trainer, stage_config
 
@@ -337,6 +350,8 @@ def test_misspelt_key_and_unknown_grouping_fail_clearly(tmp_path):
         load_config(str(bad))
     with pytest.raises(ConfigError, match="unknown RISKMAP.GROUPING 'typ'.*individual, type"):
         load_config(str(CPU_CONFIG), ["RISKMAP.GROUPING", "typ"])
+    with pytest.raises(ConfigError, match="unknown RISKMAP.CLASS_HEAD_INIT 'tiled'.*agnostic"):
+        load_config(str(CPU_CONFIG), ["RISKMAP.CLASS_HEAD_INIT", "tiled"])
 
 
 def test_configs_differ_only_in_grouping_and_augmentation():
@@ -372,7 +387,8 @@ def test_offline_model_zoo_weights_fail_fast_with_the_override(env, tmp_path):
     assert "Traceback" not in p.stderr
 
 
-def test_coco_heads_are_reinitialized_for_our_class_count(tmp_path):
+@pytest.mark.parametrize("head_init", ["random", "agnostic"])
+def test_coco_heads_are_reinitialized_for_our_class_count(tmp_path, head_init):
     from detectron2.modeling import build_model
 
     from riskmap.engine.weights import RiskmapCheckpointer
@@ -383,7 +399,7 @@ def test_coco_heads_are_reinitialized_for_our_class_count(tmp_path):
     torch.save({"model": src.state_dict()}, tmp_path / "coco.pth")
     ours = build_model(load_config(str(CPU_CONFIG)))  # 16 individual classes
     before = {k: v.clone() for k, v in ours.state_dict().items()}
-    RiskmapCheckpointer(ours).load(str(tmp_path / "coco.pth"))
+    RiskmapCheckpointer(ours, class_head_init=head_init).load(str(tmp_path / "coco.pth"))
     after = ours.state_dict()
     heads = ("roi_heads.box_predictor.cls_score", "roi_heads.box_predictor.bbox_pred",
              "roi_heads.mask_head.predictor")

@@ -6,7 +6,8 @@ is finished. Each stage is a separate detectron2 training: detectron2 leaves fro
 parameters out of the optimizer, so changing FREEZE_AT inside one resumable training would
 break resume (detectron2 issue 2465).
 
-Stage "heads": the ResNet frozen (FREEZE_AT 5), stage "all": every layer (FREEZE_AT 0),
+Stage "heads": the ResNet frozen (FREEZE_AT 5), stage "all": every layer (FREEZE_AT 0; or
+RISKMAP.ALL_FREEZE_AT),
 initialized from heads' ``model_final.pth``. Epochs become iterations as
 ``ceil(epochs * RISKMAP.STEPS_PER_EPOCH)`` (matterport's epochs of a fixed number of steps),
 or with STEPS_PER_EPOCH 0 as ``ceil(epochs * images / SOLVER.IMS_PER_BATCH)`` over the
@@ -85,7 +86,9 @@ from riskmap.utils.atomic import write_text
 
 logger = logging.getLogger("riskmap.engine.training")
 
-FREEZE_AT = {HEADS_STAGE: 5, ALL_STAGE: 0}
+# Stage "heads" freezes the whole ResNet (detectron2's FREEZE_AT 5); stage "all" freezes
+# RISKMAP.ALL_FREEZE_AT (0 = every layer, the paper's).
+HEADS_FREEZE_AT = 5
 # Checkpoints kept per stage besides model_final.pth (older ones are deleted).
 KEEP_CHECKPOINTS = 2
 
@@ -146,6 +149,11 @@ def plan_iterations(cfg) -> OrderedDict[str, int]:
     return stage_iterations(cfg, n)
 
 
+def stage_freeze_at(cfg, stage: str) -> int:
+    """detectron2's MODEL.BACKBONE.FREEZE_AT for ``stage``: 5 in "heads", else ALL_FREEZE_AT."""
+    return HEADS_FREEZE_AT if stage == HEADS_STAGE else cfg.RISKMAP.ALL_FREEZE_AT
+
+
 def stage_config(cfg, stage: str, iterations: int, weights: str):
     """The detectron2 config of one stage: its folder, FREEZE_AT, MAX_ITER and init weights.
 
@@ -155,7 +163,7 @@ def stage_config(cfg, stage: str, iterations: int, weights: str):
     c = cfg.clone()
     c.defrost()
     c.OUTPUT_DIR = str(Path(cfg.OUTPUT_DIR) / stage)
-    c.MODEL.BACKBONE.FREEZE_AT = FREEZE_AT[stage]
+    c.MODEL.BACKBONE.FREEZE_AT = stage_freeze_at(cfg, stage)
     c.MODEL.WEIGHTS = weights
     c.SOLVER.MAX_ITER = iterations
     c.SOLVER.WARMUP_ITERS = min(cfg.SOLVER.WARMUP_ITERS, iterations)
@@ -231,7 +239,7 @@ def describe_schedule(cfg) -> list[str]:
         c = cfg if n is None else stage_config(cfg, stage, n, cfg.MODEL.WEIGHTS)
         its = "unknown iterations" if n is None else f"{n} iterations"
         lines.append(f"  stage {stage}: {epochs[stage]:g} epochs = {its}, FREEZE_AT "
-                     f"{FREEZE_AT[stage]}, init {init}")
+                     f"{stage_freeze_at(cfg, stage)}, init {init}")
         lines.append(f"    {_lr_text(c)}, {_warmup_text(c, n is not None)}, {_clip_text(c)}")
         init = f"{stage}/{FINAL_MODEL}"
     return lines
@@ -425,7 +433,8 @@ class Trainer(DefaultTrainer):
         model = create_ddp_model(model, broadcast_buffers=False, **ddp)
         self._trainer = build_step_trainer(cfg, model, data_loader, optimizer)
         self.scheduler = self.build_lr_scheduler(cfg, optimizer)
-        self.checkpointer = RiskmapCheckpointer(model, cfg.OUTPUT_DIR, trainer=weakref.proxy(self))
+        self.checkpointer = RiskmapCheckpointer(model, cfg.OUTPUT_DIR, trainer=weakref.proxy(self),
+                                                class_head_init=cfg.RISKMAP.CLASS_HEAD_INIT)
         self.start_iter = 0
         self.max_iter = cfg.SOLVER.MAX_ITER
         self.cfg = cfg
@@ -561,7 +570,7 @@ def _run_stages(cfg, args, iterations, wandb_run) -> str:
             if comm.is_main_process():
                 write_text(stage_dir / CONFIG_FILE, scfg.dump())
             logger.info("Stage %s: %d iterations, FREEZE_AT %d, init %s; %s, %s, %s", stage, n,
-                        FREEZE_AT[stage], weights or "(random)", _lr_text(scfg),
+                        stage_freeze_at(cfg, stage), weights or "(random)", _lr_text(scfg),
                         _warmup_text(scfg, True), _clip_text(scfg))
             if wandb_run is not None:
                 wandb_run.config.update({"stage": stage}, allow_val_change=True)

@@ -1,4 +1,4 @@
-"""Initial weights: model-zoo URLs that fail fast offline, and class-head re-initialization.
+"""Initial weights: model-zoo URLs that fail fast offline, and class heads of another class count.
 
 detectron2 downloads ``MODEL.WEIGHTS`` URLs into the iopath cache (``$FVCORE_CACHE`` or
 ``~/.torch/iopath_cache``) and, without network, can hang for minutes. ``check_weights``
@@ -9,6 +9,7 @@ short timeout, failing with a message that names the file to fetch and the overr
 from __future__ import annotations
 
 import logging
+import math
 import os
 import socket
 from pathlib import Path
@@ -91,16 +92,64 @@ def check_weights(weights: str, timeout: float = PROBE_TIMEOUT_S) -> None:
         )
 
 
+# The class-specific tensors of detectron2's standard ROI heads, and the size of their first
+# dimension per class: (K + 1) classifier rows (the last is background), 4 K box deltas (class
+# after class), K mask channels.
+_CLS_SCORE = "roi_heads.box_predictor.cls_score."
+_CLASS_HEADS = {_CLS_SCORE: 1, "roi_heads.box_predictor.bbox_pred.": 4,
+                "roi_heads.mask_head.predictor.": 1}
+
+
+def tile_agnostic_heads(state: dict, model_state: dict) -> list[str]:
+    """Expand one-class heads of ``state`` to the model's class count, in place; their keys.
+
+    A one-class head (the class-agnostic base weights: classifier "object" + background,
+    one box regressor, one mask channel) is copied into every class, so each class starts as
+    the trained object detector instead of at random. The background logit gains log K, so
+    the initial background probability is the one-class head's and each class gets 1/K of
+    its object probability. Heads of more than one class (COCO's 80) are left alone.
+    """
+    tiled = []
+    for key in list(state):
+        head = next((h for h in _CLASS_HEADS if key.startswith(h)), None)
+        if head is None or key not in model_state or not isinstance(state[key], torch.Tensor):
+            continue
+        # In the model's dtype: the committed weights are stored in half precision.
+        src, per_class = state[key].to(model_state[key].dtype), _CLASS_HEADS[head]
+        rows = model_state[key].shape[0]
+        one_class = src.shape[0] == per_class + (head == _CLS_SCORE)
+        if not one_class or src.shape[1:] != model_state[key].shape[1:] or rows == src.shape[0]:
+            continue
+        if head == _CLS_SCORE:
+            k = rows - 1
+            out = torch.cat([src[:1].expand(k, *src.shape[1:]), src[1:]])
+            if key.endswith("bias"):
+                out = out.clone()
+                out[-1] += math.log(k)
+        else:
+            out = src.repeat(rows // per_class, *([1] * (src.dim() - 1)))
+        state[key] = out.clone()
+        tiled.append(f"{key} {tuple(src.shape)} -> {tuple(out.shape)}")
+    return tiled
+
+
 class RiskmapCheckpointer(DetectionCheckpointer):
-    """DetectionCheckpointer that drops initial weights whose shape does not fit the model.
+    """DetectionCheckpointer that fits initial class heads to the model's class count.
 
     COCO weights have 80-class heads (``cls_score``, ``bbox_pred``, ``mask_predictor``);
     ours have the grouping's class count, so those tensors are left at their fresh
     initialization. This is logged by name instead of relying on a generic warning.
+    ``class_head_init="agnostic"`` (RISKMAP.CLASS_HEAD_INIT) copies one-class heads into
+    every class instead (``tile_agnostic_heads``); other mismatching heads are still dropped.
 
     Checkpoints and the ``last_checkpoint`` tag are written atomically (temp file, then
     rename): a job killed while saving resumes from the previous complete checkpoint.
     """
+
+    def __init__(self, model, save_dir: str = "", *, class_head_init: str = "random",
+                 **checkpointables):
+        super().__init__(model, save_dir, **checkpointables)
+        self.class_head_init = class_head_init
 
     def save(self, name: str, **kwargs) -> None:
         if not self.save_dir or not self.save_to_disk:
@@ -124,6 +173,11 @@ class RiskmapCheckpointer(DetectionCheckpointer):
         if not checkpoint.get("matching_heuristics", False):
             # Convert Caffe2/model-zoo names first so shapes can be compared by our names.
             self._convert_ndarray_to_tensor(state)
+        if self.class_head_init == "agnostic":
+            tiled = tile_agnostic_heads(state, model_state)
+            if tiled:
+                logger.info("Copied the one-class heads of the initial weights into every "
+                            "class:\n  %s", "\n  ".join(tiled))
         dropped = []
         for key in list(state):
             if key in model_state:
