@@ -50,11 +50,13 @@ MODEL:
     CONV_DIM: 64
     POOLER_SAMPLING_RATIO: 2
 INPUT:
-  # The 256x192 renders downscaled 1.5x. Their own 192 px lifted safety_plain's people but
-  # lowered the individual and type runs, for 1.3x the time (docs/cpu_recipe.md, section 11).
-  MIN_SIZE_TRAIN: (128,)
+  # The 256x192 renders at their own size (not resampled), which costs 1.8x the step of
+  # 128 px; stage "all" freezes the stem, res2 and res3 (RISKMAP.ALL_FREEZE_AT 3) to pay for
+  # it: together 1.08x the time, safety_plain +3.4 AP50 on unseen layouts, the finer runs
+  # unchanged there (docs/cpu_recipe.md, section 13).
+  MIN_SIZE_TRAIN: (192,)
   MAX_SIZE_TRAIN: 256
-  MIN_SIZE_TEST: 128
+  MIN_SIZE_TEST: 192
   MAX_SIZE_TEST: 256
 DATALOADER:
   NUM_WORKERS: 1
@@ -95,6 +97,9 @@ RISKMAP:
   # then every layer. At the demo's 192 training images: 48 + 288 iterations of batch 4.
   HEADS_EPOCHS: 1.0
   ALL_EPOCHS: 6.0
+  # Stage "all" trains res4, the FPN and the heads: the in-domain base weights' early layers
+  # are kept, and the step at 192 px costs 0.67x that of every layer (tools/bench_train_step.py).
+  ALL_FREEZE_AT: 3
   # An epoch is a full pass over the (small) training set.
   STEPS_PER_EPOCH: 0
   WANDB:

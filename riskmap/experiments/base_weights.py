@@ -74,7 +74,7 @@ class BaseSettings:
     seed: int | None = None
     test_images: int = 64
     # Instances under this many pixels (at the render resolution) are dropped, as in the
-    # CPU demo: at 128 px input they would be 8x8 px or less.
+    # CPU demo: 12x12 px or less at the render size (8x8 px at the 128 px input of these weights).
     min_area: int = 144
     iterations: int = 4000
     ims_per_batch: int = 4

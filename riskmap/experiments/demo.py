@@ -70,7 +70,7 @@ class DemoSettings:
     # "image" (as the paper's: held-out renders are other views of the training layouts) or
     # "layout" (held-out renders show layouts that no training render shows).
     split_by: str = "image"
-    # Instances under 144 px at 256x192 (8x8 px at the CPU preset's 128 px input) are
+    # Instances under 144 px at 256x192 (12x12 px; the CPU preset trains at the render size) are
     # dropped: most cartons on the racks are smaller than that (see docs/cpu_recipe.md).
     min_area: int = 144
     seed: int = 0
