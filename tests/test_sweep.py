@@ -145,7 +145,8 @@ def test_dry_run_prints_configs_and_commands_and_submits_nothing(tmp_path, datas
         block = res.stdout.split(f"== {name}\n")[1].split("\n== ")[0]
         assert f"an epoch is a full pass over the training set ({images} images" in block
         assert f"stage heads: 1 epochs = {per_epoch} iterations, FREEZE_AT 5" in block
-        assert f"stage all: 6 epochs = {6 * per_epoch} iterations, FREEZE_AT 0" in block
+        # Stage "all" of the CPU preset keeps res3 and below frozen (RISKMAP.ALL_FREEZE_AT 3).
+        assert f"stage all: 6 epochs = {6 * per_epoch} iterations, FREEZE_AT 3" in block
         assert block.count("no gradient clipping") == 2
     assert not (tmp_path / "runs").exists()
 
