@@ -5,7 +5,7 @@ gallery, costmap. Outputs go to runs/demo/; a rerun skips finished phases and ru
 cores with native bf16).
 
 Example:
-    python tools/demo.py                      # the default (13-18 minutes on 2 cores)
+    python tools/demo.py                      # the default (17-21 minutes on 2 cores)
     python tools/demo.py --preset cpu-long    # the CPU-scale experiment
     python tools/demo.py --images 24 --split 16,0,8 --out runs/demo-small
 """

@@ -47,9 +47,9 @@ def preset_dataset(preset: str = PRESET) -> str:
 
 @dataclass
 class DemoSettings:
-    """Sizes of the demo; the defaults took 17 min 54 s on a 2-core CPU without native
-    bfloat16 (limit: 20; docs/cpu_recipe.md, section 12), 12 min 45 s on one with it before
-    the class-weighted loss (section 10)."""
+    """Sizes of the demo; the defaults took 17 to 21 minutes on a 2-core CPU without native
+    bfloat16, with the machine's speed of the hour (limit: 20; docs/cpu_recipe.md, section 14),
+    and 12 min 45 s on one with it before the class-weighted loss (section 10)."""
 
     out: Path = Path("runs/demo")
     images: int = 288
@@ -100,7 +100,7 @@ class DemoSettings:
     readme_strip: Path | None = None
 
 
-# ``tools/demo.py --preset NAME``: the demo (13-18 minutes) and the CPU-scale experiment
+# ``tools/demo.py --preset NAME``: the demo (17-21 minutes) and the CPU-scale experiment
 # (configs/cpu_long/: 1056 renders, 1 h 14 min on 2 cores with native bf16; limit 2 hours).
 DEMO_PRESETS = {
     "cpu": DemoSettings(),
