@@ -6,9 +6,8 @@ is finished. Each stage is a separate detectron2 training: detectron2 leaves fro
 parameters out of the optimizer, so changing FREEZE_AT inside one resumable training would
 break resume (detectron2 issue 2465).
 
-Stage "heads": the ResNet frozen (FREEZE_AT 5), stage "all": every layer (FREEZE_AT 0; or
-RISKMAP.ALL_FREEZE_AT),
-initialized from heads' ``model_final.pth``. Epochs become iterations as
+Stage "heads": the ResNet frozen (FREEZE_AT 5), stage "all": every layer (FREEZE_AT 0, or
+RISKMAP.ALL_FREEZE_AT), initialized from heads' ``model_final.pth``. Epochs become iterations as
 ``ceil(epochs * RISKMAP.STEPS_PER_EPOCH)`` (matterport's epochs of a fixed number of steps),
 or with STEPS_PER_EPOCH 0 as ``ceil(epochs * images / SOLVER.IMS_PER_BATCH)`` over the
 images detectron2 trains on; the same on any number of processes. ``--resume`` skips a stage

@@ -122,13 +122,13 @@ def tile_agnostic_heads(state: dict, model_state: dict) -> list[str]:
             continue
         if head == _CLS_SCORE:
             k = rows - 1
+            # torch.cat and repeat return new tensors: the loaded state stays untouched.
             out = torch.cat([src[:1].expand(k, *src.shape[1:]), src[1:]])
             if key.endswith("bias"):
-                out = out.clone()
                 out[-1] += math.log(k)
         else:
             out = src.repeat(rows // per_class, *([1] * (src.dim() - 1)))
-        state[key] = out.clone()
+        state[key] = out
         tiled.append(f"{key} {tuple(src.shape)} -> {tuple(out.shape)}")
     return tiled
 
