@@ -20,7 +20,7 @@ from riskmap.costmap.frame import (
 )
 from riskmap.costmap.geometry import GeometryError, GridSpec, load_camera
 from riskmap.costmap.io import read_map_server
-from riskmap.costmap.params import CostmapParamError, CostmapParams
+from riskmap.costmap.params import CostmapParamError, CostmapParams, apply_overrides
 from riskmap.costmap.social import HumanTracker
 from riskmap.data.exr import write_exr
 
@@ -98,10 +98,16 @@ def test_box_mask_on_depth_plane_projects_into_exactly_the_expected_cells(tmp_pa
     assert want.sum() > 20
     assert np.array_equal(obs.mask("dynamic"), want)
     assert not obs.mask("static").any() and humans == []
-    # The floor (z = 0) is outside the height band and marks nothing.
+    # The floor (z = 0) is outside the height band: a detection there labels nothing, and the
+    # box's points are obstacles all the same, of the default class.
+    params = apply_overrides(CostmapParams(), ["labels.method=mask"])
     obs2, _ = obstacles_from_detections([Detection(~mask, "static")], depth, camera, grid,
-                                        CostmapParams())
-    assert not obs2.bits.any()
+                                        params)
+    assert not obs2.mask("static").any()
+    assert np.array_equal(obs2.mask("default"), want)
+    # With no detection at all: the same obstacle cells, every one default.
+    obs3, _ = obstacles_from_detections([], depth, camera, grid, CostmapParams())
+    assert np.array_equal(obs3.bits != 0, want) and np.array_equal(obs3.mask("default"), want)
 
 
 def test_ground_truth_frame_writes_every_output(raw, tmp_path):
@@ -126,7 +132,9 @@ def test_ground_truth_frame_writes_every_output(raw, tmp_path):
     # Rack (static) at image u 10..29 -> x -2.8..-1.7 at depth 3 m; human at x ~ 0.3..0.6.
     assert sem[cell(-2.3, 0.0)] == 254 and cls[cell(-2.3, 0.0)] == 254
     hammer = cell((57.5 - W / 2) * 3.7 / F, -(52.5 - H / 2) * 3.7 / F)
-    assert sem[hammer] != 254  # tools are background in the safety grouping
+    # Tools are background in the safety grouping: the hammer is an obstacle all the same
+    # (the depth sees it), of the default class.
+    assert sem[hammer] == 254 and cls[hammer] == 254
     # The static margin is smaller than the classic one, the human's larger.
     rack_edge_x = (10 - W / 2) * 3.0 / F  # left edge of the rack top
     assert sem[cell(rack_edge_x - 0.7, 0.0)] < cls[cell(rack_edge_x - 0.7, 0.0)]

@@ -207,6 +207,8 @@ def test_static_persists_out_of_view_dynamic_and_human_decay_after_their_time():
     cell = {k: grid.world_to_cell(*v) for k, v in where.items()}
     away = fan((0, 0), -100, -80, 2.0)  # looking at -y only: nothing marked is in view
     alive = {}
+    near = (cell["human"][0], cell["human"][1] + int(round(0.9 / RES)))
+    human_cost = f.semantic[near]
     for t in (10.5, 11.0, 11.5, 12.0, 12.5, 100.0):
         upd = f.update({}, (0.0, 0.0), away, t)
         obs = f.obstacles()
@@ -218,9 +220,15 @@ def test_static_persists_out_of_view_dynamic_and_human_decay_after_their_time():
     assert alive[12.0]["dynamic"] and not alive[12.5]["dynamic"]
     assert alive[100.0] == {"static": True, "dynamic": False, "human": False}
     assert upd.decayed == 0 and f.semantic[cell["static"]] == 254
-    # Decayed cells are known free, not unknown; the classic map keeps every mark (its
-    # persistence is inf by default, costmap_2d's obstacle layer).
-    assert f.semantic[cell["dynamic"]] == 0 and f.classic[cell["dynamic"]] == 254
+    # A decayed label leaves the obstacle: the cell is default now, lethal in both maps (the
+    # obstacle layer's persistence is inf by default, costmap_2d's obstacle layer).
+    obs = f.obstacles()
+    for k in ("dynamic", "human"):
+        assert obs.mask("default")[cell[k]] and not obs.mask(k)[cell[k]]
+        assert f.semantic[cell[k]] == 254 and f.classic[cell[k]] == 254
+    # ... and its margin is default's (1.0 m, k 3: the classic one), no longer the human's
+    # (2.0 m, k 1.5): 0.9 m towards the sensor the cost fell to the classic map's.
+    assert 0 < f.semantic[near] == f.classic[near] < human_cost
 
 
 def test_persistence_and_ranges_come_from_yaml_and_overrides(tmp_path):

@@ -123,8 +123,9 @@ class FakePredictor:
         for idx, (cls, safety) in CATEGORIES.items():
             mask = image_bgr[..., 0] == idx * 60
             if mask.any():
-                out.append({"mask": mask, "box": [0.0, 0.0, 1.0, 1.0], "score": 0.9,
-                            "cls": cls, "safety": safety})
+                v, u = np.nonzero(mask)
+                out.append({"mask": mask, "box": [u.min(), v.min(), u.max() + 1.0, v.max() + 1.0],
+                            "score": 0.9, "cls": cls, "safety": safety})
         return out
 
 
@@ -264,12 +265,13 @@ def test_cli_sequence_option_conflicts_exit_2(seq_raw, tmp_path, capsys, args, m
 
 
 def test_cli_sequence_from_a_run_uses_its_detections(seq_raw, tmp_path, monkeypatch):
-    """--run: each frame's image goes through the run's predictor; perfect predictions give
-    the ground truth's costmaps."""
+    """--run: each frame's image goes through the run's predictor; perfect predictions
+    labelling by their masks give the ground truth's costmaps."""
     monkeypatch.setattr(riskmap.engine.predictor, "RunPredictor", FakePredictor)
     cli = load_cli()
     common = ["--sequence", str(seq_raw), "--max-frames", "6", "--resolution", "0.1"]
-    assert cli.main([*common, "--run", str(tmp_path / "run"), "--out", str(tmp_path / "r")]) == 0
+    assert cli.main([*common, "--run", str(tmp_path / "run"), "--out", str(tmp_path / "r"),
+                     "--set", "labels.method=mask"]) == 0
     assert cli.main([*common, "--ground-truth", "--out", str(tmp_path / "g")]) == 0
     run = json.loads((tmp_path / "r" / "fused_fusion.json").read_text())
     assert run["source"] == "run (score >= 0.5)"

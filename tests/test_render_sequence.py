@@ -292,3 +292,33 @@ def test_walks_stay_inside_the_hall():
             assert w.speed <= 1.5
         if duration == 2.0:
             assert all(w.speed >= 0.5 for w in walks)
+
+
+def test_fused_drive_keeps_every_obstacle_whatever_the_detections(seq_raw):
+    """The rendered drive fused from its ground truth, from no detections and from the
+    ground truth less one class: the lethal cells are the same in every frame, and the
+    semantic map's equal the classic map's."""
+    from riskmap.costmap.fusion import FusedCostmap
+    from riskmap.costmap.params import CostmapParams, apply_overrides
+    from riskmap.costmap.sequence import ground_truth_detector, path_grid, sequence_frames
+
+    seq = read_sequence(layout_dir(seq_raw, 0))
+    params = apply_overrides(CostmapParams(), ["obstacle_max_range=8", "raytrace_max_range=10"])
+    grid = path_grid(seq.robot[:, :2], params, 0.05)
+    fused = {k: FusedCostmap(params.for_ground_truth(), grid)
+             for k in ("truth", "none", "no_static", "no_human")}
+    drop = {"truth": (), "none": ("static", "dynamic", "human"), "no_static": ("static",),
+            "no_human": ("human",)}
+    labelled = 0
+    for fr in sequence_frames(seq, ground_truth_detector(seq)):
+        for key, f in fused.items():
+            dets = [d for d in fr.detections if d.safety not in drop[key]]
+            f.update_frame(dets, fr.depth, fr.camera, fr.t_s, fr.robot)
+        lethal = fused["none"].semantic == 254
+        assert lethal.any()
+        for key, f in fused.items():
+            assert np.array_equal(f.semantic == 254, lethal), (fr.name, key)
+            assert np.array_equal(f.classic == 254, lethal), (fr.name, key)
+        obs = fused["truth"].obstacles()
+        labelled += int(((obs.bits & ~obs.default_mask) != 0).sum())
+    assert labelled > 0  # the ground truth labelled cells: the comparison is not vacuous

@@ -302,6 +302,7 @@ def run_sequence(args, params) -> dict:
         source = f"{Path(args.run).name} (score >= {args.score_thresh})"
     else:
         detect, source = ground_truth_detector(seq), "ground truth"
+        params = params.for_ground_truth()
     if recorded is not None:
         frames = (FusionFrame(f.t_s, detections_from_run(predictor, f.image_bgr), f.depth,
                               f.camera, None if f.robot is None else RobotPose(*f.robot),

@@ -34,6 +34,7 @@ from riskmap.costmap.geometry import (
 )
 from riskmap.costmap.inflation import translate_to_occupancy
 from riskmap.costmap.io import save_npy, write_map_server
+from riskmap.costmap.labels import FramePoints, frame_points, mask_box
 from riskmap.costmap.layers import ObstacleGrid, classic_costmap, semantic_costmap
 from riskmap.costmap.params import (
     CostmapParams,
@@ -51,13 +52,15 @@ class FrameError(ValueError):
 
 @dataclass(frozen=True)
 class Detection:
-    """One instance: ``mask`` (H, W) bool in image pixels, its safety class (None = no class,
-    gets the default margin), a score in 0..1 and the predicted/annotated class name."""
+    """One instance: ``mask`` (H, W) bool in image pixels, its safety class (None = no class:
+    labels nothing), a score in 0..1, the predicted/annotated class name and its ``box``
+    (x0, y0, x1, y1) in pixels (detectron2's XYXY; None: the mask's own box)."""
 
     mask: np.ndarray
     safety: str | None
     score: float = 1.0
     label: str | None = None
+    box: tuple[float, float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -160,7 +163,8 @@ def detections_from_ground_truth(index_path: str | os.PathLike, scene_path: str 
         safety = to_safety[cat]
         if safety is None:
             continue
-        dets.append(Detection(index == idx, safety, 1.0, cat))
+        mask = index == idx
+        dets.append(Detection(mask, safety, 1.0, cat, mask_box(mask)))
     return dets
 
 
@@ -190,7 +194,7 @@ def detections_from_run(predictor, image_bgr: np.ndarray) -> list[Detection]:
             mask = np.zeros((h, w), bool)
             mask[max(0, y0):max(0, y1), max(0, x0):max(0, x1)] = True
         dets.append(Detection(np.asarray(mask, dtype=bool), p["safety"], float(p["score"]),
-                              p["cls"]))
+                              p["cls"], tuple(float(v) for v in p["box"])))
     return dets
 
 
@@ -233,13 +237,13 @@ def check_detections(detections: list[Detection], depth: np.ndarray) -> None:
 
 
 def detection_points(detections: list[Detection], depth: np.ndarray, camera: Camera,
-                     params: CostmapParams) -> list[tuple[str | None, np.ndarray]]:
-    """Per detection, its safety class and its points (N, 3, world m) in the height band."""
+                     params: CostmapParams) -> FramePoints:
+    """The frame's obstacle points (every valid depth point in the height band) and, per
+    detection, its safety class and the points it labels (world m, (N, 3);
+    ``params.labels``)."""
     depth = check_depth(depth)
     check_detections(detections, depth)
-    return [(det.safety, points_in_band(backproject(camera, depth, det.mask),
-                                        params.min_height, params.max_height))
-            for det in detections]
+    return frame_points(detections, depth, camera, params)
 
 
 def people_of(class_points: list[tuple[str | None, np.ndarray]], params: CostmapParams
@@ -254,15 +258,15 @@ def obstacles_from_detections(detections: list[Detection], depth: np.ndarray, ca
                               grid: GridSpec, params: CostmapParams,
                               laser_xy: np.ndarray | None = None
                               ) -> tuple[ObstacleGrid, list[Human]]:
-    """Obstacle cells per class, and one person per human instance with points in the band."""
-    obstacles = ObstacleGrid.empty(grid)
-    class_points = detection_points(detections, depth, camera, params)
-    for safety, pts in class_points:
-        obstacles.add_points(safety, pts)
-    humans = people_of(class_points, params)
+    """Obstacle cells (every depth point in the band, and ``laser_xy`` (N, 2, world m)) with
+    the classes the detections label them with, and one person per human instance with
+    labelled points."""
+    points = detection_points(detections, depth, camera, params)
+    geometry = points.obstacles[:, :2]
     if laser_xy is not None and len(laser_xy):
-        obstacles.add_points(None, laser_xy)
-    return obstacles, humans
+        geometry = np.concatenate([geometry, np.asarray(laser_xy, np.float64)[:, :2]])
+    obstacles = ObstacleGrid.from_points(grid, geometry, points.labelled)
+    return obstacles, people_of(points.labelled, params)
 
 
 def costmap_from_frame(detections: list[Detection], depth: np.ndarray, camera: Camera, *,
@@ -385,13 +389,14 @@ def write_costmap_outputs(raw_dir: str | os.PathLike, stem: str, out_dir: str | 
                           human_motions: list[Human] | None = None,
                           previous_stems: tuple[str, ...] = (), frame_dt: float = 0.1,
                           name: str | None = None) -> dict[str, Path]:
-    """All outputs + the figure of one raw-dataset frame, from its ground truth.
+    """All outputs + the figure of one raw-dataset frame, from its ground truth (its true
+    masks label the obstacle cells: ``labels.method`` ``mask``).
 
     ``previous_stems``: earlier frames of the same sequence (oldest first, ``frame_dt``
     seconds apart) whose people feed the tracker for velocities. Files are named
     ``<name>_...`` (default: the stem).
     """
-    params = CostmapParams() if params is None else params
+    params = (CostmapParams() if params is None else params).for_ground_truth()
     tracker = HumanTracker() if previous_stems else None
     for i, prev in enumerate(previous_stems):
         camera, depth, dets = ground_truth_frame(raw_dir, prev)

@@ -1,21 +1,26 @@
 """Frames fused over time into one costmap (costmap_2d obstacle-layer semantics), updated
 incrementally: only the windows a frame changed are re-inflated, per class layer.
 
-State per cell: a bit per class (as :class:`~riskmap.costmap.layers.ObstacleGrid`) plus a
-class-blind bit for the classic costmap, and, for every class (or the classic map) whose
-``persistence_s`` is finite, the time it was last marked (float32 seconds since the first
-update, NaN = none). Per update, in costmap_2d's order:
+State per cell: the obstacle layer's class-blind bit (every obstacle point marks it; it is
+also the classic costmap's), a label bit per class (as
+:class:`~riskmap.costmap.layers.ObstacleGrid`), and, for every class (or the obstacle layer)
+whose ``persistence_s`` is finite, the time it was last marked (float32 seconds since the first
+update, NaN = none). Labels live on obstacle cells only, and an obstacle cell without a live
+label is ``default`` (:func:`~riskmap.costmap.layers.label_bits`): a label that decays changes
+the cell's margin, the obstacle stays until a ray clears it. Per update, in costmap_2d's order:
 
 1. *Rolling window* (optional): the grid re-centres on the robot, its origin snapped to whole
    cells of a fixed anchor, so world-fixed cells keep their world coordinates exactly; cells
    leaving the window are dropped, entering ones are free and unknown.
-2. *Decay*: a mark unseen for more than its class's ``persistence_s`` is removed (static and
-   class-less marks default to inf: they stay until a ray clears them).
+2. *Decay*: a label unseen for more than its class's ``persistence_s`` is removed (static
+   labels default to inf); the obstacle itself decays only with a finite
+   ``classic.persistence_s`` (default inf: until a ray clears it).
 3. *Clearing*: each depth ray, in the floor plane from the sensor, removes every class from
    the cells it crosses (:mod:`riskmap.costmap.raytrace`) up to ``raytrace_max_range``, never
    from its endpoint's cell.
 4. *Marking*: obstacle points within ``obstacle_max_range`` (floor-plane distance from the
-   sensor) mark their class's cell, with the update's time.
+   sensor) mark their cell, and labelled points label it with their class, with the update's
+   time; then the labels are fitted to the obstacle cells (default where none).
 5. *People*: the positions seen feed a :class:`~riskmap.costmap.social.HumanTracker`; each
    person's proxemic Gaussian sits at the tracker's constant-velocity prediction for the
    update's time, and a person unseen for longer than the human class's ``persistence_s`` is
@@ -42,7 +47,7 @@ import numpy as np
 from numba import njit
 
 from riskmap.costmap.frame import Detection, RobotPose, check_detections, people_of
-from riskmap.costmap.geometry import Camera, GridSpec, band_points, check_depth, ray_points
+from riskmap.costmap.geometry import Camera, GridSpec, check_depth, ray_points
 from riskmap.costmap.inflation import (
     INSCRIBED,
     UNKNOWN,
@@ -51,7 +56,8 @@ from riskmap.costmap.inflation import (
     inflate_layers,
     layer_kernel,
 )
-from riskmap.costmap.layers import ObstacleGrid
+from riskmap.costmap.labels import frame_points
+from riskmap.costmap.layers import ObstacleGrid, label_bits
 from riskmap.costmap.params import (
     DEFAULT_CLASS,
     CostmapParamError,
@@ -75,9 +81,9 @@ class FusionUpdate:
 
     ``windows``: boxes (cells of the grid after the update) where the semantic or classic
     master was recomputed, as Nav2's updateBounds; ``shift``: (rows, cols) the rolling window
-    moved (the cell [r, c] of before is [r - rows, c - cols] now); ``marked``, ``cleared``,
-    ``decayed``: class marks (cell, class) set where there were none, removed by rays, and
-    removed by decay.
+    moved (the cell [r, c] of before is [r - rows, c - cols] now); ``marked``: obstacle cells
+    marked where there were none; ``cleared``, ``decayed``: class marks (cell, class) removed
+    by rays and by decay.
     """
 
     windows: tuple[Box, ...]
@@ -94,40 +100,43 @@ class FusionUpdate:
 
 @dataclass(frozen=True)
 class FrameObservation:
-    """One RGB-D frame's input to :meth:`FusedCostmap.update`: obstacle points (N, 2, world
+    """One RGB-D frame's input to :meth:`FusedCostmap.update`: labelled points (N, 2, world
     m) per safety class (None: no class), the sensor's floor position (m), the depth rays'
-    endpoints (M, 2, m) and the people's positions (P, 2, m)."""
+    endpoints (M, 2, m), the people's positions (P, 2, m) and every obstacle point (K, 2, m)
+    of the frame."""
 
     points: dict[str | None, np.ndarray]
     sensor_xy: tuple[float, float]
     ray_ends_xy: np.ndarray
     humans: np.ndarray
+    obstacles: np.ndarray | None = None
 
 
 def frame_observation(detections: list[Detection], depth: np.ndarray, camera: Camera,
                       params: CostmapParams, max_rays: int = 20000) -> FrameObservation:
     """The fusion input of one frame.
 
-    Obstacle points: each detection's valid-depth pixels in the height band (as single-frame
-    costmaps); people: the centroid of each human instance's points. Rays: at most
+    Obstacle points: every valid-depth pixel in the height band; labelled points: those each
+    detection labels (``params.labels``, as single-frame costmaps); people: the centroid of
+    each human instance's labelled points. Rays: at most
     ``max_rays`` valid-depth pixels (evenly spread), floor points included (they are the
     evidence of free floor), points above ``max_height`` left out (projected to the floor,
     a ray to the ceiling would clear the cells under it).
     """
     depth = check_depth(depth)
     check_detections(detections, depth)
-    # The numba passes of band_points and ray_points: the same points as detection_points
-    # and backproject(ray_pixels), at a tenth of the time on a 640 x 480 frame.
-    class_points = [(det.safety, band_points(camera, depth, det.mask, params.min_height,
-                                             params.max_height)) for det in detections]
+    # One numba pass each (frame_points, ray_points): a tenth of the time of backproject on a
+    # 640 x 480 frame.
+    fp = frame_points(detections, depth, camera, params)
     points: dict[str | None, list[np.ndarray]] = {}
-    for safety, pts in class_points:
+    for safety, pts in fp.labelled:
         points.setdefault(safety, []).append(pts[:, :2])
     rays = ray_points(camera, depth, max_rays, params.max_height)[:, :2]
-    people = people_of(class_points, params)
+    people = people_of(fp.labelled, params)
     return FrameObservation({k: np.concatenate(v) for k, v in points.items()},
                             (float(camera.position[0]), float(camera.position[1])), rays,
-                            np.array([(h.x, h.y) for h in people], np.float64).reshape(-1, 2))
+                            np.array([(h.x, h.y) for h in people], np.float64).reshape(-1, 2),
+                            fp.obstacles[:, :2])
 
 
 @dataclass
@@ -311,6 +320,7 @@ class FusedCostmap:
         self.social = np.zeros(shape, np.uint8)
         self._channels = [self._channel(n, 1 << i, self.bits, params.classes[n])
                           for i, n in enumerate(self.names)]
+        self._default = self._channels[self.names.index(DEFAULT_CLASS)]
         self._classic = self._channel("classic", 1, self.classic_bits, params.classic)
         fill = UNKNOWN if params.track_unknown else 0
         self.semantic = np.full(shape, fill, np.uint8)
@@ -336,11 +346,14 @@ class FusedCostmap:
     # ------------------------------------------------------------------------ update
 
     def update(self, points: Mapping[str | None, np.ndarray] | None, sensor_xy,
-               ray_ends_xy, t_s: float, robot_pose=None, humans=()) -> FusionUpdate:
+               ray_ends_xy, t_s: float, robot_pose=None, humans=(), obstacles=None
+               ) -> FusionUpdate:
         """Fuse one frame observed at ``t_s`` seconds (strictly increasing).
 
-        ``points``: class name (a safety class, ``default``, or None = no class) -> obstacle
-        points (N, >=2, world m); ``sensor_xy``: the sensor's floor position (m), where every
+        ``points``: class name (a safety class, ``default``, or None = no class) -> labelled
+        points (N, >=2, world m), obstacles too; ``obstacles``: the frame's other obstacle
+        points (K, >=2, m; they get a class only where a label meets them);
+        ``sensor_xy``: the sensor's floor position (m), where every
         ray starts; ``ray_ends_xy``: (M, >=2) endpoints of the frame's depth rays (m);
         ``robot_pose``: (x, y[, yaw]) or an object with ``.x``/``.y``, the rolling window's
         centre (default: the sensor); ``humans``: the positions (x, y) m, or
@@ -366,6 +379,7 @@ class FusedCostmap:
             except CostmapParamError as e:
                 raise FusionError(str(e)) from None
             pts[key] = _xy_array(p, f"points[{name!r}]")
+        geometry = _xy_array(obstacles if obstacles is not None else [], "obstacles")
         people = _xy_array([(h.x, h.y) if isinstance(h, Human) else h for h in humans],
                            "humans")
         shift = (0, 0)
@@ -379,7 +393,8 @@ class FusedCostmap:
         known: list[Box] = []  # boxes of newly known cells (both masters)
         decayed = self._decay(t)
         cleared = self._clear(sensor, ends, known)
-        marked = self._mark(sensor, pts, np.float32(t), known)
+        marked = self._mark(sensor, pts, geometry, np.float32(t), known)
+        self._relabel()
         people_boxes = self._track(t_s, people)
         windows = self._refresh(known, people_boxes)
         return FusionUpdate(tuple(windows), shift, marked, cleared, decayed)
@@ -389,7 +404,7 @@ class FusedCostmap:
         """:meth:`update` with one RGB-D frame's detections (see :func:`frame_observation`)."""
         obs = frame_observation(detections, depth, camera, self.params, max_rays)
         return self.update(obs.points, obs.sensor_xy, obs.ray_ends_xy, t_s, robot_pose,
-                           obs.humans)
+                           obs.humans, obs.obstacles)
 
     def _all_channels(self) -> list[_Channel]:
         return [*self._channels, self._classic]
@@ -485,26 +500,56 @@ class FusedCostmap:
             flat[new] = True
             extra.append(_box_of(new, self.grid.width))
 
-    def _mark(self, sensor: np.ndarray, pts: dict[str, np.ndarray], t: np.float32,
-              extra: list[Box]) -> int:
+    def _cells_in_range(self, sensor: np.ndarray, xy: np.ndarray) -> np.ndarray:
         g = self.grid
-        w = g.width
-        n = 0
-        marked = []
+        near = xy[np.hypot(xy[:, 0] - sensor[0], xy[:, 1] - sensor[1])
+                  <= self.params.obstacle_max_range]
+        row, col = g.world_to_cell(near[:, 0], near[:, 1])
+        ok = (row >= 0) & (row < g.height) & (col >= 0) & (col < g.width)
+        return row[ok] * g.width + col[ok]
+
+    def _mark(self, sensor: np.ndarray, pts: dict[str, np.ndarray], geometry: np.ndarray,
+              t: np.float32, extra: list[Box]) -> int:
+        """Labels into the class channels, every point into the obstacle layer; the number
+        of obstacle cells marked anew."""
+        marked = [self._cells_in_range(sensor, geometry)] if len(geometry) else []
         for name, xy in pts.items():
-            near = xy[np.hypot(xy[:, 0] - sensor[0], xy[:, 1] - sensor[1])
-                      <= self.params.obstacle_max_range]
-            row, col = g.world_to_cell(near[:, 0], near[:, 1])
-            ok = (row >= 0) & (row < g.height) & (col >= 0) & (col < w)
-            idx = row[ok] * w + col[ok]
-            if len(idx):
-                n += self._mark_channel(self._channels[self.names.index(name)], idx, t)
-                marked.append(idx)
-        if marked:
-            idx = np.concatenate(marked)
-            self._mark_channel(self._classic, idx, t)
-            self._see(idx, extra)
-        return n
+            idx = self._cells_in_range(sensor, xy)
+            if not len(idx):
+                continue
+            if name != DEFAULT_CLASS:
+                self._mark_channel(self._channels[self.names.index(name)], idx, t)
+            marked.append(idx)
+        idx = np.concatenate(marked) if marked else np.empty(0, np.int64)
+        if not len(idx):
+            return 0
+        self._see(idx, extra)
+        return self._mark_channel(self._classic, idx, t)
+
+    def _relabel(self) -> None:
+        """Fit the labels to the obstacle layer where either changed this update: labels on
+        obstacle cells only (a removed label's time is dropped), ``default`` where an
+        obstacle cell has none (:func:`label_bits`)."""
+        shape = self.grid.shape
+        boxes = [_grow(b, 0, shape) for ch in self._all_channels() if ch is not self._default
+                 for b in ch.dirty]
+        w = self.grid.width
+        for b in _merge(boxes):
+            sl = np.s_[b[0]:b[1], b[2]:b[3]]
+            old = self.bits[sl]
+            new = label_bits(old, self.classic_bits[sl], self._default.mask)
+            diff = old ^ new
+            if not diff.any():
+                continue
+            self.bits[sl] = new
+            for ch in self._channels:
+                changed = (diff & ch.mask) != 0
+                if not changed.any():
+                    continue
+                rows, cols = np.nonzero(changed)
+                ch.dirty.append(_box_of((rows + b[0]) * w + cols + b[2], w))
+                if ch.last is not None:
+                    ch.last[sl][changed & ((new & ch.mask) == 0)] = np.nan
 
     def _mark_channel(self, ch: _Channel, idx: np.ndarray, t: np.float32) -> int:
         w = self.grid.width
@@ -587,7 +632,8 @@ class FusedCostmap:
 
     def class_bits(self) -> tuple[np.ndarray, np.ndarray]:
         """The class bits and classic bits derived from the state at the last update: a
-        finite-persistence mark counts while its age is within ``persistence_s``."""
+        finite-persistence mark counts while its age is within ``persistence_s``, labels on
+        obstacle cells only, ``default`` on the others."""
         bits = self.bits.copy()
         classic = self.classic_bits.copy()
         t = 0.0 if self._t0 is None else self.t_s - self._t0
@@ -597,7 +643,7 @@ class FusedCostmap:
             alive = (t - ch.last.astype(np.float64)) <= ch.persistence_s  # NaN: False
             out &= ~ch.mask
             out[alive] |= ch.mask
-        return bits, classic
+        return label_bits(bits, classic, self._default.mask), classic
 
     def full_recompute(self) -> tuple[np.ndarray, np.ndarray]:
         """(semantic, classic) costmaps recomputed from scratch over the whole grid from the

@@ -1,5 +1,9 @@
 """Class obstacle layers, the semantic master costmap and the classic single-radius baseline.
 
+Obstacle cells come from depth alone (:mod:`riskmap.costmap.labels`); detections only label
+them. :func:`label_bits` is the one rule that turns labels and obstacle cells into class bits:
+labels count on obstacle cells only, and an obstacle cell without a label is ``default``.
+
 The semantic costmap inflates each safety class's obstacles with that class's radius and
 scaling, takes the maximum over the classes, adds the humans' proxemic costs (max) and keeps
 unknown cells unknown (255) unless they are inscribed or lethal. The classic costmap inflates
@@ -58,6 +62,50 @@ class ObstacleGrid:
 
     def mask(self, class_name: str | None) -> np.ndarray:
         return (self.bits & np.uint8(1 << self.bit(class_name))) != 0
+
+    @classmethod
+    def from_points(cls, grid: GridSpec, obstacles_xy: np.ndarray,
+                    labelled: list[tuple[str | None, np.ndarray]]) -> ObstacleGrid:
+        """Every point of ``obstacles_xy`` (N, >=2, world m) marks an obstacle cell; each
+        (class, points) of ``labelled`` labels the obstacle cells its points fall in (None:
+        no label; its points are obstacles all the same). Cells where several classes meet
+        keep every class, so the largest margin wins in the master's maximum; obstacle cells
+        without a label are ``default`` (:func:`label_bits`)."""
+        out = cls.empty(grid)
+        geometry = mark_cells(grid, np.asarray(obstacles_xy, np.float64).reshape(-1, 2)
+                              if len(obstacles_xy) else np.empty((0, 2)))
+        for name, xy in labelled:
+            xy = np.asarray(xy, np.float64)
+            mark_cells(grid, xy, geometry)
+            if name is not None and name != DEFAULT_CLASS:
+                out.add_points(name, xy)
+        out.bits = label_bits(out.bits, geometry, out.default_mask)
+        return out
+
+    @property
+    def default_mask(self) -> np.uint8:
+        return np.uint8(1 << self.names.index(DEFAULT_CLASS))
+
+    def labels(self, params: CostmapParams) -> np.ndarray:
+        """One class index (into ``names``) per cell, -1 where no obstacle: of a cell's
+        classes the one with the widest margin (radius, then the slower decay)."""
+        order = sorted(range(len(self.names)), key=lambda i: (
+            params.classes[self.names[i]].inflation_radius,
+            -params.classes[self.names[i]].cost_scaling_factor))
+        out = np.full(self.bits.shape, -1, np.int8)
+        for i in order:  # the widest margin last, so it wins
+            out[(self.bits & np.uint8(1 << i)) != 0] = i
+        return out
+
+
+def label_bits(labels: np.ndarray, geometry: np.ndarray, default_mask) -> np.ndarray:
+    """Class bits (uint8, same shape) of obstacle cells: the bits of ``labels`` where
+    ``geometry`` (uint8, non-zero = obstacle) holds an obstacle, none elsewhere, and
+    ``default_mask`` alone on obstacle cells without another label."""
+    dm = np.uint8(default_mask)
+    out = np.where(geometry != 0, labels & ~dm, 0).astype(np.uint8)
+    out[(geometry != 0) & (out == 0)] = dm
+    return out
 
 
 def _layers(params: CostmapParams, names: tuple[str, ...]):

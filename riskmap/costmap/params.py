@@ -17,6 +17,7 @@ from pathlib import Path
 import yaml
 
 from riskmap.classes import SAFETY, load_class_table
+from riskmap.costmap.labels import LabelParams
 
 DEFAULT_CLASS = "default"
 
@@ -115,7 +116,8 @@ class CostmapParams:
     obstacles. ``track_unknown``: cells no depth ray saw are 255 (unknown).
     ``obstacle_max_range``/``raytrace_max_range``: the fused map's costmap_2d ranges (m, in
     the floor plane from the sensor): points farther than the first mark nothing, rays clear
-    no farther than the second.
+    no farther than the second. ``labels``: which depth points a detection labels with its
+    class (:mod:`riskmap.costmap.labels`); every point in the band is an obstacle regardless.
     """
 
     inscribed_radius: float = 0.3
@@ -127,6 +129,7 @@ class CostmapParams:
     track_unknown: bool = True
     obstacle_max_range: float = 2.5
     raytrace_max_range: float = 3.0
+    labels: LabelParams = LabelParams()
 
     def __post_init__(self):
         valid = valid_class_names()
@@ -138,7 +141,12 @@ class CostmapParams:
         for name, inf in self.classes.items():
             inf.check(name)
         self.classic.check("classic")
+        if self.classes[DEFAULT_CLASS].persistence_s != INF:
+            raise CostmapParamError(
+                "default.persistence_s: obstacles without a label persist as the obstacle "
+                "layer does (until a ray clears them); set classic.persistence_s instead")
         self.social.check()
+        self.labels.check()
         if self.inscribed_radius < 0:
             raise CostmapParamError(f"inscribed_radius must be >= 0, got {self.inscribed_radius}")
         if not (self.obstacle_max_range > 0 and self.raytrace_max_range > 0):
@@ -156,6 +164,10 @@ class CostmapParams:
         name = DEFAULT_CLASS if class_name is None else class_name
         check_class_name(name)
         return self.classes[name]
+
+    def for_ground_truth(self) -> CostmapParams:
+        """These parameters with ``labels.method`` ``mask``: true masks label exactly."""
+        return dataclasses.replace(self, labels=dataclasses.replace(self.labels, method="mask"))
 
     @property
     def max_radius(self) -> float:
@@ -204,7 +216,7 @@ def _build(data: dict, where: str) -> CostmapParams:
                     check_class_name(name, where)
                     classes[name] = _replace(classes[name], spec, f"{where}: classes.{name}")
                 kw[k] = classes
-            elif k in ("classic", "social"):
+            elif k in ("classic", "social", "labels"):
                 kw[k] = _replace(getattr(base, k), v, f"{where}: {k}")
             else:
                 kw[k] = _coerce(getattr(base, k), v)
@@ -261,7 +273,7 @@ def load_params(path: str | os.PathLike | None = None) -> CostmapParams:
 def apply_overrides(params: CostmapParams, overrides: list[str]) -> CostmapParams:
     """Apply ``CLASS.KEY=VALUE`` (e.g. ``human.inflation_radius=2.5``) and ``KEY=VALUE``.
 
-    ``CLASS`` is a safety class, ``default``, ``classic`` or ``social``.
+    ``CLASS`` is a safety class, ``default``, ``classic``, ``social`` or ``labels``.
     """
     data = params.to_dict()
     for item in overrides:
@@ -272,7 +284,7 @@ def apply_overrides(params: CostmapParams, overrides: list[str]) -> CostmapParam
         head, dot, sub = key.partition(".")
         if not dot:
             data[head] = val
-        elif head in ("classic", "social"):
+        elif head in ("classic", "social", "labels"):
             _set_field(data[head], sub, val, item)
         else:
             check_class_name(head, f"override {item!r}")

@@ -435,7 +435,8 @@ def sequence_video(raw_dir: str | os.PathLike, video_path: str | os.PathLike,
                                 resolution)
     else:
         grid = path_grid(seq.robot[:n, :2], params, resolution)
-    detect = ground_truth_detector(seq) if detect is None else detect
+    if detect is None:  # true masks label exactly
+        detect, params = ground_truth_detector(seq), params.for_ground_truth()
     fusion = FusedCostmap(params, grid, rolling=rolling)
     picks = set(strip_picks(n, strip_count)) if strip_path is not None else set()
     kept, errors = [], []
