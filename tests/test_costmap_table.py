@@ -1,0 +1,164 @@
+"""Table 3: the costmap against its ground truth on hand-built frames, its statistics and the
+CLI's bad input."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_costmap_labels import forward_camera
+
+from riskmap.costmap.frame import Detection, costmap_from_frame
+from riskmap.costmap.geometry import GridSpec
+from riskmap.costmap.params import CostmapParams
+from riskmap.costmap.scoring import BIN_NAMES, TruthMap
+from riskmap.experiments.costmap_table import CLASSIC, table3_frame, to_latex, to_markdown
+
+REPO = Path(__file__).resolve().parents[1]
+W, H = 96, 72
+CLASSES = ("static", "dynamic", "human")
+
+
+def scene(rng=None):
+    """A wall at 8 m and three objects before it (static, dynamic, human) with their masks."""
+    depth = np.full((H, W), 8.0, np.float32)
+    dets = []
+    boxes = [((5, 20, 25, 40), 3.0, "static"), ((35, 20, 55, 40), 4.5, "dynamic"),
+             ((65, 15, 75, 40), 2.0, "human")]
+    if rng is not None:  # jitter the depths
+        boxes = [(b, z + rng.uniform(-0.5, 0.5), c) for b, z, c in boxes]
+    for (u0, v0, u1, v1), z, cls in boxes:
+        mask = np.zeros((H, W), bool)
+        mask[v0:v1, u0:u1] = True
+        depth[mask] = z
+        dets.append(Detection(mask, cls, 1.0, cls, (u0, v0, u1, v1)))
+    return forward_camera(), depth, dets
+
+
+def score(dets_model, params=None, rng=None):
+    params = params or CostmapParams()
+    cam, depth, truth = scene(rng)
+    grid = GridSpec.centred(0.0, 0.0, 20.0, 20.0, 0.05)
+    gt = costmap_from_frame(truth, depth, cam, params=params.for_ground_truth(), grid=grid)
+    tm = TruthMap(gt.semantic, gt.obstacles, params, (0.0, 0.0), CLASSES)
+    model = costmap_from_frame(dets_model(truth), depth, cam, params=params, grid=grid)
+    return tm, tm.score(model.semantic, model.obstacles), tm.score(gt.classic)
+
+
+def test_perfect_detections_cover_every_margin_and_cost_nothing_extra():
+    for method in ("mask", "box_depth", "dilated"):
+        params = CostmapParams().for_ground_truth() if method == "mask" else CostmapParams()
+        _, counts, _ = score(lambda t: t, params)
+        hits, cells = counts.coverage[:, 0, 0], counts.coverage[:, 0, 1]
+        assert (cells > 0).all()
+        if method == "mask":
+            assert np.array_equal(hits, cells) and counts.over[0, 0] == 0
+            conf = counts.confusion[0]
+            assert np.array_equal(conf, np.diag(np.diag(conf))) and conf.trace() > 0
+        else:  # more pixels labelled: never a shorter margin
+            assert np.array_equal(hits, cells), method
+
+
+def test_no_detections_give_the_default_margin_and_short_human_margins():
+    tm, counts, classic = score(lambda t: [])
+    # every obstacle cell scored default
+    default = tm.obstacles.names.index("default")
+    conf = counts.confusion[0]
+    assert conf[:, default].sum() == conf.sum() > 0
+    # the default margin (1.0 m) covers the static (0.5 m) and dynamic (1.0 m, same k) ones,
+    # not the human's 2.0 m; the same as the classic map (same radius and k)
+    cov = counts.coverage[:, 0]
+    assert cov[0, 0] == cov[0, 1] and cov[1, 0] == cov[1, 1] and cov[2, 0] < cov[2, 1]
+    assert np.array_equal(counts.coverage, classic.coverage)
+    assert np.array_equal(counts.over, classic.over)
+
+
+def test_a_missed_person_shows_in_coverage_and_confusion_by_distance():
+    tm, counts, _ = score(lambda t: [d for d in t if d.safety != "human"])
+    human = CLASSES.index("human")
+    assert counts.coverage[human, 0, 0] < counts.coverage[human, 0, 1]
+    # the person stands 2 m from the camera: its short margin lies mostly in the 0-3 m bin
+    near = BIN_NAMES.index("0-3 m")
+    assert counts.coverage[human, near, 0] < counts.coverage[human, near, 1]
+    i, d = tm.obstacles.names.index("human"), tm.obstacles.names.index("default")
+    assert counts.confusion[0, i, d] > 0 and counts.confusion[0, i, i] == 0
+
+
+def test_fixed_seed_reproduces_the_intervals_and_differences_are_paired():
+    rng = np.random.default_rng(0)
+    counts = {CLASSIC: [], "safety_plain": [], "individual_plain": []}
+    for _ in range(6):
+        state = rng.integers(1 << 30)
+        _, perfect, classic = score(lambda t: t, rng=np.random.default_rng(state))
+        _, missed, _ = score(lambda t: t[:2], rng=np.random.default_rng(state))
+        counts[CLASSIC].append(classic)
+        counts["safety_plain"].append(perfect)
+        counts["individual_plain"].append(missed)
+    a = table3_frame(counts, "test frames", resamples=300, seed=5)
+    b = table3_frame(counts, "test frames", resamples=300, seed=5)
+    c = table3_frame(counts, "test frames", resamples=300, seed=6)
+    assert a.equals(b) and not a[["lo", "hi"]].equals(c[["lo", "hi"]])
+    diff = a[(a["metric"] == "coverage_diff") & (a["map"] == "safety_plain - individual_plain")
+             & (a["class"] == "human") & (a["distance"] == "all")].iloc[0]
+    assert diff["value"] > 0 and 0 < diff["lo"] <= diff["value"] <= diff["hi"]
+    md, tex = to_markdown(a), to_latex(a)
+    assert "safety_plain - individual_plain" in md and "\\toprule" in tex
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, str(REPO / "tools" / "eval_costmap.py"), *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize("setup, message", [
+    (lambda d: None, "sweep folder .* not found"),
+    (lambda d: d.mkdir(), "no finished run"),
+])
+def test_cli_bad_sweep_exits_2_naming_the_folder(tmp_path, setup, message):
+    import re
+
+    sweep = tmp_path / "sweep"
+    setup(sweep)
+    r = run_cli(str(sweep))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert re.search(message, r.stderr) and str(sweep) in r.stderr
+
+
+def test_cli_run_without_predictions_or_masks_exits_2_naming_the_file(tmp_path):
+    import torch
+
+    sweep = tmp_path / "sweep"
+    run = sweep / "safety_plain"
+    run.mkdir(parents=True)
+    (run / "results.json").write_text("{}")
+    (run / "config.yaml").write_text("RISKMAP: {DATASET: d, GROUPING: safety}\n"
+                                     "DATASETS: {TEST: [d_safety_test]}\n")
+    data = tmp_path / "datasets" / "d"
+    (data / "annotations").mkdir(parents=True)
+    (data / "annotations" / "safety_test.json").write_text(
+        '{"images": [{"id": 1, "file_name": "raw/layout_0000/images/000000.png", '
+        '"width": 96, "height": 72}], "annotations": [], "categories": []}')
+    r = run_cli(str(sweep), "--datasets", str(tmp_path / "datasets"))
+    assert r.returncode == 2 and "instances_predictions.pth not found" in r.stderr
+    (run / "inference").mkdir()
+    torch.save([{"image_id": 1, "instances": [{"image_id": 1, "category_id": 0, "score": 0.9,
+                                               "bbox": [0, 0, 5, 5]}]}],
+               run / "inference" / "instances_predictions.pth")
+    r = run_cli(str(sweep), "--datasets", str(tmp_path / "datasets"))
+    assert r.returncode == 2 and "predictions without masks" in r.stderr
+    assert str(run / "inference" / "instances_predictions.pth") in r.stderr
+    # with masks, the frame's missing depth is named
+    from pycocotools import mask as mask_util
+
+    m = np.zeros((72, 96), np.uint8, order="F")
+    m[:5, :5] = 1
+    rle = mask_util.encode(m)
+    rle["counts"] = rle["counts"].decode()
+    torch.save([{"image_id": 1, "instances": [{"image_id": 1, "category_id": 0, "score": 0.9,
+                                               "bbox": [0, 0, 5, 5], "segmentation": rle}]}],
+               run / "inference" / "instances_predictions.pth")
+    r = run_cli(str(sweep), "--datasets", str(tmp_path / "datasets"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "000000" in r.stderr and "not found" in r.stderr
+    assert not (sweep / "table3.tex").exists()
