@@ -11,6 +11,7 @@ processes over gloo.
 
 import sys
 
+from riskmap.utils.cli import fail, run_guarded
 from riskmap.utils.warnings_filter import filter_third_party_warnings
 
 # Before detectron2 is imported; at module level, so spawned --num-gpus workers run it too.
@@ -29,13 +30,11 @@ def cli(argv=None) -> int:
     try:
         launch_training(args)
     except (ConfigError, WeightsUnavailableError, RunLockedError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return fail(str(e))
     except KeyError as e:  # unknown dataset name: riskmap.data.datasets adds a hint
-        print(f"error: {e.args[0] if e.args else e}", file=sys.stderr)
-        return 2
+        return fail(str(e.args[0] if e.args else e))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(cli())
+    sys.exit(run_guarded(cli))

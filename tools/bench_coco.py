@@ -24,6 +24,7 @@ import time
 from multiprocessing import get_context
 from pathlib import Path
 
+from riskmap.utils.cli import run_guarded  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -151,4 +152,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_guarded(main))

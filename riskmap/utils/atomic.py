@@ -54,6 +54,10 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         _fsync_file(tmp)
         os.replace(tmp, path)
         fsync_dir(path.parent)
+    except OSError as e:
+        if e.filename is None:  # a write's error (a full disk) names no file: name the target
+            e.filename = str(path)
+        raise
     finally:
         if tmp.exists():
             tmp.unlink()

@@ -1,0 +1,159 @@
+"""The one guard of every entry point (``train_net.py`` and each ``tools/*.py``).
+
+``run_guarded(main)`` calls a CLI's ``main`` and turns the faults any command can meet into one line
+on stderr and an exit status, never a traceback:
+
+- a full disk (ENOSPC) or quota (EDQUOT), a read-only file system: ``error: ...`` naming the
+  file, exit 2;
+- a file where a folder is needed, or a folder where a file is needed, or a permission
+  denied: ``error: ...`` naming the path and what to do, exit 2;
+- Ctrl-C (KeyboardInterrupt): ``interrupted: ...``, exit 130.
+
+A CLI names its output folders with ``watch_output`` once its arguments are parsed; when the
+command then fails (exit 2), the empty folders it created there are removed again, so an
+early error leaves the output folder as it was. Files are never removed: every file the
+project writes is complete (``riskmap.utils.atomic``), and a partial result (a checkpoint, a
+render, the COCO builder's cache) is what the same command resumes from.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+EXIT_ERROR = 2
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports a command stopped by Ctrl-C
+DISK_FULL = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC)}
+# Folder levels below a watched output whose new empty folders a failed command removes
+# (annotations/, heads/, layout_0000/images/): deeper ones are not looked at.
+WATCH_DEPTH = 2
+
+_watched: list[tuple[Path, set[Path] | None]] = []
+
+
+def _dirs(root: Path, depth: int) -> set[Path]:
+    found: set[Path] = set()
+    level = [root]
+    for _ in range(depth):
+        nxt = []
+        for d in level:
+            try:
+                nxt += [Path(e.path) for e in os.scandir(d)
+                        if e.is_dir(follow_symlinks=False)]
+            except OSError:
+                continue
+        found.update(nxt)
+        level = nxt
+    return found
+
+
+def watch_output(path: str | os.PathLike) -> None:
+    """Remember ``path`` (an output folder, existing or not) and the folders in it now."""
+    p = Path(path)
+    _watched.append((p, _dirs(p, WATCH_DEPTH) if p.is_dir() else None))
+
+
+def _remove_new_empty_dirs() -> None:
+    """Remove the empty folders created under the watched outputs since ``watch_output``."""
+    for root, before in _watched:
+        if not root.is_dir() or root.is_symlink():
+            continue
+        new = sorted(_dirs(root, WATCH_DEPTH) - (before or set()),
+                     key=lambda d: len(d.parts), reverse=True)
+        if before is None:
+            new.append(root)
+        for d in new:
+            try:
+                d.rmdir()  # only an empty folder: never a file, never a folder with files
+            except OSError:
+                pass
+    _watched.clear()
+
+
+def _where(e: OSError) -> str:
+    names = [n for n in (e.filename, e.filename2) if n]
+    return " -> ".join(str(n) for n in names) or "(the output)"
+
+
+def fault_message(e: OSError) -> str | None:
+    """One line naming the path and the fix for the faults of every tool; None for others."""
+    where = _where(e)
+    if e.errno in DISK_FULL:
+        what = "the disk quota is exceeded" if e.errno != errno.ENOSPC else "the disk is full"
+        folder = Path(e.filename).parent if e.filename else Path(".")
+        return (f"{what} writing {where}: free space there (df -h {folder}) or choose another "
+                "output folder, then rerun the same command (finished files are complete and "
+                "kept, the partial file was removed)")
+    if e.errno == errno.EROFS:
+        return f"{where} is on a read-only file system: choose an output folder you can write"
+    if e.errno == errno.ENOTDIR:
+        return (f"{where}: a part of this path is a file where a folder is needed; remove or "
+                "rename that file, or choose another folder")
+    if e.errno == errno.EEXIST:
+        return (f"{where} exists and is not a folder; remove or rename it, or choose another "
+                "folder")
+    if e.errno == errno.EISDIR:
+        return (f"{where} is a folder where a file is needed; give the path of a file, or "
+                "remove the folder")
+    if e.errno in (errno.EACCES, errno.EPERM):
+        return (f"permission denied: {where}; choose a path you may read and write, or fix "
+                "its permissions (ls -ld, chmod)")
+    return None
+
+
+def _os_error_in(e: BaseException) -> OSError | None:
+    """The first OSError in ``e`` and its causes (libraries wrap the write that failed)."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, OSError) and e.errno is not None:
+            return e
+        e = e.__cause__ or e.__context__
+    return None
+
+
+def run_guarded(main: Callable[..., int | None], *args, **kwargs) -> int:
+    """``main(*args, **kwargs)``'s exit status, with the faults above as one line each."""
+    _watched.clear()
+    try:
+        rc = main(*args, **kwargs) or 0
+    except KeyboardInterrupt:
+        print("interrupted (Ctrl-C): every file written so far is complete; rerun the same "
+              "command to resume", file=sys.stderr)
+        _watched.clear()
+        return EXIT_INTERRUPTED
+    except Exception as e:
+        os_error = _os_error_in(e)
+        msg = fault_message(os_error) if os_error is not None else None
+        if msg is None:
+            raise
+        print(f"error: {msg}", file=sys.stderr)
+        rc = EXIT_ERROR
+    if rc == EXIT_ERROR:
+        _remove_new_empty_dirs()
+    _watched.clear()
+    return rc
+
+
+def fail(message: str) -> int:
+    """Print ``error: message`` (one line) and return the error exit status."""
+    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
+    return EXIT_ERROR
+
+
+def check_folder(path: str | os.PathLike, *subfolders: str) -> Path:
+    """Raise the OSError of a later ``mkdir`` now: ``path`` (and ``path/<sub>``) must be a
+    folder or not exist yet, and so must every parent. Returns ``path``.
+
+    Called before an expensive phase, so that an output path that is a file fails in a
+    second instead of after the work (the guard above prints the error).
+    """
+    root = Path(path)
+    for p in [*reversed(root.parents), root, *(root / s for s in subfolders)]:
+        if p.exists() and not p.is_dir():
+            code = errno.EEXIST if p in (root, *(root / s for s in subfolders)) else errno.ENOTDIR
+            raise OSError(code, os.strerror(code), str(p))
+    return root
