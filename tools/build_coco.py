@@ -10,6 +10,7 @@ import argparse
 import logging
 import sys
 
+from riskmap.utils.cli import fail, run_guarded, watch_output  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -44,13 +45,13 @@ def main(argv=None) -> int:
                    "'object' is the class-agnostic one")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    watch_output(args.out)
     try:
         summary = build_coco(args.src, args.out, split=args.split, seed=args.seed,
                              min_area=args.min_area, workers=args.workers,
                              groupings=args.groupings, split_by=args.split_by)
     except DatasetBuildError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return fail(str(e))
     print(f"images per split: {summary['images']}")
     for f in summary["files"]:
         print(f"wrote {f}")
@@ -58,4 +59,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_guarded(main))

@@ -26,6 +26,8 @@ import math
 import numbers
 import os
 import re
+import shutil
+import signal
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -38,7 +40,8 @@ from tqdm import tqdm
 
 from riskmap.classes import DISTRACTOR, OBJECT, ClassTableError, load_class_table
 from riskmap.data.exr import ExrError, read_index
-from riskmap.utils.atomic import atomic_path, write_json
+from riskmap.utils.atomic import atomic_path, fsync_dir, write_json
+from riskmap.utils.cli import check_folder
 
 logger = logging.getLogger(__name__)
 
@@ -260,6 +263,22 @@ def process_image(img: RawImage, mapping: dict[int, dict], min_area: int) -> dic
     return {"stem": img.stem, "width": w, "height": h, "instances": instances}
 
 
+def _ignore_sigint() -> None:
+    # Ctrl-C reaches the whole process group: the parent alone stops the pool (and reports
+    # it once), instead of every worker printing its own KeyboardInterrupt traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def check_options(min_area: int, workers: int | None) -> None:
+    """``--min-area`` (pixels) >= 0 and ``--workers`` (processes) >= 1 or None (all cores)."""
+    if min_area < 0:
+        raise DatasetBuildError(f"--min-area {min_area}: give 0 (keep every instance) or more "
+                                "pixels")
+    if workers is not None and workers < 1:
+        raise DatasetBuildError(f"--workers {workers}: give 1 or more processes, or leave it "
+                                "out (all cores)")
+
+
 def _worker(job):
     img, mapping, min_area = job
     return process_image(img, mapping, min_area)
@@ -461,13 +480,26 @@ class _Cache:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._f = self.path.open("a")
         rec = {"v": CACHE_VERSION, "key": self.key(img, digest), "result": result}
-        self._f.write(json.dumps(rec) + "\n")
-        self._f.flush()
+        try:
+            self._f.write(json.dumps(rec) + "\n")
+            self._f.flush()
+        except OSError as e:
+            e.filename = e.filename or str(self.path)  # a full disk: name the file
+            raise
 
     def close(self) -> None:
-        if self._f is not None:
-            self._f.close()
-            self._f = None
+        if self._f is None:
+            return
+        f, self._f = self._f, None
+        try:
+            f.close()  # closes the file even when its last flush fails (a full disk)
+        except OSError as e:
+            e.filename = e.filename or str(self.path)
+            raise
+        finally:
+            # A cache file the full disk left empty holds nothing to resume from.
+            if self.path.is_file() and self.path.stat().st_size == 0:
+                self.path.unlink()
 
 
 # ---------------------------------------------------------------------------- build
@@ -507,6 +539,8 @@ def build_coco(
     split_vals = parse_split(split)
     if split_by not in SPLIT_BY:
         raise DatasetBuildError(f"--split-by {split_by!r}: choose one of {', '.join(SPLIT_BY)}")
+    check_options(min_area, workers)
+    check_folder(out, "annotations", CACHE_DIR)
     raw_dirs = find_raw_dirs(src)
     mappings = {raw: load_scene_mapping(raw) for raw in raw_dirs}
     digests = {raw: input_digest(raw, table.path) for raw in raw_dirs}
@@ -532,7 +566,7 @@ def build_coco(
     try:
         jobs = [(img, mappings[img.raw_dir], min_area) for img in todo]
         if workers > 1 and len(jobs) > 1:
-            with get_context("fork").Pool(workers) as pool:
+            with get_context("fork").Pool(workers, initializer=_ignore_sigint) as pool:
                 for img, res in zip(todo, pool.imap(_worker, jobs, chunksize=4)):
                     cache.put(img, digests[img.raw_dir], res)
                     results[img.stem] = res
@@ -544,8 +578,8 @@ def build_coco(
                 results[img.stem] = res
                 bar.update(1)
     finally:
+        bar.close()  # first: an error message must not share the progress bar's line
         cache.close()
-        bar.close()
 
     summary = _write_outputs(out, images, results, mappings, split_of, names)
     logger.debug("wrote %s", ", ".join(summary["files"]))
@@ -628,11 +662,28 @@ def _write_outputs(out, images, results, mappings, split_of, names) -> dict:
                 "annotations": anns,
                 "categories": categories,
             }
-    for path, payload in payloads.items():
-        write_json(path, payload)
-        files.append(str(path))
+    # Every file is written into a staging folder first and renamed into place only once all
+    # are complete: a build stopped by a full disk or a kill leaves no mix of old and new files.
+    staging = out / f".staging{os.getpid()}"
+    shutil.rmtree(staging, ignore_errors=True)
+    try:
+        for path, payload in payloads.items():
+            write_json(staging / path.name, payload)
+        _write_stats(staging / "stats.csv", table, images, results, mappings, split_of)
+        ann_dir.mkdir(parents=True, exist_ok=True)
+        for path in [*payloads, out / "stats.csv"]:
+            os.replace(staging / path.name, path)
+            files.append(str(path))
+        fsync_dir(ann_dir)
+        fsync_dir(out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    n_split = {s: sum(1 for v in split_of.values() if v == s) for s in SPLITS}
+    return {"files": files, "images": n_split, "groupings": names, "out": str(out)}
 
-    stats_path = out / "stats.csv"
+
+def _write_stats(stats_path: Path, table, images, results, mappings, split_of) -> None:
+    """stats.csv: instances per individual class and split (distractors in a last row)."""
     counts = {c: {s: 0 for s in SPLITS} for c in (*table.individual_classes, DISTRACTOR)}
     for img in images:
         s = split_of.get(img.stem)
@@ -650,6 +701,3 @@ def _write_outputs(out, images, results, mappings, split_of, names) -> dict:
         row = [counts[DISTRACTOR][s] for s in SPLITS]
         if sum(row):
             w.writerow([DISTRACTOR, *row, sum(row)])
-    files.append(str(stats_path))
-    n_split = {s: sum(1 for v in split_of.values() if v == s) for s in SPLITS}
-    return {"files": files, "images": n_split, "groupings": names, "out": str(out)}
