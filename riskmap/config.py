@@ -12,6 +12,7 @@ import logging
 import re
 from pathlib import Path
 
+import yaml
 from detectron2.config import CfgNode as CN
 from detectron2.config import get_cfg
 
@@ -280,6 +281,13 @@ def load_config(config_file: str | None, opts: list[str] | None = None) -> CN:
             raise ConfigError(f"config file {config_file} not found")
         try:
             cfg.merge_from_file(str(path))
+        except yaml.YAMLError as e:
+            # The mark names the file that failed: config_file or one of its _BASE_ files.
+            mark = getattr(e, "problem_mark", None)
+            where = f"{mark.name}, line {mark.line + 1}" if mark is not None else config_file
+            raise ConfigError(f"config file {where}: not valid YAML "
+                              f"({getattr(e, 'problem', None) or e}); fix the file (brackets "
+                              "and quotes closed, two-space indents)") from None
         except (KeyError, AssertionError) as e:
             err = _unknown_key_error(cfg, e, f"config file {config_file} (or its _BASE_)")
             if err is None:

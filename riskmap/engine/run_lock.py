@@ -123,7 +123,7 @@ def live_holder(run_dir: str | os.PathLike) -> LockHolder | None:
     return holder if holder is not None and holder_alive(holder) else None
 
 
-def _same_job(a: LockHolder, b: LockHolder) -> bool:
+def same_job(a: LockHolder, b: LockHolder) -> bool:
     if a.slurm_job and a.slurm_job == b.slurm_job:
         return True  # a requeued job (new pid, maybe another node) takes its lock back
     return a.pid == b.pid and a.host == b.host and a.started == b.started
@@ -148,7 +148,7 @@ def acquire(run_dir: str | os.PathLike, holder: LockHolder | None = None) -> Loc
         fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
     except FileExistsError:
         other = read_lock(run_dir)
-        if other is not None and not _same_job(other, me) and holder_alive(other):
+        if other is not None and not same_job(other, me) and holder_alive(other):
             raise RunLockedError(locked_message(run_dir, other)) from None
         write_json(path, asdict(me), indent=1)  # stale (or ours): take it over
         return me
@@ -164,5 +164,5 @@ def release(run_dir: str | os.PathLike, holder: LockHolder) -> None:
     """Remove the lock if ``holder`` still holds it (a take-over by another job is kept)."""
     path = Path(run_dir) / LOCK_FILE
     current = read_lock(run_dir)
-    if current is not None and _same_job(current, holder):
+    if current is not None and same_job(current, holder):
         path.unlink(missing_ok=True)

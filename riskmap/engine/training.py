@@ -82,6 +82,7 @@ from riskmap.engine.weights import RiskmapCheckpointer, check_weights
 from riskmap.modeling import build_model
 from riskmap.modeling.class_weights import class_counts, class_weights, use_class_weights
 from riskmap.utils.atomic import write_text
+from riskmap.utils.cli import check_folder, watch_output
 
 logger = logging.getLogger("riskmap.engine.training")
 
@@ -439,6 +440,13 @@ class Trainer(DefaultTrainer):
         self.cfg = cfg
         self.register_hooks(self.build_hooks())
 
+    def resume_or_load(self, resume=True):
+        """detectron2's, but the iteration goes on only from a checkpoint that loaded
+        (RiskmapCheckpointer skips damaged ones; with none left the stage starts at 0)."""
+        self.checkpointer.resume_or_load(self.cfg.MODEL.WEIGHTS, resume=resume)
+        if resume and self.checkpointer.resumed_from is not None:
+            self.start_iter = self.iter + 1
+
     @classmethod
     def build_model(cls, cfg):
         """detectron2's model; on CPU with the ROIAlign kernel of RISKMAP.CPU_ROI_ALIGN."""
@@ -631,15 +639,32 @@ def _planned_or_zero(cfg) -> OrderedDict[str, int]:
         return OrderedDict((s, 0) for s in STAGES)
 
 
+def preflight(cfg, args) -> None:
+    """The checks of ``main`` that need no model, before the run folder is created: OUTPUT_DIR
+    can be a folder that no live job trains, the datasets are registered, MODEL.WEIGHTS can
+    be loaded (training)."""
+    check_folder(cfg.OUTPUT_DIR)
+    other = run_lock.live_holder(cfg.OUTPUT_DIR)  # first: the most useful message
+    if other is not None and not run_lock.same_job(other, run_lock.current_holder()):
+        raise run_lock.RunLockedError(run_lock.locked_message(cfg.OUTPUT_DIR, other))
+    names = [*([] if args.eval_only else cfg.DATASETS.TRAIN), *cfg.DATASETS.TEST]
+    check_registered(list(dict.fromkeys(names)))
+    if not args.eval_only:
+        check_weights(cfg.MODEL.WEIGHTS)
+
+
 def launch_training(args):
     """detectron2 ``launch`` of ``main`` over args.num_gpus processes (gloo on CPU)."""
     if args.num_gpus > 1 and not torch.cuda.is_available():
         opts = list(args.opts or [])
         if "MODEL.DEVICE" not in opts[0::2]:
             args.opts = [*opts, "MODEL.DEVICE", "cpu"]
+    cfg = load_config(args.config_file, args.opts)
+    run_dir = cfg.OUTPUT_DIR
+    preflight(cfg, args)
+    watch_output(run_dir)  # a run that fails with a bad argument leaves no empty folders
     # The run folder's lock (riskmap.engine.run_lock): one live training per folder. Taken
     # here, before launch, by the one process that starts the others on this machine.
-    run_dir = load_config(args.config_file, args.opts).OUTPUT_DIR
     holder = run_lock.acquire(run_dir) if args.machine_rank == 0 else None
     try:
         return launch(main, args.num_gpus, num_machines=args.num_machines,

@@ -19,7 +19,7 @@ import torch
 from detectron2.checkpoint import DetectionCheckpointer
 from iopath.common.file_io import get_cache_dir
 
-from riskmap.engine.run_files import LAST_CHECKPOINT
+from riskmap.engine.run_files import FINAL_MODEL, LAST_CHECKPOINT
 from riskmap.utils.atomic import atomic_path, write_text
 
 logger = logging.getLogger(__name__)
@@ -143,13 +143,15 @@ class RiskmapCheckpointer(DetectionCheckpointer):
     every class instead (``tile_agnostic_heads``); other mismatching heads are still dropped.
 
     Checkpoints and the ``last_checkpoint`` tag are written atomically (temp file, then
-    rename): a job killed while saving resumes from the previous complete checkpoint.
+    rename): a job killed while saving resumes from the previous complete checkpoint, and
+    ``resume_or_load`` skips a checkpoint that does not load for the next older one.
     """
 
     def __init__(self, model, save_dir: str = "", *, class_head_init: str = "random",
                  **checkpointables):
         super().__init__(model, save_dir, **checkpointables)
         self.class_head_init = class_head_init
+        self.resumed_from: Path | None = None
 
     def save(self, name: str, **kwargs) -> None:
         if not self.save_dir or not self.save_to_disk:
@@ -160,9 +162,49 @@ class RiskmapCheckpointer(DetectionCheckpointer):
         basename = f"{name}.pth"
         save_file = Path(self.save_dir) / basename
         self.logger.info("Saving checkpoint to %s", save_file)
-        with atomic_path(save_file) as tmp:
-            torch.save(data, tmp)
+        # Through a Python file: torch.save to a path turns a full disk into a RuntimeError
+        # without errno; a file object's write raises the OSError (ENOSPC) itself.
+        with atomic_path(save_file) as tmp, open(tmp, "wb") as f:
+            torch.save(data, f)
         self.tag_last_checkpoint(basename)
+
+    def resume_candidates(self) -> list[Path]:
+        """The checkpoints to resume from, newest first: the one ``last_checkpoint`` names,
+        then ``model_final.pth`` and every ``model_<iteration>.pth`` by iteration."""
+        tagged = self.get_checkpoint_file()
+        files = sorted(Path(self.save_dir).glob("model_*.pth"),
+                       key=lambda f: (f.name == FINAL_MODEL, f.name), reverse=True)
+        out = [Path(tagged)] if tagged and Path(tagged).is_file() else []
+        return out + [f for f in files if f not in out]
+
+    def resume_or_load(self, path: str, *, resume: bool = True) -> dict:
+        """detectron2's resume, falling back to the newest checkpoint that loads.
+
+        A checkpoint that does not load (truncated or corrupt) is skipped with a warning
+        naming it and the reason; when none loads, the stage starts from ``path`` (its
+        initial weights) at iteration 0. ``self.resumed_from``: the checkpoint loaded, or None.
+        """
+        self.resumed_from = None
+        if not (resume and self.has_checkpoint()):
+            return self.load(path, checkpointables=[])
+        for stale in Path(self.save_dir).glob(".model_*.pth.tmp*"):
+            # Left by a job killed while it saved (the run lock rules out a live writer).
+            self.logger.info("Removing the partial checkpoint %s of an interrupted save", stale)
+            stale.unlink(missing_ok=True)
+        for ckpt in self.resume_candidates():
+            try:
+                loaded = self.load(str(ckpt))
+            except Exception as e:  # torch and pickle raise many types for a damaged file
+                self._parsed_url_during_load = None  # DetectionCheckpointer.load's, left set
+                self.logger.warning("Skipped checkpoint %s: it does not load (%s: %s); trying "
+                                    "the next older one", ckpt, type(e).__name__,
+                                    " ".join(str(e).split())[:200])
+                continue
+            self.resumed_from = ckpt
+            return loaded
+        self.logger.warning("No checkpoint in %s loads: the stage starts again from its "
+                            "initial weights %s", self.save_dir, path or "(random)")
+        return self.load(path, checkpointables=[])
 
     def tag_last_checkpoint(self, last_filename_basename: str) -> None:
         write_text(Path(self.save_dir) / LAST_CHECKPOINT, last_filename_basename)
