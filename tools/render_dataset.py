@@ -25,6 +25,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from riskmap.utils.cli import fail, run_guarded, watch_output  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -135,6 +136,7 @@ def status(out: Path) -> int:
 
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
+    watch_output(a.out)
     try:
         if a.status:
             return status(Path(a.out))
@@ -172,8 +174,7 @@ def main(argv=None) -> int:
             return submit(settings, a)
         summary = render_settings(settings)
     except (RenderError, ClusterError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return fail(str(e))  # one line: Blender's own messages span several
     print(f"rendered {len(summary.rendered)} images ({len(summary.skipped)} already complete) "
           f"in {len(summary.layouts)} layouts; {summary.seconds_per_image:.2f} s/image")
     return 0
@@ -204,4 +205,4 @@ def submit(settings: RenderSettings, a) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_guarded(main))

@@ -120,6 +120,9 @@ class RenderSettings:
             bad("--distractors fills the built-in hall; it cannot be combined with --scene")
         if self.scene is not None and self.scene.suffix.lower() != ".blend":
             bad(f"--scene {self.scene}: expected a .blend file")
+        if self.scene is not None and not _is_blend_file(self.scene):
+            bad(f"--scene {self.scene}: not a Blender file (no .blend header); save the scene "
+                "from Blender (File > Save As) and pass that file")
         if self.hdri is not None:
             if not self.hdri.is_file():
                 bad(f"--hdri {self.hdri}: file not found")
@@ -182,6 +185,20 @@ def parse_interval(text: str, name: str) -> tuple[float, float]:
     except ValueError:
         raise RenderError(f"--{name} {text!r}: expected MIN,MAX in degrees, e.g. -15,10") from None
     return lo, hi
+
+
+# The first bytes of a .blend file: Blender's own header, or a gzip or zstd compressed one.
+BLEND_MAGICS = (b"BLENDER", b"\x1f\x8b", b"\x28\xb5\x2f\xfd")
+
+
+def _is_blend_file(path: Path) -> bool:
+    """Whether ``path`` starts like a .blend file (checked before Blender is started)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(7)
+    except OSError:
+        return True  # unreadable: Blender's (or the guard's) error names it
+    return head.startswith(BLEND_MAGICS)
 
 
 def parse_people(text: str) -> tuple[int, int]:
