@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from riskmap.utils.cli import fail, run_guarded  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -67,7 +68,12 @@ from riskmap.costmap.fusion import (  # noqa: E402
     FusionFrame,
     fuse_sequence,
 )
-from riskmap.costmap.geometry import GeometryError, GridSpec, load_camera  # noqa: E402
+from riskmap.costmap.geometry import (  # noqa: E402
+    GeometryError,
+    GridSpec,
+    check_sizes,
+    load_camera,
+)
 from riskmap.costmap.io import MapFileError  # noqa: E402
 from riskmap.costmap.params import (  # noqa: E402
     CostmapParamError,
@@ -243,20 +249,32 @@ def run(args) -> dict:
                                      **common)
     from riskmap.engine.predictor import RunPredictor
 
+    frames = [*args.prev_frame, (args.image, args.depth, args.camera)]
+    # Every frame's files are read and checked before the model is loaded.
+    inputs = [(img, *_depth_and_camera(dep, cam)) for img, dep, cam in frames]
     predictor = RunPredictor(args.run, score_thresh=args.score_thresh)
     tracker = HumanTracker() if args.prev_frame else None
-    frames = [*args.prev_frame, (args.image, args.depth, args.camera)]
     result = None
-    for i, (img, dep, cam) in enumerate(frames):
+    for i, (img, depth, camera) in enumerate(inputs):
         log.info("frame %d/%d: %s", i + 1, len(frames), img)
-        camera = load_camera(cam)
-        depth = read_depth_file(dep)
         dets = detections_from_run(predictor, read_image(img))
         result = costmap_from_frame(dets, depth, camera, tracker=tracker, time_s=i * args.dt,
                                     **common)
     name = args.name or Path(args.image).stem
     return save_costmaps(result, args.out, name,
                          title=f"{name}: {Path(args.run).name} (score >= {args.score_thresh})")
+
+
+def _depth_and_camera(depth_file, camera_file):
+    """Depth (H, W) in metres and the camera of one frame; GeometryError naming both files
+    when their sizes differ."""
+    camera = load_camera(camera_file)
+    depth = read_depth_file(depth_file)
+    try:
+        check_sizes(camera, depth)
+    except GeometryError as e:
+        raise GeometryError(f"depth file {depth_file} and camera file {camera_file}: {e}") from None
+    return depth, camera
 
 
 def bag_frames(args) -> list:
@@ -273,6 +291,11 @@ def run_sequence(args, params) -> dict:
     ``<name>_fusion.json``, and with ``--rosbag``/``--video``/``--export-rosbag`` those."""
     seq, recorded = None, None
     if args.from_rosbag:
+        bag_dir = Path(args.from_rosbag)
+        if bag_dir.is_dir() and not (bag_dir / "metadata.yaml").is_file():
+            raise BagError(f"--from-rosbag {args.from_rosbag}: not a ROS 2 bag (no metadata.yaml "
+                           "in it); pass the folder `ros2 bag record` wrote (metadata.yaml + "
+                           ".mcap or .db3), or --sequence for a rendered sequence")
         recorded = bag_frames(args)
         n = len(recorded)
         # the robot's floor position from tf's base_link, else the camera's
@@ -387,12 +410,11 @@ def main(argv=None) -> int:
     except (FrameError, GeometryError, CostmapParamError, ClassTableError, ExrError,
             MapFileError, SequenceError, FusionError, BagError, VideoError,
             FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return fail(str(e))  # one line: a YAML parser's message spans several
     for key, path in paths.items():
         print(f"{key}: {path}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_guarded(main))
