@@ -15,13 +15,16 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from riskmap.utils.cli import fail, run_guarded, watch_output  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
-from riskmap.data.coco_builder import SPLIT_BY  # noqa: E402
+from riskmap.data.coco_builder import SPLIT_BY, DatasetBuildError  # noqa: E402
+from riskmap.experiments.cluster import ClusterError  # noqa: E402
 from riskmap.experiments.demo import DEMO_PRESETS, run_demo  # noqa: E402
-from riskmap.render.settings import parse_people  # noqa: E402
+from riskmap.experiments.demo_checks import check_demo_settings  # noqa: E402
+from riskmap.render.settings import RenderError, parse_people  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -41,7 +44,7 @@ def main(argv=None) -> int:
     p.add_argument("--split-by", choices=SPLIT_BY, default=d.split_by,
                    help="keep each image or each layout in one split (default %(default)s)")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the scene layouts and split")
-    p.add_argument("--people", type=parse_people, default=d.people, metavar="MIN,MAX",
+    p.add_argument("--people", default="{},{}".format(*d.people), metavar="MIN,MAX",
                    help="people per layout of the built-in scene (default {},{})".format(
                        *d.people))
     p.add_argument("--min-area", type=int, default=d.min_area,
@@ -67,16 +70,22 @@ def main(argv=None) -> int:
         p.error(f"config overrides must be KEY VALUE pairs; got {a.opts}")
     if a.sequence_frames < 0:
         p.error(f"--sequence-frames must be 0 (no video) or more, got {a.sequence_frames}")
-    # The preset's other fields (eval period, images per layout ...) carry over.
-    s = dataclasses.replace(d, out=a.out, images=a.images, width=a.width, height=a.height,
-                            samples=a.samples, split=a.split, split_by=a.split_by,
-                            min_area=a.min_area, seed=a.seed,
-                            people=a.people, gallery_images=a.gallery_images, sweep_opts=a.opts,
-                            cpus_per_run=a.cpus_per_run, readme_png=a.readme_png,
-                            sequence_frames=a.sequence_frames, readme_strip=a.readme_strip)
-    summary = run_demo(s)
+    try:
+        # The preset's other fields (eval period, images per layout ...) carry over.
+        s = dataclasses.replace(d, out=a.out, images=a.images, width=a.width, height=a.height,
+                                samples=a.samples, split=a.split, split_by=a.split_by,
+                                min_area=a.min_area, seed=a.seed,
+                                people=parse_people(a.people), gallery_images=a.gallery_images,
+                                sweep_opts=a.opts, cpus_per_run=a.cpus_per_run,
+                                readme_png=a.readme_png, sequence_frames=a.sequence_frames,
+                                readme_strip=a.readme_strip)
+        check_demo_settings(s)  # every option, before minutes of rendering
+        watch_output(s.out)
+        summary = run_demo(s)
+    except (RenderError, DatasetBuildError, ClusterError) as e:
+        return fail(str(e))
     return 1 if summary["unfinished_runs"] else 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_guarded(main))
