@@ -32,7 +32,7 @@ from riskmap.engine.predictor import RunPredictor
 from riskmap.engine.run_files import RESULTS_FILE
 from riskmap.engine.wandb_writer import wandb_mode
 from riskmap.utils.atomic import replace_dir, write_text
-from riskmap.utils.image import read_rgb
+from riskmap.utils.image import check_image_file, read_rgb
 from riskmap.utils.visualizer import (
     compose_grid,
     draw_instances,
@@ -224,6 +224,8 @@ def make_gallery(images: str | os.PathLike | Sequence[str | os.PathLike],
         missing = [str(p) for p in files if not p.is_file()]
         if missing or not files:
             raise GalleryError(f"images not found: {', '.join(missing) or 'none given'}")
+    for f in files:
+        check_image_file(f)  # a cut file fails now, not after the models have loaded
     if not run_dirs:
         raise GalleryError("no runs given: pass --runs runs/<sweep>/<run> ...")
     for d in map(Path, run_dirs):

@@ -24,7 +24,7 @@ def read_rgb(path: str | os.PathLike) -> np.ndarray:
     raises :class:`ImageReadError` naming the file: inside a data-loader worker the decoder's
     own message ("image file is truncated") names none.
     """
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    bgr = None if _truncated_jpeg(path) else cv2.imread(str(path), cv2.IMREAD_COLOR)
     if bgr is not None:
         return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     try:
@@ -36,6 +36,43 @@ def read_rgb(path: str | os.PathLike) -> np.ndarray:
             "truncated or corrupt: re-render it and rebuild the dataset (tools/build_coco.py "
             "checks every PNG)"
         ) from e
+
+
+def _truncated_jpeg(path: str | os.PathLike) -> bool:
+    """A JPEG without its end-of-image marker: OpenCV would decode what is there and fill
+    the rest with grey (only a libjpeg warning says so); PIL raises for it instead.
+
+    FF D9 appears nowhere in the entropy-coded data (an FF there is followed by 00 or a
+    restart marker), so its absence from the file's last bytes means the file was cut.
+    """
+    if os.fspath(path).lower().rsplit(".", 1)[-1] not in ("jpg", "jpeg"):
+        return False
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(f.tell() - _JPEG_TAIL, 0))
+            return b"\xff\xd9" not in f.read()
+    except OSError:
+        return True
+
+
+_JPEG_TAIL = 4096  # bytes at a JPEG's end searched for its end marker (padding may follow)
+
+
+def check_image_file(path: str | os.PathLike) -> None:
+    """ImageReadError naming ``path`` if it is missing or a cut JPEG/PNG, without decoding
+    it (a gallery checks every input before it loads its models)."""
+    p = os.fspath(path)
+    if not os.path.isfile(p):
+        raise ImageReadError(f"{p}: image file not found")
+    cut = _truncated_jpeg(p)
+    if p.lower().endswith(".png"):
+        with open(p, "rb") as f:
+            f.seek(max(os.path.getsize(p) - 12, 0))
+            cut = b"IEND" not in f.read()  # a PNG ends with its IEND chunk
+    if cut:
+        raise ImageReadError(f"{p}: the image file is truncated (its end is missing); copy or "
+                             "export it again, or leave it out")
 
 
 def mask_box(mask: np.ndarray) -> list[int]:
