@@ -153,3 +153,25 @@ def test_label_parameters_come_from_yaml_and_overrides_and_are_checked(tmp_path)
         apply_overrides(CostmapParams(), ["labels.depth_tolerance=0"])
     with pytest.raises(CostmapParamError, match="default.persistence_s: .* classic.persistence_s"):
         apply_overrides(CostmapParams(), ["default.persistence_s=2"])
+
+
+@pytest.mark.parametrize("method", ["box_depth", "dilated"])
+def test_outside_its_mask_a_detection_only_widens_margins(method):
+    """A loose box around a poor mask: the human's label grows beyond the mask, the static
+    one's (a narrower margin than default's) stays on the mask, whatever the method."""
+    cam = forward_camera()
+    depth = np.full((H, W), 3.0, np.float32)
+    mask = np.zeros((H, W), bool)
+    mask[20:40, 40:44] = True
+    box = (30.0, 15.0, 70.0, 45.0)
+    grid = GridSpec(200, 200, 0.05, -1.0, -5.0)
+    params = apply_overrides(CostmapParams(), [f"labels.method={method}"])
+    only_mask = apply_overrides(CostmapParams(), ["labels.method=mask"])
+    for cls, grows in (("human", True), ("dynamic", True), ("static", False)):
+        det = Detection(mask, cls, 0.9, cls, box)
+        got, _ = obstacles_from_detections([det], depth, cam, grid, params)
+        ref, _ = obstacles_from_detections([det], depth, cam, grid, only_mask)
+        if grows:
+            assert got.mask(cls).sum() > ref.mask(cls).sum() > 0, cls
+        else:
+            assert np.array_equal(got.mask(cls), ref.mask(cls)), cls

@@ -15,6 +15,11 @@ Label methods (``params.labels.method``), pixels in the input image (0-based (ro
   ``depth_tolerance`` metres of the detection's own depth (the median depth of its mask's
   valid pixels; of the box's, where the mask has none). Robust to poor masks: a lattice rack
   whose mask covers a sixth of its box still labels its bars, not the wall behind them.
+
+Outside its mask a detection may only widen margins: ``dilated`` and ``box_depth`` grow the
+labels of classes whose margin is at least ``default``'s (inflation radius); a class with a
+narrower margin (static) labels its mask pixels only, so a loose box never shrinks the margin
+of a neighbouring obstacle that the detector missed.
 """
 
 from __future__ import annotations
@@ -26,6 +31,8 @@ import numpy as np
 from numba import njit
 
 from riskmap.costmap.geometry import Camera, check_sizes
+
+DEFAULT_CLASS = "default"  # riskmap.costmap.params' name, not imported: params imports this
 
 LABEL_METHODS = ("mask", "dilated", "box_depth")
 
@@ -70,10 +77,12 @@ def _pixel_box(box, shape) -> tuple[int, int, int, int]:
             min(w, int(np.ceil(x1))), min(h, int(np.ceil(y1))))
 
 
-def label_pixels(mask: np.ndarray, box, depth: np.ndarray, labels: LabelParams) -> np.ndarray:
+def label_pixels(mask: np.ndarray, box, depth: np.ndarray, labels: LabelParams,
+                 grow: bool = True) -> np.ndarray:
     """Bool (H, W): the pixels a detection (``mask`` (H, W) bool, ``box`` XYXY pixels or None
-    for the mask's own box) labels with its class under ``labels``."""
-    if labels.method == "mask":
+    for the mask's own box) labels with its class under ``labels``; ``grow`` False: the mask
+    only, whatever the method."""
+    if labels.method == "mask" or not grow:
         return mask
     if labels.method == "dilated":
         if labels.dilate_px == 0 or not mask.any():
@@ -137,7 +146,9 @@ def frame_points(detections, depth: np.ndarray, camera: Camera, params) -> Frame
     _project_band(depth, camera.K, camera.world_from_camera, float(params.min_height),
                   float(params.max_height), xyz, band)
     labelled = []
+    floor = params.classes[DEFAULT_CLASS].inflation_radius
     for det in detections:
-        sel = label_pixels(det.mask, det.box, depth, params.labels) & band
+        grow = det.safety is None or params.inflation(det.safety).inflation_radius >= floor
+        sel = label_pixels(det.mask, det.box, depth, params.labels, grow) & band
         labelled.append((det.safety, xyz[sel]))
     return FramePoints(xyz[band], labelled)
