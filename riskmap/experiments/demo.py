@@ -26,12 +26,22 @@ from PIL import Image
 
 from riskmap import render
 from riskmap.config import load_config
-from riskmap.costmap import pick_contrast_frame, write_costmap_outputs
+from riskmap.costmap import (
+    costmap_from_frame,
+    detections_from_run,
+    pick_contrast_frame,
+    save_costmaps,
+    write_costmap_outputs,
+)
+from riskmap.costmap.frame import ground_truth_frame, read_image
 from riskmap.costmap.params import CostmapParams
+from riskmap.costmap.sequence import run_detector
 from riskmap.costmap.video import sequence_video
 from riskmap.data.coco_builder import build_coco
+from riskmap.engine.predictor import RunPredictor
 from riskmap.engine.run_files import run_names
 from riskmap.experiments import gallery, sweep
+from riskmap.experiments.costmap_table import CostmapTableError, evaluate_sweep, write_table3
 from riskmap.experiments.curves import CurvesError, write_curves
 from riskmap.experiments.tables import write_tables
 from riskmap.render.settings import PEOPLE
@@ -228,9 +238,23 @@ def write_small_png(src: Path, dst: Path, colours: int = 256) -> None:
             tmp, format="PNG", optimize=True)
 
 
+# The run whose costmaps the demo draws beside the ground truth's (the product a robot runs).
+COSTMAP_RUN = "safety_plain"
+
+
+def _costmap_run(s: DemoSettings) -> Path | None:
+    run = s.out / COSTMAP_RUN
+    if not (run / "results.json").is_file():
+        print(f"costmap: {COSTMAP_RUN} did not finish: drawing the ground truth only",
+              file=sys.stderr)
+        return None
+    return run
+
+
 def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path) -> dict:
-    """Classic vs semantic costmap of a held-out render (from its ground truth) in which
-    static, dynamic and human obstacles all lie inside the map; the first one if none does."""
+    """Classic vs semantic costmap of a held-out render in which static, dynamic and human
+    obstacles all lie inside the map (the first one if none does), from its ground truth and
+    from the safety run's detections (``<stem>_safety_plain_*``)."""
     layouts = {p.name: p.parent.parent for p in raw.glob("layout_*/images/*.png")}
     frames = [(layouts[img.name], img.stem) for img in held_out_images(dataset_dir)]
     choice = pick_contrast_frame(frames)
@@ -242,7 +266,18 @@ def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path) -> dict:
         raw_dir, stem = choice.raw_dir, choice.stem
         counts = ", ".join(f"{n} {c}" for c, n in choice.counts.items())
         print(f"costmap: held-out render {stem} ({counts} inside the map)")
-    return write_costmap_outputs(raw_dir, stem, s.out / "costmap")
+    out = write_costmap_outputs(raw_dir, stem, s.out / "costmap")
+    run = _costmap_run(s)
+    if run is not None:
+        predictor = RunPredictor(run, score_thresh=TABLE3_SCORE)
+        camera, depth, _ = ground_truth_frame(raw_dir, stem)
+        dets = detections_from_run(predictor, read_image(Path(raw_dir) / "images" /
+                                                         f"{stem}.png"))
+        result = costmap_from_frame(dets, depth, camera)
+        paths = save_costmaps(result, s.out / "costmap", f"{stem}_{COSTMAP_RUN}",
+                              title=f"frame {stem}: {COSTMAP_RUN} (score >= {TABLE3_SCORE})")
+        out.update({f"{COSTMAP_RUN}_{k}": v for k, v in paths.items()})
+    return out
 
 
 def sequence_phase(s: DemoSettings) -> dict:
@@ -265,9 +300,47 @@ def sequence_phase(s: DemoSettings) -> dict:
                            strip_count=4)
     print(f"costmap over time: {media['frames']} frames; tracking velocity error: "
           f"{media['tracking'].describe()}")
+    out = {"video": media["video"], "strip": media["strip"]}
+    run = _costmap_run(s)
+    if run is not None:
+        detect = run_detector(RunPredictor(run, score_thresh=TABLE3_SCORE))
+        model = sequence_video(raw, s.out / "costmap" / f"sequence_{COSTMAP_RUN}.mp4",
+                               s.out / "costmap" / f"sequence_{COSTMAP_RUN}_strip.png",
+                               params=params, detect=detect, video_size=(960, 544),
+                               title=f"demo drive ({COSTMAP_RUN}, score >= {TABLE3_SCORE})",
+                               strip_count=4)
+        out.update({f"{COSTMAP_RUN}_video": model["video"],
+                    f"{COSTMAP_RUN}_strip": model["strip"]})
+        if s.readme_strip is not None:
+            write_small_png(model["strip"], s.readme_strip.with_name(
+                s.readme_strip.stem + f"_{COSTMAP_RUN}.png"))
     if s.readme_strip is not None:
         write_small_png(media["strip"], s.readme_strip)
-    return {"video": media["video"], "strip": media["strip"]}
+    return out
+
+
+# Detections below this score label nothing (the costmap tool's default).
+TABLE3_SCORE = 0.5
+
+
+def table3_phase(s: DemoSettings, datasets: Path) -> dict:
+    """Table 3: every run's costmap against its ground truth on the held-out renders, and the
+    plain runs' over the fused drive (the drive's ranges)."""
+    obstacle_range, raytrace_range = s.sequence_ranges
+    params = dataclasses.replace(CostmapParams(), obstacle_max_range=obstacle_range,
+                                 raytrace_max_range=raytrace_range)
+    drive = s.out / "sequence_raw" / "layout_0000"
+    try:
+        df = evaluate_sweep(s.out, params=params, datasets=datasets,
+                            drive=drive if s.sequence_frames else None,
+                            score_thresh=TABLE3_SCORE,
+                            drive_runs=[n for n in run_names() if n.endswith("_plain")])
+    except CostmapTableError as e:
+        print(f"table3: {e}", file=sys.stderr)
+        return {}
+    out = write_table3(df, s.out / "table3.tex")
+    print(out["md"].read_text())
+    return {"table3_tex": out["tex"], "table3_md": out["md"], "table3_csv": out["csv"]}
 
 
 def curves_phase(s: DemoSettings) -> Path | None:
@@ -306,10 +379,11 @@ def run_demo(s: DemoSettings | None = None) -> dict:
         if gallery:
             outputs["gallery"] = gallery
             outputs["gallery_html"] = gallery.with_suffix(".html")
-    with phases.phase("6/6 costmap figure, costmap over time (video)"):
+    with phases.phase("6/6 costmap figure, costmap over time (video), Table 3"):
         outputs.update({f"costmap_{k}": v for k, v in costmap_phase(s, dataset_dir, raw).items()})
         if s.sequence_frames:
             outputs.update({f"costmap_{k}": v for k, v in sequence_phase(s).items()})
+        outputs.update(table3_phase(s, datasets))
     unfinished = [r.name for r in plan.runs if not r.finished]
     summary = {"outputs": {k: str(v) for k, v in outputs.items()}, "times": phases.times,
                "total_s": phases.total, "unfinished_runs": unfinished}
