@@ -67,6 +67,9 @@ def add_riskmap_config(cfg: CN) -> CN:
     # products: torchvision's values and gradients, a 3.5x faster backward) or "torchvision".
     # Needs a fixed POOLER_SAMPLING_RATIO >= 1 (0 falls back to torchvision).
     _C.RISKMAP.CPU_ROI_ALIGN = "sparse"
+    # Probability at which predicted masks are binarized (detectron2: 0.5;
+    # riskmap.modeling.mask_threshold).
+    _C.RISKMAP.MASK_THRESHOLD = 0.5
     # Class-weighted box-head classification loss (riskmap.modeling.class_weights): class c
     # weighs (mean count / count_c) ** POWER over the training set's instances, background 1,
     # clipped to [1 / MAX, MAX]. 0 = detectron2's unweighted loss.
@@ -190,6 +193,9 @@ def check_config(cfg: CN) -> None:
     if cfg.RISKMAP.CLASS_HEAD_INIT not in CLASS_HEAD_INITS:
         raise ConfigError(f"unknown RISKMAP.CLASS_HEAD_INIT {cfg.RISKMAP.CLASS_HEAD_INIT!r}; "
                           "valid: " + ", ".join(CLASS_HEAD_INITS))
+    if not 0.0 < cfg.RISKMAP.MASK_THRESHOLD < 1.0:
+        raise ConfigError(f"RISKMAP.MASK_THRESHOLD must be in (0, 1), got "
+                          f"{cfg.RISKMAP.MASK_THRESHOLD}")
     if cfg.RISKMAP.CPU_ROI_ALIGN not in CPU_ROI_ALIGNS:
         raise ConfigError(f"unknown RISKMAP.CPU_ROI_ALIGN {cfg.RISKMAP.CPU_ROI_ALIGN!r}; valid: "
                           + ", ".join(CPU_ROI_ALIGNS))

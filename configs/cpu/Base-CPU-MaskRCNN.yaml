@@ -97,6 +97,11 @@ RISKMAP:
   # then every layer. At the demo's 192 training images: 48 + 288 iterations of batch 4.
   HEADS_EPOCHS: 1.0
   ALL_EPOCHS: 6.0
+  # Masks binarized at probability 0.4, not detectron2's 0.5: the tiny models' masks come out
+  # at about half the true area. Chosen on 96 renders of 12 unseen layouts (seed 3000):
+  # safety_plain mask AP50 9.1 -> 11.1 (0.3: 10.9, 0.2: 10.5), boxes unchanged
+  # (docs/cpu_recipe.md, section 15).
+  MASK_THRESHOLD: 0.4
   # Stage "all" trains res4, the FPN and the heads: the in-domain base weights' early layers
   # are kept, and the step at 192 px costs 0.67x that of every layer (tools/bench_train_step.py).
   ALL_FREEZE_AT: 3
