@@ -126,10 +126,6 @@ CASES = [
                                     "{w}/ds_s", "--split", "0.5,1,0"), ("mixes",), "{w}/ds_s"),
     Case("render_no_images", "-", ("tools/render_dataset.py", "--out", "{w}/render_0",
                                    "--num-images", "0"), ("--num-images",), "{w}/render_0"),
-]
-# 8: make_tables on a folder that is no sweep: needs a ResultsError from
-# riskmap/experiments/tables/results.py (not changed here); kept as the failing command.
-XFAIL = [
     Case("tables_empty_folder", "8", ("tools/make_tables.py", "{w}/empty", "--out",
                                       "{w}/tables/t.tex", "--bootstrap", "0"),
          ("empty", "run folder"), "{w}/tables"),
@@ -137,6 +133,8 @@ XFAIL = [
                                     "{w}/tables/t.tex", "--bootstrap", "0"),
          ("raw", "run folder"), "{w}/tables"),
 ]
+# 8: make_tables on a folder that is no sweep: needs a ResultsError from
+# riskmap/experiments/tables/results.py (not changed here); kept as the failing command.
 
 
 def snapshot(path: Path) -> dict | None:
@@ -215,7 +213,7 @@ def results(world):
     """Every row's process, run two at a time (each CLI start imports torch, a few seconds)."""
     rows = {}
     with ThreadPoolExecutor(2) as pool:
-        for case in CASES + XFAIL:
+        for case in CASES:
             args, out = fill(case, world)
             before = snapshot(out)
             rows[case.id] = (pool.submit(run_cli, args, world), before, out)
@@ -224,14 +222,6 @@ def results(world):
 
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
 def test_bad_input(case, results):
-    proc, before, out = results[case.id]
-    check(case, proc, before, out)
-
-
-@pytest.mark.xfail(strict=True, reason="issue 24 case 8: make_tables accepts a folder that is "
-                   "no sweep; the fix belongs in riskmap/experiments/tables/results.py")
-@pytest.mark.parametrize("case", XFAIL, ids=[c.id for c in XFAIL])
-def test_bad_input_not_fixed_yet(case, results):
     proc, before, out = results[case.id]
     check(case, proc, before, out)
 

@@ -151,6 +151,9 @@ def test_partial_sweep_shows_dashes_and_names_runs(tmp_path, paper):
 def test_empty_and_missing_sweep(tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()
+    # a folder that is no sweep at all is refused (tests/test_bad_input.py); a planned sweep
+    # with no run finished yet gives the all-dash table
+    (empty / "sweep.json").write_text("{}")
     proc = run_tool(empty, "--fragment")
     assert proc.returncode == 0, proc.stderr
     assert all(r in proc.stderr for r in RUNS)

@@ -20,6 +20,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from riskmap.utils.cli import fail, run_guarded  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -80,8 +81,7 @@ def main(argv=None) -> int:
         out = write_table3(df, args.out or args.sweep / "table3.tex")
     except (CostmapTableError, CostmapParamError, FrameError, GeometryError, ExrError,
             SequenceError, ClassTableError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return fail(str(e))
     if not args.quiet:
         print(out["md"].read_text())
     print(f"wrote {out['tex']}, {out['md']}, {out['csv']}", file=sys.stderr)
@@ -99,4 +99,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_guarded(main))

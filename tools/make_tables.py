@@ -15,6 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from riskmap.utils.cli import fail, run_guarded  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -46,8 +47,7 @@ def main(argv=None) -> int:
         out = write_tables(args.sweep, args.out, standalone=not args.fragment,
                            bootstrap=Bootstrap(args.bootstrap, args.bootstrap_seed))
     except (FileNotFoundError, ClassTableError, ResultsError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return fail(str(e))
     if not args.quiet:
         print(out["markdown"])
     for run, why in out["problems"].items():
@@ -77,4 +77,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_guarded(main))

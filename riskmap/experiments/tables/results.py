@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from riskmap.classes import ClassTable, load_class_table
-from riskmap.engine.run_files import RESULTS_FILE, VARIANTS, run_name, seed_run_name
+from riskmap.engine.run_files import RESULTS_FILE, SWEEP_FILE, VARIANTS, run_name, seed_run_name
 
 
 class ResultsError(ValueError):
@@ -118,6 +118,12 @@ def collect_results(sweep_dir: str | os.PathLike, table: ClassTable | None = Non
     """
     table = table or load_class_table()
     sweep_dir = Path(sweep_dir)
+    expected = [run_name(g, v) for g in table.names for v in VARIANTS]
+    if sweep_dir.is_dir() and not (sweep_dir / SWEEP_FILE).is_file() and not any(
+            (sweep_dir / n).is_dir() or any(sweep_dir.glob(f"{n}_s*")) for n in expected):
+        raise ResultsError(
+            f"{sweep_dir} holds none of Table 2's run folders ({', '.join(expected)}); pass the "
+            "sweep folder that tools/sweep.py wrote (runs/<sweep>), not a dataset or render folder")
     out = SweepResults(sweep_dir, table.names, {})
     for grouping in table.names:
         for variant, augment in VARIANTS.items():
