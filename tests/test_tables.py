@@ -450,3 +450,30 @@ def test_wandb_summary_run_holds_table2(tmp_path, eval_sweep):
             break
     else:
         raise AssertionError("no safety/human row in the logged table")
+
+
+def test_mask_table_reads_the_segm_values(tmp_path, paper):
+    """--task segm: Table 2 of mask AP50, the same rows from results.json's segm entries."""
+    from riskmap.experiments.tables import Bootstrap, collect_results, table2_frame
+
+    for results in paper["runs"].values():  # masks at half the boxes' AP50
+        results["segm"] = {"per_class_AP50": {c: (None if v is None else v / 2) for c, v in
+                                              results["bbox"]["per_class_AP50"].items()}}
+        if "lookup_remapped" in results:
+            rb = results["lookup_remapped"]["bbox"]["per_class_AP50"]
+            results["lookup_remapped"]["segm"] = {"per_class_AP50": {c: v / 2 for c, v in
+                                                                     rb.items()}}
+    sweep = collect_results(write_sweep(tmp_path, paper))
+    boxes = table2_frame(sweep, bootstrap=Bootstrap(0)).set_index(["grouping", "section",
+                                                                    "class"])
+    masks = table2_frame(sweep, bootstrap=Bootstrap(0), task="segm").set_index(
+        ["grouping", "section", "class"])
+    for section in ("class", "average", "lookup", "lookup_remapped", "diff_lookup",
+                    "diff_lookup_remapped"):
+        b = boxes.xs(section, level="section")[["plain", "aug"]]
+        m = masks.xs(section, level="section")[["plain", "aug"]]
+        assert len(b) and np.allclose(m.to_numpy(), b.to_numpy() / 2, equal_nan=True), section
+    assert "on instance masks" in masks.attrs["note"]
+    proc = run_tool(tmp_path / "paper_sweep", "--task", "segm", "--bootstrap", "0", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "paper_sweep" / "table2_mask.md").is_file()

@@ -6,7 +6,8 @@ names every missing or unfinished run on stderr (exit 0: a partial sweep is fine
 a missing sweep folder or a results.json without its grouping). Every value gets a 95%
 bootstrap interval over the test images where the run has inference/evaldata.npz
 (--bootstrap N resamples, --bootstrap-seed S), runs of other seeds (<run>_s<seed>) a
-mean +- std; --wandb logs the table into the sweep's wandb summary run.
+mean +- std; --wandb logs the table into the sweep's wandb summary run. --task segm writes
+the same table of mask AP50 (default output <sweep>/table2_mask.tex).
 """
 
 from __future__ import annotations
@@ -29,7 +30,10 @@ def main(argv=None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("sweep", help="sweep folder holding <grouping>_{plain,aug}/results.json")
     p.add_argument("--out", default=None,
-                   help="LaTeX output (default <sweep>/table2.tex); .md and .csv go beside it")
+                   help="LaTeX output (default <sweep>/table2.tex, with --task segm "
+                   "<sweep>/table2_mask.tex); .md and .csv go beside it")
+    p.add_argument("--task", choices=("bbox", "segm"), default="bbox",
+                   help="AP50 of boxes (the paper's Table 2, default) or of masks")
     p.add_argument("--fragment", action="store_true",
                    help="write only the table environment (for \\input), not a whole document")
     p.add_argument("--quiet", action="store_true", help="do not print the Markdown table")
@@ -44,8 +48,12 @@ def main(argv=None) -> int:
     if args.bootstrap < 0:
         p.error("--bootstrap must be >= 0")
     try:
-        out = write_tables(args.sweep, args.out, standalone=not args.fragment,
-                           bootstrap=Bootstrap(args.bootstrap, args.bootstrap_seed))
+        out_tex = args.out
+        if out_tex is None and args.task == "segm":
+            out_tex = Path(args.sweep) / "table2_mask.tex"
+        out = write_tables(args.sweep, out_tex, standalone=not args.fragment,
+                           bootstrap=Bootstrap(args.bootstrap, args.bootstrap_seed),
+                           task=args.task)
     except (FileNotFoundError, ClassTableError, ResultsError) as e:
         return fail(str(e))
     if not args.quiet:
@@ -61,7 +69,7 @@ def main(argv=None) -> int:
 
         run = init_summary_run(args.sweep)
         try:
-            log_table2(run, out["frame"])
+            log_table2(run, out["frame"], "table2" if args.task == "bbox" else "table2_mask")
             print(f"wandb: table2 logged into run {run.id} of group {run.group} "
                   f"({run.settings.mode}; files in {Path(run.dir).parent})", file=sys.stderr)
             try:

@@ -184,8 +184,8 @@ def init_summary_run(sweep_dir: str | os.PathLike):
                       config={"sweep": str(sweep_dir.resolve().name)}, allow_val_change=True)
 
 
-def log_table2(run, frame) -> None:
-    """Log Table 2's long DataFrame (values, intervals, seed statistics) as ``table2``."""
+def log_table2(run, frame, key: str = "table2") -> None:
+    """Log Table 2's long DataFrame (values, intervals, seed statistics) as ``key``."""
     import wandb
 
     def cell(v):
@@ -194,5 +194,5 @@ def log_table2(run, frame) -> None:
         return v.item() if hasattr(v, "item") else v
 
     data = [[cell(v) for v in row] for row in frame.itertuples(index=False)]
-    run.log({"table2": wandb.Table(columns=[str(c) for c in frame.columns], data=data)})
-    run.summary["table2_note"] = frame.attrs.get("note", "")
+    run.log({key: wandb.Table(columns=[str(c) for c in frame.columns], data=data)})
+    run.summary[f"{key}_note"] = frame.attrs.get("note", "")

@@ -194,10 +194,13 @@ def sweep_phase(s: DemoSettings, datasets: Path):
 
 
 def table_phase(s: DemoSettings) -> dict:
+    """Table 2 of boxes (the paper's) and, beside it, of masks (``table2_mask.*``)."""
     out = write_tables(s.out, s.out / "table2.tex")
     for run, why in out["problems"].items():
         print(f"table: {run}: {why}", file=sys.stderr)
     print(out["markdown"])
+    masks = write_tables(s.out, s.out / "table2_mask.tex", task="segm")
+    out.update(mask_tex=masks["tex"], mask_md=masks["md"], mask_csv=masks["csv"])
     return out
 
 
@@ -367,12 +370,13 @@ def run_demo(s: DemoSettings | None = None) -> dict:
     with phases.phase("3/6 sweep: six CPU runs (local executor)"):
         plan = sweep_phase(s, datasets)
         outputs["runs"] = plan.folder
-    with phases.phase("4/6 Table 2 (tex, md, csv), learning curves"):
+    with phases.phase("4/6 Table 2 of boxes and of masks (tex, md, csv), learning curves"):
         tables = table_phase(s)
         curves = curves_phase(s)
         if curves:
             outputs["curves"] = curves
-        outputs.update(table_tex=tables["tex"], table_md=tables["md"], table_csv=tables["csv"])
+        outputs.update(table_tex=tables["tex"], table_md=tables["md"], table_csv=tables["csv"],
+                       table_mask_md=tables["mask_md"])
     with phases.phase("5/6 galleries: renders, predictions on held-out renders"):
         outputs["render_gallery"] = render_gallery_phase(s, raw)
         gallery = gallery_phase(s, dataset_dir, plan)

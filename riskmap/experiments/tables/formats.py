@@ -237,8 +237,9 @@ def to_csv(frame: pd.DataFrame) -> str:
 
 def write_tables(sweep_dir: str | os.PathLike, out_tex: str | os.PathLike | None = None,
                  standalone: bool = True, table: ClassTable | None = None,
-                 bootstrap: Bootstrap | None = None) -> dict:
-    """Write Table 2 of a sweep as ``out_tex`` plus ``.md`` and ``.csv`` beside it.
+                 bootstrap: Bootstrap | None = None, task: str = "bbox") -> dict:
+    """Write Table 2 of a sweep as ``out_tex`` plus ``.md`` and ``.csv`` beside it
+    (``task`` ``segm``: of mask AP50 instead of boxes').
 
     ``out_tex`` defaults to ``<sweep_dir>/table2.tex``; ``bootstrap`` defaults to
     ``Bootstrap()`` (1000 resamples, seed 0, 95%). Returns ``{"tex", "md", "csv"}``
@@ -253,7 +254,7 @@ def write_tables(sweep_dir: str | os.PathLike, out_tex: str | os.PathLike | None
     table = table or load_class_table()
     out_tex = Path(out_tex) if out_tex is not None else sweep_dir / "table2.tex"
     sweep = collect_results(sweep_dir, table)
-    frame = table2_frame(sweep, table, bootstrap)
+    frame = table2_frame(sweep, table, bootstrap, task)
     markdown = to_markdown(frame)
     paths = {"tex": out_tex, "md": out_tex.with_suffix(".md"), "csv": out_tex.with_suffix(".csv")}
     write_text(paths["tex"], to_latex(frame, standalone=standalone))

@@ -57,18 +57,30 @@ METRIC_NOTE = (
 )
 
 
-def _lookup(data: dict | None, section: str, safety_class: str) -> float:
+# Table 2 of boxes (the paper's) or of masks: the results.json task its values come from.
+TASKS = ("bbox", "segm")
+TASK_NOTES = {"bbox": "on bounding boxes", "segm": "on instance masks"}
+
+
+def _lookup(data: dict | None, section: str, safety_class: str, task: str = "bbox",
+            members: tuple[str, ...] = ()) -> float:
     if data is None:
         return math.nan
     if section == SECTION_LOOKUP:
+        if task != "bbox":  # results.json's lookup_mean is the boxes'; the same mean here
+            vals = [v for v in (_class_value(data, c, task) for c in members)
+                    if not math.isnan(v)]
+            return float(np.mean(vals)) if vals else math.nan
         values = data.get("lookup_mean") or {}
     else:
-        values = ((data.get("lookup_remapped") or {}).get("bbox") or {}).get("per_class_AP50") or {}
+        values = ((data.get("lookup_remapped") or {}).get(task) or {}).get("per_class_AP50") or {}
     return _number(values.get(safety_class))
 
 
-def _class_value(data: dict | None, cls: str) -> float:
-    return math.nan if data is None else _number(data["bbox"]["per_class_AP50"].get(cls))
+def _class_value(data: dict | None, cls: str, task: str = "bbox") -> float:
+    if data is None:
+        return math.nan
+    return _number(((data.get(task) or {}).get("per_class_AP50") or {}).get(cls))
 
 
 Docs = Callable[[str], "dict | None"]  # grouping -> results of one variant (and seed)
@@ -84,59 +96,64 @@ class _Row:
     samples: Callable[[Boot], np.ndarray | None]
 
 
-def _row_specs(table: ClassTable, grouping: str) -> list[_Row]:
+def _row_specs(table: ClassTable, grouping: str, task: str = "bbox") -> list[_Row]:
     """The rows of one grouping: how to get each value from results and from samples."""
     g = grouping
+    remapped = f"safety_{task}"
     classes = sorted(table.grouping(g).classes)
     rows = []
     for cls in classes:
-        rows.append(_Row(g, SECTION_CLASS, cls, lambda d, c=cls: _class_value(d(g), c),
-                         lambda b, c=cls: None if b(g, "bbox") is None
-                         else b(g, "bbox").by_class.get(c)))
+        rows.append(_Row(g, SECTION_CLASS, cls, lambda d, c=cls: _class_value(d(g), c, task),
+                         lambda b, c=cls: None if b(g, task) is None
+                         else b(g, task).by_class.get(c)))
 
     def average_point(d: Docs) -> float:
-        vals = [v for v in (_class_value(d(g), c) for c in classes) if not math.isnan(v)]
+        vals = [v for v in (_class_value(d(g), c, task) for c in classes)
+                if not math.isnan(v)]
         return float(np.mean(vals)) if vals else math.nan
 
     rows.append(_Row(g, SECTION_AVERAGE, "average", average_point,
-                     lambda b: None if b(g, "bbox") is None
-                     else nanmean_rows(_stack(b(g, "bbox"), classes))))
+                     lambda b: None if b(g, task) is None
+                     else nanmean_rows(_stack(b(g, task), classes))))
     if g == SAFETY or SAFETY not in table.names:
         return rows
     members = table.safety_members(g)
     safety_classes = sorted(table.grouping(SAFETY).classes)
 
     def lookup_samples(b: Boot, s: str) -> np.ndarray | None:
-        stacked = _stack(b(g, "bbox"), members[s])
+        stacked = _stack(b(g, task), members[s])
         return None if stacked is None else nanmean_rows(stacked)
 
     def remapped_samples(b: Boot, s: str) -> np.ndarray | None:
-        samples = b(g, "safety_bbox")
+        samples = b(g, remapped)
         return None if samples is None else samples.by_class.get(s)
 
     def trained_samples(b: Boot, s: str, other: _Samples | None) -> np.ndarray | None:
-        samples = b(SAFETY, "bbox")
+        samples = b(SAFETY, task)
         if samples is None or other is None or samples.files != other.files:
             return None  # unpaired: not the same test images
         return samples.by_class.get(s)
 
     for s in safety_classes:
-        rows.append(_Row(g, SECTION_LOOKUP, s, lambda d, s=s: _lookup(d(g), SECTION_LOOKUP, s),
+        rows.append(_Row(g, SECTION_LOOKUP, s,
+                         lambda d, s=s: _lookup(d(g), SECTION_LOOKUP, s, task, members[s]),
                          lambda b, s=s: lookup_samples(b, s)))
     for s in safety_classes:
         rows.append(_Row(g, SECTION_REMAPPED, s,
-                         lambda d, s=s: _lookup(d(g), SECTION_REMAPPED, s),
+                         lambda d, s=s: _lookup(d(g), SECTION_REMAPPED, s, task),
                          lambda b, s=s: remapped_samples(b, s)))
     for s in safety_classes:
         rows.append(_Row(
             g, SECTION_DIFF_LOOKUP, s,
-            lambda d, s=s: _class_value(d(SAFETY), s) - _lookup(d(g), SECTION_LOOKUP, s),
-            lambda b, s=s: _diff(trained_samples(b, s, b(g, "bbox")), lookup_samples(b, s))))
+            lambda d, s=s: (_class_value(d(SAFETY), s, task)
+                            - _lookup(d(g), SECTION_LOOKUP, s, task, members[s])),
+            lambda b, s=s: _diff(trained_samples(b, s, b(g, task)), lookup_samples(b, s))))
     for s in safety_classes:
         rows.append(_Row(
             g, SECTION_DIFF_REMAPPED, s,
-            lambda d, s=s: _class_value(d(SAFETY), s) - _lookup(d(g), SECTION_REMAPPED, s),
-            lambda b, s=s: _diff(trained_samples(b, s, b(g, "safety_bbox")),
+            lambda d, s=s: (_class_value(d(SAFETY), s, task)
+                            - _lookup(d(g), SECTION_REMAPPED, s, task)),
+            lambda b, s=s: _diff(trained_samples(b, s, b(g, remapped)),
                                  remapped_samples(b, s))))
     return rows
 
@@ -176,7 +193,7 @@ def _nms_note(sweep: SweepResults) -> str:
 
 
 def table2_frame(sweep: SweepResults, table: ClassTable | None = None,
-                 bootstrap: Bootstrap | None = None) -> pd.DataFrame:
+                 bootstrap: Bootstrap | None = None, task: str = "bbox") -> pd.DataFrame:
     """Table 2 as a long DataFrame with the columns ``COLUMNS`` (AP50 %, NaN for no value).
 
     ``section`` is ``class``, ``average``, ``lookup`` (mean of members, the paper's),
@@ -184,9 +201,11 @@ def table2_frame(sweep: SweepResults, table: ClassTable | None = None,
     lookup, per safety class); class rows are alphabetical within each grouping. Per
     variant: ``<v>_lo``/``<v>_hi`` (bootstrap interval; NaN without evaldata.npz or with
     ``bootstrap.resamples`` 0) and ``<v>_seeds_mean``/``_std``/``_n`` (over seeds, NaN
-    below two). Notes on missing values are appended to ``sweep.notes``; the metric note
-    is ``frame.attrs["note"]``.
+    below two). ``task``: ``bbox`` (the paper's) or ``segm`` (mask AP50). Notes on missing
+    values are appended to ``sweep.notes``; the metric note is ``frame.attrs["note"]``.
     """
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {', '.join(TASKS)}, got {task!r}")
     table = table or load_class_table()
     bootstrap = bootstrap if bootstrap is not None else Bootstrap()
     resampler = _Resampler(sweep, bootstrap) if bootstrap.resamples > 0 else None
@@ -214,7 +233,7 @@ def table2_frame(sweep: SweepResults, table: ClassTable | None = None,
                                      (SECTION_REMAPPED, "lookup_remapped")):
                     if all(math.isnan(_lookup(data, section, s)) for s in safety_classes):
                         sweep.notes.append(f"{name}: results.json has no {key}")
-        for row in _row_specs(table, grouping):
+        for row in _row_specs(table, grouping, task):
             rec = {"grouping": grouping, "section": row.section, "class": row.cls}
             for variant in VARIANTS:
                 primary = lambda g, v=variant: sweep.results.get(run_name(g, v))
@@ -231,7 +250,7 @@ def table2_frame(sweep: SweepResults, table: ClassTable | None = None,
                             f"{variant}_seeds_n": n if n >= 2 else math.nan})
             records.append(rec)
     frame = pd.DataFrame(records, columns=COLUMNS)
-    note = METRIC_NOTE + " " + _nms_note(sweep)
+    note = METRIC_NOTE.replace(TASK_NOTES["bbox"], TASK_NOTES[task]) + " " + _nms_note(sweep)
     if resampler is not None and resampler.used:
         n_img = "/".join(str(n) for n in sorted(resampler.n_images))
         note += (f"[lo, hi]: {bootstrap.level:.0%} percentile bootstrap interval over the "
