@@ -115,6 +115,10 @@ CASES = [
     # 11. messages that name the file and the fix
     Case("costmap_depth_size", "11", (*COSTMAP, "--depth", "{w}/depth_small.npy"),
          ("depth_small.npy", "camera.json", "10x8 px"), "{w}/cm"),
+    Case("costmap_truth_depth_size", "11", ("tools/costmap.py", "--ground-truth",
+                                            "{w}/gt_raw/layout_0000", "--stem", "000000",
+                                            "--out", "{w}/cm"),
+         ("depth/000000.exr", "cameras/000000.json", "10x8 px"), "{w}/cm"),
     Case("costmap_not_a_bag", "11", ("tools/costmap.py", "--from-rosbag", "{w}/raw", "--run",
                                      "{w}/no_run", "--out", "{w}/cm"),
          ("--from-rosbag", "not a ROS 2 bag", "metadata.yaml", "--sequence"), "{w}/cm"),
@@ -176,6 +180,15 @@ def world(tmp_path_factory):
     np.save(w / "depth.npy", np.full((48, 64), 3.0, np.float32))
     np.save(w / "depth_small.npy", np.full((8, 10), 3.0, np.float32))
     (w / "empty").mkdir()
+    from riskmap.data.exr import write_exr
+
+    gt = w / "gt_raw" / "layout_0000"  # a frame whose depth is not its camera's size
+    for sub in ("cameras", "depth", "index"):
+        (gt / sub).mkdir(parents=True)
+    (gt / "scene.json").write_text(json.dumps({"instances": {}}))
+    (gt / "cameras" / "000000.json").write_text(json.dumps(camera_json(64, 48)))
+    write_exr(gt / "depth" / "000000.exr", {"depth": np.full((8, 10), 3.0, np.float32)})
+    write_exr(gt / "index" / "000000.exr", {"index": np.zeros((8, 10), np.float32)})
     return w
 
 

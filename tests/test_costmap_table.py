@@ -162,3 +162,23 @@ def test_cli_run_without_predictions_or_masks_exits_2_naming_the_file(tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "000000" in r.stderr and "not found" in r.stderr
     assert not (sweep / "table3.tex").exists()
+
+
+def test_a_grid_or_mask_mismatch_names_the_frame(tmp_path):
+    from test_costmap_frame import H as FH
+    from test_costmap_frame import W as FW
+    from test_costmap_frame import write_frame
+
+    from riskmap.experiments.costmap_table import CostmapTableError, TestFrame, frame_counts
+
+    raw = tmp_path / "raw" / "layout_0000"
+    write_frame(raw, "000000")
+    frame = TestFrame(raw / "images" / "000000.png", raw, "000000")
+    wrong = Detection(np.zeros((FH // 2, FW // 2), bool), "static")  # another resolution
+    with pytest.raises(CostmapTableError, match=r"layout_0000/images/000000.png: .*mask is"):
+        frame_counts([frame], {"safety_plain": [[wrong]]}, CostmapParams())
+    ok = frame_counts([frame], {"safety_plain": [[]]}, CostmapParams())
+    assert len(ok["safety_plain"]) == len(ok[CLASSIC]) == 1
+    tm, _, _ = score(lambda t: t)
+    with pytest.raises(ValueError, match="one grid"):
+        tm.score(np.zeros((5, 5), np.uint8))

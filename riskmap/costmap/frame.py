@@ -174,6 +174,10 @@ def ground_truth_frame(raw_dir: str | os.PathLike, stem: str
     paths = frame_paths(raw_dir, stem)
     camera = load_camera(paths["camera"])
     depth = read_depth_file(paths["depth"])
+    if depth.shape != (camera.height, camera.width):
+        raise FrameError(f"{paths['depth']}: depth is {depth.shape[1]}x{depth.shape[0]} px but "
+                         f"the camera {paths['camera']} is {camera.width}x{camera.height} px; "
+                         "depth and camera must come from the same render")
     return camera, depth, detections_from_ground_truth(paths["index"], paths["scene"])
 
 
