@@ -182,3 +182,27 @@ def test_a_grid_or_mask_mismatch_names_the_frame(tmp_path):
     tm, _, _ = score(lambda t: t)
     with pytest.raises(ValueError, match="one grid"):
         tm.score(np.zeros((5, 5), np.uint8))
+
+
+def test_table3_logs_into_an_offline_wandb_run(tmp_path, monkeypatch):
+    import json
+
+    import wandb
+
+    from riskmap.experiments.costmap_table import log_table3
+
+    monkeypatch.delenv("WANDB_API_KEY", raising=False)
+    _, perfect, classic = score(lambda t: t)
+    df = table3_frame({CLASSIC: [classic], "safety_plain": [perfect]}, "test frames",
+                      resamples=50, seed=0)
+    run = wandb.init(project="riskmap-test", dir=str(tmp_path), mode="offline",
+                     reinit="create_new", name="summary")
+    try:
+        log_table3(run, df)
+        files = Path(run.dir)
+    finally:
+        run.finish()
+    tables = list(files.glob("media/table/table3_*.table.json"))
+    assert len(tables) == 1
+    logged = json.loads(tables[0].read_text())
+    assert logged["columns"] == list(df.columns) and len(logged["data"]) == len(df)

@@ -31,33 +31,7 @@ import numpy as np
 from numba import njit
 
 from riskmap.costmap.geometry import Camera, check_sizes
-
-DEFAULT_CLASS = "default"  # riskmap.costmap.params' name, not imported: params imports this
-
-LABEL_METHODS = ("mask", "dilated", "box_depth")
-
-
-@dataclass(frozen=True)
-class LabelParams:
-    """How a detection labels depth points: ``method`` (one of :data:`LABEL_METHODS`),
-    ``depth_tolerance`` (m, ``box_depth``), ``dilate_px`` (pixels, ``dilated``)."""
-
-    method: str = "box_depth"
-    depth_tolerance: float = 0.5
-    dilate_px: int = 3
-
-    def check(self) -> None:
-        from riskmap.costmap.params import CostmapParamError
-
-        if self.method not in LABEL_METHODS:
-            raise CostmapParamError(f"labels.method: unknown method {self.method!r}; valid: "
-                                    f"{', '.join(LABEL_METHODS)}")
-        if not self.depth_tolerance > 0:
-            raise CostmapParamError(f"labels.depth_tolerance must be > 0 m, got "
-                                    f"{self.depth_tolerance}")
-        if self.dilate_px < 0:
-            raise CostmapParamError(f"labels.dilate_px must be >= 0 pixels, got "
-                                    f"{self.dilate_px}")
+from riskmap.costmap.params import DEFAULT_CLASS, LabelParams
 
 
 def mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:

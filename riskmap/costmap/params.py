@@ -17,7 +17,6 @@ from pathlib import Path
 import yaml
 
 from riskmap.classes import SAFETY, load_class_table
-from riskmap.costmap.labels import LabelParams
 
 DEFAULT_CLASS = "default"
 
@@ -94,6 +93,31 @@ class SocialParams:
             raise CostmapParamError(
                 "social.covariance and social.cutoff must be > 0, social.velocity_factor >= 0"
             )
+
+
+LABEL_METHODS = ("mask", "dilated", "box_depth")
+
+
+@dataclass(frozen=True)
+class LabelParams:
+    """How a detection labels depth points (:mod:`riskmap.costmap.labels`): ``method`` (one
+    of :data:`LABEL_METHODS`), ``depth_tolerance`` (m, ``box_depth``), ``dilate_px``
+    (pixels, ``dilated``)."""
+
+    method: str = "box_depth"
+    depth_tolerance: float = 0.5
+    dilate_px: int = 3
+
+    def check(self) -> None:
+        if self.method not in LABEL_METHODS:
+            raise CostmapParamError(f"labels.method: unknown method {self.method!r}; valid: "
+                                    f"{', '.join(LABEL_METHODS)}")
+        if not self.depth_tolerance > 0:
+            raise CostmapParamError(f"labels.depth_tolerance must be > 0 m, got "
+                                    f"{self.depth_tolerance}")
+        if self.dilate_px < 0:
+            raise CostmapParamError(f"labels.dilate_px must be >= 0 pixels, got "
+                                    f"{self.dilate_px}")
 
 
 def _default_classes() -> dict[str, Inflation]:

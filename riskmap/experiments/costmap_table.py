@@ -26,6 +26,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import yaml
+from pycocotools import mask as mask_util
+from tqdm import tqdm
 
 from riskmap.classes import load_class_table
 from riskmap.costmap.frame import Detection, FrameError, costmap_from_frame, ground_truth_frame
@@ -33,14 +36,22 @@ from riskmap.costmap.fusion import FusedCostmap
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.params import CostmapParams, safety_class_names
 from riskmap.costmap.scoring import BIN_NAMES, MapCounts, TruthMap, pooled
-from riskmap.costmap.sequence import ground_truth_detector, path_grid, sequence_frames
+from riskmap.costmap.sequence import (
+    ground_truth_detector,
+    path_grid,
+    run_detector,
+    sequence_frames,
+)
 from riskmap.data.datasets import discover
+from riskmap.data.sequence import read_sequence
 from riskmap.engine.bootstrap import INFERENCE_DIR, interval, resample_counts
+from riskmap.engine.predictor import RunPredictor
 from riskmap.engine.run_files import CONFIG_FILE, RESULTS_FILE, run_names
+from riskmap.experiments.reevaluate import PREDICTIONS_FILE, RunFolderError, saved_predictions
+from riskmap.utils.atomic import write_text
 
 SIZE_M = 20.0
 CLASSIC = "classic"
-PREDICTIONS_FILE = "instances_predictions.pth"
 
 
 class CostmapTableError(ValueError):
@@ -69,8 +80,6 @@ def sweep_runs(sweep: str | os.PathLike) -> dict[str, Path]:
 
 
 def _run_config(run_dir: Path) -> dict:
-    import yaml
-
     path = run_dir / CONFIG_FILE
     try:
         cfg = yaml.safe_load(path.read_text())
@@ -104,18 +113,12 @@ def saved_detections(run_dir: Path, frames: list[TestFrame], score_thresh: float
                      root=None) -> list[list[Detection]]:
     """Per frame, the run's saved test predictions with score >= ``score_thresh`` as
     detections (safety class by the class table; background classes dropped)."""
-    import torch
-    from pycocotools import mask as mask_util
-
     cfg = _run_config(run_dir)
     path = run_dir / INFERENCE_DIR / PREDICTIONS_FILE
-    if not path.is_file():
-        raise CostmapTableError(f"{path} not found: evaluate the run first (train_net.py "
-                                "--eval-only writes it)")
     try:
-        preds = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # torch raises several types for a damaged file
-        raise CostmapTableError(f"{path}: unreadable ({e}); evaluate the run again") from None
+        preds = saved_predictions(run_dir)
+    except RunFolderError as e:
+        raise CostmapTableError(str(e)) from None
     info = _dataset_json(cfg["test"], root)
     id_to_file = {i["id"]: (Path(info["image_root"]) / i["file_name"]).resolve()
                   for i in json.loads(Path(info["json_file"]).read_text())["images"]}
@@ -183,8 +186,6 @@ def drive_counts(raw_dir: str | os.PathLike, detectors: dict, params: CostmapPar
                  ) -> dict[str, list[MapCounts]]:
     """A rendered drive fused from its ground truth and from each detector's detections
     (``run_detector(predictor)`` of :mod:`riskmap.costmap.sequence`), scored per frame."""
-    from riskmap.data.sequence import read_sequence
-
     seq = read_sequence(raw_dir)
     n = len(seq) if max_frames is None else min(len(seq), max_frames)
     grid = path_grid(seq.robot[:n, :2], params, resolution)
@@ -417,8 +418,6 @@ def to_latex(df: pd.DataFrame) -> str:
 
 def write_table3(df: pd.DataFrame, tex_path: str | os.PathLike) -> dict[str, Path]:
     """Table 3 as LaTeX at ``tex_path``, Markdown and CSV beside it (each written atomically)."""
-    from riskmap.utils.atomic import write_text
-
     tex = Path(tex_path)
     md, csv = tex.with_suffix(".md"), tex.with_suffix(".csv")
     write_text(csv, df.to_csv(index=False))
@@ -451,8 +450,6 @@ def evaluate_sweep(sweep: str | os.PathLike, *, params: CostmapParams | None = N
     """Table 3 of a sweep's finished runs: the held-out test frames (source
     ``test frames``) and, with ``drive`` (a rendered sequence), the fused drive (source
     ``fused drive``) with ``drive_runs`` (default every run) detecting on its images."""
-    from tqdm import tqdm
-
     params = CostmapParams() if params is None else params
     runs = sweep_runs(sweep)
     datasets_of = {_run_config(d)["dataset"] for d in runs.values()}
@@ -465,9 +462,6 @@ def evaluate_sweep(sweep: str | os.PathLike, *, params: CostmapParams | None = N
         counts = frame_counts(frames, dets, params, resolution, progress=bar)
     df = table3_frame(counts, "test frames", resamples, seed)
     if drive is not None:
-        from riskmap.costmap.sequence import run_detector
-        from riskmap.engine.predictor import RunPredictor
-
         chosen = list(runs) if drive_runs is None else [r for r in drive_runs if r in runs]
         detectors = {r: run_detector(RunPredictor(runs[r], score_thresh=score_thresh))
                      for r in chosen}

@@ -114,6 +114,13 @@ class RenderSettings:
         i, n = self.shard
         if n < 1 or not 0 <= i < n:
             bad(f"--shard I/N needs 0 <= I < N, got {i}/{n}")
+        # Options that cannot go together first: their message holds whatever the files are.
+        if self.sequence and self.scene is not None:
+            bad("--sequence drives through the built-in factory hall; it cannot be combined "
+                "with --scene")
+        if self.sequence and self.distractors:
+            bad("--sequence drives among the built-in factory's people; it cannot be combined "
+                "with --distractors")
         if self.scene is not None and not self.scene.is_file():
             bad(f"--scene {self.scene}: file not found")
         if self.scene is not None and self.distractors:
@@ -136,12 +143,6 @@ class RenderSettings:
             bad(f"--fps must be a positive number of frames per second, got {self.fps}")
         if not (math.isfinite(self.robot_speed) and self.robot_speed > 0):
             bad(f"--speed must be a positive robot speed in m/s, got {self.robot_speed}")
-        if self.sequence and self.scene is not None:
-            bad("--sequence drives through the built-in factory hall; it cannot be combined "
-                "with --scene")
-        if self.sequence and self.distractors:
-            bad("--sequence drives among the built-in factory's people; it cannot be combined "
-                "with --distractors")
 
     def layout_of(self, image: int) -> int:
         return image // self.images_per_layout
