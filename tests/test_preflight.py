@@ -125,3 +125,15 @@ def test_a_locked_run_folder_is_named_and_the_cli_submits_nothing(datasets, tmp_
         holder.wait()
     _, findings = _check(tmp_path)
     assert findings == [], "a dead holder's lock is stale"
+
+
+def test_another_built_dataset_is_suggested_by_its_config_key(datasets, tmp_path):
+    """The CPU preset names cpu_demo; with only another dataset built, the message says how
+    to train on it."""
+    (datasets / DATASET).rename(datasets / "industrial")
+    _, findings = _check(tmp_path)
+    text = " ".join(f.message for f in findings)
+    assert f"dataset {DATASET}_safety_train is not built" in text
+    assert "append RISKMAP.DATASET industrial to the command" in text
+    plan, findings = _check(tmp_path, "RISKMAP.DATASET", "industrial")
+    assert findings == []

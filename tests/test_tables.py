@@ -477,3 +477,10 @@ def test_mask_table_reads_the_segm_values(tmp_path, paper):
     proc = run_tool(tmp_path / "paper_sweep", "--task", "segm", "--bootstrap", "0", "--quiet")
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "paper_sweep" / "table2_mask.md").is_file()
+
+
+def test_latex_shows_a_missing_value_as_an_en_dash_and_negatives_with_a_minus():
+    from riskmap.experiments.tables.formats import _tex_number
+
+    assert _tex_number(math.nan) == "--"  # was "$-$-": the marker read as a negative number
+    assert _tex_number(-2.5) == "$-$2.50" and _tex_number(3.0) == "3.00"

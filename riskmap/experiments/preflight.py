@@ -61,8 +61,11 @@ def _dataset_problems(name: str, train: bool, found: dict, table: ClassTable,
     info = found.get(name)
     if info is None:
         built = ", ".join(sorted(found)) or "none"
+        others = sorted({i["dataset"] for i in found.values()})
+        use = (f", or train on a built one: append RISKMAP.DATASET {others[0]} to the command"
+               if others else "")
         return [("datasets", f"dataset {name} is not built under {datasets_root()} (built: "
-                 f"{built}); build it with tools/build_coco.py or set DETECTRON2_DATASETS")]
+                 f"{built}); build it with tools/build_coco.py or set DETECTRON2_DATASETS{use}")]
     if info["json_file"] not in cache:
         try:
             cache[info["json_file"]] = _coco_summary(info["json_file"])

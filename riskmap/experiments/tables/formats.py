@@ -141,6 +141,8 @@ def _tex_escape(text: str) -> str:
 
 def _tex_number(value: float, decimals: int = 2) -> str:
     text = format_ap(value, missing="--", decimals=decimals)  # "--": en dash in LaTeX
+    if text == "--":  # the missing marker, not a negative number
+        return text
     return "$-$" + text[1:] if text.startswith("-") else text
 
 
