@@ -206,3 +206,20 @@ def test_table3_logs_into_an_offline_wandb_run(tmp_path, monkeypatch):
     assert len(tables) == 1
     logged = json.loads(tables[0].read_text())
     assert logged["columns"] == list(df.columns) and len(logged["data"]) == len(df)
+
+
+def test_cli_refuses_nonsense_options_before_any_work(tmp_path):
+    for args, words in ((["--score-thresh", "-1"], "--score-thresh"),
+                        (["--resolution", "0"], "--resolution"),
+                        (["--max-frames", "0"], "--max-frames")):
+        r = run_cli(str(tmp_path), *args)
+        assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr
+
+
+def test_unknown_drive_runs_are_named(tmp_path, monkeypatch):
+    from riskmap.experiments import costmap_table as ct
+
+    monkeypatch.setattr(ct, "sweep_runs", lambda sweep: {"safety_plain": tmp_path})
+    with pytest.raises(ct.CostmapTableError, match="--drive-runs safty_plain: not a finished "
+                                                   "run .* valid: safety_plain"):
+        ct.evaluate_sweep(tmp_path, drive=tmp_path, drive_runs=["safty_plain"], resamples=0)

@@ -452,6 +452,11 @@ def evaluate_sweep(sweep: str | os.PathLike, *, params: CostmapParams | None = N
     ``fused drive``) with ``drive_runs`` (default every run) detecting on its images."""
     params = CostmapParams() if params is None else params
     runs = sweep_runs(sweep)
+    chosen = list(runs) if drive_runs is None else list(drive_runs)
+    unknown = [r for r in chosen if r not in runs]
+    if unknown:  # before any work
+        raise CostmapTableError(f"--drive-runs {' '.join(unknown)}: not a finished run of "
+                                f"{sweep}; valid: {', '.join(runs)}")
     datasets_of = {_run_config(d)["dataset"] for d in runs.values()}
     if len(datasets_of) > 1:
         raise CostmapTableError(f"{sweep}: runs trained on several datasets "
@@ -462,7 +467,6 @@ def evaluate_sweep(sweep: str | os.PathLike, *, params: CostmapParams | None = N
         counts = frame_counts(frames, dets, params, resolution, progress=bar)
     df = table3_frame(counts, "test frames", resamples, seed)
     if drive is not None:
-        chosen = list(runs) if drive_runs is None else [r for r in drive_runs if r in runs]
         detectors = {r: run_detector(RunPredictor(runs[r], score_thresh=score_thresh))
                      for r in chosen}
         with tqdm(desc="table3 fused drive", unit="frame") as bar:
