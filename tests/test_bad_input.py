@@ -21,15 +21,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-REPO = Path(__file__).resolve().parent.parent
-CPU_CONFIG = REPO / "configs" / "cpu" / "individual_plain.yaml"
-DATASET = "tinysynth"
-CATEGORIES = ["human", "rack", "door"]
-# 64 px images, batch 2, no data-loader workers, wandb offline (as tests/test_training.py).
-FAST = ["RISKMAP.DATASET", DATASET, "INPUT.MIN_SIZE_TRAIN", "(64,)", "INPUT.MAX_SIZE_TRAIN",
-        "96", "INPUT.MIN_SIZE_TEST", "64", "INPUT.MAX_SIZE_TEST", "96", "SOLVER.IMS_PER_BATCH",
-        "2", "DATALOADER.NUM_WORKERS", "0", "RISKMAP.WANDB.MODE", "offline"]
-from riskmap.data.coco_builder import DEFAULT_MIN_AREA  # noqa: E402
+# The tiny dataset and quick training options of tests/test_training.py (64 px, batch 2).
+from test_training import CATEGORIES, CPU_CONFIG, DATASET, FAST, REPO
+
+from riskmap.data.coco_builder import DEFAULT_MIN_AREA
 
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 
