@@ -377,7 +377,12 @@ def test_ctrl_c_build_coco_with_workers(tmp_path, world):
                             start_new_session=True)
     cache = out / ".build_cache"
     deadline = time.monotonic() + 120
-    while not cache.is_dir() and proc.poll() is None:
+    # Ctrl-C once the first image is cached (a complete file, not an atomic write's
+    # ".<name>.tmp<pid>"): then there is work that must survive it.
+    def cached() -> bool:
+        return cache.is_dir() and any(not p.name.startswith(".") for p in cache.iterdir())
+
+    while not cached() and proc.poll() is None:
         assert time.monotonic() < deadline, "the build did not start"
         time.sleep(0.002)
     try:
@@ -390,7 +395,7 @@ def test_ctrl_c_build_coco_with_workers(tmp_path, world):
     assert proc.returncode == 130, err[-3000:]
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-3000:]
     assert [line for line in err.splitlines() if line.startswith("interrupted")], err
-    assert not (out / "annotations").exists() and any(cache.iterdir())
+    assert not (out / "annotations").exists() and cached()
     p = run_cli(["tools/build_coco.py", "--src", str(raw), "--out", str(out), "--workers", "1"],
                 world)
     assert p.returncode == 0 and (out / "annotations" / "safety_train.json").is_file()
