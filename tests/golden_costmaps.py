@@ -35,10 +35,14 @@ FRAMES = range(5, 30, 2)  # the demo drive's frames with detections, every other
 
 # Variants that between them use every layer: world-fixed and rolling, each label method,
 # finite persistences (decay), people within marking range (tracker, proxemic costs).
+# PINNED: the behaviour the digests were made with, where a default changed since (issue 29
+# added the human keep-out radius and the track labels, both on by default).
+PINNED = ["human.keepout_radius=0", "social.track_label_radius=0"]
 VARIANTS = {
-    "truth": (["obstacle_max_range=8", "raytrace_max_range=10"], True, False),
-    "box_depth_rolling": (["obstacle_max_range=8", "raytrace_max_range=10"], False, True),
-    "dilated_decay": (["labels.method=dilated", "obstacle_max_range=15",
+    "truth": ([*PINNED, "obstacle_max_range=8", "raytrace_max_range=10"], True, False),
+    "box_depth_rolling": ([*PINNED, "obstacle_max_range=8", "raytrace_max_range=10"], False,
+                          True),
+    "dilated_decay": ([*PINNED, "labels.method=dilated", "obstacle_max_range=15",
                        "raytrace_max_range=16", "dynamic.persistence_s=0.5",
                        "human.persistence_s=0.5", "classic.persistence_s=3"], False, False),
 }

@@ -93,6 +93,8 @@ def test_costs_on_and_around_the_radii_follow_the_formula(cls, radius, inscribed
     params = apply_overrides(CostmapParams(), overrides)
     inf = params.classes[cls]
     radius = radius or repr(inf.inflation_radius)
+    # a class's keep-out radius (the human's 1.0 m) is its inscribed radius where larger
+    inscribed = max(inscribed, repr(inf.keepout_radius), key=float)
     rc = int(math.ceil(float(radius) / RES)) + 2
     costs = semantic_costmap(single_obstacle(params, cls, n=2 * rc + 1), params,
                              reference=reference)
@@ -219,7 +221,9 @@ def test_unknown_cells_stay_unknown_unless_inscribed_or_lethal():
 
 
 def test_walking_human_costs_more_ahead_than_behind():
-    params = CostmapParams()
+    # the proxemic shape alone: the default keep-out radius (1.0 m) would make the first
+    # metre 253 on every side, and the human margin's cost (to 2.0 m) is checked below
+    params = apply_overrides(CostmapParams(), ["human.keepout_radius=0"])
     n = 201
     grid = GridSpec(n, n, RES, -5.0, -5.0)
     obs = ObstacleGrid.empty(grid)
@@ -237,6 +241,12 @@ def test_walking_human_costs_more_ahead_than_behind():
     # Heading along +y (given as heading only) turns the stretch.
     north = semantic_costmap(obs, params, [Human(0.025, 0.025, heading=math.pi / 2)])
     assert north[130, 100] > north[70, 100]
+    # with the defaults the first metre is 253 all round, and beyond the human margin (2 m)
+    # the proxemic cost still reaches farther ahead than behind
+    costs = semantic_costmap(obs, CostmapParams(), [walker])
+    assert (costs[100, 80:121] == 253).sum() == 40 and costs[100, 100] == 254
+    for d in (44, 48):
+        assert int(costs[100, 100 + d]) > int(costs[100, 100 - d]) == 0, d
 
 
 def test_tracker_estimates_velocity_and_keeps_ids():

@@ -282,6 +282,45 @@ def test_person_cost_follows_the_tracker_between_frames_and_is_dropped_later():
     assert f.humans == [] and not f.semantic.any()
 
 
+def test_a_tracked_person_keeps_the_human_label_through_missed_frames_then_decays():
+    """The detector sees a walking person twice, then misses it: the tracker's prediction
+    labels the person's depth cluster human until the track is dropped (unseen for the human
+    persistence, 1 s), and those labels decay like any other after it."""
+    def drive(params, frames):
+        grid = centred_grid()
+        f = FusedCostmap(params, grid)
+        out = {}
+        for t, detected in frames:
+            body = square(-1.0 + 1.0 * t, 1.0)  # walks +x at 1 m/s at y = 1 m
+            cell = grid.world_to_cell(-1.0 + 1.0 * t, 1.0)
+            upd = f.update({"human": body} if detected else {}, (0.0, -1.0), body, t,
+                           humans=[(-1.0 + t, 1.0)] if detected else [], obstacles=body)
+            obs = f.obstacles()
+            out[t] = (bool(obs.mask("human")[cell]), bool(obs.mask("default")[cell]),
+                      upd.track_labelled, cell)
+            semantic, classic = f.full_recompute()
+            assert np.array_equal(semantic, f.semantic) and np.array_equal(classic, f.classic)
+        return f, out
+
+    frames = [(0.0, True), (0.2, True), (0.4, False), (0.8, False), (1.4, False)]
+    f, on = drive(CostmapParams(), frames)
+    assert on[0.2][:2] == (True, False) and on[0.2][2] == 0  # detected: its own label
+    for t in (0.4, 0.8):  # missed: labelled by the track (age 0.2 and 0.6 s)
+        assert on[t][:2] == (True, False) and on[t][2] > 0, t
+    assert on[1.4][:2] == (False, True) and on[1.4][2] == 0  # track dropped (1.2 s unseen)
+    # the human margin holds where the person was last labelled: 253 within the keep-out
+    # radius, and the cost right beside the body stays above the classic map's
+    r, c = on[0.8][3]
+    beside = (r - int(round(0.7 / RES)), c)  # towards the sensor: known cells
+    assert f.semantic[beside] == 253 > f.classic[beside]
+    _, off = drive(apply_overrides(CostmapParams(), ["social.track_label_radius=0"]), frames)
+    for t in (0.4, 0.8):  # without track labels the missed person is a default obstacle
+        assert off[t][:2] == (False, True) and off[t][2] == 0
+    # labels from the track decay by the human persistence like detected ones
+    f.update({}, (0.0, -1.0), [(0.0, -2.0)], 2.0)
+    assert not f.obstacles().mask("human").any()
+
+
 # ---------------------------------------------------------------------------- incremental
 
 def random_sequence(f, rng, frames, step=0.15):

@@ -58,7 +58,8 @@ class FusionUpdate:
     master was recomputed, as Nav2's updateBounds; ``shift``: (rows, cols) the rolling window
     moved (the cell [r, c] of before is [r - rows, c - cols] now); ``marked``: obstacle cells
     marked where there were none; ``cleared``, ``decayed``: class marks (cell, class) removed
-    by rays and by decay.
+    by rays and by decay; ``track_labelled``: obstacle points labelled human by a tracked
+    person whom the frame's detections missed (``social.track_label_radius``).
     """
 
     windows: tuple[Box, ...]
@@ -66,6 +67,7 @@ class FusionUpdate:
     marked: int
     cleared: int
     decayed: int
+    track_labelled: int = 0
 
     @property
     def bounds(self) -> Box | None:
@@ -241,6 +243,10 @@ class FusedCostmap:
         geometry = _xy_array(obstacles if obstacles is not None else [], "obstacles")
         people = _xy_array([(h.x, h.y) if isinstance(h, Human) else h for h in humans],
                            "humans")
+        track_pts = self._track_label_points(t_s, people, geometry)
+        if len(track_pts):
+            human = self.params.social.human_class
+            pts[human] = np.concatenate([pts[human], track_pts]) if human in pts else track_pts
         shift = (0, 0)
         if self.rolling:
             centre = sensor if robot_pose is None else _pose_xy(robot_pose)
@@ -259,7 +265,24 @@ class FusedCostmap:
                 combine(layers, master, b)
             windows += boxes
         ob = self.obstacle
-        return FusionUpdate(tuple(merge(windows)), shift, ob.marked, ob.cleared, ob.decayed)
+        return FusionUpdate(tuple(merge(windows)), shift, ob.marked, ob.cleared, ob.decayed,
+                            len(track_pts))
+
+    def _track_label_points(self, t_s: float, people: np.ndarray, geometry: np.ndarray
+                            ) -> np.ndarray:
+        """The frame's obstacle points (K, 2, m) within ``social.track_label_radius`` of a
+        live track's predicted position at ``t_s`` that no person seen now is within the
+        tracker's reach of: where the detector missed a person the tracker still follows."""
+        radius = self.params.social.track_label_radius
+        if radius <= 0 or not len(geometry):
+            return np.empty((0, 2), np.float64)
+        reach = getattr(self.tracker, "max_distance", 1.0)
+        near = np.zeros(len(geometry), bool)
+        for h in self.tracker.predict(t_s):
+            if len(people) and np.min(np.hypot(people[:, 0] - h.x, people[:, 1] - h.y)) <= reach:
+                continue  # seen in this frame: its detection labels it
+            near |= np.hypot(geometry[:, 0] - h.x, geometry[:, 1] - h.y) <= radius
+        return geometry[near]
 
     def update_frame(self, detections: list[Detection], depth: np.ndarray, camera: Camera,
                      t_s: float, robot_pose=None, max_rays: int = 20000) -> FusionUpdate:

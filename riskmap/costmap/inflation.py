@@ -396,21 +396,23 @@ def inflate_layers(bits: np.ndarray, kernels: list[LayerKernel],
     return out
 
 
-def reference_inflate_layers(bits: np.ndarray, layers: list[tuple[int, float, float]],
+def reference_inflate_layers(bits: np.ndarray, layers: list[tuple],
                              inscribed_radius: float, resolution: float,
                              out: np.ndarray | None = None) -> np.ndarray:
     """Straightforward reference: one scipy EDT per layer over the whole grid + the formula.
 
-    ``layers``: (bit, inflation_radius m, cost_scaling_factor) per layer.
+    ``layers``: (bit, inflation_radius m, cost_scaling_factor[, the layer's own inscribed
+    radius m, default ``inscribed_radius``]) per layer.
     """
     if out is None:
         out = np.zeros(bits.shape, np.uint8)
-    for bit, radius, k in layers:
+    for bit, radius, k, *own in layers:
         mask = (bits & np.uint8(1 << bit)) != 0
         if not mask.any():
             continue
         d = distance_transform_edt(~mask) * resolution
-        np.maximum(out, cost_of_distance(d, inscribed_radius, radius, k), out=out)
+        r_in = own[0] if own else inscribed_radius
+        np.maximum(out, cost_of_distance(d, r_in, radius, k), out=out)
     return out
 
 

@@ -58,8 +58,9 @@ class InflationLayer(Layer):
             raise ValueError("one inflation layer inflates bits of one obstacle array")
         res = obstacle.grid.resolution
         self.kernels: list[LayerKernel] = [
-            layer_kernel(obstacle.channel_bit(n)[1], inscribed_radius, inf.inflation_radius,
-                         inf.cost_scaling_factor, res) for n, inf in channels]
+            layer_kernel(obstacle.channel_bit(n)[1], inf.inscribed(inscribed_radius),
+                         inf.inflation_radius, inf.cost_scaling_factor, res)
+            for n, inf in channels]
         self.costs = [np.zeros(obstacle.grid.shape, np.uint8) for _ in channels]
         self._full: np.ndarray | None = None  # the one grid of a map built once
 
@@ -100,7 +101,8 @@ class InflationLayer(Layer):
     def _inflate_all(self) -> list[Box]:
         bits = self.obstacle.channel_bit(self.channels[0])[0]
         if self.method == "scipy":
-            layers = [(k.bit, inf.inflation_radius, inf.cost_scaling_factor)
+            layers = [(k.bit, inf.inflation_radius, inf.cost_scaling_factor,
+                       inf.inscribed(self.inscribed_radius))
                       for k, inf in zip(self.kernels, self.inflations)]
             self._full = reference_inflate_layers(bits, layers, self.inscribed_radius,
                                                   self.obstacle.grid.resolution)

@@ -20,8 +20,10 @@ The file holds two costmap nodes, as Nav2's params files do (``<node>: <node>: r
 - ``classic_costmap``: one obstacle layer on all points and one inflation with ``classic``.
 
 Not expressible in Nav2's layers and so left out (the docs say so): the proxemic costs (no
-Nav2 layer), the label persistence per class, the keep-out zones' own inflation (Nav2 does not
-inflate filters), and the label method. :func:`params_from_nav2` reads such a file back into
+Nav2 layer), the label persistence per class, a class's ``keepout_radius`` (Nav2's
+InflationLayer takes its 253 radius from the robot's footprint, one for every layer), the
+keep-out zones' own inflation (Nav2 does not inflate filters), the track labels and the label
+method. :func:`params_from_nav2` reads such a file back into
 :class:`~riskmap.costmap.params.CostmapParams` (the same margins, ranges, band and robot).
 """
 
@@ -175,9 +177,10 @@ def params_from_nav2(data: dict, where: str = "Nav2 parameters") -> CostmapParam
                                         f"{CONTAINER_LAYER} named {CONTAINER_PREFIX}<class>, "
                                         f"classes: {', '.join(classes)}")
             inf = layer[f"{cname}_inflation"]
-            classes[cname] = Inflation(float(inf["inflation_radius"]),
-                                       float(inf["cost_scaling_factor"]),
-                                       classes[cname].persistence_s)
+            radius = float(inf["inflation_radius"])
+            classes[cname] = Inflation(radius, float(inf["cost_scaling_factor"]),
+                                       classes[cname].persistence_s,
+                                       min(classes[cname].keepout_radius, radius))
         c = cls["inflation_layer"]
         src = cls["obstacle_layer"]["depth"]
         return CostmapParams(

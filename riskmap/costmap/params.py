@@ -28,10 +28,14 @@ INF = float("inf")
 # at 10 Hz and the 2 m a robot drives at 1 m/s meanwhile; a walking person (~1.4 m/s) is
 # 1.4 m off after 1 s, when the tracker's prediction has long been the better estimate.
 # Keyed by safety class name; a class table with other safety names gets DEFAULT_CLASS's.
+# A person's cells are also inscribed (253) out to 1.0 m, so that a planner that never enters
+# 253 keeps that much room (a robot at 1 m/s needs about 0.7 m to stop plus 0.2-0.35 m of
+# supplements, ISO 13855 / SICK protective fields); the decaying cost runs on to 2.0 m.
+# (inflation_radius, cost_scaling_factor, persistence_s, keepout_radius)
 _CLASS_DEFAULTS = {
-    "static": (0.5, 8.0, INF),
-    "dynamic": (1.0, 3.0, 2.0),
-    "human": (2.0, 1.5, 1.0),
+    "static": (0.5, 8.0, INF, 0.0),
+    "dynamic": (1.0, 3.0, 2.0, 0.0),
+    "human": (2.0, 1.5, 1.0, 1.0),
 }
 
 
@@ -45,23 +49,37 @@ class CostmapParamError(ValueError):
 
 @dataclass(frozen=True)
 class Inflation:
-    """costmap_2d inflation of one class: cost 252·exp(−k·(d − r_inscribed)) for d ≤ radius.
+    """costmap_2d inflation of one class: 253 within its inscribed radius, then cost
+    252·exp(−k·(d − r_inscribed)) for d ≤ radius.
 
     ``inflation_radius`` in metres (cells whose centre is at most this far from an obstacle
     cell centre get a cost); ``cost_scaling_factor`` k in 1/m. ``persistence_s``: in the
     fused map (:mod:`riskmap.costmap.fusion`), seconds a mark of the class stays unseen
     before it decays (inf: until a ray clears it); single frames ignore it.
+    ``keepout_radius`` (m): cells within it of the class's obstacle cells are inscribed
+    (253, never planned through) and the decaying cost starts there; below the robot's
+    ``inscribed_radius`` (0 by default) it changes nothing (:meth:`inscribed`).
     """
 
     inflation_radius: float
     cost_scaling_factor: float
     persistence_s: float = INF
+    keepout_radius: float = 0.0
+
+    def inscribed(self, robot_inscribed: float) -> float:
+        """The radius (m) within which this class's obstacles make cells 253."""
+        return max(robot_inscribed, self.keepout_radius)
 
     def check(self, name: str) -> None:
         if not (self.inflation_radius >= 0 and self.cost_scaling_factor >= 0):
             raise CostmapParamError(
                 f"class {name!r}: inflation_radius ({self.inflation_radius}) and "
                 f"cost_scaling_factor ({self.cost_scaling_factor}) must be >= 0"
+            )
+        if not 0 <= self.keepout_radius <= self.inflation_radius:
+            raise CostmapParamError(
+                f"class {name!r}: keepout_radius ({self.keepout_radius}) must be in 0 .. "
+                f"inflation_radius ({self.inflation_radius}) m"
             )
         if not self.persistence_s >= 0:
             raise CostmapParamError(
@@ -79,6 +97,10 @@ class SocialParams:
     behind, and σa² = covariance · (1 + |v| · ``velocity_factor``) ahead. Costs below
     ``cutoff`` are dropped. ``assumed_speed`` (m/s) is used for a person whose heading is
     known but not its speed. ``human_class``: the safety class whose instances are people.
+    ``track_label_radius`` (m, fused map): a tracked person whom a frame's detections miss
+    labels that frame's obstacle points within this floor distance of the tracker's predicted
+    position with ``human_class`` (the person's depth cluster), until the track is dropped
+    (unseen for the class's ``persistence_s``); 0 turns it off.
     """
 
     amplitude: float = 200.0
@@ -88,10 +110,14 @@ class SocialParams:
     assumed_speed: float = 1.0
     enabled: bool = True
     human_class: str = "human"
+    track_label_radius: float = 0.6
 
     def check(self) -> None:
         if not 0 <= self.amplitude <= 252:
             raise CostmapParamError(f"social.amplitude must be in 0..252, got {self.amplitude}")
+        if not 0 <= self.track_label_radius < INF:
+            raise CostmapParamError(f"social.track_label_radius must be a finite >= 0 m (0: "
+                                    f"off), got {self.track_label_radius}")
         check_class_name(self.human_class, "social.human_class")
         if self.covariance <= 0 or self.velocity_factor < 0 or self.cutoff <= 0:
             raise CostmapParamError(
@@ -127,8 +153,8 @@ class LabelParams:
 def _default_classes() -> dict[str, Inflation]:
     classes = {}
     for name in safety_class_names():
-        r, k, persist = _CLASS_DEFAULTS.get(name, (1.0, 3.0, INF))
-        classes[name] = Inflation(r, k, persist)
+        r, k, persist, keepout = _CLASS_DEFAULTS.get(name, (1.0, 3.0, INF, 0.0))
+        classes[name] = Inflation(r, k, persist, keepout)
     classes[DEFAULT_CLASS] = Inflation(1.0, 3.0, INF)
     return classes
 

@@ -67,7 +67,7 @@ def class_margins(obstacles: ObstacleGrid, params: CostmapParams,
     for k, name in enumerate(classes):
         i = obstacles.names.index(name)
         c = params.classes[name]
-        kern = layer_kernel(i, params.inscribed_radius, c.inflation_radius,
+        kern = layer_kernel(i, c.inscribed(params.inscribed_radius), c.inflation_radius,
                             c.cost_scaling_factor, res)
         out[k] = inflate_layers(obstacles.bits & np.uint8(1 << i), [kern]) > 0
     return out
