@@ -59,18 +59,24 @@ def distance_bins(grid: GridSpec, x: float, y: float) -> np.ndarray:
     return out
 
 
-def class_margins(obstacles: ObstacleGrid, params: CostmapParams,
-                  classes: tuple[str, ...]) -> np.ndarray:
-    """Bool [len(classes), H, W]: the cells that class c's layer alone gives a cost > 0."""
+def class_costs(obstacles: ObstacleGrid, params: CostmapParams,
+                classes: tuple[str, ...]) -> np.ndarray:
+    """uint8 [len(classes), H, W]: the costs of class c's inflation layer alone."""
     res = obstacles.grid.resolution
-    out = np.zeros((len(classes), *obstacles.bits.shape), bool)
+    out = np.zeros((len(classes), *obstacles.bits.shape), np.uint8)
     for k, name in enumerate(classes):
         i = obstacles.names.index(name)
         c = params.classes[name]
         kern = layer_kernel(i, c.inscribed(params.inscribed_radius), c.inflation_radius,
                             c.cost_scaling_factor, res)
-        out[k] = inflate_layers(obstacles.bits & np.uint8(1 << i), [kern]) > 0
+        out[k] = inflate_layers(obstacles.bits & np.uint8(1 << i), [kern])
     return out
+
+
+def class_margins(obstacles: ObstacleGrid, params: CostmapParams,
+                  classes: tuple[str, ...]) -> np.ndarray:
+    """Bool [len(classes), H, W]: the cells that class c's layer alone gives a cost > 0."""
+    return class_costs(obstacles, params, classes) > 0
 
 
 def _by_bin(mask: np.ndarray, bins: np.ndarray) -> np.ndarray:
@@ -95,6 +101,14 @@ class TruthMap:
         self.free = known & (semantic == 0)
         self.labels = obstacles.labels(params)
         self.floor = semantic.astype(np.int16) - SLACK
+
+    def class_over(self, obstacles: ObstacleGrid) -> tuple[np.ndarray, np.ndarray]:
+        """Per class of ``classes``: (cells free in the truth that the scored map's layer of
+        that class alone costs >= OVER_COST, the truth's free cells): the space each class's
+        labels cost the robot."""
+        layers = class_costs(obstacles, self.params, self.classes) >= OVER_COST
+        hits = (layers & self.free[None]).reshape(len(self.classes), -1).sum(axis=1)
+        return hits, np.full(len(self.classes), np.count_nonzero(self.free))
 
     def score(self, costs: np.ndarray, obstacles: ObstacleGrid | None = None) -> MapCounts:
         """Counts of the map ``costs`` (uint8, the truth's grid), with its class labels from

@@ -19,15 +19,22 @@ from detectron2.data import transforms as T
 
 from riskmap.classes import load_class_table
 from riskmap.config import add_riskmap_config
+from riskmap.engine.operating_points import OperatingPoints, run_operating_points
 from riskmap.engine.run_files import CONFIG_FILE
 from riskmap.engine.training import final_weights
 from riskmap.modeling import build_model
 
 
 class RunPredictor:
-    """Mask R-CNN of a finished run (``run_dir`` = its OUTPUT_DIR) on the CPU."""
+    """Mask R-CNN of a finished run (``run_dir`` = its OUTPUT_DIR) on the CPU.
 
-    def __init__(self, run_dir: str | os.PathLike, score_thresh: float = 0.5):
+    ``score_thresh``: the model's test threshold (every class); ``operating_points``: per
+    safety class thresholds instead (:mod:`riskmap.engine.operating_points`), applied by
+    :meth:`predict_safety` (the model then keeps scores down to their lowest).
+    """
+
+    def __init__(self, run_dir: str | os.PathLike, score_thresh: float = 0.5,
+                 operating_points: OperatingPoints | None = None):
         self.run_dir = Path(run_dir)
         cfg_file = self.run_dir / CONFIG_FILE
         if not cfg_file.is_file():
@@ -44,7 +51,9 @@ class RunPredictor:
         cfg.merge_from_file(str(cfg_file))
         cfg.MODEL.DEVICE = "cpu"
         cfg.MODEL.WEIGHTS = str(weights)
-        cfg.MODEL.ROI_HEADS.SCORE_THRESH_TEST = score_thresh
+        self.operating_points = operating_points
+        cfg.MODEL.ROI_HEADS.SCORE_THRESH_TEST = (score_thresh if operating_points is None
+                                                 else operating_points.lowest)
         cfg.freeze()
         self.cfg = cfg
         self.weights = weights
@@ -58,6 +67,13 @@ class RunPredictor:
         DetectionCheckpointer(self.model).load(str(weights))
         self.resize = T.ResizeShortestEdge([cfg.INPUT.MIN_SIZE_TEST] * 2, cfg.INPUT.MAX_SIZE_TEST)
         self.input_format = cfg.INPUT.FORMAT
+
+    @classmethod
+    def for_costmap(cls, run_dir: str | os.PathLike, score_thresh: float | None = None
+                    ) -> RunPredictor:
+        """The predictor a costmap uses: ``score_thresh`` for every class when given, else the
+        run's stored operating points, else a score of 0.5 (:func:`run_operating_points`)."""
+        return cls(run_dir, operating_points=run_operating_points(run_dir, score_thresh))
 
     def __call__(self, image_bgr: np.ndarray):
         """detectron2 Instances (CPU, input image pixels) for one HxWx3 uint8 BGR image."""
@@ -77,8 +93,11 @@ class RunPredictor:
         inst = self(image_bgr)
         masks = inst.pred_masks.numpy() if inst.has("pred_masks") else None
         out = []
+        op = self.operating_points
         for i in range(len(inst)):
             cls = self.classes[int(inst.pred_classes[i])]
+            if op is not None and float(inst.scores[i]) < op.threshold(self.safety_of[cls]):
+                continue
             out.append({
                 "mask": masks[i].astype(bool) if masks is not None else None,
                 "box": [float(v) for v in inst.pred_boxes.tensor[i].tolist()],

@@ -29,6 +29,9 @@ LOG_FILE = "log.txt"  # detectron2's log of the run (all stages)
 # The run's merged config (detectron2's default_setup) and, per stage, that stage's config
 # (its SOLVER.MAX_ITER: the planned iterations the sweep status shows).
 CONFIG_FILE = "config.yaml"
+# Per safety class score thresholds chosen on the validation split
+# (tools/choose_operating_points.py; riskmap.engine.operating_points).
+OPERATING_POINTS_FILE = "operating_points.json"
 
 # Run-name suffix -> whether the run trains with augmentation (results.json "augment").
 VARIANTS = {"plain": False, "aug": True}
