@@ -10,7 +10,7 @@ from test_costmap_labels import forward_camera
 
 from riskmap.costmap.frame import costmap_from_frame
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.params import CostmapParams
+from riskmap.costmap.params import CostmapParams, apply_overrides
 from riskmap.costmap.scoring import BIN_NAMES, TruthMap
 from riskmap.costmap.types import Detection
 from riskmap.experiments.costmap_table import CLASSIC, table3_frame, to_latex, to_markdown
@@ -61,7 +61,10 @@ def test_perfect_detections_cover_every_margin_and_cost_nothing_extra():
 
 
 def test_no_detections_give_the_default_margin_and_short_human_margins():
-    tm, counts, classic = score(lambda t: [])
+    # without the human keep-out radius: its 253 ring would raise the truth's cost inside the
+    # dynamic margins next to people, which the default margin cannot reach either
+    tm, counts, classic = score(lambda t: [],
+                                apply_overrides(CostmapParams(), ["human.keepout_radius=0"]))
     # every obstacle cell scored default
     default = tm.obstacles.names.index("default")
     conf = counts.confusion[0]

@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,9 +31,10 @@ from pycocotools import mask as mask_util
 from tqdm import tqdm
 
 from riskmap.classes import load_class_table
-from riskmap.costmap.frame import costmap_from_frame, ground_truth_frame
-from riskmap.costmap.fusion import FusedCostmap
-from riskmap.costmap.geometry import GridSpec
+from riskmap.costmap.frame import FrameCostmap, costmap_from_frame, ground_truth_frame
+from riskmap.costmap.fusion import FusedCostmap, FusionFrame
+from riskmap.costmap.geometry import Camera, GridSpec
+from riskmap.costmap.labels import mask_box
 from riskmap.costmap.params import CostmapParams, safety_class_names
 from riskmap.costmap.scoring import BIN_NAMES, MapCounts, TruthMap, pooled
 from riskmap.costmap.sequence import (
@@ -44,10 +45,12 @@ from riskmap.costmap.sequence import (
 )
 from riskmap.costmap.types import Detection, FrameError
 from riskmap.data.datasets import discover
-from riskmap.data.sequence import read_sequence
+from riskmap.data.sequence import Sequence, read_sequence
 from riskmap.engine.bootstrap import INFERENCE_DIR, interval, resample_counts
+from riskmap.engine.operating_points import OperatingPoints, run_operating_points
 from riskmap.engine.predictor import RunPredictor
 from riskmap.engine.run_files import CONFIG_FILE, RESULTS_FILE, run_names
+from riskmap.experiments.operating_points import match
 from riskmap.experiments.reevaluate import PREDICTIONS_FILE, RunFolderError, saved_predictions
 from riskmap.utils.atomic import write_text
 
@@ -91,6 +94,25 @@ def _run_config(run_dir: Path) -> dict:
                                 f"RISKMAP.GROUPING and DATASETS.TEST ({e})") from None
 
 
+def sweep_dataset(runs: dict[str, Path]) -> str:
+    """The one dataset (``RISKMAP.DATASET``) the sweep's runs trained on."""
+    datasets_of = {_run_config(d)["dataset"] for d in runs.values()}
+    if len(datasets_of) > 1:
+        raise CostmapTableError(f"runs trained on several datasets "
+                                f"({', '.join(sorted(datasets_of))}); a table needs one")
+    return datasets_of.pop()
+
+
+def sweep_datasets_root(sweep: str | os.PathLike, datasets=None):
+    """Where a sweep's datasets are: ``datasets`` when given, else the sweep's own
+    ``datasets/`` folder where it has one (the demo's), else None ($DETECTRON2_DATASETS or
+    ./datasets, :func:`riskmap.data.datasets.datasets_root`)."""
+    if datasets is not None:
+        return datasets
+    own = Path(sweep) / "datasets"
+    return own if own.is_dir() and not os.environ.get("DETECTRON2_DATASETS") else None
+
+
 def _dataset_json(name: str, root) -> dict:
     info = discover(root).get(name)
     if info is None:
@@ -110,10 +132,11 @@ def test_frames(dataset: str, root=None, limit: int | None = None) -> list[TestF
     return frames[:limit] if limit else frames
 
 
-def saved_detections(run_dir: Path, frames: list[TestFrame], score_thresh: float,
+def saved_detections(run_dir: Path, frames: list[TestFrame], points: OperatingPoints,
                      root=None) -> list[list[Detection]]:
-    """Per frame, the run's saved test predictions with score >= ``score_thresh`` as
-    detections (safety class by the class table; background classes dropped)."""
+    """Per frame, the run's saved test predictions at its operating points (a detection of
+    safety class c needs ``points.threshold(c)``) as detections (safety class by the class
+    table; background classes dropped)."""
     cfg = _run_config(run_dir)
     path = run_dir / INFERENCE_DIR / PREDICTIONS_FILE
     try:
@@ -141,14 +164,12 @@ def saved_detections(run_dir: Path, frames: list[TestFrame], score_thresh: float
                                     "on this dataset again")
         dets = []
         for inst in by_file[fr.image]:
-            if inst["score"] < score_thresh:
+            safety = to_safety[classes[inst["category_id"]]]
+            if safety is None or inst["score"] < points.threshold(safety):
                 continue
             if "segmentation" not in inst:
                 raise CostmapTableError(f"{path}: predictions without masks; Table 3 needs "
                                         "Mask R-CNN runs (MODEL.MASK_ON True)")
-            safety = to_safety[classes[inst["category_id"]]]
-            if safety is None:
-                continue
             x, y, w, h = inst["bbox"]
             dets.append(Detection(mask_util.decode(inst["segmentation"]).astype(bool), safety,
                                   float(inst["score"]), classes[inst["category_id"]],
@@ -157,12 +178,23 @@ def saved_detections(run_dir: Path, frames: list[TestFrame], score_thresh: float
     return out
 
 
-def frame_counts(frames: list[TestFrame], detections: dict[str, list[list[Detection]]],
-                 params: CostmapParams, resolution: float = 0.05, progress=None
-                 ) -> dict[str, list[MapCounts]]:
-    """Per map (``classic`` and each run of ``detections``), the counts of every frame."""
-    classes = safety_class_names()
-    out: dict[str, list[MapCounts]] = {CLASSIC: [], **{r: [] for r in detections}}
+@dataclass
+class TestFrameMaps:
+    """One held-out frame's maps: the frame, its camera, the ground truth's costmaps (true
+    masks; ``truth.classic`` is the classic map) and each run's (``maps``), on one grid."""
+
+    frame: TestFrame
+    camera: Camera
+    truth: FrameCostmap
+    maps: dict[str, FrameCostmap]
+
+
+def test_frame_maps(frames: list[TestFrame], detections: dict[str, list[list[Detection]]],
+                    params: CostmapParams, resolution: float = 0.05
+                    ) -> Iterator[TestFrameMaps]:
+    """Per frame, the ground truth's and each run's costmaps on a :data:`SIZE_M` m map at
+    ``resolution`` centred on the camera (each run's detections of that frame from
+    ``detections``)."""
     truth_params = params.for_ground_truth()
     for i, fr in enumerate(frames):
         try:
@@ -170,43 +202,131 @@ def frame_counts(frames: list[TestFrame], detections: dict[str, list[list[Detect
             xy = (float(camera.position[0]), float(camera.position[1]))
             grid = GridSpec.centred(*xy, SIZE_M, SIZE_M, resolution)
             gt = costmap_from_frame(truth_dets, depth, camera, params=truth_params, grid=grid)
-            truth = TruthMap(gt.semantic, gt.obstacles, params, xy, classes)
-            out[CLASSIC].append(truth.score(gt.classic))
-            for run, dets in detections.items():
-                m = costmap_from_frame(dets[i], depth, camera, params=params, grid=grid)
-                out[run].append(truth.score(m.semantic, m.obstacles))
+            maps = {run: costmap_from_frame(dets[i], depth, camera, params=params, grid=grid)
+                    for run, dets in detections.items()}
         except (FrameError, ValueError) as e:
             raise CostmapTableError(f"frame {fr.raw_dir / 'images' / fr.stem}.png: {e}") from None
+        yield TestFrameMaps(fr, camera, gt, maps)
+
+
+def frame_counts(frames: list[TestFrame], detections: dict[str, list[list[Detection]]],
+                 params: CostmapParams, resolution: float = 0.05, progress=None
+                 ) -> dict[str, list[MapCounts]]:
+    """Per map (``classic`` and each run of ``detections``), the counts of every frame."""
+    scorer = Table3Scorer(params)
+    for t in test_frame_maps(frames, detections, params, resolution):
+        scorer.test_frame(t)
         if progress is not None:
             progress.update(1)
-    return out
+    return scorer.counts["test frames"]
 
 
-def drive_counts(raw_dir: str | os.PathLike, detectors: dict, params: CostmapParams,
-                 resolution: float = 0.05, max_frames: int | None = None, progress=None
-                 ) -> dict[str, list[MapCounts]]:
-    """A rendered drive fused from its ground truth and from each detector's detections
-    (``run_detector(predictor)`` of :mod:`riskmap.costmap.sequence`), scored per frame."""
+# A true instance counts for the per-frame detection recall when it shows at least this many
+# pixels (the demo's COCO min_area at 256 x 192: what the detector was trained to find).
+RECALL_MIN_PIXELS = 144
+
+
+@dataclass
+class DriveFrame:
+    """One frame of a fused drive: the sequence, the frame index ``k``, the fusion input from
+    the ground truth (``frame``: its true detections, depth, camera, robot), the truth's fused
+    map, each run's fused map (``maps``) and that run's detections of the frame."""
+
+    seq: Sequence
+    k: int
+    frame: FusionFrame
+    truth: FusedCostmap
+    maps: dict[str, FusedCostmap]
+    detections: dict[str, list[Detection]]
+
+
+def fused_drive(raw_dir: str | os.PathLike, detectors: dict, params: CostmapParams,
+                resolution: float = 0.05, max_frames: int | None = None
+                ) -> Iterator[DriveFrame]:
+    """A rendered drive fused frame by frame, world-fixed over its path, from its ground
+    truth (``params.for_ground_truth()``) and from each detector's detections
+    (``run_detector(predictor)`` of :mod:`riskmap.costmap.sequence`); the states are live
+    (valid until the next frame)."""
     seq = read_sequence(raw_dir)
     n = len(seq) if max_frames is None else min(len(seq), max_frames)
     grid = path_grid(seq.robot[:n, :2], params, resolution)
-    classes = safety_class_names()
-    truth_fusion = FusedCostmap(params.for_ground_truth(), grid)
+    truth = FusedCostmap(params.for_ground_truth(), grid)
     fusions = {r: FusedCostmap(params, grid) for r in detectors}
-    out: dict[str, list[MapCounts]] = {CLASSIC: [], **{r: [] for r in detectors}}
     for k, fr in enumerate(sequence_frames(seq, ground_truth_detector(seq), range(n))):
-        truth_fusion.update_frame(fr.detections, fr.depth, fr.camera, fr.t_s, fr.robot)
-        xy = (float(fr.camera.position[0]), float(fr.camera.position[1]))
-        truth = TruthMap(truth_fusion.semantic, truth_fusion.obstacles(), params, xy, classes)
-        out[CLASSIC].append(truth.score(truth_fusion.classic))
+        truth.update_frame(fr.detections, fr.depth, fr.camera, fr.t_s, fr.robot)
         paths = seq.paths(k)
+        dets = {}
         for run, detect in detectors.items():
-            f = fusions[run]
-            f.update_frame(detect(paths), fr.depth, fr.camera, fr.t_s, fr.robot)
-            out[run].append(truth.score(f.semantic, f.obstacles()))
-        if progress is not None:
-            progress.update(1)
+            dets[run] = detect(paths)
+            fusions[run].update_frame(dets[run], fr.depth, fr.camera, fr.t_s, fr.robot)
+        yield DriveFrame(seq, k, fr, truth, fusions, dets)
+
+
+def detection_recall(truth: list[Detection], dets: list[Detection],
+                     classes: tuple[str, ...]) -> np.ndarray:
+    """[len(classes), 2]: per safety class (true instances of at least RECALL_MIN_PIXELS
+    pixels matched by a detection of their class, such instances); box IoU >= 0.5, greedy by
+    score (:func:`riskmap.experiments.operating_points.match`)."""
+    seen = [(mask_box(t.mask), t.safety) for t in truth
+            if t.safety in classes and np.count_nonzero(t.mask) >= RECALL_MIN_PIXELS]
+    _, hit = match([(d.box or mask_box(d.mask), d.safety, d.score) for d in dets], seen)
+    out = np.zeros((len(classes), 2), np.int64)
+    for (_, cls), h in zip(seen, hit):
+        out[classes.index(cls)] += (int(h), 1)
     return out
+
+
+class Table3Scorer:
+    """Table 3's counts, frame by frame: :meth:`test_frame` for a held-out frame's maps,
+    :meth:`drive_frame` for a fused drive's frame (with each run's detection recall);
+    :meth:`frame` is the table (:func:`table3_frame` per source)."""
+
+    def __init__(self, params: CostmapParams):
+        self.params = params
+        self.classes = safety_class_names()
+        self.counts: dict[str, dict[str, list[MapCounts]]] = {}
+        self.recall: dict[str, list[np.ndarray]] = {}
+
+    def _add(self, source: str, name: str, counts: MapCounts) -> None:
+        self.counts.setdefault(source, {}).setdefault(name, []).append(counts)
+
+    def test_frame(self, t: TestFrameMaps) -> None:
+        xy = (float(t.camera.position[0]), float(t.camera.position[1]))
+        truth = TruthMap(t.truth.semantic, t.truth.obstacles, self.params, xy, self.classes)
+        self._add("test frames", CLASSIC, truth.score(t.truth.classic))
+        for run, m in t.maps.items():
+            self._add("test frames", run, truth.score(m.semantic, m.obstacles))
+
+    def drive_frame(self, d: DriveFrame) -> None:
+        xy = (float(d.frame.camera.position[0]), float(d.frame.camera.position[1]))
+        truth = TruthMap(d.truth.semantic, d.truth.obstacles(), self.params, xy, self.classes)
+        self._add("fused drive", CLASSIC, truth.score(d.truth.classic))
+        for run, f in d.maps.items():
+            self._add("fused drive", run, truth.score(f.semantic, f.obstacles()))
+            self.recall.setdefault(run, []).append(
+                detection_recall(d.frame.detections, d.detections[run], self.classes))
+
+    def frame(self, resamples: int = 1000, seed: int = 0) -> pd.DataFrame:
+        parts = [table3_frame(c, source, resamples, seed,
+                              self.recall if source == "fused drive" else None)
+                 for source, c in self.counts.items()]
+        return pd.concat(parts, ignore_index=True)
+
+
+def drive_counts(raw_dirs, detectors: dict, params: CostmapParams, resolution: float = 0.05,
+                 max_frames: int | None = None, progress=None
+                 ) -> tuple[dict[str, list[MapCounts]], dict[str, list[np.ndarray]]]:
+    """Rendered drives (one layout folder or a list) fused from the ground truth and from each
+    detector's detections, scored per frame and pooled over the drives' frames; with each
+    run's per-frame detection recall (:func:`detection_recall`)."""
+    raw_dirs = [raw_dirs] if isinstance(raw_dirs, (str, os.PathLike)) else list(raw_dirs)
+    scorer = Table3Scorer(params)
+    for raw in raw_dirs:
+        for d in fused_drive(raw, detectors, params, resolution, max_frames):
+            scorer.drive_frame(d)
+            if progress is not None:
+                progress.update(1)
+    return scorer.counts["fused drive"], scorer.recall
 
 
 # ---------------------------------------------------------------------------- statistics
@@ -235,13 +355,16 @@ def lookup_pairs(maps: Iterable[str]) -> list[tuple[str, str]]:
 
 
 def table3_frame(counts: dict[str, list[MapCounts]], source: str, resamples: int = 1000,
-                 seed: int = 0) -> pd.DataFrame:
+                 seed: int = 0, recall: dict[str, list[np.ndarray]] | None = None
+                 ) -> pd.DataFrame:
     """Table 3's long DataFrame: one row per (source, map, metric, class, distance) with the
     pooled value, its 95 % bootstrap interval over frames (``lo``, ``hi``) and ``cells``.
 
     Metrics: ``coverage`` (per safety class), ``over_cost`` (class "-"), ``coverage_diff``
     and ``over_cost_diff`` (map "A - B", paired over the same resamples), ``confusion``
-    (class "true>scored", share of the true class's obstacle cells; no interval).
+    (class "true>scored", share of the true class's obstacle cells; no interval) and, with
+    ``recall`` (per run, per frame [classes, 2] counts of :func:`detection_recall`),
+    ``detection_recall`` per class (distance "all").
     """
     maps = list(counts)
     n = len(counts[maps[0]])
@@ -282,6 +405,10 @@ def table3_frame(counts: dict[str, list[MapCounts]], source: str, resamples: int
                                      "value": float(total[i, j] / row) if row else math.nan,
                                      "lo": math.nan, "hi": math.nan, "cells": int(total[i, j]),
                                      "frames": n})
+    for m, per_frame in (recall or {}).items():
+        r = np.stack(per_frame)  # [frames, classes, 2]
+        for k, cls in enumerate(classes):
+            add(m, "detection_recall", cls, 0, r[:, k, 0], r[:, k, 1])
     for a, b_run in [*lookup_pairs(maps), *((m, CLASSIC) for m in maps if m != CLASSIC)]:
         ca, oa, _ = series[a]
         cb, ob, _ = series[b_run]
@@ -343,6 +470,20 @@ def to_markdown(df: pd.DataFrame) -> str:
         head = ["map", *(f"{c} coverage" for c in classes), "over-cost"]
         parts.append(f"### Table 3, {source} ({frames} frames)\n")
         parts.append(_md_table(head, rows))
+        rec = sub[sub["metric"] == "detection_recall"]
+        if not rec.empty:
+            def both(m, c, rec=rec, sub=sub):
+                r = _fmt(_pick(rec, map=m, **{"class": c}))
+                cov = _fmt(_pick(sub, map=m, metric="coverage", distance="all",
+                                 **{"class": c}), False)
+                return f"{r} / {cov}"
+
+            rrows = [[m, *(both(m, c) for c in classes)] for m in dict.fromkeys(rec["map"])]
+            parts.append(f"\nPer-frame detection recall / fused margin coverage ({source}; "
+                         f"true instances of >= {RECALL_MIN_PIXELS} px matched by a detection "
+                         "of their class, box IoU >= 0.5; the fused map's tracker and label "
+                         "persistence carry margins through missed frames):\n")
+            parts.append(_md_table(["map", *(f"{c} recall / coverage" for c in classes)], rrows))
         dist = [b for b in BIN_NAMES if b != "all"]
         drows = []
         for m in dict.fromkeys(sub[sub["metric"] == "coverage"]["map"]):
@@ -443,14 +584,30 @@ def log_table3(run, df: pd.DataFrame) -> None:
 
 # ---------------------------------------------------------------------------- the sweep
 
-def evaluate_sweep(sweep: str | os.PathLike, *, params: CostmapParams | None = None,
-                   datasets=None, drive: str | os.PathLike | None = None,
-                   score_thresh: float = 0.5, resolution: float = 0.05,
-                   max_frames: int | None = None, resamples: int = 1000, seed: int = 0,
-                   drive_runs: Iterable[str] | None = None) -> pd.DataFrame:
-    """Table 3 of a sweep's finished runs: the held-out test frames (source
-    ``test frames``) and, with ``drive`` (a rendered sequence), the fused drive (source
-    ``fused drive``) with ``drive_runs`` (default every run) detecting on its images."""
+def drive_folders(drives) -> list[Path]:
+    """Every drive (layout folder with ``sequence.json``) of ``drives``: layout folders, or
+    render folders holding several (a ``--scenario`` render), in the order given."""
+    from riskmap.data.sequence import find_sequences
+
+    out: list[Path] = []
+    for d in [drives] if isinstance(drives, (str, os.PathLike)) else list(drives):
+        out += find_sequences(d)
+    return out
+
+
+def sweep_passes(sweep: str | os.PathLike, scorers: list, *,
+                 params: CostmapParams | None = None, datasets=None, drive=None,
+                 score_thresh: float | None = None, resolution: float = 0.05,
+                 max_frames: int | None = None, drive_runs: Iterable[str] | None = None,
+                 test: bool = True) -> None:
+    """One pass over a sweep's held-out test frames (with ``test``) and its rendered drives,
+    handing each frame's maps to every scorer (``test_frame(TestFrameMaps)``,
+    ``drive_frame(DriveFrame)``): Table 3 and Table 4 share the maps.
+
+    Each run's detections are taken at its operating points, or at ``score_thresh`` for
+    every class when given (:func:`~riskmap.engine.operating_points.run_operating_points`);
+    ``drive`` is one or more drives (:func:`drive_folders`), ``drive_runs`` (default every
+    run) the runs that detect on them. Everything is checked before the first frame."""
     params = CostmapParams() if params is None else params
     runs = sweep_runs(sweep)
     chosen = list(runs) if drive_runs is None else list(drive_runs)
@@ -458,21 +615,41 @@ def evaluate_sweep(sweep: str | os.PathLike, *, params: CostmapParams | None = N
     if unknown:  # before any work
         raise CostmapTableError(f"--drive-runs {' '.join(unknown)}: not a finished run of "
                                 f"{sweep}; valid: {', '.join(runs)}")
-    datasets_of = {_run_config(d)["dataset"] for d in runs.values()}
-    if len(datasets_of) > 1:
-        raise CostmapTableError(f"{sweep}: runs trained on several datasets "
-                                f"({', '.join(sorted(datasets_of))}); Table 3 needs one")
-    frames = test_frames(datasets_of.pop(), datasets, max_frames)
-    dets = {name: saved_detections(d, frames, score_thresh, datasets) for name, d in runs.items()}
-    with tqdm(total=len(frames), desc="table3 test frames", unit="frame") as bar:
-        counts = frame_counts(frames, dets, params, resolution, progress=bar)
-    df = table3_frame(counts, "test frames", resamples, seed)
-    if drive is not None:
-        detectors = {r: run_detector(RunPredictor(runs[r], score_thresh=score_thresh))
+    drives = drive_folders(drive) if drive is not None else []
+    points = {name: run_operating_points(d, score_thresh) for name, d in runs.items()}
+    if test:
+        datasets = sweep_datasets_root(sweep, datasets)
+        frames = test_frames(sweep_dataset(runs), datasets, max_frames)
+        dets = {name: saved_detections(d, frames, points[name], datasets)
+                for name, d in runs.items()}
+        with tqdm(total=len(frames), desc="test frames", unit="frame") as bar:
+            for t in test_frame_maps(frames, dets, params, resolution):
+                for s in scorers:
+                    s.test_frame(t)
+                bar.update(1)
+    if drives:
+        detectors = {r: run_detector(RunPredictor(runs[r], operating_points=points[r]))
                      for r in chosen}
-        with tqdm(desc="table3 fused drive", unit="frame") as bar:
-            drive_c = drive_counts(drive, detectors, params, resolution, max_frames,
-                                   progress=bar)
-        df = pd.concat([df, table3_frame(drive_c, "fused drive", resamples, seed)],
-                       ignore_index=True)
-    return df
+        with tqdm(desc="fused drives", unit="frame") as bar:
+            for raw in drives:
+                for d in fused_drive(raw, detectors, params, resolution, max_frames):
+                    for s in scorers:
+                        s.drive_frame(d)
+                    bar.update(1)
+
+
+def evaluate_sweep(sweep: str | os.PathLike, *, params: CostmapParams | None = None,
+                   datasets=None, drive=None, score_thresh: float | None = None,
+                   resolution: float = 0.05, max_frames: int | None = None,
+                   resamples: int = 1000, seed: int = 0,
+                   drive_runs: Iterable[str] | None = None) -> pd.DataFrame:
+    """Table 3 of a sweep's finished runs: the held-out test frames (source
+    ``test frames``) and, with ``drive`` (rendered sequences: :func:`drive_folders`), the
+    fused drives pooled frame by frame (source ``fused drive``) with ``drive_runs`` (default
+    every run) detecting on their images (:func:`sweep_passes`)."""
+    params = CostmapParams() if params is None else params
+    scorer = Table3Scorer(params)
+    sweep_passes(sweep, [scorer], params=params, datasets=datasets, drive=drive,
+                 score_thresh=score_thresh, resolution=resolution, max_frames=max_frames,
+                 drive_runs=drive_runs)
+    return scorer.frame(resamples, seed)

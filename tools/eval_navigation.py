@@ -1,0 +1,160 @@
+#!/usr/bin/env python
+"""Table 4: paths planned over every costmap of a sweep and scored on the ground truth.
+
+    python tools/eval_navigation.py runs/<sweep> --drive runs/<sweep>/scenarios \
+        --params runs/<sweep>/costmap.yaml --out runs/<sweep>/table4.tex
+
+On the classic map, each finished run's semantic map (its detections at its operating points)
+and the ground truth's semantic map (the upper bound), a planner with Nav2 Smac Planner 2D's
+cost (8-connected, step L * (1 + cost_travel_multiplier * c / 252), cells >= 253 never
+entered; scikit-image's MCP_Geometric) solves (a) on every held-out test frame, goals drawn
+(seeded) 4-9 m ahead in the truth's known free space, and (b) with --drive, on the fused map
+of every frame of each rendered drive, the goal on the robot's path 5 m ahead. Every path is
+scored on the ground truth: success, collision, distance to true people, path length within
+0.5 m / 1 m of a person, clearance to static obstacles, length and cost regret; 95 % bootstrap
+intervals over frames and paired differences (each map - classic, safety - lookup). Writes
+LaTeX, Markdown, CSV (and <stem>_problems.csv per problem) and the figure of one problem that
+passes a person; --wandb logs it into the sweep's summary run. Bad input exits 2 with one line
+naming the file or key, writing nothing.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from riskmap.utils.cli import fail, run_guarded, watch_output  # noqa: E402
+from riskmap.utils.help_format import parser  # noqa: E402
+from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
+
+filter_third_party_warnings()
+
+import yaml  # noqa: E402
+
+from riskmap.classes import ClassTableError  # noqa: E402
+from riskmap.costmap.geometry import GeometryError  # noqa: E402
+from riskmap.costmap.nav2_params import load_costmap_params  # noqa: E402
+from riskmap.costmap.params import CostmapParamError, apply_overrides  # noqa: E402
+from riskmap.costmap.plugins import check_plugins  # noqa: E402
+from riskmap.costmap.types import FrameError  # noqa: E402
+from riskmap.data.exr import ExrError  # noqa: E402
+from riskmap.data.sequence import SequenceError  # noqa: E402
+from riskmap.engine.operating_points import OperatingPointsError  # noqa: E402
+from riskmap.experiments.costmap_table import CostmapTableError  # noqa: E402
+from riskmap.experiments.navigation_table import (  # noqa: E402
+    GOAL_RANGE_M,
+    GOALS_PER_FRAME,
+    NavigationTableError,
+    evaluate_navigation,
+    log_table4,
+    write_table4,
+)
+from riskmap.navigation.planner import PlannerParamError, PlannerParams  # noqa: E402
+
+
+def planner_params(items: list[str]) -> PlannerParams:
+    """``--planner KEY=VALUE`` overrides (values read as YAML) on the defaults."""
+    data = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise PlannerParamError(f"--planner {item!r}: expected KEY=VALUE, e.g. "
+                                    "cost_travel_multiplier=2.0")
+        try:
+            data[key] = yaml.safe_load(value)
+        except yaml.YAMLError as e:
+            raise PlannerParamError(f"--planner {item!r}: not a YAML value ({e})") from None
+    return PlannerParams.from_mapping(data)
+
+
+def main(argv=None) -> int:
+    p = parser(__doc__)
+    p.add_argument("sweep", type=Path, help="sweep folder holding <grouping>_{plain,aug}/")
+    p.add_argument("--out", type=Path, default=None,
+                   help="LaTeX output (default <sweep>/table4.tex); .md, .csv, _problems.csv "
+                        "and _example.png go beside it")
+    p.add_argument("--datasets", default=None,
+                   help="folder holding the dataset (default: <sweep>/datasets when it holds "
+                        "it, else $DETECTRON2_DATASETS or ./datasets)")
+    p.add_argument("--drive", type=Path, nargs="+", default=None,
+                   help="rendered drives: layout folders or a --scenario render's folder")
+    p.add_argument("--drive-runs", nargs="+", default=None, metavar="RUN",
+                   help="runs that detect on the drives (default: every finished run)")
+    p.add_argument("--no-test-frames", action="store_true",
+                   help="plan on the drives only (problems b)")
+    p.add_argument("--params", default=None, help="costmap parameter YAML (or a Nav2 file)")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE", help="costmap parameter override")
+    p.add_argument("--planner", action="append", default=[], metavar="KEY=VALUE",
+                   help="planner parameter (Nav2's names): cost_travel_multiplier (default "
+                        "2.0), allow_unknown (default true)")
+    p.add_argument("--goals", type=int, default=GOALS_PER_FRAME,
+                   help="goals drawn per held-out frame")
+    p.add_argument("--goal-range", default=f"{GOAL_RANGE_M[0]:g},{GOAL_RANGE_M[1]:g}",
+                   metavar="MIN,MAX", help="goal distance from the robot in m")
+    p.add_argument("--seed", type=int, default=0, help="seed of the goals")
+    p.add_argument("--score-thresh", type=float, default=None,
+                   help="one score threshold for every class (default: each run's operating "
+                        "points, else 0.5)")
+    p.add_argument("--resolution", type=float, default=0.05, help="cell size in m")
+    p.add_argument("--max-frames", type=int, default=None, help="the first N frames only")
+    p.add_argument("--bootstrap", type=int, default=1000, metavar="N",
+                   help="frame resamples of the intervals (0: none)")
+    p.add_argument("--bootstrap-seed", type=int, default=0, metavar="S")
+    p.add_argument("--fragment", action="store_true",
+                   help="LaTeX floats only, for \\input in a paper")
+    p.add_argument("--wandb", action="store_true",
+                   help="also log the table into the sweep's wandb summary run")
+    p.add_argument("--quiet", action="store_true", help="do not print the Markdown table")
+    args = p.parse_args(argv)
+    try:
+        lo, hi = (float(v) for v in args.goal_range.split(","))
+    except ValueError:
+        return fail(f"--goal-range {args.goal_range!r}: expected MIN,MAX metres, e.g. 4,9")
+    if args.score_thresh is not None and not 0 <= args.score_thresh <= 1:
+        return fail("--score-thresh must be in [0, 1]")
+    if not args.resolution > 0:
+        return fail("--resolution must be > 0 m")
+    if args.bootstrap < 0 or (args.max_frames is not None and args.max_frames < 1):
+        return fail("--bootstrap must be >= 0 and --max-frames >= 1")
+    if args.no_test_frames and not args.drive:
+        return fail("--no-test-frames leaves nothing to plan: give --drive")
+    out = args.out or args.sweep / "table4.tex"
+    watch_output(out.parent)
+    try:
+        planner = planner_params(args.planner)
+        params = apply_overrides(load_costmap_params(args.params), args.overrides)
+        check_plugins(params)
+        scorer = evaluate_navigation(
+            args.sweep, params=params, planner=planner, datasets=args.datasets,
+            drive=args.drive, score_thresh=args.score_thresh, resolution=args.resolution,
+            max_frames=args.max_frames, drive_runs=args.drive_runs, goals=args.goals,
+            goal_range=(lo, hi), seed=args.seed, test=not args.no_test_frames)
+        df = scorer.frame(args.bootstrap, args.bootstrap_seed)
+        import pandas as pd
+
+        files = write_table4(df, pd.DataFrame(scorer.records), out, not args.fragment)
+        figure = scorer.write_example(out.with_name(f"{out.stem}_example.png"))
+    except (NavigationTableError, PlannerParamError, CostmapTableError, CostmapParamError,
+            OperatingPointsError, FrameError, GeometryError, ExrError, SequenceError,
+            ClassTableError, FileNotFoundError) as e:
+        return fail(str(e))
+    if not args.quiet:
+        print(files["md"].read_text())
+    written = [files["tex"], files["md"], files["csv"], files["problems"], figure]
+    print("wrote " + ", ".join(str(f) for f in written if f), file=sys.stderr)
+    if args.wandb:
+        from riskmap.engine.wandb_writer import init_summary_run
+
+        run = init_summary_run(args.sweep)
+        try:
+            log_table4(run, df, figure)
+            print(f"wandb: table4 logged into run {run.id} of group {run.group}",
+                  file=sys.stderr)
+        finally:
+            run.finish()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_guarded(main))
