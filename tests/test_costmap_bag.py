@@ -387,7 +387,7 @@ def load_cli():
 class BoxPredictor:
     """A stand-in for a trained run: the same static box in every image."""
 
-    def __init__(self, run, score_thresh=0.5):
+    def __init__(self, run, score_thresh=0.5, operating_points=None):
         self.run = run
 
     def predict_safety(self, image_bgr):

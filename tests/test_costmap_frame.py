@@ -140,8 +140,12 @@ def test_ground_truth_frame_writes_every_output(raw, tmp_path):
     hx = (83 + 2 - W / 2) * 2.3 / F
     hy = -(83 - H / 2) * 2.3 / F
     assert sem[cell(hx, hy - 1.2)] > cls[cell(hx, hy - 1.2)]
-    # The tracked person walks +x at ~1 m/s: more cost ahead (+x) than behind.
-    assert sem[cell(hx + 1.0, hy)] > sem[cell(hx - 1.0, hy)]
+    # The tracked person walks +x at ~1 m/s: within its keep-out radius (1 m) everything is
+    # inscribed, and beyond its margin (2 m), where no margin reaches, the proxemic cost
+    # still reaches ahead (+x).
+    assert sem[cell(hx + 0.9, hy)] == sem[cell(hx - 0.9, hy)] == 253
+    ahead = cell(hx + 2.25, hy)
+    assert 0 < sem[ahead] < 253 and cls[ahead] == 0
     # Outside the camera's floor footprint (8 m x 6 m) is unknown.
     assert sem[cell(0.0, 4.5)] == 255 and sem[cell(0.0, 2.0)] != 255
 

@@ -115,7 +115,7 @@ class FakePredictor:
     """RunPredictor's interface: the pass indices that write_sequence put into the image's
     blue channel, as perfect predictions."""
 
-    def __init__(self, run, score_thresh=0.5):
+    def __init__(self, run, score_thresh=0.5, operating_points=None):
         self.run = run
 
     def predict_safety(self, image_bgr):

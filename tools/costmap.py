@@ -72,6 +72,7 @@ from riskmap.costmap.types import FrameError, Human  # noqa: E402
 from riskmap.costmap.video import VideoError  # noqa: E402
 from riskmap.data.exr import ExrError  # noqa: E402
 from riskmap.data.sequence import SequenceError  # noqa: E402
+from riskmap.engine.operating_points import OperatingPointsError  # noqa: E402
 
 # Options of single frames that a sequence takes from its sequence.json instead.
 FRAME_ONLY = ("stem", "image", "depth", "camera", "robot", "laser", "human", "prev",
@@ -170,8 +171,9 @@ def parse_args(argv=None):
                    metavar=("IMAGE", "DEPTH", "CAMERA"),
                    help="an earlier frame for the people tracker (--run; repeatable, oldest first)")
     p.add_argument("--dt", type=float, help="seconds between frames (default 0.1)")
-    p.add_argument("--score-thresh", type=float, default=0.5,
-                   help="detection score threshold (--run, default 0.5)")
+    p.add_argument("--score-thresh", type=float, default=None,
+                   help="one detection score threshold for every class (--run; default: the "
+                        "run's operating points, tools/choose_operating_points.py, else 0.5)")
     p.add_argument("--no-track-unknown", action="store_true",
                    help="treat cells no depth ray saw as free instead of unknown (255)")
     args = p.parse_args(argv)
@@ -249,26 +251,30 @@ def run(args) -> dict:
         return {**written, **write_costmap_outputs(
             args.ground_truth, args.stem, args.out, name=args.name,
             previous_stems=tuple(args.prev), frame_dt=args.dt, **common)}
+    from riskmap.engine.operating_points import run_operating_points
     from riskmap.engine.predictor import RunPredictor
 
+    points = run_operating_points(args.run, args.score_thresh)
     result = costmap_from_run_frames(
-        lambda: RunPredictor(args.run, score_thresh=args.score_thresh),
+        lambda: RunPredictor(args.run, operating_points=points),
         [*args.prev_frame, (args.image, args.depth, args.camera)], frame_dt=args.dt, **common)
     name = args.name or Path(args.image).stem
     return {**written, **save_costmaps(
-        result, args.out, name,
-        title=f"{name}: {Path(args.run).name} (score >= {args.score_thresh})")}
+        result, args.out, name, title=f"{name}: {Path(args.run).name} ({points.describe()})")}
 
 
 def run_sequence(args, params) -> dict:
     """``--sequence``/``--from-rosbag``: :func:`riskmap.costmap.drive.fuse_drive`."""
     make_predictor, source = None, "ground truth"
     if args.run:
+        from riskmap.engine.operating_points import run_operating_points
         from riskmap.engine.predictor import RunPredictor
 
+        points = run_operating_points(args.run, args.score_thresh)
+
         def make_predictor():
-            return RunPredictor(args.run, score_thresh=args.score_thresh)
-        source = f"{Path(args.run).name} (score >= {args.score_thresh})"
+            return RunPredictor(args.run, operating_points=points)
+        source = f"{Path(args.run).name} ({points.describe()})"
     return fuse_drive(
         params, args.out, sequence=args.sequence, bag=args.from_rosbag,
         topics=Topics(args.rgb_topic, args.depth_topic, args.camera_info_topic),
@@ -288,7 +294,7 @@ def main(argv=None) -> int:
         paths = run(args)
     except (FrameError, GeometryError, CostmapParamError, ClassTableError, ExrError,
             MapFileError, SequenceError, FusionError, BagError, VideoError,
-            FileNotFoundError) as e:
+            OperatingPointsError, FileNotFoundError) as e:
         return fail(str(e))  # one line: a YAML parser's message spans several
     for key, path in paths.items():
         print(f"{key}: {path}")

@@ -2,7 +2,7 @@
 """Table 3: every run's costmap against its ground truth.
 
     python tools/eval_costmap.py runs/<sweep> --out runs/<sweep>/table3.tex \
-        --drive runs/<sweep>/sequence_raw/layout_0000 --set obstacle_max_range=8
+        --drive runs/<sweep>/scenarios --params runs/<sweep>/costmap.yaml
 
 For every held-out test frame of the sweep's dataset, the ground-truth semantic costmap (true
 masks), each finished run's own (its saved test predictions, finer classes relabelled to safety
@@ -33,6 +33,7 @@ from riskmap.costmap.plugins import check_plugins  # noqa: E402
 from riskmap.costmap.types import FrameError  # noqa: E402
 from riskmap.data.exr import ExrError  # noqa: E402
 from riskmap.data.sequence import SequenceError  # noqa: E402
+from riskmap.engine.operating_points import OperatingPointsError  # noqa: E402
 from riskmap.experiments.costmap_table import (  # noqa: E402
     CostmapTableError,
     evaluate_sweep,
@@ -50,15 +51,17 @@ def main(argv=None) -> int:
                    help="LaTeX output (default <sweep>/table3.tex); .md and .csv go beside it")
     p.add_argument("--datasets", default=None,
                    help="folder holding the dataset (default $DETECTRON2_DATASETS or ./datasets)")
-    p.add_argument("--drive", type=Path, default=None,
-                   help="a rendered sequence (tools/render_dataset.py --sequence) to fuse")
+    p.add_argument("--drive", type=Path, nargs="+", default=None,
+                   help="rendered drives to fuse (layout folders with sequence.json, or a "
+                        "tools/render_dataset.py --sequence --scenario render's folder)")
     p.add_argument("--drive-runs", nargs="+", default=None, metavar="RUN",
                    help="runs that detect on the drive (default: every finished run)")
     p.add_argument("--params", default=None, help="costmap parameter YAML")
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="KEY=VALUE", help="costmap parameter override, e.g. labels.method=mask")
-    p.add_argument("--score-thresh", type=float, default=0.5,
-                   help="detections below this score are dropped (default %(default)s)")
+    p.add_argument("--score-thresh", type=float, default=None,
+                   help="one score threshold for every class (default: each run's operating "
+                        "points, tools/choose_operating_points.py, else 0.5)")
     p.add_argument("--resolution", type=float, default=0.05, help="cell size in m")
     p.add_argument("--max-frames", type=int, default=None, help="the first N frames only")
     p.add_argument("--bootstrap", type=int, default=1000, metavar="N",
@@ -68,7 +71,7 @@ def main(argv=None) -> int:
                    help="also log the table into the sweep's wandb summary run")
     p.add_argument("--quiet", action="store_true", help="do not print the Markdown table")
     args = p.parse_args(argv)
-    if not 0 <= args.score_thresh <= 1:
+    if args.score_thresh is not None and not 0 <= args.score_thresh <= 1:
         p.error("--score-thresh must be in [0, 1]")
     if not args.resolution > 0:
         p.error("--resolution must be > 0 m")
@@ -83,7 +86,7 @@ def main(argv=None) -> int:
                             seed=args.bootstrap_seed, drive_runs=args.drive_runs)
         out = write_table3(df, args.out or args.sweep / "table3.tex")
     except (CostmapTableError, CostmapParamError, FrameError, GeometryError, ExrError,
-            SequenceError, ClassTableError, FileNotFoundError) as e:
+            SequenceError, ClassTableError, OperatingPointsError, FileNotFoundError) as e:
         return fail(str(e))
     if not args.quiet:
         print(out["md"].read_text())
