@@ -14,8 +14,13 @@ Example:
     python tools/render_dataset.py --out datasets/sequence/raw --sequence --num-images 100 \
         --fps 10 --resolution 640x480 --samples 16 --denoise --seed 7
 
+    # scenario drives: 30 frames each at 5 fps, a person crossing, one head-on (2 layouts)
+    python tools/render_dataset.py --out datasets/scenarios/raw --sequence \
+        --scenario crossing,head_on --num-images 30 --fps 5 --resolution 256x192 --samples 2
+
 Writes <out>/layout_NNNN/{scene.json,images,index,depth,cameras} (--sequence: also
-sequence.json, and the people's walks in scene.json); rerunning the same command
+sequence.json, and the people's walks in scene.json; --scenario: one layout per scenario
+drive, each of --num-images frames); rerunning the same command
 skips complete images. --cluster runs shard i/N of --shards N as task i of a job array (logs in
 <out>/submitit/); requeued tasks resume, and <out>/manifest.json lists the finished dataset.
 Without --cluster, this process renders --shard I/N (default: all images).
@@ -46,9 +51,11 @@ from riskmap.experiments.render_array import (  # noqa: E402
 from riskmap.render import RenderError, RenderSettings, render_settings  # noqa: E402
 from riskmap.render.settings import (  # noqa: E402
     DENOISE_PREFILTERS,
+    SCENARIOS,
     parse_interval,
     parse_people,
     parse_resolution,
+    parse_scenarios,
     parse_shard,
 )
 
@@ -110,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"frames per second of --sequence (default {d['fps'].default:g})")
     g.add_argument("--speed", type=float, default=None,
                    help=f"robot speed of --sequence in m/s (default {d['robot_speed'].default:g})")
+    g.add_argument("--scenario", default=None, metavar="NAME[,NAME...]",
+                   help="one drive per named scenario, drive i in layout_i, each of "
+                        f"--num-images frames: {', '.join(SCENARIOS)}")
     p.add_argument("--shard", default="0/1",
                    help="I/N: render images k with k mod N == I; 'auto' reads the SLURM array")
     p.add_argument("--device", choices=("CPU", "GPU"), default="CPU", help="Cycles device")
@@ -152,11 +162,17 @@ def main(argv=None) -> int:
         if not a.sequence and (a.fps is not None or a.speed is not None):
             raise RenderError("--fps and --speed set the frames of a --sequence render; add "
                               "--sequence or drop them")
+        if a.scenario is not None and not a.sequence:
+            raise RenderError("--scenario sets the drives of a --sequence render; add "
+                              "--sequence or drop it")
+        scenarios = parse_scenarios(a.scenario) if a.scenario is not None else ()
         if a.sequence and a.images_per_layout is not None and a.images_per_layout < a.num_images:
             raise RenderError(f"--sequence renders all --num-images {a.num_images} frames into "
                               "one layout; drop --images-per-layout or make it >= --num-images")
         settings = RenderSettings(
-            out=Path(a.out), num_images=a.num_images, width=w, height=h, samples=a.samples,
+            # scenario drives: --num-images frames each; the settings count all frames
+            out=Path(a.out), num_images=a.num_images * max(len(scenarios), 1), width=w,
+            height=h, samples=a.samples,
             denoise=a.denoise, denoise_prefilter=a.denoise_prefilter, seed=a.seed,
             images_per_layout=(d["images_per_layout"].default if a.images_per_layout is None
                                else a.images_per_layout),
@@ -170,12 +186,16 @@ def main(argv=None) -> int:
             threads=a.threads, progress=not a.no_progress, sequence=a.sequence,
             fps=d["fps"].default if a.fps is None else a.fps,
             robot_speed=d["robot_speed"].default if a.speed is None else a.speed,
+            scenarios=scenarios,
         )
         if a.cluster is not None:
             return submit(settings, a)
         summary = render_settings(settings)
     except (RenderError, ClusterError) as e:
         return fail(str(e))  # one line: Blender's own messages span several
+    for number, (scenario, share) in sorted(summary.drives.items()):
+        print(f"drive layout_{number:04d}" + (f" ({scenario})" if scenario else "")
+              + f": a person in view within 6 m in {share:.0%} of its frames")
     print(f"rendered {len(summary.rendered)} images ({len(summary.skipped)} already complete) "
           f"in {len(summary.layouts)} layouts; {summary.seconds_per_image:.2f} s/image")
     return 0

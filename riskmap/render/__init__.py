@@ -4,7 +4,8 @@ dataset format: ``render_dataset`` is the entry point.
 Modules: ``dataset`` (the render loop and its files), ``settings``, ``engine`` (Cycles set-up
 and rendering), ``cameras`` (camera positions, poses, the camera file), ``annotations``,
 ``visibility``, ``user_scene``, ``sequence`` (robot path and walking people of
-``--sequence``); the built-in scene: ``layout`` (the hall layout,
+``--sequence``), ``scenarios`` (the scenario drives of ``--scenario``: people placed
+relative to the robot's path, ``people_in_view``); the built-in scene: ``layout`` (the hall layout,
 ``build_factory``), ``assets`` (materials, per-class object recipes), ``mesh`` (mesh building).
 
 Importing this package does not import bpy. ``layout``, ``assets`` and ``mesh`` import bpy at

@@ -291,8 +291,9 @@ def door_meshes(assets: Assets, width: float, height: float):
             assets.mesh(handle, "door_handle"))
 
 
-def human_mesh(assets: Assets, height: float, index: int):
-    """Articulated figure of ``height`` m with random joint angles, origin at the feet."""
+def human_mesh(assets: Assets, height: float, index: int, pose: str | None = None):
+    """Articulated figure of ``height`` m with random joint angles, origin at the feet;
+    ``pose`` ("stand", "walk", "reach" or "crouch") fixes the drawn pose."""
     rng = assets.rng
     h = height
     b = MeshBuilder()
@@ -302,7 +303,8 @@ def human_mesh(assets: Assets, height: float, index: int):
     def rad(lo, hi):
         return math.radians(rng.uniform(lo, hi))
 
-    pose = rng.choice(["stand", "walk", "reach", "crouch"])
+    drawn = rng.choice(["stand", "walk", "reach", "crouch"])  # drawn always: same stream
+    pose = drawn if pose is None else pose
     lean = rad(-8, 15) + (rad(20, 45) if pose == "crouch" else 0.0)
     hip = Vector((0, 0, 0.53 * h))
     torso = Matrix.Rotation(lean, 3, "Y") @ Matrix.Rotation(rad(-25, 25), 3, "Z")

@@ -20,6 +20,7 @@ from tqdm import tqdm
 from riskmap.data import exr
 from riskmap.render import cameras, engine
 from riskmap.render.annotations import annotate
+from riskmap.render.scenarios import plan_scenario, scenario_request
 from riskmap.render.sequence import CAMERA_PITCH_DEG, SequencePlan, plan_sequence
 from riskmap.render.settings import RenderError, RenderSettings
 from riskmap.render.user_scene import load_user_scene
@@ -73,6 +74,9 @@ class RenderSummary:
     cpu_seconds: list[float] = field(default_factory=list)
     rss_mib: list[float] = field(default_factory=list)
     attempts: list[int] = field(default_factory=list)
+    # sequences: layout -> (scenario or None, share of its frames with a person in view
+    # within 6 m), of the layouts this call prepared
+    drives: dict[int, tuple[str | None, float]] = field(default_factory=dict)
 
     @property
     def seconds_per_image(self) -> float:
@@ -108,9 +112,11 @@ def prepare_layout(settings: RenderSettings, number: int) -> Layout:
     elif settings.scene is None:
         from riskmap.render.layout import build_factory
 
+        drive = (scenario_request(settings.scenarios[number], settings.seed, number)
+                 if settings.scenarios else None)
         scene, cam_mesh, info = build_factory(
             np.random.default_rng([settings.seed, number, 1]), settings.camera_group,
-            tuple(settings.people),
+            tuple(settings.people), drive=drive,
         )
         where = f"built-in factory scene (seed {settings.seed}, layout {number})"
         source = "factory"
@@ -132,6 +138,8 @@ def prepare_layout(settings: RenderSettings, number: int) -> Layout:
     bpy.context.view_layer.update()
     positions = cameras.camera_positions(cam_mesh, settings.camera_group,
                                          settings.camera_threshold)
+    # a scenario layout's floor and figures: for the plan, not for scene.json
+    drive_floor, drive_people = info.pop("drive_floor", None), info.pop("drive_people", None)
     record = {
         "instances": instances,
         "layout": number,
@@ -143,28 +151,54 @@ def prepare_layout(settings: RenderSettings, number: int) -> Layout:
         **info,
     }
     sampler = cameras.PoseSampler(positions, settings, layout_rng)
-    plan = _plan_sequence(settings, number, positions, record) if settings.sequence else None
+    plan = None
+    if settings.sequence:
+        plan = _plan_sequence(settings, number, positions, record, where, drive_floor,
+                              drive_people)
     return Layout(number, scene, cam, sampler, record, where, plan)
 
 
 def _plan_sequence(settings: RenderSettings, number: int, positions: np.ndarray,
-                   record: dict) -> SequencePlan:
-    """Plan the sequence of a built layout, turn its people to face where they walk and add
-    their per-frame records to ``record`` (``people``)."""
+                   record: dict, where: str, floor=None, figures=None) -> SequencePlan:
+    """Plan the sequence (or scenario drive, on ``floor`` with the ``figures``' object
+    names) of a built layout, put its people where they are at frame 0, facing where they
+    walk, and add their per-frame records to ``record`` (``people``)."""
     import bpy
 
-    people = [(int(k), v["object"], np.array(bpy.data.objects[v["object"]].location, float))
-              for k, v in record["instances"].items() if v["category"] == "human"]
-    plan = plan_sequence(settings, number, positions, record["hall_m"][:2], people)
-    for p in plan.people:  # a figure's forward is its local +x
-        bpy.data.objects[p.object].rotation_euler = (0.0, 0.0, p.walk.heading)
-    record["people"] = plan.people_record(sequence_stems(settings))
+    s = settings
+    if s.scenarios:
+        index = {v["object"]: int(k) for k, v in record["instances"].items()}
+        plan = plan_scenario(s.scenarios[number], floor, s.frames_per_drive, s.fps,
+                             s.robot_speed, np.random.default_rng([s.seed, number, 4, 2]),
+                             [(index[name], name) for name in figures], s.focal_mm,
+                             s.sensor_mm, where=where)
+    else:
+        people = [(int(k), v["object"], np.array(bpy.data.objects[v["object"]].location, float))
+                  for k, v in record["instances"].items() if v["category"] == "human"]
+        plan = plan_sequence(s, number, positions, record["hall_m"][:2], people)
+    _place_people(plan, 0.0)
+    record["people"] = plan.people_record(sequence_stems(s, number))
     return plan
 
 
-def sequence_stems(settings: RenderSettings) -> list[str]:
-    """The stems of all frames of a sequence, frame 0 first."""
-    return [stem_of(k, settings.num_images) for k in range(settings.num_images)]
+def _place_people(plan: SequencePlan, t: float) -> None:
+    """Move and turn the people's Blender objects to their state at ``t`` s (a figure's
+    forward is its local +x)."""
+    import bpy
+
+    for p in plan.people:
+        position, yaw, _ = p.state(t)
+        obj = bpy.data.objects[p.object]
+        obj.location = [float(c) for c in position]
+        obj.rotation_euler = (0.0, 0.0, yaw)
+
+
+def sequence_stems(settings: RenderSettings, layout: int = 0) -> list[str]:
+    """The stems of all frames of a sequence (of drive ``layout`` of a scenario render),
+    frame 0 first."""
+    first = layout * settings.images_per_layout if settings.scenarios else 0
+    return [stem_of(k, settings.num_images)
+            for k in range(first, first + settings.frames_per_drive)]
 
 
 def _read_json(path: Path):
@@ -184,22 +218,38 @@ def _write_scene_json(raw: Path, record: dict) -> None:
                             or old.get("people") != record.get("people")):
         raise RenderError(
             f"{path} holds a different layout (another seed, scene or class table?)"
-            + (" or sequence (other --sequence, --fps, --speed or --num-images?)"
+            + (" or sequence (other --sequence, --scenario, --fps, --speed or --num-images?)"
                if "people" in old or "people" in record else "")
             + "; render into a new --out folder or delete this one"
         )
     write_json(path, record, indent=1, sort_keys=True)
 
 
+# Keys sequence.json gained after its first version: a file without them (an older render
+# of the same sequence) is brought up to date, not refused.
+_ADDED_KEYS = ("people_in_view_6m",)
+_ADDED_PATH_KEYS = ("samples_xy", "spacing_m")
+
+
+def _without_added(record: dict) -> dict:
+    out = {k: v for k, v in record.items() if k not in _ADDED_KEYS}
+    if isinstance(out.get("path"), dict):
+        out["path"] = {k: v for k, v in out["path"].items() if k not in _ADDED_PATH_KEYS}
+    return out
+
+
 def _write_sequence_json(raw: Path, record: dict) -> None:
     """``sequence.json`` of a sequence; shards write the same content, so an equal file stays."""
     path = raw / "sequence.json"
     old = _read_json(path) if path.is_file() else None
-    if old == json.loads(json.dumps(record)):
+    new = json.loads(json.dumps(record))
+    if old == new:
         return
-    if old is not None:
-        raise RenderError(f"{path} holds another sequence (other --fps, --speed or "
-                          "--num-images?); render into a new --out folder or delete this one")
+    if old is not None and (not isinstance(old, dict)
+                            or _without_added(old) != _without_added(new)):
+        raise RenderError(f"{path} holds another sequence (other --scenario, --fps, --speed "
+                          "or --num-images?); render into a new --out folder or delete this "
+                          "one")
     write_json(path, record, indent=1, sort_keys=True)
 
 
@@ -264,26 +314,27 @@ def render_image(settings: RenderSettings, lay: Layout, image: int, raw: Path,
 
 def render_frame(settings: RenderSettings, lay: Layout, image: int, raw: Path,
                  tmp_dir: Path) -> int:
-    """Render and write frame ``image`` of a sequence; return 1 (one attempt).
+    """Render and write image ``image`` of a sequence, frame k of its drive; return 1 (one
+    attempt).
 
-    People stand where their walks put them at t = image / fps and the camera rides on the
-    robot, whatever frame was rendered before, so frames may be rendered in any order. The
-    view rules (--min-objects, --min-coverage) do not apply: the path fixes the pose.
+    People stand (and face) where their walks put them at t = k / fps and the camera rides
+    on the robot, whatever frame was rendered before, so frames may be rendered in any
+    order. The view rules (--min-objects, --min-coverage) do not apply: the path fixes the
+    pose.
     """
-    import bpy
-
     plan = lay.sequence
-    t = plan.time(image)
-    for p in plan.people:
-        bpy.data.objects[p.object].location = [float(c) for c in p.walk.position(t)]
-    pose = plan.camera_pose(image)
+    # frame within the drive: scenario drives start a layout each, a plain sequence is one
+    frame = image - (lay.number * settings.images_per_layout if settings.scenarios else 0)
+    t = plan.time(frame)
+    _place_people(plan, t)
+    pose = plan.camera_pose(frame)
     cameras.apply_to_blender_camera(lay.camera, settings, pose)
     png, index, depth = engine.render(lay.scene, tmp_dir)
     n, cov = index_stats(index)
-    x, y, yaw = plan.robot(image)
+    x, y, yaw = plan.robot(frame)
     _, _, z = pose[:3, 3]
     camera = cameras.camera_record(
-        settings, pose, layout=lay.number, frame=image, t=t, position=[x, y, float(z)],
+        settings, pose, layout=lay.number, frame=frame, t=t, position=[x, y, float(z)],
         yaw_deg=math.degrees(yaw), pitch_deg=CAMERA_PITCH_DEG, roll_deg=0.0,
         robot={"x": x, "y": y, "yaw": yaw}, visible_objects=n, coverage=cov)
     _write_image(raw, stem_of(image, settings.num_images), png, index, depth, camera)
@@ -334,8 +385,9 @@ def render_settings(settings: RenderSettings,
             lay = prepare_layout(s, number)
             _write_scene_json(raw, lay.record)
             if lay.sequence is not None:
-                _write_sequence_json(raw, lay.sequence.sequence_record(
-                    sequence_stems(s), number, s.seed))
+                record = lay.sequence.sequence_record(sequence_stems(s, number), number, s.seed)
+                _write_sequence_json(raw, record)
+                summary.drives[number] = (lay.sequence.scenario, record["people_in_view_6m"])
             render = render_frame if s.sequence else render_image
             summary.layouts.append(number)
             for k in todo:
@@ -363,7 +415,9 @@ def render_dataset(out, num_images: int = 100, resolution: tuple[int, int] = (12
 
     ``resolution`` is (width, height) in pixels; ``options`` are further
     :class:`RenderSettings` fields (``scene``, ``images_per_layout``, ``min_objects``,
-    ``shard`` ...). Complete images already in ``out`` are skipped.
+    ``shard`` ...). Complete images already in ``out`` are skipped. Scenario drives
+    (``sequence=True, scenarios=(...)``): ``num_images`` counts the frames of all drives,
+    frames per drive times the number of scenarios.
     """
     w, h = resolution
     settings = RenderSettings(out=Path(out), num_images=num_images, width=w, height=h,

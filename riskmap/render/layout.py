@@ -34,7 +34,15 @@ from riskmap.render.assets import (
 )
 from riskmap.render.cameras import camera_position_mesh
 from riskmap.render.mesh import MeshBuilder
-from riskmap.render.settings import PEOPLE
+from riskmap.render.scenarios import (
+    AISLE_M,
+    RACK_FOOTPRINT_M,
+    DriveFloor,
+    DriveRequest,
+    rack_rows,
+    rack_spans,
+)
+from riskmap.render.settings import PEOPLE, RenderError
 
 
 @dataclass
@@ -197,19 +205,19 @@ def build_hall(hall: HallLayout, X, Y, H):
             hall.collection.objects.link(obj)
 
 
-def _build_racks(hall: HallLayout, lib: AssetLibrary, X, y_start, Y):
-    """Rack rows along x from ``y_start`` m, loaded with pallets and cartons.
+def _build_racks(hall: HallLayout, lib: AssetLibrary, X, y_start, Y, aisle_m=AISLE_M,
+                 cross_at=None):
+    """Rack rows along x from ``y_start`` m, loaded with pallets and cartons; ``aisle_m``:
+    the range (m) the aisle between the racks' frames is drawn from, ``cross_at``: the
+    range of the cross aisle's offset from the hall's middle as fractions of ``X`` (None:
+    -1/6..1/6).
 
-    Returns (the rows' centre y in m, the aisle width in m).
+    Returns (the rows' centre y in m, the aisle width in m, the cross aisle's x in m, the
+    racks' (x0, x1) in m, the same in every row).
     """
     rng = hall.rng
-    depth = 1.1
-    aisle = float(rng.uniform(2.8, 3.6))
-    rows = []
-    y = y_start
-    while y + depth + 1.5 <= Y:
-        rows.append(y + depth / 2)
-        y += depth + aisle
+    aisle = float(rng.uniform(*aisle_m))
+    rows = rack_rows(y_start, Y, aisle)
     variants = []
     for _ in range(2):
         nlev = int(rng.integers(2, 4))
@@ -218,13 +226,11 @@ def _build_racks(hall: HallLayout, lib: AssetLibrary, X, y_start, Y):
         height = levels[-1] + float(rng.uniform(0.3, 0.9))
         variants.append((levels, height, rack_mesh(hall.assets, 2, levels[1:], height)))
     L = 5.4
-    cross = X / 2 + float(rng.uniform(-X / 6, X / 6))  # cross aisle
+    lo, hi = (-X / 6, X / 6) if cross_at is None else (X * cross_at[0], X * cross_at[1])
+    cross = X / 2 + float(rng.uniform(lo, hi))  # cross aisle
+    spans = rack_spans(X, cross)  # leaves a cross aisle of about 2.5 m or more
     for ry in rows:
-        x = 1.5
-        while x + L <= X - 1.5:
-            if x < cross < x + L + 1.0:  # leave a cross aisle of about 2.5 m
-                x = cross + 1.25
-                continue
+        for x, _ in spans:
             levels, height, mesh = variants[int(rng.integers(2))]
             cx = x + L / 2
             hall.add(mesh, "rack", (cx, ry, 0.0))
@@ -242,8 +248,7 @@ def _build_racks(hall: HallLayout, lib: AssetLibrary, X, y_start, Y):
                                            max_h=top - EUR_PALLET[2])
                     elif u < 0.75:
                         _carton_stack(hall, lib, bx, ry, z + 0.001, 0.0, (2.4, 1.0), 3, top)
-            x += L + 0.1
-    return rows, aisle
+    return rows, aisle, cross, spans
 
 
 def _build_doors(hall: HallLayout, X, Y):
@@ -438,8 +443,9 @@ def _build_front_zone(hall: HallLayout, lib: AssetLibrary, X, Y_front, rows, ais
                      (spot[0], spot[1], 0.0), spot[2])
 
 
-def _ensure_all(hall: HallLayout, lib: AssetLibrary, X, Y):
-    """Place one more of any class the layout still lacks, wherever there is room."""
+def _ensure_all(hall: HallLayout, lib: AssetLibrary, X, Y, skip=()):
+    """Place one more of any class the layout still lacks, wherever there is room (classes
+    in ``skip`` excepted: a scenario layout's people are the scenario's)."""
     anywhere = Footprint(1.0, 1.0, X - 1.0, Y - 1.0)
     need = {
         "trolley": lambda x, y, a: hall.add(lib.trolley, "trolley", (x, y, 0.0), a),
@@ -463,7 +469,7 @@ def _ensure_all(hall: HallLayout, lib: AssetLibrary, X, Y):
     need["shelf"] = shelf
     size = {"lift truck": (2.9, 1.2), "trolley long": (2.1, 0.8), "shelf": (1.2, 0.5)}
     for cls, place in need.items():
-        if not hall.counts.get(cls):
+        if not hall.counts.get(cls) and cls not in skip:
             spot = hall.free_spot(anywhere, size.get(cls, (1.2, 1.0)), tries=200, margin=0.1)
             if spot is not None:
                 place(*spot)
@@ -497,20 +503,55 @@ def finish_hall(hall: HallLayout, camera_group: str):
 
 
 def build_factory(rng: np.random.Generator, camera_group: str = "camera",
-                  people: tuple[int, int] = PEOPLE):
+                  people: tuple[int, int] = PEOPLE, drive: DriveRequest | None = None):
     """Build a new factory hall from ``rng`` into the current (empty) Blender file, with
     ``people`` = (MIN, MAX) people drawn uniformly (fewer where the floor is full).
 
+    ``drive`` makes a scenario layout (:mod:`riskmap.render.scenarios`): its rack aisle
+    range and cross aisle, the robot's aisle (drawn from ``drive.rng``) and the cross aisle
+    kept clear of other objects, no random people (``people`` is ignored) but one figure per
+    ``drive.poses``, which reserves no floor (the figures move; the renderer places them).
+
     Returns (scene, camera mesh object whose vertex group ``camera_group`` weights the camera
     positions, info dict with the hall size ``hall_m`` (x, y, height in metres) and the
-    object count per class).
+    object count per class; a scenario layout's also holds ``drive_floor``, its
+    :class:`~riskmap.render.scenarios.DriveFloor`, and ``drive_people``, the figures' object
+    names, neither of them for ``scene.json``).
     """
     scene, hall, (X, Y, _) = new_hall(rng, "factory")
     lib = AssetLibrary(hall.assets)
     y_front = float(rng.uniform(7.0, 9.0))
     _build_doors(hall, X, Y)
-    rows, aisle = _build_racks(hall, lib, X, y_front, Y)
+    if drive is None:
+        rows, aisle, _, _ = _build_racks(hall, lib, X, y_front, Y)
+        _build_shelves(hall, lib, X, y_front)
+        _build_front_zone(hall, lib, X, y_front, rows, aisle, people)
+        _ensure_all(hall, lib, X, Y)
+        return (scene, *finish_hall(hall, camera_group))
+    rows, aisle, cross, spans = _build_racks(hall, lib, X, y_front, Y, drive.aisle_m,
+                                             drive.cross)
+    if len(rows) < 2:
+        raise RenderError(f"--scenario {drive.scenario}: this hall has one rack row and no "
+                          "aisle between racks to drive along; try another --seed")
+    k = int(drive.rng.integers(len(rows) - 1))
+    floor = DriveFloor((X, Y), np.zeros((0, 4)), rows, aisle, spans, cross, k)
+    # Keep the robot's aisle and the cross aisle clear while the other objects are placed,
+    # then free them again: the camera mesh and the people's free floor see real objects.
+    c = floor.corridor()
+    g0, g1 = floor.cross_gap()
+    keep = [Footprint(*c), Footprint(g0, rows[0] - RACK_FOOTPRINT_M, g1,
+                                     rows[-1] + RACK_FOOTPRINT_M)]
+    hall.footprints += keep
     _build_shelves(hall, lib, X, y_front)
-    _build_front_zone(hall, lib, X, y_front, rows, aisle, people)
-    _ensure_all(hall, lib, X, Y)
-    return (scene, *finish_hall(hall, camera_group))
+    _build_front_zone(hall, lib, X, y_front, rows, aisle, (0, 0))
+    _ensure_all(hall, lib, X, Y, skip=("human",))
+    hall.footprints = [f for f in hall.footprints if all(f is not r for r in keep)]
+    floor.footprints = np.array([[f.x0, f.y0, f.x1, f.y1] for f in hall.footprints],
+                                float).reshape(-1, 4)
+    names = []
+    for i, pose in enumerate(drive.poses):  # out of the way until the first frame moves them
+        obj = hall.add(human_mesh(hall.assets, float(rng.uniform(1.5, 1.95)), i, pose),
+                       "human", (0.5, 0.5, 0.0))
+        names.append(obj.name)
+    cam, info = finish_hall(hall, camera_group)
+    return scene, cam, {**info, "drive_floor": floor, "drive_people": names}

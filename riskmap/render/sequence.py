@@ -4,6 +4,8 @@ constant velocities, and the per-frame records of both (pure numpy; no bpy).
 Frames: Blender world (z up, metres, floor z = 0, the hall's inner corner at the origin),
 yaw in radians about +z (0 = along +x). Frame k is at t_k = k / fps seconds; the robot is at
 arc length ``speed * t_k`` along its path and person p at ``start_p + velocity_p * t_k``.
+Scenario drives (:mod:`riskmap.render.scenarios`) plan their own straight path and
+keyframed people into the same :class:`SequencePlan`.
 
 Free floor: the built-in hall's camera mesh has a vertex every ``grid`` m of floor, free
 (weight 1) when it keeps :data:`riskmap.render.cameras.CAMERA_CLEARANCE_M` from every object
@@ -17,10 +19,11 @@ from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from riskmap.data.sequence import in_view
 from riskmap.render.cameras import CAMERA_GRID_M, world_from_camera
 from riskmap.render.settings import RenderError, RenderSettings
 
@@ -42,6 +45,11 @@ _STEP_M = 0.05  # spacing of the samples of line-of-sight tests and of the dense
 TURN_COST_M = 0.25  # path cost (m) per 45 degrees of turn: straighter routes are cheaper
 # Headings 0..7 of the robot's grid moves, 45 degrees apart counter-clockwise from +x.
 _DIRECTIONS = [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)]
+# sequence.json's dense path: a sample every PATH_SPACING_M (m) of arc length.
+PATH_SPACING_M = 0.1
+# people_in_view_6m of sequence.json: a person within this floor distance (m) and in the
+# camera's horizontal field of view.
+VIEW_DISTANCE_M = 6.0
 
 
 def frame_times(num_frames: int, fps: float) -> np.ndarray:
@@ -246,6 +254,14 @@ class RobotPath:
         yaw = float(np.interp(distance, self.s, self.yaw))
         return x, y, math.atan2(math.sin(yaw), math.cos(yaw))
 
+    def samples(self, spacing: float = PATH_SPACING_M) -> np.ndarray:
+        """(M, 2) m: the points at arc length k * ``spacing`` (k = 0, 1, ...) and the end."""
+        s = np.arange(int(math.floor(self.length / spacing + 1e-9)) + 1) * spacing
+        if self.length - s[-1] > 1e-6:
+            s = np.append(s, self.length)
+        return np.stack([np.interp(s, self.s, self.xy[:, 0]),
+                         np.interp(s, self.s, self.xy[:, 1])], axis=1)
+
 
 def _fillet(grid: FloorGrid, a, w, b):
     """Quadratic Bezier control points rounding the corner ``w`` between segments from ``a``
@@ -347,6 +363,10 @@ class Walk:
     def position(self, t: float) -> np.ndarray:
         return self.start + self.velocity * t
 
+    def state(self, t: float) -> tuple[np.ndarray, float, np.ndarray]:
+        """(position (3,) m, yaw rad, velocity (3,) m/s) at ``t`` s."""
+        return self.position(t), self.heading, self.velocity
+
 
 def _room(start, heading: float, hall_xy) -> float:
     """Distance (m) from ``start`` along ``heading`` to WALL_MARGIN_M short of a wall."""
@@ -390,17 +410,33 @@ class Person:
     object: str
     walk: Walk
 
+    def state(self, t: float) -> tuple[np.ndarray, float, np.ndarray]:
+        """(position (3,) m, yaw rad, velocity (3,) m/s) at ``t`` s."""
+        return self.walk.state(t)
+
 
 @dataclass
 class SequencePlan:
-    """Robot path and walks of one sequence of ``num_frames`` frames at ``fps``; the robot
-    drives at ``speed`` m/s from the path's start."""
+    """Robot path and people of one sequence of ``num_frames`` frames at ``fps``; the robot
+    drives at ``speed`` m/s from the path's start.
+
+    ``people``: :class:`Person` (constant walks) or, in scenario drives,
+    :class:`riskmap.render.scenarios.ScenarioPerson` (keyframed trajectories); both give
+    ``state(t)``. ``scenario`` names a scenario drive (None otherwise), ``scenario_params``
+    holds its drawn values and ``drive`` its aisle (both JSON-ready). ``focal_mm`` on a
+    ``sensor_mm`` wide sensor gives the camera's horizontal field of view.
+    """
 
     fps: float
     speed: float
     num_frames: int
     path: RobotPath
-    people: list[Person]
+    people: list
+    scenario: str | None = None
+    scenario_params: dict = field(default_factory=dict)
+    drive: dict = field(default_factory=dict)
+    focal_mm: float = 24.0
+    sensor_mm: float = 36.0
 
     def time(self, frame: int) -> float:
         """t = frame / fps seconds."""
@@ -417,6 +453,17 @@ class SequencePlan:
         return world_from_camera((x, y, CAMERA_HEIGHT_M), math.degrees(yaw), CAMERA_PITCH_DEG,
                                  0.0)
 
+    def people_in_view(self, max_distance_m: float = VIEW_DISTANCE_M) -> np.ndarray:
+        """(num_frames,) bool: a person in the camera's horizontal field of view within
+        ``max_distance_m`` m (floor distance) at each frame
+        (:func:`riskmap.data.sequence.in_view`)."""
+        poses = np.stack([self.camera_pose(k) for k in range(self.num_frames)])
+        fx = self.focal_mm / self.sensor_mm  # on an image 1 unit wide
+        K = np.array([[fx, 0.0, 0.5], [0.0, fx, 0.5], [0.0, 0.0, 1.0]])
+        pos = np.array([[p.state(self.time(k))[0] for k in range(self.num_frames)]
+                        for p in self.people]).reshape(-1, self.num_frames, 3)
+        return in_view(poses, K, 1, pos, max_distance_m)
+
     def sequence_record(self, stems: list[str], layout: int, seed: int) -> dict:
         """The content of ``sequence.json``: every frame of the sequence (all shards)."""
         frames = []
@@ -429,20 +476,31 @@ class SequencePlan:
                 "camera_file": f"cameras/{stem}.json",
                 "world_from_camera": self.camera_pose(k).tolist(),
             })
-        return {
+        record = {
             "layout": layout, "seed": seed, "fps": self.fps, "robot_speed_mps": self.speed,
             "num_frames": self.num_frames, "duration_s": self.time(self.num_frames - 1),
             "camera": {"height_m": CAMERA_HEIGHT_M, "pitch_deg": CAMERA_PITCH_DEG,
                        "roll_deg": 0.0},
             "path": {"length_m": self.path.length,
-                     "waypoints": [[float(x), float(y)] for x, y in self.path.waypoints]},
+                     "waypoints": [[float(x), float(y)] for x, y in self.path.waypoints],
+                     "spacing_m": PATH_SPACING_M,
+                     "samples_xy": [[round(float(x), 6), round(float(y), 6)]
+                                    for x, y in self.path.samples()]},
             "frames": frames,
+            "people_in_view_6m": float(np.mean(self.people_in_view(VIEW_DISTANCE_M))),
         }
+        if self.scenario is not None:
+            record.update(scenario=self.scenario, scenario_params=self.scenario_params,
+                          drive=self.drive)
+        return record
 
     def people_record(self, stems: list[str]) -> dict:
         """``scene.json``'s ``people``: pass index -> object, walk and per-frame state."""
         out = {}
         for p in self.people:
+            if not isinstance(p, Person):  # a scenario's person: its keyframed trajectory
+                out[str(p.index)] = p.record(stems, [self.time(k) for k in range(len(stems))])
+                continue
             v = [float(c) for c in p.walk.velocity]
             out[str(p.index)] = {
                 "object": p.object, "speed_mps": p.walk.speed, "heading_rad": p.walk.heading,

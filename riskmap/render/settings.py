@@ -10,6 +10,8 @@ from pathlib import Path
 # People per layout of the built-in scene: MIN, MAX of a uniform count.
 PEOPLE = (2, 6)
 DENOISE_PREFILTERS = ("ACCURATE", "FAST", "NONE")
+# Scenario drives of --sequence --scenario (riskmap.render.scenarios), one layout each.
+SCENARIOS = ("crossing", "head_on", "overtaking", "standing", "group", "narrow_aisle")
 
 
 class RenderError(RuntimeError):
@@ -32,6 +34,12 @@ class RenderSettings:
     the robot at ``robot_speed`` m/s, its people walking. All frames are in layout 0:
     ``images_per_layout`` is raised to ``num_images``. The camera pose follows the path, so
     ``min_objects``, ``min_coverage``, ``max_attempts`` and the angle intervals do not apply.
+
+    ``scenarios`` (with ``sequence``): one drive per name of :data:`SCENARIOS`, drive i in
+    layout i with the scenario's people placed relative to the robot's path
+    (:mod:`riskmap.render.scenarios`); ``num_images`` counts the frames of all drives, so
+    each drive has ``num_images / len(scenarios)`` frames (``images_per_layout`` is set to
+    that).
     """
 
     out: Path
@@ -67,6 +75,7 @@ class RenderSettings:
     sequence: bool = False
     fps: float = 10.0
     robot_speed: float = 1.0
+    scenarios: tuple[str, ...] = ()
     device: str = "CPU"
     threads: int = 0
     progress: bool = True
@@ -77,7 +86,11 @@ class RenderSettings:
             self.scene = Path(self.scene)
         if self.hdri is not None:
             self.hdri = Path(self.hdri)
-        if self.sequence:  # one layout holds the whole sequence
+        self.scenarios = tuple(self.scenarios)
+        n = len(self.scenarios)
+        if self.sequence and n and self.num_images % n == 0:  # one layout per drive
+            self.images_per_layout = self.num_images // n
+        elif self.sequence:  # one layout holds the whole sequence
             self.images_per_layout = max(self.images_per_layout, self.num_images)
         self.validate()
 
@@ -143,6 +156,19 @@ class RenderSettings:
             bad(f"--fps must be a positive number of frames per second, got {self.fps}")
         if not (math.isfinite(self.robot_speed) and self.robot_speed > 0):
             bad(f"--speed must be a positive robot speed in m/s, got {self.robot_speed}")
+        unknown = [name for name in self.scenarios if name not in SCENARIOS]
+        if unknown:
+            bad(f"unknown scenario {unknown[0]!r}; valid scenarios: {', '.join(SCENARIOS)}")
+        if self.scenarios and not self.sequence:
+            bad("--scenario sets the drives of a --sequence render; add --sequence or drop it")
+        if self.scenarios and self.num_images % len(self.scenarios):
+            bad(f"{len(self.scenarios)} scenario drives need a frame count that is a multiple "
+                f"of {len(self.scenarios)}, got {self.num_images} images in all")
+
+    @property
+    def frames_per_drive(self) -> int:
+        """Frames of one drive: ``num_images`` split over the scenario drives, else all."""
+        return self.num_images // len(self.scenarios) if self.scenarios else self.num_images
 
     def layout_of(self, image: int) -> int:
         return image // self.images_per_layout
@@ -200,6 +226,17 @@ def _is_blend_file(path: Path) -> bool:
     except OSError:
         return True  # unreadable: Blender's (or the guard's) error names it
     return head.startswith(BLEND_MAGICS)
+
+
+def parse_scenarios(text: str) -> tuple[str, ...]:
+    """``"crossing,standing"`` -> ("crossing", "standing"); every name one of SCENARIOS."""
+    names = tuple(v.strip() for v in text.split(","))
+    for name in names:
+        if name not in SCENARIOS:
+            shown = repr(name) if name else "'' (an empty name)"
+            raise RenderError(f"--scenario: unknown scenario {shown}; valid scenarios: "
+                              f"{', '.join(SCENARIOS)}")
+    return names
 
 
 def parse_people(text: str) -> tuple[int, int]:
