@@ -24,7 +24,7 @@ from riskmap.data.coco_builder import SPLIT_BY, DatasetBuildError  # noqa: E402
 from riskmap.experiments.cluster import ClusterError  # noqa: E402
 from riskmap.experiments.demo import DEMO_PRESETS, run_demo  # noqa: E402
 from riskmap.experiments.demo_checks import check_demo_settings  # noqa: E402
-from riskmap.render.settings import RenderError, parse_people  # noqa: E402
+from riskmap.render.settings import RenderError, parse_people, parse_scenarios  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -58,8 +58,11 @@ def main(argv=None) -> int:
                    help="also write a small palette copy of the gallery here (maintainers "
                    "refreshing the README: docs/demo_gallery.png); default: none")
     p.add_argument("--sequence-frames", type=int, default=d.sequence_frames,
-                   help="frames of the robot drive fused into the costmap video (default "
-                   f"{d.sequence_frames}; 0 = none)")
+                   help="frames of each scenario drive (Tables 3 and 4, the drive video; "
+                   f"default {d.sequence_frames}; 0 = none)")
+    p.add_argument("--scenarios", default=",".join(d.scenarios), metavar="NAME[,NAME...]",
+                   help="scenario drives to render, one layout each (default "
+                   f"{','.join(d.scenarios)}; tools/render_dataset.py --scenario)")
     p.add_argument("--readme-strip", type=Path, default=d.readme_strip, metavar="PNG",
                    help="also write a palette copy of the costmap video's frame strip here "
                    "(maintainers: docs/demo_costmap_strip.png); default: none")
@@ -78,7 +81,8 @@ def main(argv=None) -> int:
                                 people=parse_people(a.people), gallery_images=a.gallery_images,
                                 sweep_opts=a.opts, cpus_per_run=a.cpus_per_run,
                                 readme_png=a.readme_png, sequence_frames=a.sequence_frames,
-                                readme_strip=a.readme_strip)
+                                readme_strip=a.readme_strip,
+                                scenarios=parse_scenarios(a.scenarios))
         check_demo_settings(s)  # every option, before minutes of rendering
         watch_output(s.out)
         summary = run_demo(s)

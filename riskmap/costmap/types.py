@@ -88,7 +88,9 @@ class CostmapFrame:
     (objects with ``x``, ``y`` m and optional ``vx``, ``vy`` m/s, ``heading`` rad,
     ``track_id``; e.g. :class:`~riskmap.costmap.social.Human`) and, for the video's class
     colours, the :class:`~riskmap.costmap.obstacle_layer.ObstacleGrid` of the marks (or None). Any
-    object with these attributes will do (e.g. a ``fusion.FusedFrame``)."""
+    object with these attributes will do (e.g. a ``fusion.FusedFrame``). Optional, for the
+    video: ``paths`` (``"classic"``/``"semantic"`` -> (N, 2) world m, a path planned on that
+    map) and ``truth_people`` ((P, 2) world m, the people's true floor positions)."""
 
     t_s: float
     grid: GridSpec
@@ -97,6 +99,8 @@ class CostmapFrame:
     robot: object = None
     humans: tuple = ()
     obstacles: object = None
+    paths: dict | None = None
+    truth_people: np.ndarray | None = None
 
 
 def check_detections(detections: list[Detection], depth: np.ndarray) -> None:

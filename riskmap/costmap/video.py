@@ -55,6 +55,8 @@ from riskmap.utils.atomic import atomic_path, write_bytes
 log = logging.getLogger(__name__)
 
 COST_LABEL = "cost (costmap_2d)"  # the colour bar's
+PLAN_COLOR = "tab:cyan"  # a path planned on the panel's map (frame.paths)
+TRUTH_COLOR = "magenta"  # the people's true positions (frame.truth_people)
 
 VIDEO_SIZE = (1280, 720)  # pixels; multiples of 16, as H.264's macroblocks want
 MAX_PANEL_CELLS = 640  # larger grids are max-pooled to at most this many cells a side
@@ -153,7 +155,10 @@ def _legend_entries(names: Sequence[str], colors: dict, params) -> list:
             (Line2D([], [], color=ROBOT_COLOR, marker="+", mew=2.5, markersize=10, lw=1.5),
              "robot, path"),
             (Line2D([], [], color=PERSON_COLOR, marker="o", markersize=5, lw=1.2),
-             "person, track, motion")]
+             "person, track, motion"),
+            (Line2D([], [], color=PLAN_COLOR, lw=1.8), "planned path"),
+            (Line2D([], [], marker="o", markersize=9, markerfacecolor="none",
+                    markeredgecolor=TRUTH_COLOR, mew=1.5, linestyle="none"), "true person")]
     return out
 
 
@@ -171,6 +176,9 @@ class _Panel:
                              linestyle="none")[0]
         self.people = ax.plot([], [], marker="o", color=PERSON_COLOR, markersize=5,
                               markeredgecolor="w", linestyle="none")[0]
+        self.plan = ax.plot([], [], color=PLAN_COLOR, lw=1.8, alpha=0.9)[0]
+        self.truth = ax.plot([], [], marker="o", markersize=9, markerfacecolor="none",
+                             markeredgecolor=TRUTH_COLOR, mew=1.5, linestyle="none")[0]
         self.arrows: list = []
         ax.set_aspect("equal")
         ax.tick_params(labelsize=7)
@@ -182,8 +190,13 @@ class _Panel:
                                          length * math.sin(heading), color=color, width=0.03,
                                          length_includes_head=True))
 
-    def update(self, frame, costs: np.ndarray, history: _History) -> None:
+    def update(self, frame, costs: np.ndarray, history: _History, plan=None) -> None:
         grid = frame.grid
+        plan = np.asarray(plan if plan is not None else np.empty((0, 2)), float).reshape(-1, 2)
+        self.plan.set_data(plan[:, 0], plan[:, 1])
+        truth = getattr(frame, "truth_people", None)
+        truth = np.asarray(truth if truth is not None else np.empty((0, 2)), float)
+        self.truth.set_data(truth.reshape(-1, 2)[:, 0], truth.reshape(-1, 2)[:, 1])
         rgb = _panel_rgb(costs, getattr(frame, "obstacles", None), self.colors)
         if self.image is None:
             self.image = self.ax.imshow(rgb, origin="lower", extent=grid.extent,
@@ -269,8 +282,9 @@ class FrameRenderer:
             self.axes[1].set_title("semantic: margin per safety class", fontsize=10)
             self._panels = [_Panel(ax, self.colors) for ax in self.axes]
         self.history.add(frame)
-        self._panels[0].update(frame, frame.classic, self.history)
-        self._panels[1].update(frame, frame.semantic, self.history)
+        paths = getattr(frame, "paths", None) or {}
+        self._panels[0].update(frame, frame.classic, self.history, paths.get("classic"))
+        self._panels[1].update(frame, frame.semantic, self.history, paths.get("semantic"))
         head = f"{self.title}   " if self.title else ""
         self._time.set_text(f"{head}t = {float(frame.t_s):6.2f} s")
         self.fig.canvas.draw()
@@ -395,10 +409,11 @@ def strip_figure(frames: Sequence, *, count: int = 4, params=None, title: str = 
                 k += 1
             f = frames[pick]
             _check(f, pick)
+            paths = getattr(f, "paths", None) or {}
             for row, (costs, name) in enumerate(((f.classic, "classic"),
                                                  (f.semantic, "semantic"))):
                 ax = axes[row][col]
-                _Panel(ax, colors).update(f, costs, history)
+                _Panel(ax, colors).update(f, costs, history, paths.get(name))
                 ax.set_title(f"{name}, t = {float(f.t_s):.1f} s", fontsize=9)
         entries = _legend_entries(names, colors, params)
         fig.legend([e for e, _ in entries], [t for _, t in entries], loc="outside lower center",
@@ -447,7 +462,8 @@ class StripWriter(StreamWriter):
         k = len(self._kept)
         self._kept.append(
             CostmapFrame(f.t_s, f.grid, f.semantic.copy(), f.classic.copy(), f.robot,
-                         tuple(f.humans), f.obstacles) if k in self.picks
+                         tuple(f.humans), f.obstacles, getattr(f, "paths", None),
+                         getattr(f, "truth_people", None)) if k in self.picks
             else CostmapFrame(f.t_s, f.grid, None, None, f.robot, tuple(f.humans)))
 
     def close(self) -> Path:

@@ -324,6 +324,16 @@ def cpu_amp_opts(opts: list[str] | tuple[str, ...] = ()) -> list[str]:
     return ["SOLVER.AMP.ENABLED", "True"]
 
 
+def cpu_kind(opts: list[str] | tuple[str, ...] = ()) -> str:
+    """How a CPU preset trains on this machine with the overrides ``opts``: "bf16 autocast"
+    (native bfloat16, :func:`cpu_amp_opts`) or "float32"; Table 2 differs between the two."""
+    amp = list(opts)[1::2][list(opts)[::2].index("SOLVER.AMP.ENABLED")] \
+        if "SOLVER.AMP.ENABLED" in list(opts)[::2] else None
+    if amp is not None:
+        return "bf16 autocast" if str(amp).lower() == "true" else "float32"
+    return "bf16 autocast" if cpu_amp_opts(opts) else "float32"
+
+
 def clip_full_model(optimizer: torch.optim.Optimizer, max_norm: float,
                     norm_type: float = 2.0) -> torch.optim.Optimizer:
     """Make ``optimizer.step`` first scale all its gradients to one global norm <= max_norm.

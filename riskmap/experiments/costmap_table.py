@@ -45,7 +45,7 @@ from riskmap.costmap.sequence import (
 )
 from riskmap.costmap.types import Detection, FrameError
 from riskmap.data.datasets import discover
-from riskmap.data.sequence import Sequence, read_sequence
+from riskmap.data.sequence import Sequence, find_sequences, read_sequence
 from riskmap.engine.bootstrap import INFERENCE_DIR, interval, resample_counts
 from riskmap.engine.operating_points import OperatingPoints, run_operating_points
 from riskmap.engine.predictor import RunPredictor
@@ -587,8 +587,6 @@ def log_table3(run, df: pd.DataFrame) -> None:
 def drive_folders(drives) -> list[Path]:
     """Every drive (layout folder with ``sequence.json``) of ``drives``: layout folders, or
     render folders holding several (a ``--scenario`` render), in the order given."""
-    from riskmap.data.sequence import find_sequences
-
     out: list[Path] = []
     for d in [drives] if isinstance(drives, (str, os.PathLike)) else list(drives):
         out += find_sequences(d)

@@ -13,7 +13,6 @@ pipeline works, not the paper's results (those need GPUs and COCO weights:
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import sys
@@ -22,6 +21,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pandas as pd
 from PIL import Image
 
 from riskmap import render
@@ -35,19 +35,38 @@ from riskmap.costmap.frame import (
     save_costmaps,
     write_costmap_outputs,
 )
-from riskmap.costmap.params import CostmapParams
-from riskmap.costmap.sequence import run_detector
-from riskmap.costmap.video import sequence_video
+from riskmap.costmap.params import CostmapParams, load_params
 from riskmap.data.coco_builder import build_coco, coco_image_root
+from riskmap.data.sequence import read_sequence
 from riskmap.engine.predictor import RunPredictor
 from riskmap.engine.run_files import run_names
+from riskmap.engine.training import cpu_kind
 from riskmap.experiments import gallery, sweep
-from riskmap.experiments.costmap_table import CostmapTableError, evaluate_sweep, write_table3
+from riskmap.experiments.costmap_table import (
+    CostmapTableError,
+    Table3Scorer,
+    drive_folders,
+    sweep_passes,
+    sweep_runs,
+    write_table3,
+)
 from riskmap.experiments.curves import CurvesError, write_curves
+from riskmap.experiments.drive_video import DriveVideo
+from riskmap.experiments.navigation_table import (
+    GROUND_TRUTH,
+    NavigationScorer,
+    NavigationTableError,
+    write_table4,
+)
+from riskmap.experiments.operating_points import (
+    OperatingPointError,
+    choose_for_runs,
+    val_images,
+)
 from riskmap.experiments.tables import write_tables
 from riskmap.experiments.tables.summary import log_summary, summary_enabled
 from riskmap.render.settings import PEOPLE
-from riskmap.utils.atomic import atomic_path, write_json
+from riskmap.utils.atomic import atomic_path, write_json, write_text
 
 PRESET = "cpu"
 
@@ -77,8 +96,10 @@ class DemoSettings:
     # People per layout of the built-in scene; 8-14 (tools/demo.py --people 8,14) lifted the
     # person class but lowered others in one run (docs/cpu_recipe.md, section 7).
     people: tuple[int, int] = PEOPLE
-    # Counts: 96 held-out renders that no training sees (no validation split).
-    split: str = "192,0,96"
+    # Counts: 192 train, 24 validation (the operating points are chosen there; no table uses
+    # them) and 72 held-out test renders. The split's permutation is the same as 192,0,96's,
+    # so the training renders and the runs are too; 24 of the old 96 test renders moved.
+    split: str = "192,24,72"
     # "image" (as the paper's: held-out renders are other views of the training layouts) or
     # "layout" (held-out renders show layouts that no training render shows).
     split_by: str = "image"
@@ -101,12 +122,18 @@ class DemoSettings:
     # counted over both stages; 0 = only the final one). Each costs one pass over the test set:
     # every 168 of the 336 iterations, two points per run.
     eval_period: int = 168
-    # The costmap over time: a robot drive of this many frames at ``sequence_fps`` through one
-    # layout (render seed ``seed``), fused from its ground truth into a video (0 = skipped).
+    # The costmap over time: one robot drive per scenario (riskmap.render.scenarios: people
+    # placed relative to the robot's path), this many frames each at ``sequence_fps`` (render
+    # seed ``seed``); Table 3's drive section, Table 4's drive problems and the videos use
+    # them (0 = skipped).
     sequence_frames: int = 30
     sequence_fps: float = 5.0
-    # Marking and clearing ranges of the drive's fused map (m). Nav2's defaults, 2.5 and 3.0,
-    # mark nothing on this drive: its aisle keeps the racks and carts farther away.
+    scenarios: tuple[str, ...] = ("crossing", "head_on", "standing", "narrow_aisle")
+    # The drive whose videos and strips the demo writes (its index in ``scenarios``).
+    video_scenario: int = 0
+    # Marking and clearing ranges of the drives' fused maps (m). Nav2's defaults, 2.5 and 3.0,
+    # keep only what is within 2.5 m: a person 3 m ahead would mark nothing. The demo writes
+    # them into <out>/costmap.yaml, which the README's commands pass as --params.
     sequence_ranges: tuple[float, float] = (8.0, 10.0)
     # A palette copy of the video's frame strip for the README (docs/demo_costmap_strip.png).
     readme_strip: Path | None = None
@@ -208,14 +235,26 @@ def table_phase(s: DemoSettings) -> dict:
     return out
 
 
-def summary_phase(s: DemoSettings, tables: dict, curves: Path | None) -> str | None:
-    """The sweep's wandb summary run (Table 2 of boxes and masks, the curves), in the runs'
-    ``wandb/`` tree: how every sweep ends."""
+def summary_phase(s: DemoSettings, tables: dict, curves: Path | None,
+                  frames: dict | None = None, outputs: dict | None = None) -> str | None:
+    """The sweep's wandb summary run (Table 2 of boxes and masks, the curves; Tables 3 and 4,
+    the gallery, the costmap and navigation figures and the drive video when there), in the
+    runs' ``wandb/`` tree: how every sweep ends."""
     if not summary_enabled(s.out):
         print("wandb: the runs do not log to wandb (RISKMAP.WANDB), no summary run")
         return None
+    outputs = outputs or {}
+    media = {key: outputs[name] for key, name in (
+        ("gallery", "gallery"), ("costmap_figure", f"costmap_{COSTMAP_RUN}_figure"),
+        ("navigation_example", "table4_example"),
+        ("operating_points", "operating_points_figure"),
+        ("drive_video", f"costmap_drive_{COSTMAP_RUN}_video")) if name in outputs}
+    config = {"preset": s.preset, "images": s.images, "split": s.split, "seed": s.seed,
+              "resolution": f"{s.width}x{s.height}", "scenarios": list(s.scenarios),
+              "training": cpu_kind(s.sweep_opts)}
     line = log_summary(s.out, {"table2": tables["frame"], "table2_mask": tables["mask_frame"]},
-                       {"png": curves, "csv": curves.with_suffix(".csv")} if curves else None)
+                       {"png": curves, "csv": curves.with_suffix(".csv")} if curves else None,
+                       results=frames or {}, media=media, config=config)
     print(f"{line}; upload everything: wandb sync {s.out}/wandb/offline-run-*")
     return line
 
@@ -271,10 +310,23 @@ def _costmap_run(s: DemoSettings) -> Path | None:
     return run
 
 
-def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path) -> dict:
+def costmap_params_file(s: DemoSettings) -> Path:
+    """``<out>/costmap.yaml``: the demo's costmap parameters (the drives' ranges), which the
+    demo uses and the README's commands pass as ``--params``."""
+    obstacle_range, raytrace_range = s.sequence_ranges
+    path = s.out / "costmap.yaml"
+    write_text(path, "# make demo's costmap parameters (tools/costmap.py, eval_costmap.py, "
+               "eval_navigation.py --params)\n"
+               f"obstacle_max_range: {obstacle_range:g}\nraytrace_max_range: "
+               f"{raytrace_range:g}\n")
+    return path
+
+
+def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path, params: CostmapParams
+                  ) -> dict:
     """Classic vs semantic costmap of a held-out render in which static, dynamic and human
     obstacles all lie inside the map (the first one if none does), from its ground truth and
-    from the safety run's detections (``<stem>_safety_plain_*``)."""
+    from the safety run's detections at its operating points (``<stem>_safety_plain_*``)."""
     layouts = {p.name: p.parent.parent for p in raw.glob("layout_*/images/*.png")}
     frames = [(layouts[img.name], img.stem) for img in held_out_images(dataset_dir)]
     choice = pick_contrast_frame(frames)
@@ -286,81 +338,119 @@ def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path) -> dict:
         raw_dir, stem = choice.raw_dir, choice.stem
         counts = ", ".join(f"{n} {c}" for c, n in choice.counts.items())
         print(f"costmap: held-out render {stem} ({counts} inside the map)")
-    out = write_costmap_outputs(raw_dir, stem, s.out / "costmap")
+    out = write_costmap_outputs(raw_dir, stem, s.out / "costmap", params=params)
     run = _costmap_run(s)
     if run is not None:
-        predictor = RunPredictor(run, score_thresh=TABLE3_SCORE)
+        predictor = RunPredictor.for_costmap(run)
         camera, depth, _ = ground_truth_frame(raw_dir, stem)
         dets = detections_from_run(predictor, read_image(Path(raw_dir) / "images" /
                                                          f"{stem}.png"))
-        result = costmap_from_frame(dets, depth, camera)
+        result = costmap_from_frame(dets, depth, camera, params=params)
         paths = save_costmaps(result, s.out / "costmap", f"{stem}_{COSTMAP_RUN}",
-                              title=f"frame {stem}: {COSTMAP_RUN} (score >= {TABLE3_SCORE})")
+                              title=f"frame {stem}: {COSTMAP_RUN} "
+                                    f"({predictor.operating_points.describe()})")
         out.update({f"{COSTMAP_RUN}_{k}": v for k, v in paths.items()})
     return out
 
 
-def sequence_phase(s: DemoSettings) -> dict:
-    """Renders a short robot drive and writes the classic and semantic costmaps over time
-    (``<out>/costmap/sequence.mp4`` and its frame strip) with the tracker's velocity error."""
-    raw = s.out / "sequence_raw"
+def operating_points_phase(s: DemoSettings, datasets: Path, plan) -> dict:
+    """Each finished run's score thresholds per safety class, chosen on the validation split
+    (``<run>/operating_points.json``), and the safety runs' coverage / over-cost figures."""
+    runs = {r.name: Path(r.output_dir) for r in plan.runs if r.finished}
+    if not runs:
+        print("operating points: no finished run, skipped", file=sys.stderr)
+        return {}
+    try:
+        images = val_images(preset_dataset(s.preset), datasets)
+    except OperatingPointError as e:
+        print(f"operating points: {e}; the runs keep a score of 0.5", file=sys.stderr)
+        return {}
+    out = choose_for_runs(runs, images, figure_runs=[COSTMAP_RUN])
+    for name, res in out.items():
+        th = ", ".join(f"{c} >= {t:g}" for c, t in res["thresholds"].items())
+        print(f"operating points: {name}: {th} ({len(images)} validation images)")
+    fig = runs.get(COSTMAP_RUN, Path()) / "operating_points.png"
+    return {"operating_points_figure": fig} if fig.is_file() else {}
+
+
+def scenarios_phase(s: DemoSettings) -> Path:
+    """One robot drive per scenario (``s.scenarios``), ``s.sequence_frames`` frames each,
+    into ``<out>/scenarios/layout_NNNN`` (skipped when done)."""
+    raw = s.out / "scenarios"
     marker = _done_marker(raw)
     if not marker.is_file():
-        render.render_dataset(raw, num_images=s.sequence_frames, resolution=(s.width, s.height),
-                              samples=s.samples, denoise=s.denoise,
-                              denoise_prefilter=s.denoise_prefilter, seed=s.seed,
-                              people=s.people, sequence=True, fps=s.sequence_fps)
-        write_json(marker, {"frames": s.sequence_frames, "fps": s.sequence_fps})
-    obstacle_range, raytrace_range = s.sequence_ranges
-    params = dataclasses.replace(CostmapParams(), obstacle_max_range=obstacle_range,
-                                 raytrace_max_range=raytrace_range)
-    media = sequence_video(raw, s.out / "costmap" / "sequence.mp4",
-                           s.out / "costmap" / "sequence_strip.png", params=params,
-                           title="demo drive (ground truth)", video_size=(960, 544),
-                           strip_count=4)
-    print(f"costmap over time: {media['frames']} frames; tracking velocity error: "
-          f"{media['tracking'].describe()}")
-    out = {"video": media["video"], "strip": media["strip"]}
-    run = _costmap_run(s)
-    if run is not None:
-        detect = run_detector(RunPredictor(run, score_thresh=TABLE3_SCORE))
-        model = sequence_video(raw, s.out / "costmap" / f"sequence_{COSTMAP_RUN}.mp4",
-                               s.out / "costmap" / f"sequence_{COSTMAP_RUN}_strip.png",
-                               params=params, detect=detect, video_size=(960, 544),
-                               title=f"demo drive ({COSTMAP_RUN}, score >= {TABLE3_SCORE})",
-                               strip_count=4)
-        out.update({f"{COSTMAP_RUN}_video": model["video"],
-                    f"{COSTMAP_RUN}_strip": model["strip"]})
-        if s.readme_strip is not None:
-            write_small_png(model["strip"], s.readme_strip.with_name(
-                s.readme_strip.stem + f"_{COSTMAP_RUN}.png"))
-    if s.readme_strip is not None:
-        write_small_png(media["strip"], s.readme_strip)
-    return out
+        render.render_dataset(raw, num_images=s.sequence_frames * len(s.scenarios),
+                              resolution=(s.width, s.height), samples=s.samples,
+                              denoise=s.denoise, denoise_prefilter=s.denoise_prefilter,
+                              seed=s.seed, sequence=True, fps=s.sequence_fps,
+                              scenarios=tuple(s.scenarios))
+        write_json(marker, {"frames": s.sequence_frames, "fps": s.sequence_fps,
+                            "scenarios": list(s.scenarios)})
+    return raw
 
 
-# Detections below this score label nothing (the costmap tool's default).
+# The score of a detection without operating points (the costmap tool's default).
 TABLE3_SCORE = 0.5
 
 
-def table3_phase(s: DemoSettings, datasets: Path) -> dict:
-    """Table 3: every run's costmap against its ground truth on the held-out renders, and the
-    plain runs' over the fused drive (the drive's ranges)."""
-    obstacle_range, raytrace_range = s.sequence_ranges
-    params = dataclasses.replace(CostmapParams(), obstacle_max_range=obstacle_range,
-                                 raytrace_max_range=raytrace_range)
-    drive = s.out / "sequence_raw" / "layout_0000"
-    try:
-        df = evaluate_sweep(s.out, params=params, datasets=datasets,
-                            drive=drive if s.sequence_frames else None,
-                            score_thresh=TABLE3_SCORE,
-                            drive_runs=[n for n in run_names() if n.endswith("_plain")])
-    except CostmapTableError as e:
-        print(f"table3: {e}", file=sys.stderr)
+def evaluation_phase(s: DemoSettings, datasets: Path, params: CostmapParams,
+                     drives: Path | None) -> dict:
+    """Table 3 (costmaps against their ground truth) and Table 4 (paths planned on them, scored
+    on the ground truth) in one pass over the held-out renders and the scenario drives (the
+    safety run detecting on them), with the drive video and strip of one scenario from the
+    ground truth and from the safety run, the paths planned on them drawn."""
+    runs = sweep_runs(s.out) if any((s.out / n / "results.json").is_file()
+                                    for n in run_names()) else {}
+    if not runs:
+        print("tables 3 and 4: no finished run, skipped", file=sys.stderr)
         return {}
-    out = write_table3(df, s.out / "table3.tex")
-    print(out["md"].read_text())
-    return {"table3_tex": out["tex"], "table3_md": out["md"], "table3_csv": out["csv"]}
+    drive_runs = [COSTMAP_RUN] if COSTMAP_RUN in runs else [next(iter(runs))]
+    table3 = Table3Scorer(params)
+    navigation = NavigationScorer(figure_run=drive_runs[0])
+    scorers: list = [table3, navigation]
+    videos = []
+    if drives is not None:
+        folders = drive_folders(drives)
+        drive = folders[min(s.video_scenario, len(folders) - 1)]
+        name = drive.name
+        scenario = read_sequence(drive).scenario or name
+        for semantic, tag in ((GROUND_TRUTH, "truth"), (drive_runs[0], drive_runs[0])):
+            videos.append((tag, DriveVideo(
+                drive, semantic, s.out / "costmap" / f"drive_{tag}.mp4",
+                s.out / "costmap" / f"drive_{tag}_strip.png", planner=navigation,
+                params=params, fps=s.sequence_fps,
+                title=f"{scenario} drive "
+                      f"({'ground truth' if semantic == GROUND_TRUTH else semantic})")))
+        scorers += [v for _, v in videos]
+    try:
+        sweep_passes(s.out, scorers, params=params, datasets=datasets, drive=drives,
+                     drive_runs=drive_runs)
+    except (CostmapTableError, NavigationTableError) as e:
+        for _, v in videos:
+            v.abort()
+        print(f"tables 3 and 4: {e}", file=sys.stderr)
+        return {}
+    out: dict = {}
+    for tag, v in videos:
+        media = v.close()
+        out[f"costmap_drive_{tag}_video"] = media["video"]
+        out[f"costmap_drive_{tag}_strip"] = media["strip"]
+        if s.readme_strip is not None:
+            write_small_png(media["strip"], s.readme_strip.with_name(
+                s.readme_strip.stem + ("" if tag == "truth" else f"_{tag}") + ".png"))
+    df3 = table3.frame()
+    t3 = write_table3(df3, s.out / "table3.tex")
+    print(t3["md"].read_text())
+    df4 = navigation.frame()
+    t4 = write_table4(df4, pd.DataFrame(navigation.records), s.out / "table4.tex")
+    print(t4["md"].read_text())
+    example = navigation.write_example(s.out / "table4_example.png")
+    out.update(table3_tex=t3["tex"], table3_md=t3["md"], table3_csv=t3["csv"],
+               table4_tex=t4["tex"], table4_md=t4["md"], table4_csv=t4["csv"],
+               table4_problems=t4["problems"], frames={"table3": df3, "table4": df4})
+    if example is not None:
+        out["table4_example"] = example
+    return out
 
 
 def curves_phase(s: DemoSettings) -> Path | None:
@@ -379,34 +469,43 @@ def run_demo(s: DemoSettings | None = None) -> dict:
     phases = Phases()
     raw, datasets = s.out / "raw", s.out / "datasets"
     outputs: dict[str, Path | str] = {}
-    with phases.phase(f"1/6 render {s.images} images ({s.width}x{s.height})"):
+    with phases.phase(f"1/7 render {s.images} images ({s.width}x{s.height})"):
         outputs["renders"] = render_phase(s, raw)
-    with phases.phase("2/6 build COCO annotations (every grouping)"):
+    with phases.phase("2/7 build COCO annotations (every grouping)"):
         dataset_dir = build_phase(s, raw, datasets)
         outputs["annotations"] = dataset_dir / "annotations"
-    with phases.phase("3/6 sweep: six CPU runs (local executor)"):
+    with phases.phase("3/7 sweep: six CPU runs (local executor)"):
         plan = sweep_phase(s, datasets)
         outputs["runs"] = plan.folder
-    with phases.phase("4/6 Table 2 of boxes and of masks (tex, md, csv), learning curves"):
+    with phases.phase("4/7 Table 2 of boxes and of masks (tex, md, csv), learning curves"):
         tables = table_phase(s)
         curves = curves_phase(s)
         if curves:
             outputs["curves"] = curves
         outputs.update(table_tex=tables["tex"], table_md=tables["md"], table_csv=tables["csv"],
                        table_mask_md=tables["mask_md"])
-    with phases.phase("5/6 galleries: renders, predictions on held-out renders"):
+    with phases.phase("5/7 galleries: renders, predictions on held-out renders"):
         outputs["render_gallery"] = render_gallery_phase(s, raw)
         gallery = gallery_phase(s, dataset_dir, plan)
         if gallery:
             outputs["gallery"] = gallery
             outputs["gallery_html"] = gallery.with_suffix(".html")
-    with phases.phase("6/6 costmap figure, costmap over time (video), Table 3"):
-        outputs.update({f"costmap_{k}": v for k, v in costmap_phase(s, dataset_dir, raw).items()})
-        if s.sequence_frames:
-            outputs.update({f"costmap_{k}": v for k, v in sequence_phase(s).items()})
-        outputs.update(table3_phase(s, datasets))
-    with phases.phase("wandb summary run of the sweep (Table 2 of boxes and masks, curves)"):
-        if summary_phase(s, tables, curves):
+    with phases.phase("6/7 operating points: score thresholds chosen on the validation split"):
+        outputs.update(operating_points_phase(s, datasets, plan))
+    results: dict = {}
+    with phases.phase("7/7 costmap figure, scenario drives, Tables 3 and 4, drive videos"):
+        params_file = costmap_params_file(s)
+        outputs["costmap_params"] = params_file
+        params = load_params(params_file)
+        outputs.update({f"costmap_{k}": v for k, v in
+                        costmap_phase(s, dataset_dir, raw, params).items()})
+        drives = scenarios_phase(s) if s.sequence_frames else None
+        if drives is not None:
+            outputs["scenario_drives"] = drives
+        results = evaluation_phase(s, datasets, params, drives)
+        outputs.update({k: v for k, v in results.items() if k != "frames"})
+    with phases.phase("wandb summary run of the sweep (Tables 2, 3 and 4, curves, figures)"):
+        if summary_phase(s, tables, curves, results.get("frames", {}), outputs):
             outputs["wandb"] = s.out / "wandb"
     unfinished = [r.name for r in plan.runs if not r.finished]
     summary = {"outputs": {k: str(v) for k, v in outputs.items()}, "times": phases.times,

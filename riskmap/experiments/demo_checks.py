@@ -38,8 +38,10 @@ def check_demo_settings(s) -> None:
                   progress=False)
     RenderSettings(**render)
     if s.sequence_frames:
-        RenderSettings(**{**render, "out": s.out / "sequence", "num_images": s.sequence_frames,
-                          "sequence": True, "fps": s.sequence_fps})
+        RenderSettings(**{**render, "out": s.out / "scenarios",
+                          "num_images": s.sequence_frames * max(1, len(s.scenarios)),
+                          "sequence": True, "fps": s.sequence_fps,
+                          "scenarios": tuple(s.scenarios)})
     split = parse_split(s.split)
     if not split.fractions and sum(split.values) > s.images:
         raise DatasetBuildError(f"--split {split} asks for {sum(split.values)} images but "

@@ -42,6 +42,7 @@ import numpy as np
 import pandas as pd
 
 from riskmap.costmap.geometry import GridSpec
+from riskmap.costmap.inflation import INSCRIBED, LETHAL
 from riskmap.engine.bootstrap import interval, resample_counts
 from riskmap.experiments.costmap_table import (
     CLASSIC,
@@ -51,13 +52,20 @@ from riskmap.experiments.costmap_table import (
     lookup_pairs,
     sweep_passes,
 )
+from riskmap.navigation.figure import write_paths_figure
 from riskmap.navigation.planner import (
     DEFAULT_PARAMS,
     GridPlanner,
     PlannerParams,
     as_cell,
 )
-from riskmap.navigation.scoring import TruthScene, draw_goals, passes_person, score_path
+from riskmap.navigation.scoring import (
+    TruthScene,
+    distance_to,
+    draw_goals,
+    passes_person,
+    score_path,
+)
 from riskmap.utils.atomic import write_text
 
 GROUND_TRUTH = "ground truth"
@@ -109,6 +117,12 @@ class NavigationScorer:
     figure_run: str | None = None
     records: list[dict] = field(default_factory=list)
     example: Example | None = None
+    # the last drive frame's plans: unit, map -> (N, 2) world xy or None, true people (P, 2)
+    last_drive: dict | None = None
+    # per source: problems left out because the robot already stands where the truth is
+    # inscribed or lethal (a person within the keep-out radius of the pre-rendered robot):
+    # no planner may start there (Smac's "start occupied")
+    start_blocked: dict = field(default_factory=dict)
     _drive_people_checked: set = field(default_factory=set)
 
     def __post_init__(self):
@@ -174,7 +188,7 @@ class NavigationScorer:
         rng = np.random.default_rng([self.seed, zlib.crc32(t.frame.stem.encode())])
         goals = draw_goals(gt.semantic, grid, (robot.x, robot.y), robot.yaw, rng,
                            self.goals_per_frame, self.goal_range)
-        if start is None or not goals:
+        if start is None or not goals or self._blocked(TEST, truth, start, len(goals)):
             return
         passing = [passes_person(start, g, truth, PASS_WITHIN_M) for g in goals]
         maps = self._maps(gt.classic, gt.semantic, {r: m.semantic for r, m in t.maps.items()})
@@ -194,20 +208,31 @@ class NavigationScorer:
                     "--sequence --scenario crossing,...)")
         grid = d.truth.grid
         obstacles = d.truth.obstacles()
-        persons = _discs(grid, [p.positions[k, :2] for p in seq.people.values()],
-                         BODY_RADIUS_M)
+        people_xy = np.array([p.positions[k, :2] for p in seq.people.values()]).reshape(-1, 2)
+        persons = _discs(grid, people_xy, BODY_RADIUS_M)
+        self.last_drive = None
         truth = TruthScene(d.truth.semantic, obstacles.bits != 0, persons,
                            obstacles.mask("static"), grid.resolution)
         start = _cell(grid, d.frame.robot.x, d.frame.robot.y)
         goal = self._drive_goal(d, truth)
-        if start is None or goal is None:
+        if start is None or goal is None or self._blocked(DRIVES, truth, start, 1):
             return
         maps = self._maps(d.truth.classic, d.truth.semantic,
                           {r: f.semantic for r, f in d.maps.items()})
         planned = self._plan(maps, grid.resolution, start, [goal])
         unit = f"{seq.raw.name}/{seq.stems[k]}"
+        self.last_drive = {"unit": unit, "truth_people": people_xy, "paths": {
+            m: None if p[0][0] is None else _world(grid, p[0][0].cells)
+            for m, p in planned.items()}}
         self._score(DRIVES, unit, seq.scenario or "", truth, start, [goal],
                     [passes_person(start, goal, truth, PASS_WITHIN_M)], planned)
+
+    def _blocked(self, source: str, truth: TruthScene, start, problems: int) -> bool:
+        """Whether the truth blocks the start cell (the problems are then left out, counted)."""
+        if truth.costmap[start] not in (INSCRIBED, LETHAL):  # unknown (255) may be left
+            return False
+        self.start_blocked[source] = self.start_blocked.get(source, 0) + problems
+        return True
 
     def _drive_goal(self, d: DriveFrame, truth: TruthScene):
         """The first path point at least DRIVE_AHEAD_M ahead whose truth cost is < 253."""
@@ -250,9 +275,6 @@ class NavigationScorer:
         ex = self.example
         if ex is None:
             return None
-        from riskmap.navigation.figure import write_paths_figure
-        from riskmap.navigation.scoring import distance_to
-
         person_m = distance_to(ex.persons, ex.grid.resolution)
         dist = {m: float(person_m[p[1:, 0], p[1:, 1]].min()) if p is not None and len(p) > 1
                 else float("nan") for m, p in ex.paths.items()}
@@ -263,10 +285,15 @@ class NavigationScorer:
     # ------------------------------------------------------------------------ the table
 
     def frame(self, resamples: int = 1000, seed: int = 0) -> pd.DataFrame:
-        """Table 4's long DataFrame (:func:`table4_frame`)."""
+        """Table 4's long DataFrame (:func:`table4_frame`), with the problems left out for a
+        blocked start as rows of metric ``start_blocked`` (map "-")."""
         if not self.records:
             raise CostmapTableError("Table 4: no problem to plan (no frame had free goals)")
-        return table4_frame(pd.DataFrame(self.records), resamples, seed)
+        df = table4_frame(pd.DataFrame(self.records), resamples, seed)
+        extra = [{"source": src, "subset": "all", "map": "-", "metric": "start_blocked",
+                  "value": float(n), "lo": math.nan, "hi": math.nan, "problems": n,
+                  "frames": 0} for src, n in self.start_blocked.items()]
+        return pd.concat([df, pd.DataFrame(extra)], ignore_index=True) if extra else df
 
 
 def _cell(grid: GridSpec, x: float, y: float):
@@ -275,6 +302,13 @@ def _cell(grid: GridSpec, x: float, y: float):
         return as_cell((row, col), grid.shape)
     except ValueError:
         return None
+
+
+def _world(grid: GridSpec, cells: np.ndarray) -> np.ndarray:
+    """(N, 2) world (x, y) m of cell centres (N, 2) (row, col)."""
+    cells = np.asarray(cells, float).reshape(-1, 2)
+    return np.column_stack([grid.origin_x + (cells[:, 1] + 0.5) * grid.resolution,
+                            grid.origin_y + (cells[:, 0] + 0.5) * grid.resolution])
 
 
 def _discs(grid: GridSpec, centres, radius: float) -> np.ndarray:
@@ -448,12 +482,17 @@ def to_markdown(df: pd.DataFrame) -> str:
             sub = df[(df["source"] == source) & (df["subset"] == subset)]
             if sub.empty:
                 continue
+            if _get(sub, map=CLASSIC, metric="success") is None:
+                continue
             problems = int(_get(sub, map=CLASSIC, metric="success")["problems"])
             frames = int(sub["frames"].iloc[0])
             what = "every problem" if subset == "all" else \
                 f"problems whose straight line passes within {PASS_WITHIN_M:g} m of a person"
+            blocked = _get(df, source=source, metric="start_blocked")
+            left = (f"; {int(blocked['value'])} left out: the robot stood inside the truth's "
+                    "253 cells" if blocked is not None and subset == "all" else "")
             parts.append(f"### Table 4, {source}: {what} ({problems} problems, {frames} "
-                         "frames)\n")
+                         f"frames{left})\n")
             maps = [m for m in dict.fromkeys(sub[sub["metric"] == "success"]["map"])]
             rows = [[m, *(_cell_text(sub, m, k) for k, _ in COLUMNS),
                      _cell_text(sub, m, "plan_ms", False)] for m in maps]
@@ -497,7 +536,7 @@ def to_latex(df: pd.DataFrame, standalone: bool = True) -> str:
     for source in dict.fromkeys(df["source"]):
         for subset in SUBSETS:
             sub = df[(df["source"] == source) & (df["subset"] == subset)]
-            if sub.empty:
+            if _get(sub, map=CLASSIC, metric="success") is None:
                 continue
             problems = int(_get(sub, map=CLASSIC, metric="success")["problems"])
             label = f"tab:navigation-{'test' if source == TEST else 'drives'}-{subset}"

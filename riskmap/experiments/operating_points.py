@@ -22,6 +22,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 
 from riskmap.costmap.frame import (
@@ -33,12 +34,15 @@ from riskmap.costmap.frame import (
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.params import CostmapParams, safety_class_names
 from riskmap.costmap.scoring import TruthMap, pooled
+from riskmap.data.datasets import discover
 from riskmap.engine.operating_points import (
     DEFAULT_SCORE,
     OperatingPoints,
     write_operating_points,
 )
 from riskmap.engine.predictor import RunPredictor
+from riskmap.utils.atomic import atomic_path
+from riskmap.utils.colors import safety_colors
 
 MATCH_IOU = 0.5
 # (cost of a miss, cost of a false detection) per safety class; other classes 1 : 1.
@@ -66,8 +70,6 @@ class ValImage:
 
 def val_images(dataset: str, root=None) -> list[ValImage]:
     """The safety grouping's validation images of ``dataset`` with their true boxes."""
-    from riskmap.data.datasets import discover
-
     name = f"{dataset}_safety_val"
     info = discover(root).get(name)
     if info is None:
@@ -244,14 +246,6 @@ def write_figure(path: str | os.PathLike, curves: dict[str, np.ndarray],
                  points: OperatingPoints, title: str = "",
                  thresholds=CURVE_THRESHOLDS) -> Path:
     """Coverage against over-cost per class along the thresholds, the chosen one marked."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from riskmap.utils.atomic import atomic_path
-    from riskmap.utils.colors import safety_colors
-
     colours = safety_colors()
 
     fig, ax = plt.subplots(figsize=(5.6, 4.2), dpi=120)

@@ -21,7 +21,9 @@ from riskmap.engine.wandb_writer import (
     sweep_wandb_settings,
     wandb_mode,
 )
+from riskmap.experiments.costmap_table import log_table3
 from riskmap.experiments.curves import CurvesError, log_curves, write_curves
+from riskmap.experiments.navigation_table import log_table4
 from riskmap.experiments.tables.formats import write_tables
 from riskmap.experiments.tables.results import Bootstrap
 
@@ -41,16 +43,39 @@ def summary_enabled(sweep_dir: str | os.PathLike) -> bool:
 
 
 def log_summary(sweep_dir: str | os.PathLike, frames: dict[str, pd.DataFrame],
-                curves: dict | None = None) -> str:
-    """Log ``frames`` (wandb key -> Table 2 DataFrame) and ``curves`` (:func:`write_curves`'
-    paths) into the sweep's summary run; returns a line saying where it went."""
+                curves: dict | None = None, results: dict[str, pd.DataFrame] | None = None,
+                media: dict[str, os.PathLike] | None = None, config: dict | None = None
+                ) -> str:
+    """Log ``frames`` (wandb key -> Table 2 DataFrame), ``curves`` (:func:`write_curves`'
+    paths), ``results`` (``table3`` / ``table4``: their long DataFrames), ``media`` (wandb
+    key -> a PNG, or an MP4 logged as ``wandb.Video``) and ``config`` (the sweep's settings)
+    into the sweep's summary run; returns a line saying where it went."""
+    import wandb
+
     run = init_summary_run(sweep_dir)
     try:
+        if config:
+            run.config.update(config, allow_val_change=True)
         for key, frame in frames.items():
             log_table2(run, frame, key)
         if curves is not None:
             log_curves(run, curves["png"], curves["csv"])
-        logged = ", ".join([*frames, *(["curves"] if curves is not None else [])])
+        results = results or {}
+        if "table3" in results:
+            log_table3(run, results["table3"])
+        if "table4" in results:
+            log_table4(run, results["table4"])
+        logged_media = []
+        for key, path in (media or {}).items():
+            path = Path(path)
+            if not path.is_file():
+                continue
+            item = (wandb.Video(str(path), format=path.suffix.lstrip("."))
+                    if path.suffix in (".mp4", ".gif") else wandb.Image(str(path)))
+            run.log({key: item})
+            logged_media.append(key)
+        logged = ", ".join([*frames, *(["curves"] if curves is not None else []), *results,
+                            *logged_media])
         return (f"wandb: {logged} logged into summary run {run.id} of group {run.group} "
                 f"({run.settings.mode}; files in {Path(run.dir).parent})")
     finally:
