@@ -56,3 +56,15 @@ def tiny_sweep(tmp_path_factory):
         cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     return sweep, root / "datasets"
+
+
+@pytest.fixture(scope="session")
+def scenario_drives(tmp_path_factory):
+    """Two tiny real scenario drives (Blender, ``standing`` and ``head_on``, 3 frames each
+    at 64x48, 1 sample) as the demo renders them: the render folder."""
+    from riskmap.experiments import demo
+
+    s = demo.DemoSettings(out=tmp_path_factory.mktemp("scenario_drives"), width=64,
+                          height=48, sequence_frames=3, samples=1,
+                          scenarios=("standing", "head_on"))
+    return demo.scenarios_phase(s)

@@ -176,3 +176,19 @@ def test_outside_its_mask_a_detection_only_widens_margins(method):
             assert got.mask(cls).sum() > ref.mask(cls).sum() > 0, cls
         else:
             assert np.array_equal(got.mask(cls), ref.mask(cls)), cls
+
+
+def test_narrow_from_box_gives_a_rack_with_an_empty_mask_its_static_margin():
+    """A rack detected by its box but with an empty mask (lattices: the 28x28 mask head draws
+    none of its bars) labels nothing by default; with labels.narrow_from_box its box's depth
+    cluster gets the static label."""
+    cam = forward_camera()
+    depth = np.full((H, W), 3.0, np.float32)
+    empty = np.zeros((H, W), bool)
+    det = Detection(empty, "static", 0.9, "rack", (30.0, 15.0, 70.0, 45.0))
+    grid = GridSpec(200, 200, 0.05, -1.0, -5.0)
+    off, _ = obstacles_from_detections([det], depth, cam, grid, CostmapParams())
+    on, _ = obstacles_from_detections(
+        [det], depth, cam, grid, apply_overrides(CostmapParams(), ["labels.narrow_from_box=true"]))
+    assert not off.mask("static").any() and off.mask("default").any()
+    assert on.mask("static").any() and np.array_equal(on.bits != 0, off.bits != 0)

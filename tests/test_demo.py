@@ -57,19 +57,18 @@ def test_gallery_phase_copies_for_the_readme_only_on_request(tmp_path, monkeypat
         assert im.mode == "P" and im.size == (30, 20)
 
 
-def test_scenario_drives_give_tables_3_and_4_and_the_drive_videos(tiny_sweep, tmp_path,
+def test_scenario_drives_give_tables_3_and_4_and_the_drive_videos(tiny_sweep,
+                                                                  scenario_drives, tmp_path,
                                                                   monkeypatch):
     """Two tiny real scenario drives (Blender, 3 frames each at 64x48) and a really trained
     run: one pass writes Table 3 with its drive section, Table 4 with its drive problems and
     the drive's videos (3 frames) and strips; the README copy is written only on request."""
     sweep, datasets = tiny_sweep
+    drives = scenario_drives
+    assert len(list(drives.glob("layout_*/sequence.json"))) == 2
     monkeypatch.chdir(tmp_path)
     s = demo.DemoSettings(out=sweep, width=64, height=48, sequence_frames=3, samples=1,
                           scenarios=("standing", "head_on"))
-    s.out = tmp_path / "drives_demo"
-    drives = demo.scenarios_phase(s)
-    assert len(list(drives.glob("layout_*/sequence.json"))) == 2
-    s.out = sweep
     params = demo.load_params(demo.costmap_params_file(s))
     assert params.obstacle_max_range == 8.0 and params.raytrace_max_range == 10.0
     out = demo.evaluation_phase(s, datasets, params, drives)
@@ -77,12 +76,13 @@ def test_scenario_drives_give_tables_3_and_4_and_the_drive_videos(tiny_sweep, tm
     t4 = out["frames"]["table4"]
     assert {"test frames", "scenario drives"} <= set(t4["source"])
     assert "Table 4, scenario drives" in out["table4_md"].read_text()
+    reader = imageio.get_reader(out["costmap_drive_safety_plain_video"], format="FFMPEG")
+    try:
+        assert reader.count_frames() == 3
+    finally:
+        reader.close()
+    assert "costmap_drive_truth_video" not in out  # the truth's strip only
     for tag in ("truth", "safety_plain"):
-        reader = imageio.get_reader(out[f"costmap_drive_{tag}_video"], format="FFMPEG")
-        try:
-            assert reader.count_frames() == 3
-        finally:
-            reader.close()
         with Image.open(out[f"costmap_drive_{tag}_strip"]) as im:
             assert im.size[0] > im.size[1] > 0
     assert not (tmp_path / "docs").exists()

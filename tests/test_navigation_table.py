@@ -204,3 +204,21 @@ def test_eval_navigation_refuses_bad_settings_writing_nothing(tiny_sweep, tmp_pa
     assert r.returncode == 2 and message in r.stderr, r.stderr
     assert r.stderr.count("error:") == 1 and "Traceback" not in r.stderr
     assert not out.parent.exists() or not any(out.parent.iterdir())
+
+
+def test_a_drive_without_people_is_refused_before_any_work(tiny_sweep, scenario_drives,
+                                                           tmp_path):
+    import json
+    import shutil
+
+    sweep, datasets = tiny_sweep
+    empty = tmp_path / "empty" / "layout_0000"
+    shutil.copytree(scenario_drives / "layout_0000", empty)
+    scene = json.loads((empty / "scene.json").read_text())
+    scene["people"] = {}
+    (empty / "scene.json").write_text(json.dumps(scene))
+    out = tmp_path / "t4" / "table4.tex"
+    r = run_tool("eval_navigation.py", sweep, "--datasets", datasets, "--out", out,
+                 "--drive", empty)
+    assert r.returncode == 2 and "the drive has no people" in r.stderr, r.stderr
+    assert r.stderr.count("error:") == 1 and not out.parent.exists()

@@ -19,7 +19,8 @@ Label methods (``params.labels.method``), pixels in the input image (0-based (ro
 Outside its mask a detection may only widen margins: ``dilated`` and ``box_depth`` grow the
 labels of classes whose margin is at least ``default``'s (inflation radius); a class with a
 narrower margin (static) labels its mask pixels only, so a loose box never shrinks the margin
-of a neighbouring obstacle that the detector missed.
+of a neighbouring obstacle that the detector missed (``labels.narrow_from_box`` lifts that
+rule: racks with empty masks then get their static margin from their box).
 """
 
 from __future__ import annotations
@@ -122,7 +123,8 @@ def frame_points(detections, depth: np.ndarray, camera: Camera, params) -> Frame
     labelled = []
     floor = params.classes[DEFAULT_CLASS].inflation_radius
     for det in detections:
-        grow = det.safety is None or params.inflation(det.safety).inflation_radius >= floor
+        grow = (det.safety is None or params.labels.narrow_from_box
+                or params.inflation(det.safety).inflation_radius >= floor)
         sel = label_pixels(det.mask, det.box, depth, params.labels, grow) & band
         labelled.append((det.safety, xyz[sel]))
     return FramePoints(xyz[band], labelled)

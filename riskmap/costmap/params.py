@@ -132,11 +132,15 @@ LABEL_METHODS = ("mask", "dilated", "box_depth")
 class LabelParams:
     """How a detection labels depth points (:mod:`riskmap.costmap.labels`): ``method`` (one
     of :data:`LABEL_METHODS`), ``depth_tolerance`` (m, ``box_depth``), ``dilate_px``
-    (pixels, ``dilated``)."""
+    (pixels, ``dilated``). ``narrow_from_box``: classes with a narrower margin than
+    ``default``'s (static) also label beyond their mask (``box_depth``, ``dilated``), so a
+    lattice rack whose mask is empty gets its static margin; off by default, as a loose box
+    may then shrink the margin of an obstacle the detector missed (docs/costmap.md)."""
 
     method: str = "box_depth"
     depth_tolerance: float = 0.5
     dilate_px: int = 3
+    narrow_from_box: bool = False
 
     def check(self) -> None:
         if self.method not in LABEL_METHODS:

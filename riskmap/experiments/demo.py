@@ -414,9 +414,11 @@ def evaluation_phase(s: DemoSettings, datasets: Path, params: CostmapParams,
         drive = folders[min(s.video_scenario, len(folders) - 1)]
         name = drive.name
         scenario = read_sequence(drive).scenario or name
+        # the ground truth's strip (the README's), the safety run's video and strip
         for semantic, tag in ((GROUND_TRUTH, "truth"), (drive_runs[0], drive_runs[0])):
+            video = s.out / "costmap" / f"drive_{tag}.mp4" if tag != "truth" else None
             videos.append((tag, DriveVideo(
-                drive, semantic, s.out / "costmap" / f"drive_{tag}.mp4",
+                drive, semantic, video,
                 s.out / "costmap" / f"drive_{tag}_strip.png", planner=navigation,
                 params=params, fps=s.sequence_fps,
                 title=f"{scenario} drive "
@@ -433,8 +435,7 @@ def evaluation_phase(s: DemoSettings, datasets: Path, params: CostmapParams,
     out: dict = {}
     for tag, v in videos:
         media = v.close()
-        out[f"costmap_drive_{tag}_video"] = media["video"]
-        out[f"costmap_drive_{tag}_strip"] = media["strip"]
+        out.update({f"costmap_drive_{tag}_{kind}": path for kind, path in media.items()})
         if s.readme_strip is not None:
             write_small_png(media["strip"], s.readme_strip.with_name(
                 s.readme_strip.stem + ("" if tag == "truth" else f"_{tag}") + ".png"))

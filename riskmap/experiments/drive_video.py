@@ -22,18 +22,20 @@ from riskmap.experiments.navigation_table import GROUND_TRUTH, NavigationScorer
 
 
 class DriveVideo:
-    """Writes the video (and strip) of one drive (its layout folder ``drive``) for map
+    """Writes the video and/or the strip of one drive (its layout folder ``drive``) for map
     ``semantic`` (a run's name or ``GROUND_TRUTH``); ``planner``: the scorer whose plans are
     drawn (None: no paths). Files are complete once :meth:`close` returns (atomic)."""
 
-    def __init__(self, drive: str | os.PathLike, semantic: str, video: str | os.PathLike,
+    def __init__(self, drive: str | os.PathLike, semantic: str,
+                 video: str | os.PathLike | None,
                  strip: str | os.PathLike | None = None, *, planner: NavigationScorer | None =
                  None, params=None, title: str = "", fps: float = 5.0,
                  size: tuple[int, int] = (960, 544), strip_count: int = 4):
         self.drive = Path(drive).resolve()
         self.semantic = semantic
         self.planner = planner
-        self.video = VideoWriter(video, fps=fps, size=size, params=params, title=title)
+        self.video = (VideoWriter(video, fps=fps, size=size, params=params, title=title)
+                      if video is not None else None)
         self._strip_args = (strip, strip_count, params, title)
         self.strip: StripWriter | None = None
         self.paths: dict[str, Path] = {}
@@ -57,17 +59,20 @@ class DriveVideo:
             d.frame.robot, tuple(fused.humans), fused.obstacles(),
             paths={"classic": paths.get(CLASSIC), "semantic": paths.get(self.semantic)},
             truth_people=people)
-        self.video.add(frame)
+        if self.video is not None:
+            self.video.add(frame)
         if self.strip is not None:
             self.strip.add(frame)
 
     def close(self) -> dict[str, Path]:
-        self.paths["video"] = self.video.close()
+        if self.video is not None:
+            self.paths["video"] = self.video.close()
         if self.strip is not None:
             self.paths["strip"] = self.strip.close()
         return self.paths
 
     def abort(self) -> None:
-        self.video.abort()
+        if self.video is not None:
+            self.video.abort()
         if self.strip is not None:
             self.strip.abort()

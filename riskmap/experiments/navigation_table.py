@@ -43,12 +43,14 @@ import pandas as pd
 
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.inflation import INSCRIBED, LETHAL
+from riskmap.data.sequence import read_sequence
 from riskmap.engine.bootstrap import interval, resample_counts
 from riskmap.experiments.costmap_table import (
     CLASSIC,
     CostmapTableError,
     DriveFrame,
     TestFrameMaps,
+    drive_folders,
     lookup_pairs,
     sweep_passes,
 )
@@ -123,7 +125,6 @@ class NavigationScorer:
     # inscribed or lethal (a person within the keep-out radius of the pre-rendered robot):
     # no planner may start there (Smac's "start occupied")
     start_blocked: dict = field(default_factory=dict)
-    _drive_people_checked: set = field(default_factory=set)
 
     def __post_init__(self):
         self.planner.check()
@@ -198,14 +199,8 @@ class NavigationScorer:
 
     def drive_frame(self, d: DriveFrame) -> None:
         seq, k = d.seq, d.k
-        key = str(seq.raw)
-        if key not in self._drive_people_checked:
-            self._drive_people_checked.add(key)
-            if not seq.people:
-                raise NavigationTableError(
-                    f"{seq.raw}: the drive has no people, so Table 4's person figures have "
-                    "nothing to measure; render a scenario drive (tools/render_dataset.py "
-                    "--sequence --scenario crossing,...)")
+        if not seq.people:
+            check_drives([seq.raw])
         grid = d.truth.grid
         obstacles = d.truth.obstacles()
         people_xy = np.array([p.positions[k, :2] for p in seq.people.values()]).reshape(-1, 2)
@@ -228,8 +223,12 @@ class NavigationScorer:
                     [passes_person(start, goal, truth, PASS_WITHIN_M)], planned)
 
     def _blocked(self, source: str, truth: TruthScene, start, problems: int) -> bool:
-        """Whether the truth blocks the start cell (the problems are then left out, counted)."""
-        if truth.costmap[start] not in (INSCRIBED, LETHAL):  # unknown (255) may be left
+        """Whether the robot already stands where no path may start or keep its clearance: a
+        start cell the truth makes inscribed or lethal (unknown, 255, may be left), or within
+        CLEAR_M of a true person (the pre-rendered robot of a drive does not avoid people).
+        Such problems are left out, and counted."""
+        if truth.costmap[start] not in (INSCRIBED, LETHAL) \
+                and truth.person_m[start] > CLEAR_M + 1e-9:
             return False
         self.start_blocked[source] = self.start_blocked.get(source, 0) + problems
         return True
@@ -490,7 +489,8 @@ def to_markdown(df: pd.DataFrame) -> str:
                 f"problems whose straight line passes within {PASS_WITHIN_M:g} m of a person"
             blocked = _get(df, source=source, metric="start_blocked")
             left = (f"; {int(blocked['value'])} left out: the robot stood inside the truth's "
-                    "253 cells" if blocked is not None and subset == "all" else "")
+                    f"253 cells or within {CLEAR_M:g} m of a person" if blocked is not None
+                    and subset == "all" else "")
             parts.append(f"### Table 4, {source}: {what} ({problems} problems, {frames} "
                          f"frames{left})\n")
             maps = [m for m in dict.fromkeys(sub[sub["metric"] == "success"]["map"])]
@@ -617,6 +617,17 @@ def log_table4(run, df: pd.DataFrame, figure: Path | None = None) -> None:
 
 # ---------------------------------------------------------------------------- the sweep
 
+def check_drives(drives: list[Path]) -> None:
+    """Refuse, before any work, a drive without people: Table 4's person figures need them."""
+    for raw in drives:
+        seq = read_sequence(raw)
+        if not seq.people:
+            raise NavigationTableError(
+                f"{seq.raw}: the drive has no people, so Table 4's person figures have nothing "
+                "to measure; render a scenario drive (tools/render_dataset.py --sequence "
+                "--scenario crossing,...)")
+
+
 def evaluate_navigation(sweep: str | os.PathLike, *, params=None, planner: PlannerParams =
                         DEFAULT_PARAMS, datasets=None, drive=None,
                         score_thresh: float | None = None, resolution: float = 0.05,
@@ -627,6 +638,8 @@ def evaluate_navigation(sweep: str | os.PathLike, *, params=None, planner: Plann
     """Plan and score every problem of a sweep (:func:`sweep_passes`); the scorer holds the
     records (``.frame()`` is Table 4, ``.example`` the figure's problem)."""
     scorer = NavigationScorer(planner, goals, tuple(goal_range), seed, figure_run)
+    if drive is not None:
+        check_drives(drive_folders(drive))
     sweep_passes(sweep, [scorer], params=params, datasets=datasets, drive=drive,
                  score_thresh=score_thresh, resolution=resolution, max_frames=max_frames,
                  drive_runs=drive_runs, test=test)
