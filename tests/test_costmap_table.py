@@ -144,6 +144,11 @@ def test_cli_run_without_predictions_or_masks_exits_2_naming_the_file(tmp_path):
         '"width": 96, "height": 72}], "annotations": [], "categories": []}')
     r = run_cli(str(sweep), "--datasets", str(tmp_path / "datasets"))
     assert r.returncode == 2 and "instances_predictions.pth not found" in r.stderr
+    # Table 4 reads the same predictions: the same error, nothing written
+    r = inprocess.run_tool(REPO / "tools" / "eval_navigation.py", str(sweep), "--datasets",
+                           str(tmp_path / "datasets"))
+    assert r.returncode == 2 and "instances_predictions.pth not found" in r.stderr
+    assert r.stderr.count("error:") == 1 and not (sweep / "table4.tex").exists()
     (run / "inference").mkdir()
     torch.save([{"image_id": 1, "instances": [{"image_id": 1, "category_id": 0, "score": 0.9,
                                                "bbox": [0, 0, 5, 5]}]}],

@@ -24,7 +24,10 @@ from riskmap.render.dataset import is_complete, layout_dir, stem_of
 
 ROOT = Path(__file__).resolve().parent.parent
 CLI = [sys.executable, str(ROOT / "tools" / "render_dataset.py")]
-NUM, SHARDS = 48, 4  # 12 images a shard, about 0.5 s each: room to interrupt one mid-shard
+# 24 images a shard, 0.25-0.5 s each: SLURM's requeue (SIGTERM) takes a second or two to
+# reach the task, and with 12 a shard a fast machine finished the shard before it did
+NUM, SHARDS = 48, 2
+PER_SHARD = NUM // SHARDS
 DATASET = ["--num-images", str(NUM), "--images-per-layout", "12", "--seed", "5",
            "--min-objects", "2", "--min-coverage", "0.1", "--resolution", "96x54",
            "--samples", "4", "--no-progress"]
@@ -144,8 +147,9 @@ def test_slurm_array_with_a_requeued_task_equals_one_process(tmp_path, reference
     assert_manifest(out)
     assert_like_reference(out, reference)
     # The requeued task resumed mid-shard: its images from before stayed, none was redone.
-    starts = [int(n) for n in re.findall(rf"shard {victim}/{SHARDS} of .*: (\d+)/12 images", log)]
-    assert len(starts) == 2 and 0 < starts[1] < 12, starts
+    starts = [int(n) for n in re.findall(
+        rf"shard {victim}/{SHARDS} of .*: (\d+)/{PER_SHARD} images", log)]
+    assert len(starts) == 2 and 0 < starts[1] < PER_SHARD, starts
     assert stamps(out, early) == kept, "an image complete before the requeue was rewritten"
     counts = rendered_per_stem(out)
     assert sorted(counts) == [stem_of(k, NUM) for k in range(NUM)]

@@ -64,7 +64,8 @@ def main(argv=None) -> int:
                    help="scenario drives to render, one layout each (default "
                    f"{','.join(d.scenarios)}; tools/render_dataset.py --scenario)")
     p.add_argument("--readme-strip", type=Path, default=d.readme_strip, metavar="PNG",
-                   help="also write a palette copy of the costmap video's frame strip here "
+                   help="also write palette copies of the drive strips (the truth's here, "
+                   "safety_plain's with its name appended) and demo_navigation.png beside "
                    "(maintainers: docs/demo_costmap_strip.png); default: none")
     p.add_argument("opts", nargs=argparse.REMAINDER, metavar="KEY VALUE",
                    help="config overrides for every run, e.g. RISKMAP.ALL_EPOCHS 2")

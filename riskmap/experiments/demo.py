@@ -216,6 +216,8 @@ def sweep_phase(s: DemoSettings, datasets: Path):
     opts = [*(["TEST.EVAL_PERIOD", str(s.eval_period)] if s.eval_period else []), *s.sweep_opts]
     plan = sweep.plan_sweep(s.out.name, s.out.parent, s.preset, opts=opts,
                             gpus_per_run=0, cpus_per_run=s.cpus_per_run)
+    # Table 2 differs between the two (docs/reports.md): say which this machine trains in.
+    print(f"sweep: the runs train in {cpu_kind(s.sweep_opts)} on this CPU")
     res = sweep.Resources(gpus_per_run=0, cpus_per_run=s.cpus_per_run, timeout_min=120)
     # The summary (tables, curves, wandb summary run) comes at the demo's end (summary_phase).
     sweep.submit_sweep(plan, "local", res, summary=False)
@@ -370,7 +372,11 @@ def operating_points_phase(s: DemoSettings, datasets: Path, plan) -> dict:
         th = ", ".join(f"{c} >= {t:g}" for c, t in res["thresholds"].items())
         print(f"operating points: {name}: {th} ({len(images)} validation images)")
     fig = runs.get(COSTMAP_RUN, Path()) / "operating_points.png"
-    return {"operating_points_figure": fig} if fig.is_file() else {}
+    if not fig.is_file():
+        return {}
+    if s.readme_strip is not None:  # maintainers: the manual's figure
+        write_small_png(fig, s.readme_strip.with_name("demo_operating_points.png"))
+    return {"operating_points_figure": fig}
 
 
 def scenarios_phase(s: DemoSettings) -> Path:
@@ -451,6 +457,8 @@ def evaluation_phase(s: DemoSettings, datasets: Path, params: CostmapParams,
                table4_problems=t4["problems"], frames={"table3": df3, "table4": df4})
     if example is not None:
         out["table4_example"] = example
+        if s.readme_strip is not None:  # maintainers: the README's navigation figure
+            write_small_png(example, s.readme_strip.with_name("demo_navigation.png"))
     return out
 
 

@@ -247,23 +247,26 @@ def write_figure(path: str | os.PathLike, curves: dict[str, np.ndarray],
                  thresholds=CURVE_THRESHOLDS) -> Path:
     """Coverage against over-cost per class along the thresholds, the chosen one marked."""
     colours = safety_colors()
-
-    fig, ax = plt.subplots(figsize=(5.6, 4.2), dpi=120)
+    fig, axes = plt.subplots(1, len(curves), figsize=(3.4 * len(curves), 3.4), dpi=120,
+                             squeeze=False)
     t = np.asarray(thresholds)
-    for cls, xy in curves.items():
+    for ax, (cls, xy) in zip(axes[0], curves.items()):
         colour = colours.get(cls, (0.3, 0.3, 0.3))
-        ax.plot(100 * xy[:, 1], 100 * xy[:, 0], "-o", ms=3, color=colour, label=cls)
+        ax.plot(100 * xy[:, 1], 100 * xy[:, 0], "-o", ms=3, color=colour)
         k = int(np.argmin(np.abs(t - points.threshold(cls))))
-        ax.plot(100 * xy[k, 1], 100 * xy[k, 0], "*", ms=13, color=colour, mec="black")
+        ax.plot(100 * xy[k, 1], 100 * xy[k, 0], "*", ms=13, color=colour, mec="black",
+                label=f"chosen: {points.threshold(cls):g}")
         for j in (0, len(t) - 1):
             ax.annotate(f"{t[j]:.2f}", (100 * xy[j, 1], 100 * xy[j, 0]), fontsize=7,
                         xytext=(3, 3), textcoords="offset points")
-    ax.set_xlabel("over-cost of the class's layer (% of truly free cells >= 128)")
-    ax.set_ylabel("margin coverage (%)")
-    ax.set_title(title or "coverage against over-cost per class (validation split)",
+        ax.set_title(cls, fontsize=9)
+        ax.set_xlabel("over-cost of its layer (% of free cells)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel("margin coverage (%)", fontsize=8)
+    fig.suptitle(title or "coverage against over-cost per class (validation split)",
                  fontsize=9)
-    ax.grid(alpha=0.3)
-    ax.legend(title="star: chosen threshold", fontsize=8, title_fontsize=8)
     fig.tight_layout()
     path = Path(path)
     with atomic_path(path) as tmp:
