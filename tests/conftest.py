@@ -37,9 +37,10 @@ def live_process():
 @pytest.fixture(scope="session")
 def tiny_sweep(tmp_path_factory):
     """A sweep folder with one really trained (tiny, CPU) run ``safety_plain``: a synthetic
-    raw dataset of 12 images (8 train, 2 validation, 2 test) in ``<root>/datasets``, the run
-    trained for a moment, evaluated on the test split (saved predictions). Returns (sweep,
-    datasets root)."""
+    raw dataset of 12 images (8 train, 2 validation, 2 test; the raw folder is
+    ``<datasets root>/../raw``), its COCO files in ``<root>/datasets``, the run trained for a
+    moment and evaluated on the test split (saved predictions). Returns (sweep, datasets
+    root)."""
     from riskmap.data.coco_builder import build_coco
     from riskmap.data.synthetic import write_raw_dataset
 

@@ -1,6 +1,5 @@
 """Costmap from a really trained (tiny, CPU) run: the --run path of tools/costmap.py."""
 
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,24 +11,10 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    """A synthetic raw dataset, its COCO files and a Mask R-CNN trained on it for a moment."""
-    from riskmap.data.coco_builder import build_coco
-    from riskmap.data.synthetic import write_raw_dataset
-
-    root = tmp_path_factory.mktemp("costmap_run")
-    raw = write_raw_dataset(root / "raw", 8, 96, 96, seed=0)
-    build_coco(raw, root / "datasets" / "cpu_demo", split=(6, 1, 1), seed=0, workers=1)
-    run = root / "run"
-    env = dict(os.environ, DETECTRON2_DATASETS=str(root / "datasets"), WANDB_MODE="disabled")
-    r = subprocess.run(
-        [sys.executable, str(REPO / "train_net.py"), "--config-file",
-         str(REPO / "configs" / "cpu" / "safety_aug.yaml"), "OUTPUT_DIR", str(run),
-         "RISKMAP.HEADS_EPOCHS", "0.5", "RISKMAP.ALL_EPOCHS", "0.0",
-         "RISKMAP.WANDB.ENABLED", "False", "DATALOADER.NUM_WORKERS", "0"],
-        cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
-    return raw, run
+def tiny_run(tiny_sweep):
+    """The synthetic raw dataset of ``tiny_sweep`` and its run, trained on it for a moment."""
+    sweep, datasets = tiny_sweep
+    return datasets.parent / "raw", sweep / "safety_plain"
 
 
 def test_cli_from_a_trained_run(tiny_run, tmp_path):

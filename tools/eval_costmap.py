@@ -36,6 +36,8 @@ from riskmap.data.sequence import SequenceError  # noqa: E402
 from riskmap.engine.operating_points import OperatingPointsError  # noqa: E402
 from riskmap.experiments.costmap_table import (  # noqa: E402
     CostmapTableError,
+    add_pass_arguments,
+    check_pass_arguments,
     evaluate_sweep,
     log_table3,
     write_table3,
@@ -49,34 +51,11 @@ def main(argv=None) -> int:
     p.add_argument("sweep", type=Path, help="sweep folder holding <grouping>_{plain,aug}/")
     p.add_argument("--out", type=Path, default=None,
                    help="LaTeX output (default <sweep>/table3.tex); .md and .csv go beside it")
-    p.add_argument("--datasets", default=None,
-                   help="folder holding the dataset (default $DETECTRON2_DATASETS or ./datasets)")
-    p.add_argument("--drive", type=Path, nargs="+", default=None,
-                   help="rendered drives to fuse (layout folders with sequence.json, or a "
-                        "tools/render_dataset.py --sequence --scenario render's folder)")
-    p.add_argument("--drive-runs", nargs="+", default=None, metavar="RUN",
-                   help="runs that detect on the drive (default: every finished run)")
-    p.add_argument("--params", default=None, help="costmap parameter YAML")
-    p.add_argument("--set", dest="overrides", action="append", default=[],
-                   metavar="KEY=VALUE", help="costmap parameter override, e.g. labels.method=mask")
-    p.add_argument("--score-thresh", type=float, default=None,
-                   help="one score threshold for every class (default: each run's operating "
-                        "points, tools/choose_operating_points.py, else 0.5)")
-    p.add_argument("--resolution", type=float, default=0.05, help="cell size in m")
-    p.add_argument("--max-frames", type=int, default=None, help="the first N frames only")
-    p.add_argument("--bootstrap", type=int, default=1000, metavar="N",
-                   help="frame resamples of the intervals (default %(default)s; 0: none)")
-    p.add_argument("--bootstrap-seed", type=int, default=0, metavar="S")
-    p.add_argument("--wandb", action="store_true",
-                   help="also log the table into the sweep's wandb summary run")
-    p.add_argument("--quiet", action="store_true", help="do not print the Markdown table")
+    add_pass_arguments(p)
     args = p.parse_args(argv)
-    if args.score_thresh is not None and not 0 <= args.score_thresh <= 1:
-        p.error("--score-thresh must be in [0, 1]")
-    if not args.resolution > 0:
-        p.error("--resolution must be > 0 m")
-    if args.bootstrap < 0 or (args.max_frames is not None and args.max_frames < 1):
-        p.error("--bootstrap must be >= 0 and --max-frames >= 1")
+    bad = check_pass_arguments(args)
+    if bad:
+        p.error(bad)
     try:
         params = apply_overrides(load_costmap_params(args.params), args.overrides)
         check_plugins(params)

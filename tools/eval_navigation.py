@@ -40,7 +40,11 @@ from riskmap.costmap.types import FrameError  # noqa: E402
 from riskmap.data.exr import ExrError  # noqa: E402
 from riskmap.data.sequence import SequenceError  # noqa: E402
 from riskmap.engine.operating_points import OperatingPointsError  # noqa: E402
-from riskmap.experiments.costmap_table import CostmapTableError  # noqa: E402
+from riskmap.experiments.costmap_table import (  # noqa: E402
+    CostmapTableError,
+    add_pass_arguments,
+    check_pass_arguments,
+)
 from riskmap.experiments.navigation_table import (  # noqa: E402
     GOAL_RANGE_M,
     GOALS_PER_FRAME,
@@ -73,18 +77,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=None,
                    help="LaTeX output (default <sweep>/table4.tex); .md, .csv, _problems.csv "
                         "and _example.png go beside it")
-    p.add_argument("--datasets", default=None,
-                   help="folder holding the dataset (default: <sweep>/datasets when it holds "
-                        "it, else $DETECTRON2_DATASETS or ./datasets)")
-    p.add_argument("--drive", type=Path, nargs="+", default=None,
-                   help="rendered drives: layout folders or a --scenario render's folder")
-    p.add_argument("--drive-runs", nargs="+", default=None, metavar="RUN",
-                   help="runs that detect on the drives (default: every finished run)")
+    add_pass_arguments(p)
     p.add_argument("--no-test-frames", action="store_true",
                    help="plan on the drives only (problems b)")
-    p.add_argument("--params", default=None, help="costmap parameter YAML (or a Nav2 file)")
-    p.add_argument("--set", dest="overrides", action="append", default=[],
-                   metavar="KEY=VALUE", help="costmap parameter override")
     p.add_argument("--planner", action="append", default=[], metavar="KEY=VALUE",
                    help="planner parameter (Nav2's names): cost_travel_multiplier (default "
                         "2.0), allow_unknown (default true)")
@@ -93,30 +88,16 @@ def main(argv=None) -> int:
     p.add_argument("--goal-range", default=f"{GOAL_RANGE_M[0]:g},{GOAL_RANGE_M[1]:g}",
                    metavar="MIN,MAX", help="goal distance from the robot in m")
     p.add_argument("--seed", type=int, default=0, help="seed of the goals")
-    p.add_argument("--score-thresh", type=float, default=None,
-                   help="one score threshold for every class (default: each run's operating "
-                        "points, else 0.5)")
-    p.add_argument("--resolution", type=float, default=0.05, help="cell size in m")
-    p.add_argument("--max-frames", type=int, default=None, help="the first N frames only")
-    p.add_argument("--bootstrap", type=int, default=1000, metavar="N",
-                   help="frame resamples of the intervals (0: none)")
-    p.add_argument("--bootstrap-seed", type=int, default=0, metavar="S")
     p.add_argument("--fragment", action="store_true",
                    help="LaTeX floats only, for \\input in a paper")
-    p.add_argument("--wandb", action="store_true",
-                   help="also log the table into the sweep's wandb summary run")
-    p.add_argument("--quiet", action="store_true", help="do not print the Markdown table")
     args = p.parse_args(argv)
     try:
         lo, hi = (float(v) for v in args.goal_range.split(","))
     except ValueError:
         return fail(f"--goal-range {args.goal_range!r}: expected MIN,MAX metres, e.g. 4,9")
-    if args.score_thresh is not None and not 0 <= args.score_thresh <= 1:
-        return fail("--score-thresh must be in [0, 1]")
-    if not args.resolution > 0:
-        return fail("--resolution must be > 0 m")
-    if args.bootstrap < 0 or (args.max_frames is not None and args.max_frames < 1):
-        return fail("--bootstrap must be >= 0 and --max-frames >= 1")
+    bad = check_pass_arguments(args)
+    if bad:
+        return fail(bad)
     if args.no_test_frames and not args.drive:
         return fail("--no-test-frames leaves nothing to plan: give --drive")
     out = args.out or args.sweep / "table4.tex"

@@ -52,6 +52,7 @@ from riskmap.engine.predictor import RunPredictor
 from riskmap.engine.run_files import CONFIG_FILE, RESULTS_FILE, run_names
 from riskmap.experiments.operating_points import match
 from riskmap.experiments.reevaluate import PREDICTIONS_FILE, RunFolderError, saved_predictions
+from riskmap.experiments.tables.formats import latex_document
 from riskmap.utils.atomic import write_text
 
 SIZE_M = 20.0
@@ -553,9 +554,7 @@ def to_latex(df: pd.DataFrame) -> str:
         body.append(r"\bottomrule")
         body.append(r"\end{tabular}")
         body.append(r"\end{table}")
-    return ("\\documentclass{article}\n\\usepackage{booktabs}\n\\usepackage[utf8]{inputenc}\n"
-            "\\usepackage[margin=1.5cm]{geometry}\n\\begin{document}\n" + "\n".join(body)
-            + "\n\\end{document}\n")
+    return latex_document("\n".join(body) + "\n", margin="1.5cm")
 
 
 def write_table3(df: pd.DataFrame, tex_path: str | os.PathLike) -> dict[str, Path]:
@@ -583,6 +582,45 @@ def log_table3(run, df: pd.DataFrame) -> None:
 
 
 # ---------------------------------------------------------------------------- the sweep
+
+def add_pass_arguments(p) -> None:
+    """The options of :func:`sweep_passes`' CLIs (``tools/eval_costmap.py``,
+    ``tools/eval_navigation.py``): the datasets, drives, costmap parameters, score threshold,
+    resolution, frame limit, bootstrap, wandb and quiet; checked by :func:`check_pass_arguments`."""
+    p.add_argument("--datasets", default=None,
+                   help="folder holding the dataset (default: <sweep>/datasets when it holds "
+                        "it, else $DETECTRON2_DATASETS or ./datasets)")
+    p.add_argument("--drive", type=Path, nargs="+", default=None,
+                   help="rendered drives to fuse (layout folders with sequence.json, or a "
+                        "tools/render_dataset.py --sequence --scenario render's folder)")
+    p.add_argument("--drive-runs", nargs="+", default=None, metavar="RUN",
+                   help="runs that detect on the drives (default: every finished run)")
+    p.add_argument("--params", default=None, help="costmap parameter YAML (or a Nav2 file)")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE", help="costmap parameter override, e.g. labels.method=mask")
+    p.add_argument("--score-thresh", type=float, default=None,
+                   help="one score threshold for every class (default: each run's operating "
+                        "points, tools/choose_operating_points.py, else 0.5)")
+    p.add_argument("--resolution", type=float, default=0.05, help="cell size in m")
+    p.add_argument("--max-frames", type=int, default=None, help="the first N frames only")
+    p.add_argument("--bootstrap", type=int, default=1000, metavar="N",
+                   help="frame resamples of the intervals (0: none)")
+    p.add_argument("--bootstrap-seed", type=int, default=0, metavar="S")
+    p.add_argument("--wandb", action="store_true",
+                   help="also log the table into the sweep's wandb summary run")
+    p.add_argument("--quiet", action="store_true", help="do not print the Markdown table")
+
+
+def check_pass_arguments(args) -> str | None:
+    """What is wrong with :func:`add_pass_arguments`' values (a message), or None."""
+    if args.score_thresh is not None and not 0 <= args.score_thresh <= 1:
+        return "--score-thresh must be in [0, 1]"
+    if not args.resolution > 0:
+        return "--resolution must be > 0 m"
+    if args.bootstrap < 0 or (args.max_frames is not None and args.max_frames < 1):
+        return "--bootstrap must be >= 0 and --max-frames >= 1"
+    return None
+
 
 def drive_folders(drives) -> list[Path]:
     """Every drive (layout folder with ``sequence.json``) of ``drives``: layout folders, or

@@ -54,6 +54,7 @@ from riskmap.experiments.costmap_table import (
     lookup_pairs,
     sweep_passes,
 )
+from riskmap.experiments.tables.formats import latex_document
 from riskmap.navigation.figure import write_paths_figure
 from riskmap.navigation.planner import (
     DEFAULT_PARAMS,
@@ -570,11 +571,7 @@ def to_latex(df: pd.DataFrame, standalone: bool = True) -> str:
             body.append(r"\end{tabular}")
             body.append(r"\end{table*}")
     floats = "\n".join(body) + "\n"
-    if not standalone:
-        return floats
-    return ("\\documentclass{article}\n\\usepackage{booktabs}\n\\usepackage[utf8]{inputenc}\n"
-            "\\usepackage[margin=1.5cm]{geometry}\n\\begin{document}\n" + floats
-            + "\\end{document}\n")
+    return latex_document(floats) if standalone else floats
 
 
 def write_table4(df: pd.DataFrame, records: pd.DataFrame, tex_path: str | os.PathLike,

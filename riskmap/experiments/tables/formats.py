@@ -230,8 +230,15 @@ def to_latex(frame: pd.DataFrame, standalone: bool = True) -> str:
     table = "\n".join(body) + "\n"
     if not standalone:
         return table
-    return ("\\documentclass{article}\n\\usepackage{booktabs}\n\\usepackage{graphicx}\n"
-            "\\usepackage[margin=2cm]{geometry}\n\\begin{document}\n" + table
+    return latex_document(table, ("booktabs", "graphicx"), margin="2cm")
+
+
+def latex_document(body: str, packages=("booktabs",), margin: str = "1.5cm") -> str:
+    """``body`` (LaTeX floats) as a whole article that ``pdflatex`` compiles: ``packages``,
+    UTF-8 input where the tables print en dashes and minus signs, ``margin`` on every side."""
+    uses = "".join(f"\\usepackage{{{p}}}\n" for p in packages)
+    return ("\\documentclass{article}\n" + uses + "\\usepackage[utf8]{inputenc}\n"
+            f"\\usepackage[margin={margin}]{{geometry}}\n\\begin{{document}}\n" + body
             + "\\end{document}\n")
 
 
