@@ -153,12 +153,13 @@ class NavigationScorer:
 
     def _score(self, source: str, unit: str, scenario: str, truth: TruthScene, start, goals,
                passing: list[bool], planned: dict) -> None:
-        gt_paths = planned[GROUND_TRUTH][0]
+        gt_scores = [score_path(p, truth, self.planner) if p is not None else None
+                     for p in planned[GROUND_TRUTH][0]]
         classic_paths = planned[CLASSIC][0]
         for name, (paths, ms) in planned.items():
             for i, path in enumerate(paths):
                 s = score_path(path, truth, self.planner)
-                gt = score_path(gt_paths[i], truth, self.planner) if gt_paths[i] else None
+                gt = gt_scores[i]
                 cl = classic_paths[i]
                 both = path is not None and gt is not None
                 regret = (100.0 * (s.truth_cost - gt.truth_cost) / gt.truth_cost
