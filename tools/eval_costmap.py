@@ -39,6 +39,7 @@ from riskmap.experiments.costmap_table import (  # noqa: E402
     add_pass_arguments,
     check_pass_arguments,
     evaluate_sweep,
+    log_into_summary,
     log_table3,
     write_table3,
 )
@@ -71,15 +72,8 @@ def main(argv=None) -> int:
         print(out["md"].read_text())
     print(f"wrote {out['tex']}, {out['md']}, {out['csv']}", file=sys.stderr)
     if args.wandb:
-        from riskmap.engine.wandb_writer import init_summary_run
-
-        run = init_summary_run(args.sweep)
-        try:
-            log_table3(run, df)
-            print(f"wandb: table3 logged into run {run.id} of group {run.group}",
-                  file=sys.stderr)
-        finally:
-            run.finish()
+        print(log_into_summary(args.sweep, lambda run: log_table3(run, df), "table3"),
+              file=sys.stderr)
     return 0
 
 

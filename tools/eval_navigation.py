@@ -44,6 +44,7 @@ from riskmap.experiments.costmap_table import (  # noqa: E402
     CostmapTableError,
     add_pass_arguments,
     check_pass_arguments,
+    log_into_summary,
 )
 from riskmap.experiments.navigation_table import (  # noqa: E402
     GOAL_RANGE_M,
@@ -125,15 +126,8 @@ def main(argv=None) -> int:
     written = [files["tex"], files["md"], files["csv"], files["problems"], figure]
     print("wrote " + ", ".join(str(f) for f in written if f), file=sys.stderr)
     if args.wandb:
-        from riskmap.engine.wandb_writer import init_summary_run
-
-        run = init_summary_run(args.sweep)
-        try:
-            log_table4(run, df, figure)
-            print(f"wandb: table4 logged into run {run.id} of group {run.group}",
-                  file=sys.stderr)
-        finally:
-            run.finish()
+        print(log_into_summary(args.sweep, lambda run: log_table4(run, df, figure), "table4"),
+              file=sys.stderr)
     return 0
 
 

@@ -50,6 +50,7 @@ from riskmap.engine.bootstrap import INFERENCE_DIR, interval, resample_counts
 from riskmap.engine.operating_points import OperatingPoints, run_operating_points
 from riskmap.engine.predictor import RunPredictor
 from riskmap.engine.run_files import CONFIG_FILE, RESULTS_FILE, run_names
+from riskmap.engine.wandb_writer import init_summary_run
 from riskmap.experiments.operating_points import match
 from riskmap.experiments.reevaluate import PREDICTIONS_FILE, RunFolderError, saved_predictions
 from riskmap.experiments.tables.formats import latex_document
@@ -609,6 +610,17 @@ def add_pass_arguments(p) -> None:
     p.add_argument("--wandb", action="store_true",
                    help="also log the table into the sweep's wandb summary run")
     p.add_argument("--quiet", action="store_true", help="do not print the Markdown table")
+
+
+def log_into_summary(sweep: str | os.PathLike, log, key: str) -> str:
+    """Call ``log(run)`` with the sweep's wandb summary run (started or resumed, then
+    finished); the line saying where ``key`` went."""
+    run = init_summary_run(sweep)
+    try:
+        log(run)
+        return f"wandb: {key} logged into run {run.id} of group {run.group}"
+    finally:
+        run.finish()
 
 
 def check_pass_arguments(args) -> str | None:
