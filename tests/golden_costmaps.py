@@ -20,12 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-from riskmap.costmap.frame import costmap_from_frame
-from riskmap.costmap.fusion import FusedCostmap, FusionFrame, fuse_sequence
+from riskmap.costmap.fusion import FusedCostmap
 from riskmap.costmap.geometry import Camera, GridSpec
 from riskmap.costmap.labels import mask_box
 from riskmap.costmap.params import CostmapParams, apply_overrides
-from riskmap.costmap.sequence import path_grid
+from riskmap.costmap.pipeline.drive import RgbdFrame, fuse_sequence
+from riskmap.costmap.pipeline.frame import costmap_from_frame
+from riskmap.costmap.pipeline.sequence import path_grid
 from riskmap.costmap.types import Detection, RobotPose
 
 DATA = Path(__file__).parent / "data"
@@ -55,7 +56,7 @@ def digest(a: np.ndarray) -> str:
 
 
 def save_inputs(layout: Path) -> None:
-    from riskmap.costmap.sequence import ground_truth_detector, sequence_frames
+    from riskmap.costmap.pipeline.sequence import ground_truth_detector, sequence_frames
     from riskmap.data.sequence import read_sequence
 
     seq = read_sequence(layout)
@@ -80,7 +81,7 @@ def save_inputs(layout: Path) -> None:
     np.savez_compressed(INPUTS, **arrays)
 
 
-def load_frames() -> list[FusionFrame]:
+def load_frames() -> list[RgbdFrame]:
     z = np.load(INPUTS)
     w, h = (int(v) for v in z["size"])
     out = []
@@ -93,7 +94,7 @@ def load_frames() -> list[FusionFrame]:
             if mask.any():
                 dets.append(Detection(mask, s or None, 1.0, s, mask_box(mask)))
         cam = Camera(w, h, z["K"], z["world_from_camera"][k])
-        out.append(FusionFrame(float(z["t_s"][k]), dets, z["depth"][k].astype(np.float32),
+        out.append(RgbdFrame(float(z["t_s"][k]), dets, z["depth"][k].astype(np.float32),
                                cam, RobotPose(*(float(v) for v in z["robot"][k])), f"{k:02d}"))
     return out
 

@@ -15,8 +15,8 @@ import torch
 from riskmap.config import load_config
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.inflation import inflate_layers, layer_kernel, opencv_inflate_layers
-from riskmap.costmap.layers import semantic_costmap
-from riskmap.costmap.obstacle_layer import ObstacleGrid
+from riskmap.costmap.layers.obstacle import ObstacleGrid
+from riskmap.costmap.master import semantic_costmap
 from riskmap.costmap.params import CostmapParams
 from riskmap.costmap.types import Human
 

@@ -5,23 +5,14 @@ import math
 import numpy as np
 import pytest
 
+from riskmap.costmap.costs import translate_to_occupancy
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.inflation import (
-    inflate_layers,
-    layer_kernel,
-    reference_inflate_layers,
-    translate_to_occupancy,
-)
-from riskmap.costmap.io import read_map_server, read_pgm, write_map_server
-from riskmap.costmap.layers import classic_costmap, semantic_costmap
-from riskmap.costmap.obstacle_layer import ObstacleGrid
-from riskmap.costmap.params import (
-    CostmapParamError,
-    CostmapParams,
-    apply_overrides,
-    load_params,
-)
-from riskmap.costmap.social import HumanTracker
+from riskmap.costmap.inflation import inflate_layers, layer_kernel, reference_inflate_layers
+from riskmap.costmap.io.map_server import read_map_server, read_pgm, write_map_server
+from riskmap.costmap.layers.obstacle import ObstacleGrid
+from riskmap.costmap.master import classic_costmap, semantic_costmap
+from riskmap.costmap.params import CostmapParamError, CostmapParams, apply_overrides, load_params
+from riskmap.costmap.tracker import HumanTracker
 from riskmap.costmap.types import Human
 
 RES = 0.05

@@ -13,7 +13,9 @@ import pytest
 from PIL import Image
 from rosbags.rosbag2 import Reader, Writer
 
-from riskmap.costmap.bag import (
+from riskmap.costmap.costs import translate_to_occupancy
+from riskmap.costmap.geometry import GridSpec
+from riskmap.costmap.io.bag import (
     CLASSIC_TOPIC,
     DEFAULT_START_NS,
     LINK_FROM_OPTICAL,
@@ -29,12 +31,10 @@ from riskmap.costmap.bag import (
     read_rgbd_bag,
     write_costmap_bag,
 )
-from riskmap.costmap.fusion import FusionFrame, fuse_sequence
-from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.inflation import translate_to_occupancy
 from riskmap.costmap.params import CostmapParams
-from riskmap.costmap.sequence import sequence_frames
-from riskmap.costmap.types import CostmapFrame, Detection, Human, RobotPose
+from riskmap.costmap.pipeline.drive import RgbdFrame, fuse_sequence
+from riskmap.costmap.pipeline.sequence import sequence_frames
+from riskmap.costmap.types import CostmapFrame, Detection, Human
 from riskmap.data.exr import read_depth, write_exr
 from riskmap.data.sequence import SequenceError, read_sequence
 from riskmap.utils.atomic import write_json
@@ -178,7 +178,8 @@ def test_exported_sequence_reads_back_to_the_same_frames(tmp_path, sequence, enc
         assert (f.camera.width, f.camera.height) == (cam["width"], cam["height"])
         assert np.allclose(f.camera.world_from_camera, np.array(cam["world_from_camera"]),
                            atol=1e-9)
-        assert f.robot == pytest.approx((r["robot"]["x"], r["robot"]["y"], r["robot"]["yaw"]))
+        want = (r["robot"]["x"], r["robot"]["y"], r["robot"]["yaw"])
+        assert f.robot.as_tuple() == pytest.approx(want)
 
 
 def test_camera_pose_from_a_pose_topic_and_tf_interpolation(tmp_path, sequence):
@@ -360,7 +361,7 @@ def test_exported_bag_fuses_to_the_same_costmaps_as_the_raw_folder(tmp_path):
     params = CostmapParams()
     grid = GridSpec.centred(1.5, 2.2, 12.0, 12.0, 0.05)
     from_raw = sequence_frames(read_sequence(raw), lambda paths: dets)
-    from_bag = (FusionFrame(f.t_s, dets, f.depth, f.camera, RobotPose(*f.robot), str(k))
+    from_bag = (RgbdFrame(f.t_s, dets, f.depth, f.camera, f.robot, str(k))
                 for k, f in enumerate(read_rgbd_bag(bag)))
     a = list(fuse_sequence(from_raw, params, grid))
     b = list(fuse_sequence(from_bag, params, grid))

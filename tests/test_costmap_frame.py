@@ -9,17 +9,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from riskmap.costmap.frame import (
+from riskmap.costmap.geometry import GeometryError, GridSpec, load_camera
+from riskmap.costmap.io.map_server import read_map_server
+from riskmap.costmap.params import CostmapParamError, CostmapParams, apply_overrides
+from riskmap.costmap.pipeline.frame import (
     costmap_from_frame,
     detections_from_ground_truth,
     obstacles_from_detections,
     read_depth_file,
     write_costmap_outputs,
 )
-from riskmap.costmap.geometry import GeometryError, GridSpec, load_camera
-from riskmap.costmap.io import read_map_server
-from riskmap.costmap.params import CostmapParamError, CostmapParams, apply_overrides
-from riskmap.costmap.social import HumanTracker
+from riskmap.costmap.tracker import HumanTracker
 from riskmap.costmap.types import Detection, FrameError
 from riskmap.data.exr import write_exr
 
@@ -167,7 +167,7 @@ def test_tracker_over_frames_gives_the_human_velocity(raw):
 
 
 def test_frame_is_found_below_a_dataset_folder(tmp_path):
-    from riskmap.costmap.frame import frame_paths
+    from riskmap.costmap.pipeline.frame import frame_paths
 
     write_frame(tmp_path / "industrial" / "raw" / "layout_0003", "000042")
     paths = frame_paths(tmp_path / "industrial", "000042")
@@ -251,7 +251,11 @@ PERSON_OUT = ("human", 150, 154, 10, 14, 1.7)
 
 
 def test_picker_takes_the_frame_with_every_class_inside_and_skips_the_person_outside(tmp_path):
-    from riskmap.costmap.frame import ground_truth_frame, obstacles_inside, pick_contrast_frame
+    from riskmap.costmap.pipeline.frame import (
+        ground_truth_frame,
+        obstacles_inside,
+        pick_contrast_frame,
+    )
 
     frames = {"out": {**NEAR, 3: PERSON_OUT},
               "in": {**NEAR, 3: PERSON_IN},
@@ -289,9 +293,9 @@ def test_picker_takes_the_frame_with_every_class_inside_and_skips_the_person_out
 def test_figure_has_cost_colour_bar_class_legend_and_class_margins(raw):
     import matplotlib.pyplot as plt
 
-    from riskmap.costmap.figure import class_colors, comparison_figure
-    from riskmap.costmap.frame import ground_truth_frame
-    from riskmap.costmap.social import Human
+    from riskmap.costmap.io.figure import class_colors, comparison_figure
+    from riskmap.costmap.layers.social import Human
+    from riskmap.costmap.pipeline.frame import ground_truth_frame
 
     camera, depth, dets = ground_truth_frame(raw, "000001")
     params = CostmapParams()

@@ -16,8 +16,8 @@ from riskmap.costmap.geometry import (
     ray_points,
 )
 from riskmap.costmap.inflation import inflate_layers
-from riskmap.costmap.inflation_layer import InflationLayer
 from riskmap.costmap.labels import frame_points
+from riskmap.costmap.layers.inflation import InflationLayer
 from riskmap.costmap.params import CostmapParamError, CostmapParams, apply_overrides, load_params
 from riskmap.costmap.raytrace import crossed_cells
 from riskmap.costmap.types import Detection

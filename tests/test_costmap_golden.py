@@ -7,9 +7,9 @@ import json
 import golden_costmaps as golden
 import numpy as np
 
-from riskmap.costmap.fusion import fuse_sequence
 from riskmap.costmap.params import CostmapParams, apply_overrides
-from riskmap.costmap.sequence import path_grid
+from riskmap.costmap.pipeline.drive import fuse_sequence
+from riskmap.costmap.pipeline.sequence import path_grid
 
 
 def test_costmaps_equal_the_golden_ones():

@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from riskmap.costmap.frame import costmap_from_frame, obstacles_from_detections
 from riskmap.costmap.fusion import FusedCostmap
 from riskmap.costmap.geometry import Camera, GridSpec
 from riskmap.costmap.labels import label_pixels
 from riskmap.costmap.params import CostmapParamError, CostmapParams, LabelParams, apply_overrides
+from riskmap.costmap.pipeline.frame import costmap_from_frame, obstacles_from_detections
 from riskmap.costmap.types import Detection
 
 W, H, F = 96, 72, 60.0

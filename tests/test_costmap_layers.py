@@ -11,12 +11,12 @@ from test_costmap_fusion import FAST, random_sequence
 
 from riskmap.costmap.fusion import FusedCostmap, FusionError
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.keepout_layer import polygon_cells
-from riskmap.costmap.layer import LAYERS
-from riskmap.costmap.layers import semantic_costmap
-from riskmap.costmap.obstacle_layer import ObstacleGrid
+from riskmap.costmap.layers import check_plugins
+from riskmap.costmap.layers.base import LAYERS
+from riskmap.costmap.layers.keepout import polygon_cells
+from riskmap.costmap.layers.obstacle import ObstacleGrid
+from riskmap.costmap.master import semantic_costmap
 from riskmap.costmap.params import CostmapParamError, CostmapParams, apply_overrides, load_params
-from riskmap.costmap.plugins import check_plugins
 from riskmap.costmap.types import Human
 
 GRID = GridSpec(120, 100, 0.05, 0.0, 0.0)  # 6 m x 5 m from the world origin
@@ -127,7 +127,7 @@ def test_a_map_without_the_social_layer_has_no_proxemic_costs():
 
 
 def test_the_fusion_core_imports_no_plotting_ros_or_torch():
-    code = ("import sys, riskmap.costmap.fusion, riskmap.costmap.plugins; "
+    code = ("import sys, riskmap.costmap.fusion, riskmap.costmap.layers; "
             "print(sorted(m for m in ('matplotlib', 'rosbags', 'torch', 'detectron2') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

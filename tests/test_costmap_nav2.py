@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import yaml
 
-from riskmap.costmap.io import read_map_server
-from riskmap.costmap.nav2_params import load_costmap_params, params_from_nav2, write_nav2_params
+from riskmap.costmap.io.map_server import read_map_server
+from riskmap.costmap.io.nav2 import load_costmap_params, params_from_nav2, write_nav2_params
 from riskmap.costmap.params import CostmapParamError, CostmapParams, apply_overrides
 
 REPO = Path(__file__).resolve().parent.parent

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 import riskmap.engine.predictor
-from riskmap.costmap.fusion import fuse_sequence
 from riskmap.costmap.params import CostmapParams
-from riskmap.costmap.sequence import (
+from riskmap.costmap.pipeline.drive import fuse_sequence
+from riskmap.costmap.pipeline.sequence import (
     TrackingQuality,
     ground_truth_detector,
     path_grid,

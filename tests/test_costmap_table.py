@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from test_costmap_labels import forward_camera
 
-from riskmap.costmap.frame import costmap_from_frame
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.params import CostmapParams, apply_overrides
-from riskmap.costmap.scoring import BIN_NAMES, TruthMap
+from riskmap.costmap.pipeline.frame import costmap_from_frame
+from riskmap.costmap.pipeline.scoring import BIN_NAMES, TruthMap
 from riskmap.costmap.types import Detection
 from riskmap.experiments.costmap_table import CLASSIC, table3_frame, to_latex, to_markdown
 

@@ -3,6 +3,7 @@ expected frame count and size, the GIF fallback, the strip PNG, pooling of large
 video of a rendered sequence."""
 
 import importlib.util
+import json
 from pathlib import Path
 
 import imageio.v2 as imageio
@@ -10,19 +11,20 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from riskmap.costmap import video
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.layers import classic_costmap, semantic_costmap
-from riskmap.costmap.obstacle_layer import ObstacleGrid
-from riskmap.costmap.params import CostmapParams
-from riskmap.costmap.types import CostmapFrame, Human, RobotPose
-from riskmap.costmap.video import (
+from riskmap.costmap.io import video
+from riskmap.costmap.io.video import (
+    VIDEO_SIZE,
     FrameRenderer,
     VideoError,
-    sequence_video,
     write_frame_strip,
     write_video,
 )
+from riskmap.costmap.layers.obstacle import ObstacleGrid
+from riskmap.costmap.master import classic_costmap, semantic_costmap
+from riskmap.costmap.params import CostmapParams
+from riskmap.costmap.pipeline.drive import fuse_drive
+from riskmap.costmap.types import CostmapFrame, Human, RobotPose
 
 
 def walk(n=5, rolling=False):
@@ -168,15 +170,17 @@ def _synthetic_sequence(raw):
 
 def test_sequence_video_of_a_rendered_walk(tmp_path):
     raw, frames = _synthetic_sequence(tmp_path / "raw" / "layout_0000")
-    out = sequence_video(raw.parent, tmp_path / "walk.mp4", tmp_path / "strip.png",
-                         video_size=(480, 272), strip_count=3, title="walk")
-    assert out["video"] == tmp_path / "walk.mp4" and out["frames"] == frames
+    out = fuse_drive(CostmapParams(), tmp_path, sequence=raw.parent, name="walk",
+                     video=str(tmp_path / "walk.mp4"), strip=str(tmp_path / "strip.png"),
+                     strip_count=3)
+    assert out["video"] == tmp_path / "walk.mp4"
     reader = imageio.get_reader(out["video"], format="FFMPEG")
     try:
         assert reader.count_frames() == frames
-        assert tuple(reader.get_meta_data()["size"]) == (480, 272)
+        assert tuple(reader.get_meta_data()["size"]) == VIDEO_SIZE
     finally:
         reader.close()
     with Image.open(out["strip"]) as im:
         assert im.size[0] > im.size[1]
-    assert out["tracking"].samples == frames - 1 and out["tracking"].mean_mps < 0.1
+    tracking = json.loads(out["fusion_json"].read_text())["tracking_velocity_error"]
+    assert tracking["samples"] == frames - 1 and tracking["mean_mps"] < 0.1

@@ -68,15 +68,16 @@ def test_wheel_holds_every_subpackage(tmp_path):
 
 
 def test_import_layers_hold():
-    """import-linter's contracts of pyproject.toml (the two stacks; costmap and render need no
-    model; the real-time costmap core draws nothing; data never draws)."""
+    """import-linter's contracts of pyproject.toml (the two stacks; the costmap's folders;
+    costmap and render need no model; the real-time costmap core draws nothing; data never
+    draws)."""
     lint = Path(sys.executable).parent / "lint-imports"
     cmd = [str(lint)] if lint.is_file() else [
         sys.executable, "-c", "import sys; from importlinter.cli import lint_imports_command; "
         "sys.exit(lint_imports_command())"]
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
-    assert "BROKEN" not in res.stdout and "5 kept, 0 broken" in res.stdout, res.stdout
+    assert "BROKEN" not in res.stdout and "6 kept, 0 broken" in res.stdout, res.stdout
 
 
 def _bpy_modules(mods: dict[str, Path]) -> set[str]:

@@ -8,8 +8,8 @@ import pandas as pd
 import pytest
 
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.layers import classic_costmap, semantic_costmap
-from riskmap.costmap.obstacle_layer import ObstacleGrid
+from riskmap.costmap.layers.obstacle import ObstacleGrid
+from riskmap.costmap.master import classic_costmap, semantic_costmap
 from riskmap.costmap.params import CostmapParams
 from riskmap.experiments.navigation_table import (
     CLASSIC,

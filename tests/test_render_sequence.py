@@ -300,7 +300,7 @@ def test_fused_drive_keeps_every_obstacle_whatever_the_detections(seq_raw):
     semantic map's equal the classic map's."""
     from riskmap.costmap.fusion import FusedCostmap
     from riskmap.costmap.params import CostmapParams, apply_overrides
-    from riskmap.costmap.sequence import ground_truth_detector, path_grid, sequence_frames
+    from riskmap.costmap.pipeline.sequence import ground_truth_detector, path_grid, sequence_frames
 
     seq = read_sequence(layout_dir(seq_raw, 0))
     params = apply_overrides(CostmapParams(), ["obstacle_max_range=8", "raytrace_max_range=10"])

@@ -45,7 +45,6 @@ filter_third_party_warnings()
 
 import numpy as np  # noqa: E402
 
-from riskmap.costmap.benchmark import add_grid_options, one_core  # noqa: E402
 from riskmap.costmap.geometry import GridSpec  # noqa: E402
 from riskmap.costmap.inflation import (  # noqa: E402
     cost_of_distance,
@@ -54,9 +53,10 @@ from riskmap.costmap.inflation import (  # noqa: E402
     opencv_inflate_layers,
     reference_inflate_layers,
 )
-from riskmap.costmap.layers import semantic_costmap  # noqa: E402
-from riskmap.costmap.obstacle_layer import ObstacleGrid  # noqa: E402
+from riskmap.costmap.layers.obstacle import ObstacleGrid  # noqa: E402
+from riskmap.costmap.master import semantic_costmap  # noqa: E402
 from riskmap.costmap.params import CostmapParams  # noqa: E402
+from riskmap.costmap.pipeline.benchmark import add_grid_options, one_core  # noqa: E402
 from riskmap.costmap.types import Human  # noqa: E402
 
 # cells/s, Nav2's new inflation layer, one thread, 2000x2000, 2 m; published for another

@@ -50,10 +50,10 @@ filter_third_party_warnings()
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
-from riskmap.costmap.benchmark import add_grid_options, one_core  # noqa: E402
 from riskmap.costmap.fusion import FusedCostmap, frame_observation  # noqa: E402
 from riskmap.costmap.geometry import Camera, GridSpec  # noqa: E402
 from riskmap.costmap.params import CostmapParams  # noqa: E402
+from riskmap.costmap.pipeline.benchmark import add_grid_options, one_core  # noqa: E402
 from riskmap.costmap.types import Detection  # noqa: E402
 
 CLASSES = ("static", "dynamic", "human")  # ground-truth ids 1, 2, 3

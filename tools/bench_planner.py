@@ -46,11 +46,11 @@ import numpy as np  # noqa: E402
 from scipy.sparse import csr_matrix  # noqa: E402
 from scipy.sparse.csgraph import dijkstra  # noqa: E402
 
-from riskmap.costmap.benchmark import one_core  # noqa: E402
 from riskmap.costmap.geometry import GridSpec  # noqa: E402
-from riskmap.costmap.layers import semantic_costmap  # noqa: E402
-from riskmap.costmap.obstacle_layer import ObstacleGrid  # noqa: E402
+from riskmap.costmap.layers.obstacle import ObstacleGrid  # noqa: E402
+from riskmap.costmap.master import semantic_costmap  # noqa: E402
 from riskmap.costmap.params import CostmapParams  # noqa: E402
+from riskmap.costmap.pipeline.benchmark import one_core  # noqa: E402
 from riskmap.costmap.types import Human  # noqa: E402
 from riskmap.navigation import GridPlanner, PlannerParams, draw_goals  # noqa: E402
 from riskmap.navigation.planner import cell_centre, traversal_weights  # noqa: E402

@@ -39,37 +39,23 @@ from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E
 filter_third_party_warnings()
 
 from riskmap.classes import ClassTableError  # noqa: E402
-from riskmap.costmap.bag import (  # noqa: E402
-    DEPTH_ENCODINGS,
-    MAP_FRAME,
-    BagError,
-    Topics,
-)
-from riskmap.costmap.drive import fuse_drive  # noqa: E402
-from riskmap.costmap.frame import (  # noqa: E402
+from riskmap.costmap.fusion import FusionError  # noqa: E402
+from riskmap.costmap.geometry import GeometryError, GridSpec  # noqa: E402
+from riskmap.costmap.io.bag import DEPTH_ENCODINGS, MAP_FRAME, BagError, Topics  # noqa: E402
+from riskmap.costmap.io.map_server import MapFileError  # noqa: E402
+from riskmap.costmap.io.nav2 import load_costmap_params, write_nav2_params  # noqa: E402
+from riskmap.costmap.io.video import VideoError  # noqa: E402
+from riskmap.costmap.layers import check_plugins  # noqa: E402
+from riskmap.costmap.params import CostmapParamError, apply_overrides, valid_class_names  # noqa: E402
+from riskmap.costmap.pipeline.drive import fuse_drive  # noqa: E402
+from riskmap.costmap.pipeline.frame import (  # noqa: E402
     costmap_from_run_frames,
     read_laser,
     robot_from_args,
     save_costmaps,
     write_costmap_outputs,
 )
-from riskmap.costmap.fusion import (  # noqa: E402
-    FusionError,
-)
-from riskmap.costmap.geometry import (  # noqa: E402
-    GeometryError,
-    GridSpec,
-)
-from riskmap.costmap.io import MapFileError  # noqa: E402
-from riskmap.costmap.nav2_params import load_costmap_params, write_nav2_params  # noqa: E402
-from riskmap.costmap.params import (  # noqa: E402
-    CostmapParamError,
-    apply_overrides,
-    valid_class_names,
-)
-from riskmap.costmap.plugins import check_plugins  # noqa: E402
 from riskmap.costmap.types import FrameError, Human  # noqa: E402
-from riskmap.costmap.video import VideoError  # noqa: E402
 from riskmap.data.exr import ExrError  # noqa: E402
 from riskmap.data.sequence import SequenceError  # noqa: E402
 from riskmap.engine.operating_points import OperatingPointsError  # noqa: E402
@@ -264,7 +250,7 @@ def run(args) -> dict:
 
 
 def run_sequence(args, params) -> dict:
-    """``--sequence``/``--from-rosbag``: :func:`riskmap.costmap.drive.fuse_drive`."""
+    """``--sequence``/``--from-rosbag``: :func:`riskmap.costmap.pipeline.drive.fuse_drive`."""
     make_predictor, source = None, "ground truth"
     if args.run:
         from riskmap.engine.operating_points import run_operating_points

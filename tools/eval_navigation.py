@@ -33,9 +33,9 @@ import yaml  # noqa: E402
 
 from riskmap.classes import ClassTableError  # noqa: E402
 from riskmap.costmap.geometry import GeometryError  # noqa: E402
-from riskmap.costmap.nav2_params import load_costmap_params  # noqa: E402
+from riskmap.costmap.io.nav2 import load_costmap_params  # noqa: E402
+from riskmap.costmap.layers import check_plugins  # noqa: E402
 from riskmap.costmap.params import CostmapParamError, apply_overrides  # noqa: E402
-from riskmap.costmap.plugins import check_plugins  # noqa: E402
 from riskmap.costmap.types import FrameError  # noqa: E402
 from riskmap.data.exr import ExrError  # noqa: E402
 from riskmap.data.sequence import SequenceError  # noqa: E402

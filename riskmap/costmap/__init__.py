@@ -20,18 +20,15 @@ Around it: ``frame`` (one RGB-D frame end to end), ``pipeline`` (a sequence fuse
 from riskmap.costmap.fusion import (
     FrameObservation,
     FusedCostmap,
-    FusedFrame,
     FusionError,
-    FusionFrame,
     FusionUpdate,
     frame_observation,
-    fuse_sequence,
 )
 from riskmap.costmap.geometry import Camera, GridSpec, load_camera
-from riskmap.costmap.layers import classic_costmap, semantic_costmap
-from riskmap.costmap.obstacle_layer import ObstacleGrid
+from riskmap.costmap.layers.obstacle import ObstacleGrid
+from riskmap.costmap.master import classic_costmap, semantic_costmap
 from riskmap.costmap.params import CostmapParams, Inflation, SocialParams, load_params
-from riskmap.costmap.social import HumanTracker
+from riskmap.costmap.tracker import HumanTracker
 from riskmap.costmap.types import Detection, Human, RobotPose
 
 __all__ = [
@@ -40,9 +37,7 @@ __all__ = [
     "Detection",
     "FrameObservation",
     "FusedCostmap",
-    "FusedFrame",
     "FusionError",
-    "FusionFrame",
     "FusionUpdate",
     "GridSpec",
     "Human",
@@ -53,7 +48,6 @@ __all__ = [
     "SocialParams",
     "classic_costmap",
     "frame_observation",
-    "fuse_sequence",
     "load_camera",
     "load_params",
     "semantic_costmap",

@@ -1,15 +1,15 @@
 """Frames fused over time into one semantic and one classic costmap, updated incrementally:
-Nav2's layered costmap over the layers of ``params.plugins`` (:mod:`riskmap.costmap.plugins`).
+Nav2's layered costmap over the layers of ``params.plugins`` (:mod:`riskmap.costmap.layers`).
 
 Per update (:meth:`FusedCostmap.update`): a rolling window first moves (optional; the grid
 re-centres on the robot, its origin snapped to whole cells of a fixed anchor, so world-fixed
 cells keep their world coordinates exactly; the masters shift, each layer shifts its own state);
-then every layer's :meth:`~riskmap.costmap.layer.Layer.update_bounds` runs once, in order, the
-shared :class:`~riskmap.costmap.obstacle_layer.ObstacleLayer` first (decay, ray-trace clearing,
+then every layer's :meth:`~riskmap.costmap.layers.base.Layer.update_bounds` runs once, in order, the
+shared :class:`~riskmap.costmap.layers.obstacle.ObstacleLayer` first (decay, ray-trace clearing,
 marking, labels: see that module), the per-class inflation layers re-inflate the windows whose
 cells changed, the social layer moves its people to the tracker's prediction for the update's
 time (a person unseen for longer than the human class's ``persistence_s`` is dropped); last,
-each master is recomputed by :func:`~riskmap.costmap.layer.combine` in the union of its layers'
+each master is recomputed by :func:`~riskmap.costmap.master.combine` in the union of its layers'
 windows. The semantic master's layers are ``params.plugins``; the classic master's are the same
 obstacle layer, one inflation with ``classic``, and unknown space. The result equals
 :meth:`FusedCostmap.full_recompute` (the single-frame path over the fused state) cell for cell.
@@ -22,18 +22,29 @@ with ``track_unknown``. Distances and positions are world metres; boxes are cell
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-from riskmap.costmap.geometry import Camera, GridSpec, check_depth, ray_points
-from riskmap.costmap.inflation import UNKNOWN
+from riskmap.costmap.costs import UNKNOWN
+from riskmap.costmap.errors import CostmapError
+from riskmap.costmap.geometry import (
+    Box,
+    Camera,
+    GridSpec,
+    check_depth,
+    merge,
+    ray_points,
+    shift_array,
+    union,
+)
 from riskmap.costmap.labels import frame_points
-from riskmap.costmap.layer import Box, LayerUpdate, combine, merge, shift_array, union
-from riskmap.costmap.layers import classic_costmap, semantic_costmap
-from riskmap.costmap.obstacle_layer import ObstacleGrid, ObstacleLayer
+from riskmap.costmap.layers import check_plugins, classic_layers, layer_of, semantic_layers
+from riskmap.costmap.layers.base import LayerUpdate
+from riskmap.costmap.layers.obstacle import ObstacleGrid, ObstacleLayer
+from riskmap.costmap.layers.social import SocialLayer
+from riskmap.costmap.master import classic_costmap, combine, semantic_costmap
 from riskmap.costmap.params import (
     DEFAULT_CLASS,
     CostmapParamError,
@@ -41,12 +52,11 @@ from riskmap.costmap.params import (
     check_class_name,
     valid_class_names,
 )
-from riskmap.costmap.plugins import check_plugins, classic_layers, layer_of, semantic_layers
-from riskmap.costmap.social import HumanTracker, SocialLayer
-from riskmap.costmap.types import Detection, Human, RobotPose, check_detections, people_of
+from riskmap.costmap.tracker import HumanTracker
+from riskmap.costmap.types import Detection, Human, check_detections, people_of
 
 
-class FusionError(ValueError):
+class FusionError(CostmapError):
     """Bad input to the fused costmap: a field's shape or values, or a time going back."""
 
 
@@ -140,7 +150,7 @@ class FusedCostmap:
     rolling_window). ``tracker``: the people tracker (default: one that drops a person unseen
     for longer than the human class's ``persistence_s``). ``layers`` are the semantic map's
     layers (``params.plugins``), ``classic_layers`` the classic map's; they share one
-    :class:`~riskmap.costmap.obstacle_layer.ObstacleLayer` (``obstacle``). ``semantic`` and
+    :class:`~riskmap.costmap.layers.obstacle.ObstacleLayer` (``obstacle``). ``semantic`` and
     ``classic`` are the current uint8 costmaps (H, W), ``grid`` the current grid, ``humans``
     the people as predicted for the last update's time, ``observed`` the tracks the last
     update saw (their positions then, velocities as estimated), ``social`` their proxemic
@@ -346,65 +356,3 @@ def _pose_xy(pose) -> tuple[float, float]:
     if not (math.isfinite(x) and math.isfinite(y)):
         raise FusionError(f"robot_pose: position must be finite, got ({x}, {y})")
     return x, y
-
-
-# ---------------------------------------------------------------------------- sequences
-
-@dataclass(frozen=True)
-class FusionFrame:
-    """One RGB-D frame to fuse: its time ``t_s`` (s), detections, depth (H, W, m), camera,
-    the robot's pose (world; None: the camera's floor position and heading) and a name (the
-    frame's stem, for messages)."""
-
-    t_s: float
-    detections: list[Detection]
-    depth: np.ndarray
-    camera: Camera
-    robot: RobotPose | None = None
-    name: str = ""
-
-
-@dataclass(frozen=True)
-class FusedFrame:
-    """The fused map after frame ``index``: ``semantic`` and ``classic`` uint8 (H, W) on
-    ``grid`` (its origin moves with a rolling window), the robot's pose, ``humans`` (every
-    track at ``t_s``, predicted at constant velocity, with ``track_id``), ``observed`` (the
-    tracks this frame saw), the :class:`FusionUpdate` and ``seconds``, the wall time of the
-    whole update (projection of the frame included)."""
-
-    index: int
-    name: str
-    t_s: float
-    grid: GridSpec
-    semantic: np.ndarray
-    classic: np.ndarray
-    robot: RobotPose
-    humans: list[Human]
-    observed: list[Human]
-    update: FusionUpdate
-    seconds: float
-
-
-def fuse_sequence(frames: Iterable[FusionFrame], params: CostmapParams, grid: GridSpec, *,
-                  rolling: bool = False, max_rays: int = 20000, copy: bool = True,
-                  fusion: FusedCostmap | None = None) -> Iterator[FusedFrame]:
-    """Fuse ``frames`` (strictly increasing ``t_s``) one by one into a :class:`FusedCostmap`
-    on ``grid`` (world-fixed, or with ``rolling`` the window's size and anchor) and yield the
-    map after each. ``copy=False`` yields the live arrays (valid until the next frame);
-    ``fusion``: continue an existing map instead (``params``, ``grid`` and ``rolling`` are
-    then its own)."""
-    fusion = FusedCostmap(params, grid, rolling=rolling) if fusion is None else fusion
-    for i, fr in enumerate(frames):
-        robot = fr.robot or RobotPose(float(fr.camera.position[0]),
-                                      float(fr.camera.position[1]), fr.camera.yaw)
-        start = time.perf_counter()
-        try:
-            upd = fusion.update_frame(fr.detections, fr.depth, fr.camera, fr.t_s, robot,
-                                      max_rays)
-        except FusionError as e:
-            raise FusionError(f"frame {fr.name or i}: {e}") from None
-        seconds = time.perf_counter() - start
-        semantic, classic = ((fusion.semantic.copy(), fusion.classic.copy()) if copy
-                             else (fusion.semantic, fusion.classic))
-        yield FusedFrame(i, fr.name, float(fr.t_s), fusion.grid, semantic, classic, robot,
-                         list(fusion.humans), list(fusion.observed), upd, seconds)

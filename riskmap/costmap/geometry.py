@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,8 +24,10 @@ import numpy as np
 from numba import njit
 from scipy.ndimage import maximum_filter1d
 
+from riskmap.costmap.errors import CostmapError
 
-class GeometryError(ValueError):
+
+class GeometryError(CostmapError):
     """Bad camera file, depth image, mask or grid."""
 
 
@@ -93,6 +96,14 @@ class GridSpec:
         """A grid of ``size_x`` x ``size_y`` metres centred on world (x, y)."""
         w, h = int(round(size_x / resolution)), int(round(size_y / resolution))
         return cls(w, h, resolution, x - w * resolution / 2, y - h * resolution / 2)
+
+    @classmethod
+    def from_origin(cls, x0: float, y0: float, size_x: float, size_y: float,
+                    resolution: float):
+        """A grid of ``size_x`` x ``size_y`` metres (whole cells, rounded) whose cell (0, 0)'s
+        lower-left corner is world (x0, y0)."""
+        return cls(int(round(size_x / resolution)), int(round(size_y / resolution)),
+                   resolution, float(x0), float(y0))
 
     def world_to_cell(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(row, col) int arrays of world points (m); points outside give indices out of range."""
@@ -291,3 +302,75 @@ def observed_cells(grid: GridSpec, camera: Camera, depth: np.ndarray, max_rays: 
     ok = (row >= 0) & (row < grid.height) & (col >= 0) & (col < grid.width)
     seen[row[ok], col[ok]] = True
     return seen
+
+
+# ---------------------------------------------------------------------------- windows
+# Windows (boxes) are cells ``(row0, row1, col0, col1)``, half-open, of one grid: Nav2's
+# update bounds in cells.
+
+Box = tuple[int, int, int, int]
+
+
+def whole(grid: GridSpec) -> Box:
+    return (0, grid.height, 0, grid.width)
+
+
+def union(boxes: Iterable[Box]) -> Box:
+    boxes = list(boxes)
+    return (min(b[0] for b in boxes), max(b[1] for b in boxes),
+            min(b[2] for b in boxes), max(b[3] for b in boxes))
+
+
+def area(b: Box, pad: int = 0) -> int:
+    return max(0, b[1] - b[0] + 2 * pad) * max(0, b[3] - b[2] + 2 * pad)
+
+
+def merge(boxes: list[Box], pad: int = 0) -> list[Box]:
+    """Boxes merged pairwise while one (grown by ``pad``) costs no more cells than two."""
+    boxes = [b for b in boxes if b[0] < b[1] and b[2] < b[3]]
+    merged = True
+    while merged:
+        merged = False
+        for i in range(len(boxes)):
+            for j in range(i + 1, len(boxes)):
+                u = union((boxes[i], boxes[j]))
+                if area(u, pad) <= area(boxes[i], pad) + area(boxes[j], pad):
+                    boxes[i] = u
+                    del boxes[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    return boxes
+
+
+def grow(b: Box, n: int, shape: tuple[int, int]) -> Box:
+    """``b`` grown by ``n`` cells on every side, clipped to a grid of ``shape``."""
+    return (max(0, b[0] - n), min(shape[0], b[1] + n), max(0, b[2] - n), min(shape[1], b[3] + n))
+
+
+def box_of(flat: np.ndarray, width: int) -> Box:
+    """The box of flat cell indices (row * width + col)."""
+    rows, cols = np.divmod(flat, width)
+    return (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1)
+
+
+def shift_array(a: np.ndarray, dr: int, dc: int, fill) -> None:
+    """In place: ``a[r, c] = a[r + dr, c + dc]`` where that exists, ``fill`` elsewhere."""
+    h, w = a.shape
+    if abs(dr) >= h or abs(dc) >= w:
+        a.fill(fill)
+        return
+    dst_r = slice(max(0, -dr), h - max(0, dr))
+    src_r = slice(max(0, dr), h - max(0, -dr))
+    dst_c = slice(max(0, -dc), w - max(0, dc))
+    src_c = slice(max(0, dc), w - max(0, -dc))
+    a[dst_r, dst_c] = a[src_r, src_c]  # numpy buffers the overlapping copy
+    if dr > 0:
+        a[h - dr:] = fill
+    elif dr < 0:
+        a[:-dr] = fill
+    if dc > 0:
+        a[:, w - dc:] = fill
+    elif dc < 0:
+        a[:, :-dc] = fill

@@ -17,6 +17,7 @@ from pathlib import Path
 import yaml
 
 from riskmap.classes import SAFETY, load_class_table
+from riskmap.costmap.errors import CostmapError
 
 DEFAULT_CLASS = "default"
 
@@ -39,11 +40,21 @@ _CLASS_DEFAULTS = {
 }
 
 
-# The layers of the semantic map, in order (riskmap.costmap.plugins; Nav2's ``plugins:``).
+# Defaults written once. The single frame's map, and a drive's rolling window: metres (x, y)
+# and cell size (m); a fused frame's depth rays (at most this many valid pixels, evenly spread).
+MAP_SIZE_M = (10.0, 10.0)
+RESOLUTION_M = 0.05
+MAX_RAYS = 20000
+# The margin of obstacles without a class and of the classic map: (inflation_radius m,
+# cost_scaling_factor 1/m).
+DEFAULT_MARGIN = (1.0, 3.0)
+
+
+# The layers of the semantic map, in order (riskmap.costmap.layers; Nav2's ``plugins:``).
 DEFAULT_PLUGINS = ("obstacle", "inflation", "social", "unknown")
 
 
-class CostmapParamError(ValueError):
+class CostmapParamError(CostmapError):
     """A costmap parameter, class name or parameter file is invalid."""
 
 
@@ -157,9 +168,9 @@ class LabelParams:
 def _default_classes() -> dict[str, Inflation]:
     classes = {}
     for name in safety_class_names():
-        r, k, persist, keepout = _CLASS_DEFAULTS.get(name, (1.0, 3.0, INF, 0.0))
+        r, k, persist, keepout = _CLASS_DEFAULTS.get(name, (*DEFAULT_MARGIN, INF, 0.0))
         classes[name] = Inflation(r, k, persist, keepout)
-    classes[DEFAULT_CLASS] = Inflation(1.0, 3.0, INF)
+    classes[DEFAULT_CLASS] = Inflation(*DEFAULT_MARGIN, INF)
     return classes
 
 
@@ -176,14 +187,14 @@ class CostmapParams:
     the floor plane from the sensor): points farther than the first mark nothing, rays clear
     no farther than the second. ``labels``: which depth points a detection labels with its
     class (:mod:`riskmap.costmap.labels`); every point in the band is an obstacle regardless.
-    ``plugins``: the semantic map's layers in order (:mod:`riskmap.costmap.plugins`), and
+    ``plugins``: the semantic map's layers in order (:mod:`riskmap.costmap.layers`), and
     ``plugin_params`` the parameter sections of the listed layers that have no field here
     (layer name -> mapping, e.g. ``keepout``), checked by the layer.
     """
 
     inscribed_radius: float = 0.3
     classes: dict[str, Inflation] = field(default_factory=_default_classes)
-    classic: Inflation = Inflation(1.0, 3.0)
+    classic: Inflation = Inflation(*DEFAULT_MARGIN)
     social: SocialParams = SocialParams()
     min_height: float = 0.05
     max_height: float = 2.0
@@ -382,7 +393,7 @@ def apply_overrides(params: CostmapParams, overrides: list[str]) -> CostmapParam
         elif head in ("classic", "social", "labels"):
             _set_field(data[head], sub, val, item)
         elif head in data["plugin_params"] or head in _plugin_names(data["plugins"], item):
-            # a layer's own parameters: checked by the layer (riskmap.costmap.plugins)
+            # a layer's own parameters: checked by the layer (riskmap.costmap.layers)
             data["plugin_params"].setdefault(head, {})[sub] = yaml.safe_load(val)
         else:
             check_class_name(head, f"override {item!r}")

@@ -16,11 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from riskmap.costmap.geometry import GeometryError, GridSpec
+from riskmap.costmap.errors import CostmapError
+from riskmap.costmap.geometry import Camera, GeometryError, GridSpec
 from riskmap.costmap.params import CostmapParams, check_class_name, valid_class_names
 
 
-class FrameError(ValueError):
+class FrameError(CostmapError):
     """A frame's files are missing or inconsistent."""
 
 
@@ -81,13 +82,39 @@ class Human:
 
 
 @dataclass(frozen=True)
+class RgbdFrame:
+    """One RGB-D frame, the drive path's input: its time ``t_s`` (s from the drive's start),
+    its detections (None until a detector has run on ``image_bgr``), depth (H, W) float32
+    planar metres (inf, NaN, <= 0: no reading), the camera with this frame's pose, the robot's
+    floor pose (None: the camera's floor position and heading), a name for messages (the
+    frame's stem, or a bag's stamp), the colour image (H, W, 3) uint8 in BGR (detectron2's
+    order; None when the detections are given), and a bag frame's header stamp (ns) and world
+    frame."""
+
+    t_s: float
+    detections: list[Detection] | None
+    depth: np.ndarray
+    camera: Camera
+    robot: RobotPose | None = None
+    name: str = ""
+    image_bgr: np.ndarray | None = None
+    stamp_ns: int = 0
+    world_frame: str = "map"
+
+    @property
+    def rgb(self) -> np.ndarray | None:
+        """The colour image in RGB order (a view of ``image_bgr``)."""
+        return None if self.image_bgr is None else self.image_bgr[..., ::-1]
+
+
+@dataclass(frozen=True)
 class CostmapFrame:
     """One fused update to write: time ``t_s`` (s from the sequence's start), its ``grid``,
     uint8 costs ``semantic`` and ``classic`` (H, W; row 0 = lowest y), the robot's floor pose
-    ((x m, y m, yaw rad), a :class:`~riskmap.costmap.frame.RobotPose` or None), the people
+    ((x m, y m, yaw rad), a :class:`~riskmap.costmap.pipeline.frame.RobotPose` or None), the people
     (objects with ``x``, ``y`` m and optional ``vx``, ``vy`` m/s, ``heading`` rad,
-    ``track_id``; e.g. :class:`~riskmap.costmap.social.Human`) and, for the video's class
-    colours, the :class:`~riskmap.costmap.obstacle_layer.ObstacleGrid` of the marks (or None). Any
+    ``track_id``; e.g. :class:`~riskmap.costmap.layers.social.Human`) and, for the video's class
+    colours, the :class:`~riskmap.costmap.layers.obstacle.ObstacleGrid` of the marks (or None). Any
     object with these attributes will do (e.g. a ``fusion.FusedFrame``). Optional, for the
     video: ``paths`` (``"classic"``/``"semantic"`` -> (N, 2) world m, a path planned on that
     map) and ``truth_people`` ((P, 2) world m, the people's true floor positions)."""
@@ -126,7 +153,7 @@ def people_of(class_points: list[tuple[str | None, np.ndarray]], params: Costmap
 
 def floor_pose(robot) -> tuple[float, float, float] | None:
     """(x m, y m, yaw rad) of a pose given as a tuple or an object with ``x``, ``y``, ``yaw``
-    (e.g. :class:`~riskmap.costmap.frame.RobotPose`); None stays None."""
+    (e.g. :class:`~riskmap.costmap.pipeline.frame.RobotPose`); None stays None."""
     if robot is None:
         return None
     if hasattr(robot, "x"):

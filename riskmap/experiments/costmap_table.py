@@ -6,10 +6,10 @@ for every run) the ground-truth semantic costmap (true masks) is built, then eac
 semantic costmap from its saved test predictions (``<run>/inference/instances_predictions.pth``,
 the final evaluation's; the finer runs' classes relabelled to safety classes by the class
 table, as lookup (b) does) and the classic costmap (one margin, no detections). The figures of
-:mod:`riskmap.costmap.scoring` are pooled over frames with 95 % bootstrap intervals over frames
-(one set of resamples for every map, so differences are paired). A drive (a rendered sequence)
-is fused the same way from the ground truth and from each run's detections on its images, and
-scored frame by frame.
+:mod:`riskmap.costmap.pipeline.scoring` are pooled over frames with 95 % bootstrap intervals
+over frames (one set of resamples for every map, so differences are paired). A drive (a
+rendered sequence) is fused the same way from the ground truth and from each run's detections
+on its images, and scored frame by frame.
 
 Maps are :data:`SIZE_M` metres square at ``resolution`` centred on the camera (so the camera
 sees 10 m ahead), with the costmap parameters given (default :class:`CostmapParams`).
@@ -31,19 +31,19 @@ from pycocotools import mask as mask_util
 from tqdm import tqdm
 
 from riskmap.classes import load_class_table
-from riskmap.costmap.frame import FrameCostmap, costmap_from_frame, ground_truth_frame
-from riskmap.costmap.fusion import FusedCostmap, FusionFrame
+from riskmap.costmap.fusion import FusedCostmap
 from riskmap.costmap.geometry import Camera, GridSpec
 from riskmap.costmap.labels import mask_box
 from riskmap.costmap.params import CostmapParams, safety_class_names
-from riskmap.costmap.scoring import BIN_NAMES, MapCounts, TruthMap, pooled
-from riskmap.costmap.sequence import (
+from riskmap.costmap.pipeline.frame import FrameCostmap, costmap_from_frame, ground_truth_frame
+from riskmap.costmap.pipeline.scoring import BIN_NAMES, MapCounts, TruthMap, pooled
+from riskmap.costmap.pipeline.sequence import (
     ground_truth_detector,
     path_grid,
     run_detector,
     sequence_frames,
 )
-from riskmap.costmap.types import Detection, FrameError
+from riskmap.costmap.types import Detection, FrameError, RgbdFrame
 from riskmap.data.datasets import discover
 from riskmap.data.sequence import Sequence, find_sequences, read_sequence
 from riskmap.engine.bootstrap import INFERENCE_DIR, interval, resample_counts
@@ -236,7 +236,7 @@ class DriveFrame:
 
     seq: Sequence
     k: int
-    frame: FusionFrame
+    frame: RgbdFrame
     truth: FusedCostmap
     maps: dict[str, FusedCostmap]
     detections: dict[str, list[Detection]]
@@ -247,7 +247,7 @@ def fused_drive(raw_dir: str | os.PathLike, detectors: dict, params: CostmapPara
                 ) -> Iterator[DriveFrame]:
     """A rendered drive fused frame by frame, world-fixed over its path, from its ground
     truth (``params.for_ground_truth()``) and from each detector's detections
-    (``run_detector(predictor)`` of :mod:`riskmap.costmap.sequence`); the states are live
+    (``run_detector(predictor)`` of :mod:`riskmap.costmap.pipeline.sequence`); the states are live
     (valid until the next frame)."""
     seq = read_sequence(raw_dir)
     n = len(seq) if max_frames is None else min(len(seq), max_frames)

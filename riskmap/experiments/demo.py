@@ -26,7 +26,8 @@ from PIL import Image
 
 from riskmap import render
 from riskmap.config import load_config
-from riskmap.costmap.frame import (
+from riskmap.costmap.params import CostmapParams, load_params
+from riskmap.costmap.pipeline.frame import (
     costmap_from_frame,
     detections_from_run,
     ground_truth_frame,
@@ -35,7 +36,6 @@ from riskmap.costmap.frame import (
     save_costmaps,
     write_costmap_outputs,
 )
-from riskmap.costmap.params import CostmapParams, load_params
 from riskmap.data.coco_builder import build_coco, coco_image_root
 from riskmap.data.sequence import read_sequence
 from riskmap.engine.predictor import RunPredictor

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from riskmap.costmap.io.video import StripWriter, VideoWriter
 from riskmap.costmap.types import CostmapFrame
-from riskmap.costmap.video import StripWriter, VideoWriter
 from riskmap.experiments.costmap_table import CLASSIC, DriveFrame
 from riskmap.experiments.navigation_table import GROUND_TRUTH, NavigationScorer
 

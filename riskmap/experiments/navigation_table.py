@@ -41,8 +41,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from riskmap.costmap.costs import INSCRIBED, LETHAL
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.inflation import INSCRIBED, LETHAL
 from riskmap.data.sequence import read_sequence
 from riskmap.engine.bootstrap import interval, resample_counts
 from riskmap.experiments.costmap_table import (

@@ -25,15 +25,15 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from riskmap.costmap.frame import (
+from riskmap.costmap.geometry import GridSpec
+from riskmap.costmap.params import CostmapParams, safety_class_names
+from riskmap.costmap.pipeline.frame import (
     costmap_from_frame,
     detections_from_run,
     ground_truth_frame,
     read_image,
 )
-from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.params import CostmapParams, safety_class_names
-from riskmap.costmap.scoring import TruthMap, pooled
+from riskmap.costmap.pipeline.scoring import TruthMap, pooled
 from riskmap.data.datasets import discover
 from riskmap.engine.operating_points import (
     DEFAULT_SCORE,
@@ -216,8 +216,8 @@ def coverage_curves(images: list[ValImage], detections: list[list], params: Cost
     """Per safety class, (coverage, over-cost) (fractions) of the single-frame costmap along
     ``thresholds`` (every class at the same threshold), pooled over the images: the class's
     margin coverage against the ground truth and the share of truly free cells its own layer
-    costs >= 128 (:class:`~riskmap.costmap.scoring.TruthMap`). ``detections``: per image the
-    :class:`~riskmap.costmap.types.Detection` s down to the lowest threshold."""
+    costs >= 128 (:class:`~riskmap.costmap.pipeline.scoring.TruthMap`). ``detections``: per image
+    the :class:`~riskmap.costmap.types.Detection` s down to the lowest threshold."""
     classes = safety_class_names()
     cov = np.zeros((len(thresholds), len(classes), 2))
     over = np.zeros((len(thresholds), len(classes), 2))

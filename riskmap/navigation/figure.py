@@ -1,7 +1,7 @@
 """The navigation figure: one planning problem's paths over several costmaps of one frame,
 with the true people drawn (Table 4's example of a problem that passes a person).
 
-Each panel shows one map in the costmap colours of :func:`riskmap.costmap.figure.cost_rgb`
+Each panel shows one map in the costmap colours of :func:`riskmap.costmap.io.figure.cost_rgb`
 (free white, decay yellow to red, inscribed dark red, lethal black, unknown grey), the path
 planned on it, the start and the goal; the true people's cells are outlined in magenta on
 every panel, so what each map made the planner do can be compared at a glance. Axes are world
@@ -19,8 +19,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from riskmap.costmap.figure import cost_colorbar, cost_rgb  # noqa: E402
 from riskmap.costmap.geometry import GridSpec  # noqa: E402
+from riskmap.costmap.io.figure import cost_colorbar, cost_rgb  # noqa: E402
 from riskmap.utils.atomic import atomic_path  # noqa: E402
 
 PATH_COLOR = "tab:blue"

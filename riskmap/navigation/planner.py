@@ -26,8 +26,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 from skimage.graph import MCP_Geometric
 
+from riskmap.costmap.costs import INSCRIBED, MAX_NON_OBSTACLE, UNKNOWN
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.inflation import INSCRIBED, MAX_NON_OBSTACLE, UNKNOWN
 
 Cell = tuple[int, int]
 

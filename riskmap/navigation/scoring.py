@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
+from riskmap.costmap.costs import INSCRIBED, LETHAL
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.inflation import INSCRIBED, LETHAL
 from riskmap.navigation.planner import (
     DEFAULT_PARAMS,
     Cell,

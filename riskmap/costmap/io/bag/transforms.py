@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from riskmap.costmap.bag.conventions import TF_STATIC_TOPIC, TF_TOPIC, BagError
+from riskmap.costmap.io.bag.conventions import TF_STATIC_TOPIC, TF_TOPIC, BagError
 
 # link_from_optical (4x4): its columns are the optical frame's axes in camera_link.
 LINK_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0, 0.0],

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
-from riskmap.costmap.bag.transforms import quaternion_from_matrix
+from riskmap.costmap.io.bag.transforms import quaternion_from_matrix
 
 # Message definitions of ROS 2 Jazzy; the types used here are the same in every ROS 2 distro.
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)

@@ -22,16 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from riskmap.costmap.geometry import GridSpec
+from riskmap.costmap.geometry import Box, GridSpec, shift_array
 from riskmap.costmap.inflation import inflate_layers, layer_kernel
-from riskmap.costmap.layer import (
-    Box,
-    Layer,
-    LayerBuild,
-    max_into,
-    register_layer,
-    shift_array,
-)
+from riskmap.costmap.layers.base import Layer, LayerBuild, max_into, register_layer
 
 
 @dataclass(frozen=True)

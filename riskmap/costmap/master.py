@@ -1,9 +1,9 @@
 """Single-frame semantic and classic costmaps: an obstacle grid through the layers of
-:mod:`riskmap.costmap.plugins`, combined by :func:`~riskmap.costmap.layer.combine` over the
+:mod:`riskmap.costmap.layers`, combined by :func:`~riskmap.costmap.master.combine` over the
 whole grid, the same rule as the fused map's.
 
 Obstacle cells come from depth alone (:mod:`riskmap.costmap.labels`); detections only label
-them (:class:`~riskmap.costmap.obstacle_layer.ObstacleGrid`, :func:`label_bits`). The semantic
+them (:class:`~riskmap.costmap.layers.obstacle.ObstacleGrid`, :func:`label_bits`). The semantic
 costmap inflates each safety class's obstacles with that class's radius and scaling, takes the
 maximum over the classes, adds the humans' proxemic costs (max) and keeps unknown cells unknown
 (255) unless they are inscribed or lethal. The classic costmap inflates every obstacle alike
@@ -13,12 +13,15 @@ inscribed, 1..252 decaying, 0 free, 255 unknown.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
-from riskmap.costmap.layer import combine, whole
-from riskmap.costmap.obstacle_layer import ObstacleGrid, ObstacleLayer
+from riskmap.costmap.geometry import Box, whole
+from riskmap.costmap.layers import classic_layers, semantic_layers
+from riskmap.costmap.layers.base import Layer
+from riskmap.costmap.layers.obstacle import ObstacleGrid, ObstacleLayer
 from riskmap.costmap.params import CostmapParams
-from riskmap.costmap.plugins import classic_layers, semantic_layers
 
 
 def _master(layers) -> np.ndarray:
@@ -52,3 +55,10 @@ def classic_costmap(obstacles: ObstacleGrid, params: CostmapParams,
     """The classic costmap: every obstacle inflated with ``params.classic``, no classes."""
     obstacle = ObstacleLayer.of(obstacles, params, unknown)
     return _master(classic_layers(params, obstacle, "scipy" if reference else "fast"))
+
+
+def combine(layers: Sequence[Layer], master: np.ndarray, box: Box) -> None:
+    """The master costmap in ``box``: free, then every layer's costs in order."""
+    master[box[0]:box[1], box[2]:box[3]] = 0
+    for layer in layers:
+        layer.update_costs(master, box)

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from riskmap.costmap.inflation import apply_unknown
-from riskmap.costmap.layer import Box, Layer, register_layer
-from riskmap.costmap.obstacle_layer import ObstacleLayer
+from riskmap.costmap.costs import apply_unknown
+from riskmap.costmap.geometry import Box
+from riskmap.costmap.layers.base import Layer, register_layer
+from riskmap.costmap.layers.obstacle import ObstacleLayer
 
 
 @register_layer("unknown")

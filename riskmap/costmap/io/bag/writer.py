@@ -1,5 +1,5 @@
 """Fused costmaps out: OccupancyGrid messages, the staged rosbag2 writer and the costmap bag
-writer (REP 105 frames, Nav2's topics and latched QoS; see :mod:`riskmap.costmap.bag`)."""
+writer (REP 105 frames, Nav2's topics and latched QoS; see :mod:`riskmap.costmap.io.bag`)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,9 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.interfaces import QosTime as _QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 
-from riskmap.costmap.bag.conventions import (
+from riskmap.costmap.costs import translate_to_occupancy
+from riskmap.costmap.geometry import GridSpec
+from riskmap.costmap.io.bag.conventions import (
     BASE_FRAME,
     CLASSIC_TOPIC,
     DEFAULT_START_NS,
@@ -26,7 +28,7 @@ from riskmap.costmap.bag.conventions import (
     TF_TOPIC,
     BagError,
 )
-from riskmap.costmap.bag.messages import (
+from riskmap.costmap.io.bag.messages import (
     _T,
     TYPESTORE,
     _header,
@@ -34,9 +36,7 @@ from riskmap.costmap.bag.messages import (
     _time_msg,
     _transform_msg,
 )
-from riskmap.costmap.bag.transforms import pose_matrix
-from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.inflation import translate_to_occupancy
+from riskmap.costmap.io.bag.transforms import pose_matrix
 from riskmap.costmap.types import StreamWriter, floor_pose
 from riskmap.utils.atomic import replace_dir
 

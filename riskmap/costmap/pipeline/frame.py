@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from riskmap.classes import INDIVIDUAL, load_class_table
-from riskmap.costmap.figure import write_comparison_figure
+from riskmap.costmap.costs import translate_to_occupancy
 from riskmap.costmap.geometry import (
     Camera,
     GeometryError,
@@ -34,17 +34,13 @@ from riskmap.costmap.geometry import (
     observed_cells,
     points_in_band,
 )
-from riskmap.costmap.inflation import translate_to_occupancy
-from riskmap.costmap.io import save_npy, write_map_server
+from riskmap.costmap.io.figure import write_comparison_figure
+from riskmap.costmap.io.map_server import save_npy, write_map_server
 from riskmap.costmap.labels import FramePoints, frame_points, mask_box
-from riskmap.costmap.layers import classic_costmap, semantic_costmap
-from riskmap.costmap.obstacle_layer import ObstacleGrid
-from riskmap.costmap.params import (
-    CostmapParams,
-    check_class_name,
-    safety_class_names,
-)
-from riskmap.costmap.social import HumanTracker, match_motions
+from riskmap.costmap.layers.obstacle import ObstacleGrid
+from riskmap.costmap.master import classic_costmap, semantic_costmap
+from riskmap.costmap.params import CostmapParams, check_class_name, safety_class_names
+from riskmap.costmap.tracker import HumanTracker, match_motions
 from riskmap.costmap.types import (
     Detection,
     FrameError,

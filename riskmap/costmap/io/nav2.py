@@ -36,8 +36,8 @@ import numpy as np
 import yaml
 
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.io import write_map_server
-from riskmap.costmap.keepout_layer import KeepoutParams, polygon_cells
+from riskmap.costmap.io.map_server import write_map_server
+from riskmap.costmap.layers.keepout import KeepoutParams, polygon_cells
 from riskmap.costmap.params import CostmapParamError, CostmapParams, Inflation, load_params
 from riskmap.utils.atomic import write_bytes
 

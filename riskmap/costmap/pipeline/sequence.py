@@ -3,7 +3,7 @@ tracker's velocity error against the renderer's ground truth.
 
 The raw files are read by :func:`riskmap.data.sequence.read_sequence` (times, robot and camera
 poses, one camera, people's ground truth); this module turns its frames into
-:class:`~riskmap.costmap.fusion.FusionFrame` s with detections from the ground truth or from a
+:class:`~riskmap.costmap.pipeline.drive.RgbdFrame` s with detections from the ground truth or from a
 trained run. Positions are world metres (z up, floor z = 0), velocities m/s, times seconds.
 """
 
@@ -15,16 +15,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from riskmap.costmap.frame import (
+from riskmap.costmap.geometry import Camera, GridSpec
+from riskmap.costmap.params import CostmapParams
+from riskmap.costmap.pipeline.frame import (
     detections_from_ground_truth,
     detections_from_run,
     read_depth_file,
     read_image,
 )
-from riskmap.costmap.fusion import FusionFrame
-from riskmap.costmap.geometry import Camera, GridSpec
-from riskmap.costmap.params import CostmapParams
-from riskmap.costmap.types import Detection, FrameError, Human, RobotPose
+from riskmap.costmap.types import Detection, FrameError, Human, RgbdFrame, RobotPose
 from riskmap.data.sequence import Sequence
 
 # The farthest (m) a track may be from a ground-truth person to count as that person.
@@ -46,7 +45,7 @@ def run_detector(predictor) -> Detector:
 
 
 def sequence_frames(seq: Sequence, detect: Detector, frames: range | None = None
-                    ) -> Iterator[FusionFrame]:
+                    ) -> Iterator[RgbdFrame]:
     """The frames ``frames`` (default all) of ``seq`` as fusion input: time, detections,
     depth, the sequence's camera with the frame's pose, and the robot's pose.
 
@@ -65,7 +64,7 @@ def sequence_frames(seq: Sequence, detect: Detector, frames: range | None = None
             raise FrameError(f"frame {seq.stems[k]} ({paths['index']}): {e}") from None
         camera = Camera(seq.width, seq.height, seq.K, seq.world_from_camera[k])
         x, y, yaw = (float(v) for v in seq.robot[k])
-        yield FusionFrame(float(seq.times[k]), dets, depth, camera, RobotPose(x, y, yaw),
+        yield RgbdFrame(float(seq.times[k]), dets, depth, camera, RobotPose(x, y, yaw),
                           seq.stems[k])
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from riskmap.costmap.errors import CostmapError
 from riskmap.costmap.geometry import GridSpec
 from riskmap.utils.atomic import write_bytes
 
@@ -23,7 +24,7 @@ OCCUPIED_THRESH = 0.65
 FREE_THRESH = 0.25
 
 
-class MapFileError(ValueError):
+class MapFileError(CostmapError):
     """A map_server YAML or PGM file is missing or malformed."""
 
 

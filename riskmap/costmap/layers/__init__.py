@@ -1,11 +1,11 @@
 """The layers a parameter file's ``plugins`` list names (Nav2's ``plugins:``), checked and
 built in its order.
 
-Layers (each module registers its class with :func:`~riskmap.costmap.layer.register_layer`):
-``obstacle`` (:mod:`~riskmap.costmap.obstacle_layer`), ``inflation`` (one per safety class,
-:mod:`~riskmap.costmap.inflation_layer`), ``social`` (:mod:`~riskmap.costmap.social`),
-``keepout`` (:mod:`~riskmap.costmap.keepout_layer`), ``unknown``
-(:mod:`~riskmap.costmap.unknown_layer`). The default is ``[obstacle, inflation, social,
+Layers (each module registers its class with :func:`~riskmap.costmap.layers.base.register_layer`):
+``obstacle`` (:mod:`~riskmap.costmap.layers.obstacle`), ``inflation`` (one per safety class,
+:mod:`~riskmap.costmap.layers.inflation`), ``social`` (:mod:`~riskmap.costmap.layers.social`),
+``keepout`` (:mod:`~riskmap.costmap.layers.keepout`), ``unknown``
+(:mod:`~riskmap.costmap.layers.unknown`). The default is ``[obstacle, inflation, social,
 unknown]``. ``obstacle`` must come first (the other layers read it) and ``unknown``, when
 listed, last (it overrides what came before). A layer's own parameters sit under its name.
 
@@ -14,13 +14,13 @@ The classic baseline map is always ``obstacle``, one inflation with ``classic``,
 
 from __future__ import annotations
 
-from riskmap.costmap import inflation_layer, keepout_layer, social, unknown_layer  # noqa: F401
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.inflation_layer import InflationLayer
-from riskmap.costmap.layer import LAYERS, Layer, LayerBuild
-from riskmap.costmap.obstacle_layer import ObstacleLayer
+from riskmap.costmap.layers import inflation, keepout, social, unknown  # noqa: F401
+from riskmap.costmap.layers.base import LAYERS, Layer, LayerBuild
+from riskmap.costmap.layers.inflation import InflationLayer
+from riskmap.costmap.layers.obstacle import ObstacleLayer
+from riskmap.costmap.layers.unknown import UnknownLayer
 from riskmap.costmap.params import CostmapParamError, CostmapParams
-from riskmap.costmap.unknown_layer import UnknownLayer
 
 
 def check_plugins(params: CostmapParams) -> None:

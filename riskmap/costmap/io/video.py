@@ -5,9 +5,9 @@ Frames are objects with ``t_s`` (s), ``grid`` (:class:`~riskmap.costmap.geometry
 may move: a rolling window), ``semantic`` and ``classic`` (uint8 costs, row 0 = lowest y),
 ``robot`` ((x m, y m, yaw rad) or None), ``humans`` (objects with ``x``, ``y`` m and
 optional ``vx``, ``vy`` m/s, ``track_id``) and optionally ``obstacles`` (an
-:class:`~riskmap.costmap.obstacle_layer.ObstacleGrid` whose lethal cells are drawn in their safety
+:class:`~riskmap.costmap.layers.obstacle.ObstacleGrid` whose lethal cells are drawn in their safety
 class's colour), e.g. :class:`riskmap.costmap.types.CostmapFrame`. Costs are coloured as in
-:mod:`riskmap.costmap.figure`. The MP4 is H.264 (yuv420p) through imageio-ffmpeg's own
+:mod:`riskmap.costmap.io.figure`. The MP4 is H.264 (yuv420p) through imageio-ffmpeg's own
 ffmpeg binary; without an encoder a GIF (Pillow) is written instead.
 """
 
@@ -30,7 +30,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from PIL import Image
 
-from riskmap.costmap.figure import (
+from riskmap.costmap.errors import CostmapError
+from riskmap.costmap.io.figure import (
     FREE_RGB,
     INSCRIBED_RGB,
     LETHAL_RGB,
@@ -41,15 +42,8 @@ from riskmap.costmap.figure import (
     cost_colorbar,
     cost_rgb,
 )
-from riskmap.costmap.params import DEFAULT_CLASS, CostmapParams, valid_class_names
-from riskmap.costmap.pipeline import fuse_to_sinks, sequence_grid
-from riskmap.costmap.sequence import (
-    ground_truth_detector,
-    sequence_frames,
-    truth_at,
-)
+from riskmap.costmap.params import DEFAULT_CLASS, CostmapParams, valid_class_names  # noqa: F401
 from riskmap.costmap.types import CostmapFrame, StreamWriter, floor_pose
-from riskmap.data.sequence import read_sequence
 from riskmap.utils.atomic import atomic_path, write_bytes
 
 log = logging.getLogger(__name__)
@@ -63,7 +57,7 @@ MAX_PANEL_CELLS = 640  # larger grids are max-pooled to at most this many cells 
 _DPI = 100
 
 
-class VideoError(ValueError):
+class VideoError(CostmapError):
     """Bad frames or video options."""
 
 
@@ -472,37 +466,3 @@ class StripWriter(StreamWriter):
 
     def abort(self) -> None:
         self._kept = []
-
-
-def sequence_video(raw_dir: str | os.PathLike, video_path: str | os.PathLike,
-                   strip_path: str | os.PathLike | None = None, *, params=None, detect=None,
-                   rolling: bool = False, resolution: float = 0.05,
-                   size_m: tuple[float, float] = (10.0, 10.0), max_frames: int | None = None,
-                   video_size: tuple[int, int] = VIDEO_SIZE, strip_count: int = 4,
-                   title: str = "") -> dict:
-    """Fuse a rendered sequence (the ``--out`` folder of ``tools/render_dataset.py
-    --sequence`` or its ``layout_0000``) and write its video and, optionally, frame strip
-    (:func:`~riskmap.costmap.pipeline.fuse_to_sinks`).
-
-    Detections: ``detect`` (a :mod:`riskmap.costmap.sequence` detector such as
-    ``run_detector(predictor)``), default the sequence's ground truth. The map is world-fixed
-    over the robot's path (``path_grid``), or with ``rolling`` a ``size_m`` window on the
-    robot; ``params`` default :class:`~riskmap.costmap.params.CostmapParams`. The video plays
-    at the sequence's fps. Returns ``{"video": Path, "strip": Path | None, "frames": n,
-    "tracking": TrackingQuality}`` (the tracker's velocity error against the ground truth).
-    """
-    params = CostmapParams() if params is None else params
-    seq = read_sequence(raw_dir)
-    n = len(seq) if max_frames is None else min(len(seq), max_frames)
-    grid = sequence_grid(seq.robot[:n, :2], params, rolling=rolling, size=size_m,
-                         resolution=resolution)
-    if detect is None:  # true masks label exactly
-        detect, params = ground_truth_detector(seq), params.for_ground_truth()
-    video = VideoWriter(video_path, fps=seq.fps, size=video_size, params=params, title=title)
-    sinks = [video]
-    if strip_path is not None:
-        sinks.append(StripWriter(strip_path, n, count=strip_count, params=params, title=title))
-    summary = fuse_to_sinks(sequence_frames(seq, detect, range(n)), params, grid, sinks,
-                            lambda k: truth_at(seq, k), rolling=rolling)
-    return {"video": video.path, "strip": sinks[1].path if strip_path is not None else None,
-            "frames": n, "tracking": summary.tracking}

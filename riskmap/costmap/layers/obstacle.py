@@ -33,25 +33,19 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from riskmap.costmap.geometry import GridSpec, mark_cells
-from riskmap.costmap.inflation import LETHAL
-from riskmap.costmap.layer import (
+from riskmap.costmap.costs import LETHAL
+from riskmap.costmap.geometry import (
     Box,
-    Layer,
-    LayerUpdate,
+    GridSpec,
     box_of,
     grow,
+    mark_cells,
     merge,
-    register_layer,
     shift_array,
     union,
 )
-from riskmap.costmap.params import (
-    DEFAULT_CLASS,
-    CostmapParams,
-    check_class_name,
-    valid_class_names,
-)
+from riskmap.costmap.layers.base import Layer, LayerUpdate, register_layer
+from riskmap.costmap.params import DEFAULT_CLASS, CostmapParams, check_class_name, valid_class_names
 from riskmap.costmap.raytrace import crossed_cells
 
 OBSTACLE = "obstacle"  # the channel of the class-blind obstacle bit

@@ -1,6 +1,8 @@
 """Frame and topic names, t = 0 of an exported sequence and :class:`BagError`: what the
 writer, the reader and the transforms share (plain Python, no rosbags)."""
 
+from riskmap.costmap.errors import CostmapError
+
 # REP 105 frames.
 MAP_FRAME = "map"
 ODOM_FRAME = "odom"
@@ -20,5 +22,5 @@ TF_STATIC_TOPIC = "/tf_static"
 DEFAULT_START_NS = 1_767_225_600 * 10**9
 
 
-class BagError(ValueError):
+class BagError(CostmapError):
     """A bag (or a sequence folder to export) is missing, incomplete or inconsistent."""

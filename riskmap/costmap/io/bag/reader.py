@@ -1,5 +1,5 @@
 """RGB-D camera recordings and costmap bags in, and the renderer's raw sequence folders
-exported to such recordings (frames and topics as in :mod:`riskmap.costmap.bag`)."""
+exported to such recordings (frames and topics as in :mod:`riskmap.costmap.io.bag`)."""
 
 from __future__ import annotations
 
@@ -8,13 +8,14 @@ import logging
 import math
 import os
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from rosbags.rosbag2 import Reader, ReaderError
 
-from riskmap.costmap.bag.conventions import (
+from riskmap.costmap.geometry import Camera, GridSpec
+from riskmap.costmap.io.bag.conventions import (
     BASE_FRAME,
     CAMERA_LINK_FRAME,
     DEFAULT_START_NS,
@@ -27,8 +28,8 @@ from riskmap.costmap.bag.conventions import (
     TF_TOPIC,
     BagError,
 )
-from riskmap.costmap.bag.messages import _T, TYPESTORE, _header, _transform_msg
-from riskmap.costmap.bag.transforms import (
+from riskmap.costmap.io.bag.messages import _T, TYPESTORE, _header, _transform_msg
+from riskmap.costmap.io.bag.transforms import (
     LINK_FROM_OPTICAL,
     TfBuffer,
     _matrix_of,
@@ -36,8 +37,8 @@ from riskmap.costmap.bag.transforms import (
     _stamp_ns,
     pose_matrix,
 )
-from riskmap.costmap.bag.writer import _BagWriter
-from riskmap.costmap.geometry import Camera, GridSpec
+from riskmap.costmap.io.bag.writer import _BagWriter
+from riskmap.costmap.types import RgbdFrame, RobotPose
 from riskmap.data.exr import ExrError, read_depth
 from riskmap.data.sequence import read_sequence
 from riskmap.utils.image import ImageReadError, read_rgb
@@ -68,28 +69,6 @@ class GridMessage:
     frame_id: str
     grid: GridSpec
     occupancy: np.ndarray
-
-
-@dataclass(frozen=True)
-class RgbdFrame:
-    """One camera frame of a bag: header stamp (ns), ``t_s`` seconds since the first frame,
-    ``rgb`` (H, W, 3) uint8 RGB, ``depth`` (H, W) float32 metres (inf = no reading), the
-    camera (K in pixels; ``world_from_camera`` = world -> optical frame, OpenCV axes), the
-    world frame's name and the robot's floor pose (x m, y m, yaw rad; None without a
-    base frame in tf)."""
-
-    stamp_ns: int
-    t_s: float
-    rgb: np.ndarray
-    depth: np.ndarray
-    camera: Camera
-    world_frame: str = MAP_FRAME
-    robot: tuple[float, float, float] | None = None
-    image_bgr: np.ndarray = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self):
-        # detectron2's predictors take BGR: one copy, made once.
-        object.__setattr__(self, "image_bgr", np.ascontiguousarray(self.rgb[..., ::-1]))
 
 
 # ---------------------------------------------------------------------------- reading
@@ -325,10 +304,12 @@ def read_rgbd_bag(path: str | os.PathLike, topics: Topics = Topics(), *,
         robot = None
         if tf.has_path(world, base_frame):
             B = tf.lookup(world, base_frame, stamp)
-            robot = (float(B[0, 3]), float(B[1, 3]), math.atan2(B[1, 0], B[0, 0]))
+            robot = RobotPose(float(B[0, 3]), float(B[1, 3]), math.atan2(B[1, 0], B[0, 0]))
         t0 = stamp if t0 is None else t0
-        frames.append(RgbdFrame(stamp, (stamp - t0) * 1e-9, image, d, Camera(w, h, K, T),
-                                world, robot))
+        # detectron2's predictors take BGR: one copy, made once.
+        frames.append(RgbdFrame((stamp - t0) * 1e-9, None, d, Camera(w, h, K, T), robot,
+                                str(stamp), np.ascontiguousarray(image[..., ::-1]), stamp,
+                                world))
         if max_frames is not None and len(frames) >= max_frames:
             break
     if skipped:

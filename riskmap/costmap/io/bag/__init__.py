@@ -15,7 +15,7 @@ Costmaps go out as ``nav_msgs/msg/OccupancyGrid`` in ``map`` on :data:`SEMANTIC_
 :data:`CLASSIC_TOPIC` (Nav2's ``<name>/costmap``, latched): ``data`` row-major from the
 grid's origin (row 0 = lowest y, as ``grid[row, col]``), ``info.origin`` the world pose of
 cell (0, 0)'s lower-left corner, costs translated as Nav2's costmap_2d publisher does
-(:func:`~riskmap.costmap.inflation.translate_to_occupancy`: 0 -> 0, 1..252 -> 1 + 97 (c - 1)
+(:func:`~riskmap.costmap.costs.translate_to_occupancy`: 0 -> 0, 1..252 -> 1 + 97 (c - 1)
 // 251, 253 -> 99, 254 -> 100, 255 unknown -> -1). Times: header stamps in nanoseconds; a
 sequence's t = 0 is :data:`DEFAULT_START_NS` unless told otherwise.
 
@@ -25,7 +25,7 @@ Modules: ``conventions`` (frame and topic names, :class:`BagError`), ``transform
 RGB-D bags in, :class:`Topics`; :func:`export_sequence_bag`).
 """
 
-from riskmap.costmap.bag.conventions import (
+from riskmap.costmap.io.bag.conventions import (
     BASE_FRAME,
     CAMERA_LINK_FRAME,
     CLASSIC_TOPIC,
@@ -40,8 +40,8 @@ from riskmap.costmap.bag.conventions import (
     TF_TOPIC,
     BagError,
 )
-from riskmap.costmap.bag.messages import TYPESTORE
-from riskmap.costmap.bag.reader import (
+from riskmap.costmap.io.bag.messages import TYPESTORE
+from riskmap.costmap.io.bag.reader import (
     DEPTH_ENCODINGS,
     GridMessage,
     RgbdFrame,
@@ -52,14 +52,14 @@ from riskmap.costmap.bag.reader import (
     read_pose_bag,
     read_rgbd_bag,
 )
-from riskmap.costmap.bag.transforms import (
+from riskmap.costmap.io.bag.transforms import (
     LINK_FROM_OPTICAL,
     TfBuffer,
     matrix_from_quaternion,
     pose_matrix,
     quaternion_from_matrix,
 )
-from riskmap.costmap.bag.writer import (
+from riskmap.costmap.io.bag.writer import (
     LATCHED_QOS,
     CostmapBagWriter,
     StreamWriter,

@@ -5,7 +5,7 @@ class's radius and scaling (:mod:`riskmap.costmap.inflation`), max-combined into
 One :class:`InflationLayer` holds the channels it inflates (the safety classes and
 ``default`` for the semantic map, the class-blind obstacle bit with ``classic`` for the classic
 map) and one cost grid per channel. Per update it re-inflates each channel in the boxes of cells
-whose bit changed (:attr:`ObstacleLayer.dirty <riskmap.costmap.obstacle_layer.ObstacleLayer>`),
+whose bit changed (:attr:`ObstacleLayer.dirty <riskmap.costmap.layers.obstacle.ObstacleLayer>`),
 grown by the channel's radius; the inflation reads the box grown once more, so obstacles just
 outside contribute. Its bounds are those grown boxes.
 """
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from riskmap.costmap.geometry import Box, grow, merge, shift_array
 from riskmap.costmap.inflation import (
     LayerKernel,
     inflate_layers,
@@ -21,17 +22,8 @@ from riskmap.costmap.inflation import (
     opencv_inflate_layers,
     reference_inflate_layers,
 )
-from riskmap.costmap.layer import (
-    Box,
-    Layer,
-    LayerUpdate,
-    grow,
-    max_into,
-    merge,
-    register_layer,
-    shift_array,
-)
-from riskmap.costmap.obstacle_layer import OBSTACLE, ObstacleLayer
+from riskmap.costmap.layers.base import Layer, LayerUpdate, max_into, register_layer
+from riskmap.costmap.layers.obstacle import OBSTACLE, ObstacleLayer
 from riskmap.costmap.params import CostmapParams, Inflation
 
 METHODS = ("fast", "scipy", "opencv")

@@ -14,19 +14,16 @@ The single-frame map, the fused map and the fused map's full recompute all go th
 :func:`combine`. Windows (boxes) are cells ``(row0, row1, col0, col1)``, half-open, of the
 current grid. A layer class registers its name with :func:`register_layer`; the parameter
 file's ``plugins`` list names the layers, their order and, under each name, their parameters
-(:mod:`riskmap.costmap.plugins`).
+(:mod:`riskmap.costmap.layers`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from riskmap.costmap.geometry import GridSpec
-
-Box = tuple[int, int, int, int]
+from riskmap.costmap.geometry import Box, GridSpec
 
 
 @dataclass(frozen=True)
@@ -107,79 +104,9 @@ def register_layer(name: str):
     return deco
 
 
-def combine(layers: Sequence[Layer], master: np.ndarray, box: Box) -> None:
-    """The master costmap in ``box``: free, then every layer's costs in order."""
-    master[box[0]:box[1], box[2]:box[3]] = 0
-    for layer in layers:
-        layer.update_costs(master, box)
-
-
-def whole(grid: GridSpec) -> Box:
-    return (0, grid.height, 0, grid.width)
-
-
 def max_into(master: np.ndarray, costs: np.ndarray, box: Box) -> None:
     """Nav2's ``updateWithMax``: ``master = max(master, costs)`` in ``box``."""
     sl = np.s_[box[0]:box[1], box[2]:box[3]]
     np.maximum(master[sl], costs[sl], out=master[sl])
 
 
-def union(boxes: Iterable[Box]) -> Box:
-    boxes = list(boxes)
-    return (min(b[0] for b in boxes), max(b[1] for b in boxes),
-            min(b[2] for b in boxes), max(b[3] for b in boxes))
-
-
-def area(b: Box, pad: int = 0) -> int:
-    return max(0, b[1] - b[0] + 2 * pad) * max(0, b[3] - b[2] + 2 * pad)
-
-
-def merge(boxes: list[Box], pad: int = 0) -> list[Box]:
-    """Boxes merged pairwise while one (grown by ``pad``) costs no more cells than two."""
-    boxes = [b for b in boxes if b[0] < b[1] and b[2] < b[3]]
-    merged = True
-    while merged:
-        merged = False
-        for i in range(len(boxes)):
-            for j in range(i + 1, len(boxes)):
-                u = union((boxes[i], boxes[j]))
-                if area(u, pad) <= area(boxes[i], pad) + area(boxes[j], pad):
-                    boxes[i] = u
-                    del boxes[j]
-                    merged = True
-                    break
-            if merged:
-                break
-    return boxes
-
-
-def grow(b: Box, n: int, shape: tuple[int, int]) -> Box:
-    """``b`` grown by ``n`` cells on every side, clipped to a grid of ``shape``."""
-    return (max(0, b[0] - n), min(shape[0], b[1] + n), max(0, b[2] - n), min(shape[1], b[3] + n))
-
-
-def box_of(flat: np.ndarray, width: int) -> Box:
-    """The box of flat cell indices (row * width + col)."""
-    rows, cols = np.divmod(flat, width)
-    return (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1)
-
-
-def shift_array(a: np.ndarray, dr: int, dc: int, fill) -> None:
-    """In place: ``a[r, c] = a[r + dr, c + dc]`` where that exists, ``fill`` elsewhere."""
-    h, w = a.shape
-    if abs(dr) >= h or abs(dc) >= w:
-        a.fill(fill)
-        return
-    dst_r = slice(max(0, -dr), h - max(0, dr))
-    src_r = slice(max(0, dr), h - max(0, -dr))
-    dst_c = slice(max(0, -dc), w - max(0, dc))
-    src_c = slice(max(0, dc), w - max(0, -dc))
-    a[dst_r, dst_c] = a[src_r, src_c]  # numpy buffers the overlapping copy
-    if dr > 0:
-        a[h - dr:] = fill
-    elif dr < 0:
-        a[:-dr] = fill
-    if dc > 0:
-        a[:, w - dc:] = fill
-    elif dc < 0:
-        a[:, :-dc] = fill

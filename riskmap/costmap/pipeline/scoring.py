@@ -22,9 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from riskmap.costmap.costs import UNKNOWN
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.inflation import UNKNOWN, inflate_layers, layer_kernel
-from riskmap.costmap.obstacle_layer import ObstacleGrid
+from riskmap.costmap.inflation import inflate_layers, layer_kernel
+from riskmap.costmap.layers.obstacle import ObstacleGrid
 from riskmap.costmap.params import CostmapParams
 
 SLACK = 20
