@@ -18,7 +18,7 @@ from detectron2.config import get_cfg
 
 import riskmap.modeling.backbone  # noqa: F401  (registers the CPU preset's backbone)
 from riskmap.classes import REPO_ROOT, ClassTableError, load_class_table
-from riskmap.data.coco_builder import SPLITS
+from riskmap.data.names import SPLITS, DatasetName
 
 OPTIMIZERS = ("SGD", "AdamW")
 # Kernels of the ROI heads' ROIAlign on CPU (riskmap.modeling.roi_align).
@@ -177,6 +177,9 @@ def check_config(cfg: CN) -> None:
     if cfg.RISKMAP.EVAL_SPLIT not in SPLITS:
         raise ConfigError(f"unknown RISKMAP.EVAL_SPLIT {cfg.RISKMAP.EVAL_SPLIT!r}; valid: "
                           + ", ".join(SPLITS))
+    if not cfg.RISKMAP.DATASET:
+        raise ConfigError("RISKMAP.DATASET is empty; name the dataset folder under "
+                          "$DETECTRON2_DATASETS (e.g. industrial)")
     if cfg.RISKMAP.LOOKUP_NMS_THRESH > 1:
         raise ConfigError(f"RISKMAP.LOOKUP_NMS_THRESH is an IoU (<= 1; 0 or negative: no NMS), "
                           f"got {cfg.RISKMAP.LOOKUP_NMS_THRESH}")
@@ -233,8 +236,8 @@ def scratch_norms(cfg: CN) -> str | None:
 
 def dataset_names(cfg: CN) -> tuple[str, str]:
     """(train, evaluated) detectron2 dataset names: ``<DATASET>_<GROUPING>_<split>``."""
-    prefix = f"{cfg.RISKMAP.DATASET}_{cfg.RISKMAP.GROUPING}"
-    return f"{prefix}_train", f"{prefix}_{cfg.RISKMAP.EVAL_SPLIT}"
+    d, g = cfg.RISKMAP.DATASET, cfg.RISKMAP.GROUPING
+    return DatasetName(d, g, "train").name, DatasetName(d, g, cfg.RISKMAP.EVAL_SPLIT).name
 
 
 def _ints_as_floats(cfg: CN, opts: list[str]) -> list[str]:

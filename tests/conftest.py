@@ -1,14 +1,14 @@
 """Fixtures shared by the test modules."""
 
 import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
+from inprocess import REPO, run_python, start_python
 from slurm_local import LocalSlurmCluster
+from tiny_runs import CATEGORIES, DATASET
 
-REPO = Path(__file__).resolve().parent.parent
+from riskmap.data.coco_builder import build_coco
+from riskmap.data.synthetic import write_raw_dataset
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +26,7 @@ def slurm(tmp_path_factory):
 @pytest.fixture()
 def live_process():
     """A process that stays alive for the test (a stand-in for a training job)."""
-    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    proc = start_python("-c", "import time; time.sleep(120)")
     try:
         yield proc
     finally:
@@ -41,21 +41,15 @@ def tiny_sweep(tmp_path_factory):
     ``<datasets root>/../raw``), its COCO files in ``<root>/datasets``, the run trained for a
     moment and evaluated on the test split (saved predictions). Returns (sweep, datasets
     root)."""
-    from riskmap.data.coco_builder import build_coco
-    from riskmap.data.synthetic import write_raw_dataset
-
     root = tmp_path_factory.mktemp("tiny_sweep")
     raw = write_raw_dataset(root / "raw", 12, 96, 96, seed=0)
     build_coco(raw, root / "datasets" / "cpu_demo", split=(8, 2, 2), seed=0, workers=1)
     sweep = root / "sweep"
     env = dict(os.environ, DETECTRON2_DATASETS=str(root / "datasets"), WANDB_MODE="disabled")
-    r = subprocess.run(
-        [sys.executable, str(REPO / "train_net.py"), "--config-file",
-         str(REPO / "configs" / "cpu" / "safety_plain.yaml"), "OUTPUT_DIR",
-         str(sweep / "safety_plain"), "RISKMAP.HEADS_EPOCHS", "0.5", "RISKMAP.ALL_EPOCHS",
-         "0.0", "RISKMAP.WANDB.ENABLED", "False", "DATALOADER.NUM_WORKERS", "0"],
-        cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
+    run_python("train_net.py", "--config-file", REPO / "configs" / "cpu" / "safety_plain.yaml",
+               "OUTPUT_DIR", sweep / "safety_plain", "RISKMAP.HEADS_EPOCHS", "0.5",
+               "RISKMAP.ALL_EPOCHS", "0.0", "RISKMAP.WANDB.ENABLED", "False",
+               "DATALOADER.NUM_WORKERS", "0", env=env, check=True)
     return sweep, root / "datasets"
 
 
@@ -63,9 +57,21 @@ def tiny_sweep(tmp_path_factory):
 def scenario_drives(tmp_path_factory):
     """Two tiny real scenario drives (Blender, ``standing`` and ``head_on``, 3 frames each
     at 64x48, 1 sample) as the demo renders them: the render folder."""
+    # Imported here: the demo pulls in torch and detectron2, which most test runs never need.
     from riskmap.experiments import demo
 
     s = demo.DemoSettings(out=tmp_path_factory.mktemp("scenario_drives"), width=64,
                           height=48, sequence_frames=3, samples=1,
                           scenarios=("standing", "head_on"))
     return demo.scenarios_phase(s)
+
+
+@pytest.fixture(scope="module")
+def datasets_root(tmp_path_factory):
+    """A synthetic dataset (8 train, 2 test images of 96x64 px) in every grouping, named
+    :data:`tiny_runs.DATASET`: the datasets root (its raw renders in ``<root>/../raw``)."""
+    root = tmp_path_factory.mktemp("datasets")
+    raw = write_raw_dataset(root.parent / "raw", 10, width=96, height=64, seed=3,
+                            instances_per_image=(1, 3), categories=CATEGORIES, with_depth=False)
+    build_coco(raw, root / DATASET, split=(8, 0, 2), seed=0, workers=1, progress=False)
+    return root

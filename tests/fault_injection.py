@@ -19,13 +19,13 @@ import os
 import runpy
 import signal
 import sys
-from pathlib import Path
 
 from detectron2.engine import HookBase
+from inprocess import REPO
 
 from riskmap.engine import training, weights
 
-TRAIN_NET = Path(__file__).resolve().parent.parent / "train_net.py"
+TRAIN_NET = REPO / "train_net.py"
 
 
 class KillHook(HookBase):

@@ -10,12 +10,15 @@ import numpy as np
 import pycocotools.mask as mask_util
 import pytest
 from detectron2.structures import BoxMode
+from inprocess import REPO, run_python
 from PIL import Image
 from scipy.ndimage import binary_erosion
 
 from riskmap.config import load_config
+from riskmap.data.coco_builder import build_coco
 from riskmap.data.mapper import RiskmapDatasetMapper, build_augmenter
 from riskmap.data.mask_packing import pack_masks, unpack_boxes_and_masks
+from riskmap.data.synthetic import write_raw_dataset
 
 H, W = 90, 160
 COLOURS = [(230, 40, 40), (40, 230, 40), (40, 40, 230), (230, 230, 40)]
@@ -153,25 +156,16 @@ def test_augmented_mapper_drops_objects_moved_out(sample):
 
 def test_show_augmentations_draws_the_grid(tmp_path):
     """tools/show_augmentations.py on a built dataset: a grid of 1 + draws tiles; bad index."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    from riskmap.data.coco_builder import build_coco
-    from riskmap.data.synthetic import write_raw_dataset
-
-    repo = Path(__file__).resolve().parent.parent
     raw = write_raw_dataset(tmp_path / "raw", 3, width=W, height=H, seed=1, with_depth=False)
     build_coco(raw, tmp_path / "datasets" / "augshow", split=(3, 0, 0), seed=0, workers=1,
                progress=False)
+    # A process of its own: the datasets of DETECTRON2_DATASETS are registered when it starts.
     env = dict(os.environ, DETECTRON2_DATASETS=str(tmp_path / "datasets"))
     out = tmp_path / "grid.png"
-    cmd = [sys.executable, str(repo / "tools" / "show_augmentations.py"), "--config-file",
-           str(repo / "configs" / "cpu" / "safety_aug.yaml"), "--out", str(out), "--draws", "5",
-           "--columns", "3", "RISKMAP.DATASET", "augshow", "INPUT.MIN_SIZE_TRAIN", f"({H},)",
-           "INPUT.MAX_SIZE_TRAIN", str(W)]
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    args = ["--config-file", REPO / "configs" / "cpu" / "safety_aug.yaml", "--out", out,
+            "--draws", "5", "--columns", "3", "RISKMAP.DATASET", "augshow",
+            "INPUT.MIN_SIZE_TRAIN", f"({H},)", "INPUT.MAX_SIZE_TRAIN", W]
+    p = run_python("tools/show_augmentations.py", *args, env=env, timeout=300)
     assert p.returncode == 0, p.stderr
     grid = np.asarray(Image.open(out).convert("RGB"))
     # 6 tiles in 3 columns: 2 rows of H x W tiles, each with a 4 px white gutter.
@@ -180,8 +174,7 @@ def test_show_augmentations_draws_the_grid(tmp_path):
     assert np.abs(first - grid[:H, W + 4:2 * W + 4].astype(int)).mean() > 1, \
         "an augmented tile equals the original"
 
-    bad = subprocess.run([*cmd[:2], "--index", "7", *cmd[2:]], env=env, capture_output=True,
-                         text=True, timeout=300)
+    bad = run_python("tools/show_augmentations.py", "--index", "7", *args, env=env, timeout=300)
     assert bad.returncode == 2 and "--index 7 out of range" in bad.stderr, bad.stderr
 
 

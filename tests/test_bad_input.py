@@ -12,7 +12,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -20,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from inprocess import run_python, start_python
 
-# The tiny dataset and quick training options of tests/test_training.py (64 px, batch 2).
-from test_training import CATEGORIES, CPU_CONFIG, DATASET, FAST, REPO
+# The tiny dataset and quick training options of the training tests (64 px, batch 2).
+from tiny_runs import CATEGORIES, CPU_CONFIG, DATASET, FAST
 
 from riskmap.data.coco_builder import DEFAULT_MIN_AREA
 
@@ -205,11 +205,6 @@ def cli_env(w: Path) -> dict:
     return env
 
 
-def run_cli(args, w: Path, timeout=300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, *args], cwd=REPO, env=cli_env(w),
-                          capture_output=True, text=True, timeout=timeout)
-
-
 def fill(case: Case, w: Path) -> tuple[list[str], Path]:
     return [a.format(w=w) for a in case.args], Path(case.out.format(w=w))
 
@@ -233,7 +228,7 @@ def results(world):
         for case in CASES:
             args, out = fill(case, world)
             before = snapshot(out)
-            rows[case.id] = (pool.submit(run_cli, args, world), before, out)
+            rows[case.id] = (pool.submit(run_python, *args, env=cli_env(world)), before, out)
     return {k: (f.result(), before, out) for k, (f, before, out) in rows.items()}
 
 
@@ -252,7 +247,7 @@ def test_permission_denied(world, tmp_path):
                 str(locked))
     args, out = fill(case, world)
     before = snapshot(out)
-    check(case, run_cli(args, world), before, out)
+    check(case, run_python(*args, env=cli_env(world)), before, out)
 
 
 def test_the_guard_maps_every_fault_to_one_line(capsys):
@@ -334,25 +329,25 @@ def test_full_disk_build_coco(world, small_tmpfs):
                               str(full / "ds"), "--workers", "1"),
                 ("disk is full", str(full / "ds")), str(full / "ds"))
     args, out = fill(case, world)
-    check(case, run_cli(args, world), None, out)
+    check(case, run_python(*args, env=cli_env(world)), None, out)
 
     # How much a build needs, measured on the real disk: room for the cache, half the rest.
     ref = world / "ds_ref"
-    run_cli(["tools/build_coco.py", "--src", str(world / "raw"), "--out", str(ref),
-             "--workers", "1"], world).check_returncode()
+    run_python("tools/build_coco.py", "--src", world / "raw", "--out", ref, "--workers", "1",
+               env=cli_env(world), check=True)
     cache_pages = _pages(ref / ".build_cache")
     rest = _pages(ref) - cache_pages
     half = small_tmpfs("half", 4 * (cache_pages + rest // 2))
-    proc = run_cli(["tools/build_coco.py", "--src", str(world / "raw"), "--out",
-                    str(half / "ds"), "--workers", "1"], world)
+    proc = run_python("tools/build_coco.py", "--src", world / "raw", "--out", half / "ds",
+                      "--workers", "1", env=cli_env(world))
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
     assert "disk is full" in proc.stderr
     left = sorted(str(p.relative_to(half / "ds")) for p in (half / "ds").rglob("*"))
     assert left == [".build_cache", f".build_cache/images_minarea{DEFAULT_MIN_AREA}.jsonl"], left
     # Space freed, the same command finishes, identical to the build on the real disk.
     big = small_tmpfs("big", 4096)
-    run_cli(["tools/build_coco.py", "--src", str(world / "raw"), "--out", str(big / "ds"),
-             "--workers", "1"], world).check_returncode()
+    run_python("tools/build_coco.py", "--src", world / "raw", "--out", big / "ds", "--workers",
+               "1", env=cli_env(world), check=True)
     for f in (ref / "annotations").iterdir():  # image paths are relative to each folder
         a, b = json.loads(f.read_text()), json.loads((big / "ds/annotations" / f.name).read_text())
         assert a["annotations"] == b["annotations"] and len(a["images"]) == len(b["images"])
@@ -365,7 +360,7 @@ def test_read_only_file_system(world, small_tmpfs):
                 ("read-only file system", str(ro)), str(ro))
     args, out = fill(case, world)
     before = snapshot(out)
-    check(case, run_cli(args, world), before, out)
+    check(case, run_python(*args, env=cli_env(world)), before, out)
 
 
 # -- Ctrl-C ---------------------------------------------------------------------------------
@@ -380,10 +375,9 @@ def test_ctrl_c_build_coco_with_workers(tmp_path, world):
     raw = write_raw_dataset(tmp_path / "raw", 400, width=320, height=240, seed=1,
                             categories=CATEGORIES, with_depth=False)
     out = tmp_path / "ds"
-    proc = subprocess.Popen([sys.executable, "tools/build_coco.py", "--src", str(raw), "--out",
-                             str(out), "--workers", "2"], cwd=REPO, env=cli_env(world),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    proc = start_python("tools/build_coco.py", "--src", raw, "--out", out, "--workers", "2",
+                        env=cli_env(world), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                        text=True, start_new_session=True)
     cache = out / ".build_cache"
     deadline = time.monotonic() + 120
     # Ctrl-C once the first image is cached (a complete file, not an atomic write's
@@ -407,8 +401,8 @@ def test_ctrl_c_build_coco_with_workers(tmp_path, world):
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-3000:]
     assert [line for line in err.splitlines() if line.startswith("interrupted")], err
     assert not (out / "annotations").exists() and cached()
-    p = run_cli(["tools/build_coco.py", "--src", str(raw), "--out", str(out), "--workers", "1"],
-                world)
+    p = run_python("tools/build_coco.py", "--src", raw, "--out", out, "--workers", "1",
+                   env=cli_env(world))
     assert p.returncode == 0 and (out / "annotations" / "safety_train.json").is_file()
 
 
@@ -425,8 +419,8 @@ def test_kill_while_saving_a_checkpoint_then_resume_past_a_truncated_one(world, 
     common = ["--config-file", str(CPU_CONFIG), *FAST, "RISKMAP.WANDB.ENABLED", "False",
               "RISKMAP.HEADS_EPOCHS", "0",
               "RISKMAP.ALL_EPOCHS", "1", "SOLVER.CHECKPOINT_PERIOD", "1", "OUTPUT_DIR", str(out)]
-    p = run_cli(["tests/fault_injection.py", "--kill-in-save", "3", "--", *common], world,
-                timeout=600)
+    p = run_python("tests/fault_injection.py", "--kill-in-save", "3", "--", *common,
+                   env=cli_env(world))
     assert p.returncode == -signal.SIGKILL, p.stderr[-3000:]
     stage = out / "all"
     assert (stage / "last_checkpoint").read_text().strip() == "model_0000001.pth"
@@ -438,7 +432,7 @@ def test_kill_while_saving_a_checkpoint_then_resume_past_a_truncated_one(world, 
 
     last = stage / "model_0000001.pth"
     last.write_bytes(last.read_bytes()[:1000])  # a last checkpoint cut short (case 4)
-    p = run_cli(["train_net.py", "--resume", *common], world, timeout=600)
+    p = run_python("train_net.py", "--resume", *common, env=cli_env(world))
     text = p.stdout + p.stderr
     assert p.returncode == 0 and "Traceback" not in text, text[-3000:]
     assert f"Skipped checkpoint {last}" in text and "does not load" in text

@@ -3,17 +3,15 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from inprocess import REPO, run_python
 
 from riskmap.config import load_config
 from riskmap.experiments.base_weights import BASE_SEED, DEFAULT_WEIGHTS, BaseSettings
 
-REPO = Path(__file__).resolve().parent.parent
 SMALL = ["INPUT.MIN_SIZE_TRAIN", "(72,)", "INPUT.MAX_SIZE_TRAIN", "96", "INPUT.MIN_SIZE_TEST",
          "72", "INPUT.MAX_SIZE_TEST", "96", "DATALOADER.NUM_WORKERS", "0"]
 GROUPINGS = ("individual", "type", "safety")
@@ -61,14 +59,12 @@ def test_settings_take_their_sources_defaults():
 def tiny_base(request, tmp_path_factory) -> Path:
     work = tmp_path_factory.mktemp("base")
     out = work / "weights" / "base.pth"
-    cmd = [sys.executable, str(REPO / "tools" / "pretrain_base.py"), "--work", str(work / "w"),
-           "--objects", request.param,
-           "--out", str(out), "--images", "6", "--resolution", "96x72", "--samples", "2",
-           "--images-per-layout", "3", "--test-images", "2", "--min-area", "4",
-           "--iterations", "6", "--ims-per-batch", "2", "--warmup", "2", "--threads", "1",
-           *SMALL]
-    p = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=600)
-    assert p.returncode == 0, p.stderr[-3000:]
+    # A process of its own: it renders with Blender and trains (detectron2's registries).
+    p = run_python("tools/pretrain_base.py", "--work", work / "w", "--objects", request.param,
+                   "--out", out, "--images", "6", "--resolution", "96x72", "--samples", "2",
+                   "--images-per-layout", "3", "--test-images", "2", "--min-area", "4",
+                   "--iterations", "6", "--ims-per-batch", "2", "--warmup", "2", "--threads", "1",
+                   *SMALL, check=True)
     assert "held-out box AP50" in p.stdout
     return out
 

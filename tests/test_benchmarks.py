@@ -1,16 +1,14 @@
 """The benchmarks' baselines: OpenCV's EDT + cost table gives our costs, and each bench script
-prints its baselines (tiny sizes; no timing is asserted)."""
+prints its baselines (tiny sizes; no timing is asserted; each script in a process of its own, as
+it sets the process's threads and times its CPU)."""
 
-import importlib.util
 import json
 import re
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from inprocess import REPO, load_tool, run_python
 
 from riskmap.config import load_config
 from riskmap.costmap.geometry import GridSpec
@@ -19,15 +17,6 @@ from riskmap.costmap.layers.obstacle import ObstacleGrid
 from riskmap.costmap.master import semantic_costmap
 from riskmap.costmap.params import CostmapParams
 from riskmap.costmap.types import Human
-
-ROOT = Path(__file__).resolve().parent.parent
-
-
-def run_tool(name: str, *args) -> subprocess.CompletedProcess:
-    p = subprocess.run([sys.executable, str(ROOT / "tools" / name), *map(str, args)],
-                       capture_output=True, text=True, cwd=ROOT, timeout=600)
-    assert p.returncode == 0, f"{name} failed ({p.returncode}):\n{p.stderr[-3000:]}"
-    return p
 
 
 def test_opencv_baseline_equals_fast_inflation_on_random_maps():
@@ -77,7 +66,8 @@ def test_semantic_opencv_method_equals_fast_and_rejects_unknown_method():
 
 
 def test_bench_costmap_prints_opencv_baseline_for_both_updates():
-    out = run_tool("bench_costmap.py", "--cells", 200, "--resolution", 0.5, "--repeat", 2).stdout
+    out = run_python("tools/bench_costmap.py", "--cells", 200, "--resolution", 0.5, "--repeat", 2,
+                     check=True).stdout
     assert "2 rounds (2 with scipy)" in out  # the reference gets as many rounds by default
     assert "published for another machine" in out
     for scene in ("[hall]", "[clutter]"):
@@ -93,8 +83,8 @@ def test_bench_costmap_prints_opencv_baseline_for_both_updates():
 
 
 def test_bench_coco_times_both_baselines_on_the_same_images():
-    out = run_tool("bench_coco.py", "--images", 2, "--width", 160, "--height", 90,
-                   "--workers", 2, "--build-rounds", 1).stdout
+    out = run_python("tools/bench_coco.py", "--images", 2, "--width", 160, "--height", 90,
+                     "--workers", 2, "--build-rounds", 1, check=True).stdout
     assert ("every path on the same 2 images, one untimed warm-up image first; the one-core "
             "paths interleaved image by image") in out
     for line in ("baseline: polygons (pycococreator-style), 1 core",
@@ -114,12 +104,9 @@ def test_bench_coco_times_both_baselines_on_the_same_images():
 def test_bench_train_step_times_the_presets_stage_all_by_default(capsys):
     """Without --size and --freeze-at the step is the CPU preset's stage "all" (256x192,
     RISKMAP.ALL_FREEZE_AT 3); --versus adds the preset at other settings to the same rounds."""
-    spec = importlib.util.spec_from_file_location("bench_train_step",
-                                                  ROOT / "tools" / "bench_train_step.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    assert bench.preset_input(load_config(str(ROOT / bench.CONFIG))) == (256, 192)
-    assert bench.preset_input(load_config(str(ROOT / "configs/cpu_long/safety_plain.yaml"))) == (
+    bench = load_tool("tools/bench_train_step.py")
+    assert bench.preset_input(load_config(str(REPO / bench.CONFIG))) == (256, 192)
+    assert bench.preset_input(load_config(str(REPO / "configs/cpu_long/safety_plain.yaml"))) == (
         171, 128)
     # In this process (detectron2 is imported already): tiny images, one round; the script
     # sets torch's threads, which the later tests of the session keep.
@@ -141,8 +128,8 @@ def test_bench_train_step_times_the_presets_stage_all_by_default(capsys):
 
 def test_bench_render_separates_fixed_and_per_pixel_cost(tmp_path):
     report = tmp_path / "render.json"
-    out = run_tool("bench_render.py", "--large-crop", 4, "--large-samples", 1,
-                   "--large-resolution", "160x90", "--json", report).stdout
+    out = run_python("tools/bench_render.py", "--large-crop", 4, "--large-samples", 1,
+                     "--large-resolution", "160x90", "--json", report, check=True).stdout
     assert "= fixed " in out and " + per pixel " in out
     (res,) = json.loads(report.read_text())
     assert res["tiny_crop_pixels"] == [16, 9] and res["crop_pixels"] == [40, 22]
@@ -152,8 +139,8 @@ def test_bench_render_separates_fixed_and_per_pixel_cost(tmp_path):
 
 
 def test_bench_fusion_times_the_update_and_the_full_recompute_in_one_run():
-    out = run_tool("bench_fusion.py", "--cells", 200, "--resolution", 0.5, "--frames", 12,
-                   "--full-every", 4, "--image", "64x48").stdout
+    out = run_python("tools/bench_fusion.py", "--cells", 200, "--resolution", 0.5, "--frames", 12,
+                     "--full-every", 4, "--image", "64x48", check=True).stdout
     assert "(world-fixed)" in out and "depth camera 64x48 px over 90 deg" in out
     for line in ("incremental update (wall): median", "incremental update (CPU):  median",
                  "full recompute (wall):", "full recompute (CPU):",
@@ -166,7 +153,7 @@ def test_bench_fusion_times_the_update_and_the_full_recompute_in_one_run():
 def test_bench_fusion_sees_people_in_a_short_run():
     """The tracker and the human layer are timed even in a short run (two people walk towards
     the robot's start)."""
-    out = run_tool("bench_fusion.py", "--cells", 400, "--resolution", 0.25, "--frames", 30,
-                   "--full-every", 10, "--image", "64x48").stdout
+    out = run_python("tools/bench_fusion.py", "--cells", 400, "--resolution", 0.25, "--frames", 30,
+                     "--full-every", 10, "--image", "64x48", check=True).stdout
     tracked = int(re.search(r"people tracked in (\d+) frames", out).group(1))
     assert tracked >= 5, out

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from test_evaluation import _coco, _coco_doc
+from tiny_runs import coco_doc, write_coco
 
 from riskmap.engine.bootstrap import (
     LayoutError,
@@ -30,7 +30,7 @@ def _random_case(rng, n_images=8, round_scores=True):
             x0, y0 = int(rng.integers(0, 40)), int(rng.integers(0, 25))
             objects.append((img, CLASSES[rng.integers(0, len(CLASSES))],
                             (x0, y0, x0 + int(rng.integers(5, 20)), y0 + int(rng.integers(5, 15)))))
-    doc = _coco_doc("individual", objects, n_images=n_images)
+    doc = coco_doc("individual", objects, n_images=n_images)
     cat_of = {c["name"]: c["id"] for c in doc["categories"]}
     results = []
     for a in doc["annotations"]:
@@ -54,7 +54,7 @@ def test_full_set_equals_cocoeval_exactly(tmp_path):
     results += [{"image_id": 2, "category_id": human, "score": float(rng.random()),
                  "bbox": [float(rng.uniform(0, 50)), float(rng.uniform(0, 30)), 8, 8]}
                 for _ in range(105)]  # only the 100 best of this image count
-    gt, _ = _coco(doc, tmp_path, "gt")
+    gt, _ = write_coco(doc, tmp_path, "gt")
     ev = run_cocoeval(gt, results, "bbox")
     data = PerImageEval.from_cocoeval(ev)
     ours = ap50(data)[0]
@@ -91,14 +91,14 @@ def _copied(doc, results, counts):
 def test_resampled_values_equal_cocoeval_on_copied_images(tmp_path):
     rng = np.random.default_rng(11)
     doc, results = _random_case(rng, round_scores=False)
-    gt, _ = _coco(doc, tmp_path, "gt")
+    gt, _ = write_coco(doc, tmp_path, "gt")
     data = PerImageEval.from_cocoeval(run_cocoeval(gt, results, "bbox"))
     counts = resample_counts(len(data.img_files), 4, seed=2)
     ours = ap50(data, counts)
     for row, w in enumerate(counts):
         assert w.sum() == len(w) and (w != 1).any()
         copied, copied_results = _copied(doc, results, w)
-        cgt, _ = _coco(copied, tmp_path, f"copied{row}")
+        cgt, _ = write_coco(copied, tmp_path, f"copied{row}")
         ref = per_class_ap50(run_cocoeval(cgt, copied_results, "bbox"))
         for k, cls in enumerate(data.classes):
             if math.isnan(ref[cls]):
@@ -109,11 +109,11 @@ def test_resampled_values_equal_cocoeval_on_copied_images(tmp_path):
 
 def test_two_image_case_by_hand(tmp_path):
     # Image 1: its human found (score 0.9). Image 2: its human missed, a false alarm (0.8).
-    doc = _coco_doc("individual", [(1, "human", (2, 2, 20, 30)), (2, "human", (10, 5, 30, 35))])
+    doc = coco_doc("individual", [(1, "human", (2, 2, 20, 30)), (2, "human", (10, 5, 30, 35))])
     human = next(c["id"] for c in doc["categories"] if c["name"] == "human")
     results = [{"image_id": 1, "category_id": human, "bbox": [2, 2, 18, 28], "score": 0.9},
                {"image_id": 2, "category_id": human, "bbox": [40, 5, 15, 20], "score": 0.8}]
-    gt, _ = _coco(doc, tmp_path, "gt")
+    gt, _ = write_coco(doc, tmp_path, "gt")
     data = PerImageEval.from_cocoeval(run_cocoeval(gt, results, "bbox"))
     k = list(data.classes).index("human")
     weights = np.array([[1, 1], [2, 0], [0, 2], [3, 1]])
@@ -131,13 +131,13 @@ def test_two_image_case_by_hand(tmp_path):
 
 def test_identical_images_give_a_zero_width_interval(tmp_path):
     objects = [(i, "human", (5, 5, 25, 35)) for i in range(1, 7)]
-    doc = _coco_doc("individual", objects, n_images=6)
+    doc = coco_doc("individual", objects, n_images=6)
     human = next(c["id"] for c in doc["categories"] if c["name"] == "human")
     results = []
     for i in range(1, 7):  # in every image a false alarm ranked above the right box
         results += [{"image_id": i, "category_id": human, "bbox": [5, 5, 20, 30], "score": 0.7},
                     {"image_id": i, "category_id": human, "bbox": [40, 5, 15, 20], "score": 0.9}]
-    gt, _ = _coco(doc, tmp_path, "gt")
+    gt, _ = write_coco(doc, tmp_path, "gt")
     ev = run_cocoeval(gt, results, "bbox")
     data = PerImageEval.from_cocoeval(ev)
     k = list(data.classes).index("human")
@@ -158,7 +158,7 @@ def test_identical_images_give_a_zero_width_interval(tmp_path):
 def test_fixed_seed_reproduces_the_interval(tmp_path):
     rng = np.random.default_rng(3)
     doc, results = _random_case(rng, n_images=10)
-    gt, _ = _coco(doc, tmp_path, "gt")
+    gt, _ = write_coco(doc, tmp_path, "gt")
     data = PerImageEval.from_cocoeval(run_cocoeval(gt, results, "bbox"))
     k = list(data.classes).index("rack")
     runs = [interval(ap50(data, resample_counts(10, 300, seed))[:, k]) for seed in (4, 4, 5)]
@@ -172,7 +172,7 @@ def test_fixed_seed_reproduces_the_interval(tmp_path):
 def test_eval_data_file_round_trip_and_bad_file(tmp_path):
     rng = np.random.default_rng(8)
     doc, results = _random_case(rng)
-    gt, _ = _coco(doc, tmp_path, "gt")
+    gt, _ = write_coco(doc, tmp_path, "gt")
     data = PerImageEval.from_cocoeval(run_cocoeval(gt, results, "bbox"))
     path = write_eval_data(tmp_path / "inference" / "evaldata.npz", {"bbox": data})
     back = read_eval_data(path)
@@ -189,7 +189,7 @@ def test_eval_data_file_round_trip_and_bad_file(tmp_path):
 def test_other_cocoeval_layouts_raise(tmp_path):
     rng = np.random.default_rng(1)
     doc, results = _random_case(rng)
-    gt, _ = _coco(doc, tmp_path, "gt")
+    gt, _ = write_coco(doc, tmp_path, "gt")
     ev = run_cocoeval(gt, results, "bbox")
     per_class_ap50(ev)  # the default layout passes
     for change, match in (

@@ -1,7 +1,6 @@
 """The class-weighted box classification loss (RISKMAP.CLASS_WEIGHT_POWER)."""
 
 import math
-from pathlib import Path
 
 import pytest
 import torch
@@ -9,6 +8,7 @@ from detectron2.layers import ShapeSpec
 from detectron2.modeling.roi_heads.fast_rcnn import FastRCNNOutputLayers
 from detectron2.structures import Boxes, Instances
 from detectron2.utils.events import EventStorage
+from inprocess import REPO
 from torch.nn import functional as F
 
 from riskmap.config import ConfigError, load_config
@@ -19,8 +19,7 @@ from riskmap.modeling.class_weights import (
     use_class_weights,
 )
 
-ROOT = Path(__file__).resolve().parent.parent
-CPU_SAFETY = str(ROOT / "configs" / "cpu" / "safety_plain.yaml")
+CPU_SAFETY = str(REPO / "configs" / "cpu" / "safety_plain.yaml")
 
 
 def test_weights_follow_the_power_of_inverse_frequency():

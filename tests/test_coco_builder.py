@@ -3,12 +3,11 @@
 import json
 import re
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from inprocess import REPO, run_python, run_tool
 from PIL import Image
 from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
@@ -24,8 +23,8 @@ from riskmap.data.coco_builder import (
 )
 from riskmap.data.exr import ExrError, read_index, write_exr
 
-ROOT = Path(__file__).resolve().parent.parent
 H, W = 40, 60
+BUILD = "tools/build_coco.py"
 
 
 def write_raw(raw: Path, frames: dict[str, np.ndarray], mapping: dict[int, str], size=None):
@@ -71,16 +70,11 @@ def simple_raw(tmp_path):
     return tmp_path, frames
 
 
-def run_cli(*args):
-    return subprocess.run([sys.executable, str(ROOT / "tools" / "build_coco.py"), *args],
-                          capture_output=True, text=True)
-
-
 def test_pixel_perfect_masks_boxes_areas(simple_raw):
     tmp, frames = simple_raw
     out = tmp / "ds"
-    r = run_cli("--src", str(tmp / "raw"), "--out", str(out), "--split", "10,0,0",
-                "--min-area", "2")
+    r = run_tool(BUILD, "--src", str(tmp / "raw"), "--out", str(out), "--split", "10,0,0",
+                 "--min-area", "2")
     assert r.returncode == 0, r.stderr
     coco = COCO(str(out / "annotations" / "individual_train.json"))
     classes = {c["id"]: c["name"] for c in coco.loadCats(coco.getCatIds())}
@@ -124,10 +118,10 @@ def test_coco_json_opens_with_pycocotools_and_its_image_root(tmp_path):
     write_raw_dataset(tmp_path / "renders" / "raw" / "layout_0000", 3, 32, 24, seed=0)
     write_raw_dataset(tmp_path / "renders" / "raw" / "layout_0001", 3, 32, 24, seed=1,
                       first_stem=3)
-    r = run_cli("--src", str(tmp_path / "renders" / "raw" / "layout_0000"),
-                str(tmp_path / "renders" / "raw" / "layout_0001"),
-                "--out", str(tmp_path / "renders" / "datasets" / "mini"), "--split", "4,1,1",
-                "--license", "CC-BY-4.0", "--license-url", "https://example.org/cc-by-4.0")
+    r = run_tool(BUILD, "--src", str(tmp_path / "renders" / "raw" / "layout_0000"),
+                 str(tmp_path / "renders" / "raw" / "layout_0001"),
+                 "--out", str(tmp_path / "renders" / "datasets" / "mini"), "--split", "4,1,1",
+                 "--license", "CC-BY-4.0", "--license-url", "https://example.org/cc-by-4.0")
     assert r.returncode == 0, r.stderr
     shutil.move(tmp_path / "renders", tmp_path / "moved")
     found = 0
@@ -234,9 +228,7 @@ def test_stats_figure(tmp_path):
     write_raw_dataset(tmp_path / "raw", 10, 32, 24, seed=0)
     build_coco(tmp_path / "raw", tmp_path / "ds", split="6,2,2", progress=False)
     png = tmp_path / "fig4.png"
-    r = subprocess.run([sys.executable, str(ROOT / "tools" / "dataset_stats.py"),
-                        str(tmp_path / "ds" / "stats.csv"), "--out", str(png)],
-                       capture_output=True, text=True)
+    r = run_tool("tools/dataset_stats.py", tmp_path / "ds" / "stats.csv", "--out", png)
     assert r.returncode == 0, r.stderr
     assert Image.open(png).size[0] > 300
 
@@ -297,7 +289,7 @@ def test_bad_input_clear_error_no_output(tmp_path, case):
         split = "1,0.5,0.5"
         expect = "mixes counts and fractions"
     out = tmp_path / "ds"
-    r = run_cli("--src", *src, "--out", str(out), "--split", split)
+    r = run_tool(BUILD, "--src", *src, "--out", str(out), "--split", split)
     assert r.returncode == 2, r.stderr  # tools/build_coco.py's exit status of a bad input
     assert expect in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
@@ -349,7 +341,7 @@ def test_interrupted_build_leaves_no_partial_file_and_resumes(tmp_path, monkeypa
         "b.process_image = boom\n"
         "b.build_coco({!r}, {!r}, split='20,5,5', workers=1, progress=False)\n"
     ).format(str(tmp_path / "raw"), str(out))
-    r = subprocess.run([sys.executable, "-c", code])
+    r = run_python("-c", code)  # a process of its own: os._exit(9) ends it half-way
     assert r.returncode == 9
     assert not (out / "annotations").exists()
     cache = out / ".build_cache" / "images_minarea10.jsonl"
@@ -367,12 +359,12 @@ def test_rebuild_after_scene_json_edit_rechecks_the_mapping(simple_raw):
     tmp, _ = simple_raw
     out = tmp / "ds"
     args = ("--src", str(tmp / "raw"), "--out", str(out), "--split", "10,0,0", "--workers", "1")
-    assert run_cli(*args).returncode == 0
+    assert run_tool(BUILD, *args).returncode == 0
     scene = tmp / "raw" / "layout_0000" / "scene.json"
     data = json.loads(scene.read_text())
     del data["instances"]["2"]
     scene.write_text(json.dumps(data))
-    r = run_cli(*args)
+    r = run_tool(BUILD, *args)
     assert r.returncode == 2, r.stderr
     assert "000000.exr: pass index 2 is not in" in r.stderr and "scene.json" in r.stderr
     assert "Traceback" not in r.stderr
@@ -387,7 +379,7 @@ def test_cache_key_covers_the_class_table(simple_raw, monkeypatch):
     build_coco(tmp / "raw", out, split="10,0,0", workers=1, progress=False)
     assert len(cache.read_text().splitlines()) == 10  # unchanged inputs: all from the cache
     table = tmp / "classes.csv"
-    table.write_text((ROOT / "datasets" / "classes.csv").read_text().replace("shelves", "racks"))
+    table.write_text((REPO / "datasets" / "classes.csv").read_text().replace("shelves", "racks"))
     monkeypatch.setenv("RISKMAP_CLASS_TABLE", str(table))
     build_coco(tmp / "raw", out, split="10,0,0", workers=1, progress=False)
     assert len(cache.read_text().splitlines()) == 20  # every image checked again
@@ -460,8 +452,8 @@ def test_split_by_layout_holds_out_whole_layouts(tmp_path):
     for k in range(4):
         write_raw_dataset(tmp_path / "raw" / f"layout_{k:04d}", 5, 32, 24, seed=k,
                           first_stem=5 * k)
-    r = run_cli("--src", str(tmp_path / "raw"), "--out", str(tmp_path / "ds"), "--split",
-                "10,5,5", "--split-by", "layout")
+    r = run_tool(BUILD, "--src", str(tmp_path / "raw"), "--out", str(tmp_path / "ds"), "--split",
+                 "10,5,5", "--split-by", "layout")
     assert r.returncode == 0, r.stderr
     layouts = {}
     for s in ("train", "val", "test"):
@@ -471,8 +463,8 @@ def test_split_by_layout_holds_out_whole_layouts(tmp_path):
     assert [len(layouts[s]) for s in ("train", "val", "test")] == [2, 1, 1]
     assert not (layouts["train"] & (layouts["val"] | layouts["test"]))
     # a split that gets no whole layout: clear error, exit 2, nothing written
-    r = run_cli("--src", str(tmp_path / "raw"), "--out", str(tmp_path / "bad"), "--split",
-                "18,1,1", "--split-by", "layout")
+    r = run_tool(BUILD, "--src", str(tmp_path / "raw"), "--out", str(tmp_path / "bad"), "--split",
+                 "18,1,1", "--split-by", "layout")
     assert r.returncode == 2 and "get no whole layout" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "bad" / "annotations").exists()
 
@@ -516,7 +508,7 @@ def test_ambiguous_split_is_an_error(spec, message):
 
 def test_split_one_zero_zero_is_one_image(simple_raw):
     tmp, _ = simple_raw
-    r = run_cli("--src", str(tmp / "raw"), "--out", str(tmp / "ds"), "--split", "1,0,0")
+    r = run_tool(BUILD, "--src", str(tmp / "raw"), "--out", str(tmp / "ds"), "--split", "1,0,0")
     assert r.returncode == 0, r.stderr
     d = json.loads((tmp / "ds" / "annotations" / "safety_train.json").read_text())
     assert len(d["images"]) == 1

@@ -1,15 +1,14 @@
 """ROS 2 bags: fused costmaps written and read back, a raw sequence folder exported and read
 back frame for frame, conventions (REP 103 optical frame, OccupancyGrid order) and errors."""
 
-import importlib.util
 import json
 import math
-from pathlib import Path
 
 import cv2
 import imageio.v2 as imageio
 import numpy as np
 import pytest
+from inprocess import load_tool
 from PIL import Image
 from rosbags.rosbag2 import Reader, Writer
 
@@ -375,14 +374,7 @@ def test_exported_bag_fuses_to_the_same_costmaps_as_the_raw_folder(tmp_path):
 
 # ---------------------------------------------------------------------------- the CLI
 
-REPO = Path(__file__).resolve().parent.parent
-
-
-def load_cli():
-    spec = importlib.util.spec_from_file_location("cli_costmap", REPO / "tools" / "costmap.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+COSTMAP = "tools/costmap.py"
 
 
 class BoxPredictor:
@@ -400,10 +392,8 @@ class BoxPredictor:
 
 @pytest.fixture
 def cli(monkeypatch):
-    import riskmap.engine.predictor
-
-    monkeypatch.setattr(riskmap.engine.predictor, "RunPredictor", BoxPredictor)
-    return load_cli()
+    monkeypatch.setattr("riskmap.engine.predictor.RunPredictor", BoxPredictor)
+    return load_tool(COSTMAP)
 
 
 def test_cli_sequence_and_its_exported_bag_give_the_same_costmap_bags(tmp_path, cli, capsys):
@@ -463,7 +453,7 @@ def test_cli_bag_errors_exit_2_naming_the_topic(tmp_path, cli, capsys):
 ])
 def test_cli_bag_option_conflicts_exit_2(tmp_path, capsys, args, message):
     with pytest.raises(SystemExit) as e:
-        load_cli().parse_args([*args, "--out", str(tmp_path)])
+        load_tool(COSTMAP).parse_args([*args, "--out", str(tmp_path)])
     assert e.value.code == 2 and message in capsys.readouterr().err
 
 

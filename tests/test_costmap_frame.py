@@ -2,12 +2,11 @@
 
 import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from inprocess import run_tool
+from scenes import CAM_Z, F, H, W, camera_json, down_camera, write_frame
 
 from riskmap.costmap.geometry import GeometryError, GridSpec, load_camera
 from riskmap.costmap.io.map_server import read_map_server
@@ -23,46 +22,7 @@ from riskmap.costmap.tracker import HumanTracker
 from riskmap.costmap.types import Detection, FrameError
 from riskmap.data.exr import write_exr
 
-REPO = Path(__file__).resolve().parent.parent
-W, H, F = 160, 120, 80.0
-CAM_Z = 4.0
-
-# name: (category, pixel box u0, u1, v0, v1 inclusive, top height m)
-OBJECTS = {
-    1: ("rack", 10, 29, 10, 109, 1.0),
-    2: ("lift truck", 100, 129, 20, 49, 0.8),
-    3: ("human", 80, 85, 80, 85, 1.7),
-    4: ("hammer", 55, 60, 50, 55, 0.3),
-}
-
-
-def down_camera(x=0.0, y=0.0):
-    """A camera CAM_Z m above (x, y) looking straight down; image x = world x, image y = -y."""
-    K = [[F, 0.0, W / 2], [0.0, F, H / 2], [0.0, 0.0, 1.0]]
-    T = [[1.0, 0.0, 0.0, x], [0.0, -1.0, 0.0, y], [0.0, 0.0, -1.0, CAM_Z], [0, 0, 0, 1.0]]
-    return {"width": W, "height": H, "K": K, "world_from_camera": T}
-
-
-def write_frame(raw: Path, stem: str, objects=OBJECTS, shift_human_px=0):
-    depth = np.full((H, W), CAM_Z, np.float32)
-    index = np.zeros((H, W), np.float32)
-    for idx, (cat, u0, u1, v0, v1, top) in objects.items():
-        if cat == "human":
-            u0, u1 = u0 + shift_human_px, u1 + shift_human_px
-        depth[v0:v1 + 1, u0:u1 + 1] = CAM_Z - top
-        index[v0:v1 + 1, u0:u1 + 1] = idx
-    depth[0, :] = np.inf  # no-hit pixels
-    write_exr(raw / "depth" / f"{stem}.exr", {"depth": depth})
-    write_exr(raw / "index" / f"{stem}.exr", {"index": index})
-    (raw / "cameras").mkdir(parents=True, exist_ok=True)
-    (raw / "cameras" / f"{stem}.json").write_text(json.dumps(down_camera()))
-    (raw / "images").mkdir(parents=True, exist_ok=True)
-    import cv2
-
-    cv2.imwrite(str(raw / "images" / f"{stem}.png"), np.zeros((H, W, 3), np.uint8))
-    scene = {"instances": {str(i): {"object": f"obj{i}", "category": o[0]}
-                           for i, o in objects.items()}}
-    (raw / "scene.json").write_text(json.dumps(scene))
+COSTMAP = "tools/costmap.py"
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +35,7 @@ def raw(tmp_path_factory):
 
 def test_box_mask_on_depth_plane_projects_into_exactly_the_expected_cells(tmp_path):
     cam_file = tmp_path / "cam.json"
-    cam_file.write_text(json.dumps(down_camera()))
+    cam_file.write_text(json.dumps(camera_json(down_camera())))
     camera = load_camera(cam_file)
     z = 2.5  # depth of the box top: world height 1.5 m
     depth = np.full((H, W), CAM_Z, np.float32)
@@ -212,16 +172,11 @@ def test_bad_input_gets_clear_errors(raw, tmp_path):
         detections_from_ground_truth(raw / "index" / "000000.exr", bad_scene)
 
 
-def run_cli(*args):
-    return subprocess.run([sys.executable, str(REPO / "tools" / "costmap.py"), *args],
-                          capture_output=True, text=True, cwd=REPO, timeout=300)
-
-
 def test_cli_ground_truth_and_errors(raw, tmp_path):
     out = tmp_path / "cli"
-    r = run_cli("--ground-truth", str(raw.parent), "--stem", "000001", "--out", str(out),
-                "--size", "8", "6", "--resolution", "0.1", "--robot", "0", "-2", "90",
-                "--set", "human.inflation_radius=2.5", "--human", "0.3", "-0.5", "0", "1")
+    r = run_tool(COSTMAP, "--ground-truth", raw.parent, "--stem", "000001", "--out", out,
+                 "--size", "8", "6", "--resolution", "0.1", "--robot", "0", "-2", "90",
+                 "--set", "human.inflation_radius=2.5", "--human", "0.3", "-0.5", "0", "1")
     assert r.returncode == 0, r.stderr
     sem = np.load(out / "000001_semantic_costs.npy")
     assert sem.shape == (60, 80)
@@ -229,17 +184,32 @@ def test_cli_ground_truth_and_errors(raw, tmp_path):
     back, grid = read_map_server(out / "000001_classic.yaml")
     assert grid.origin_x == pytest.approx(-4.0) and grid.origin_y == pytest.approx(-5.0)
 
-    r = run_cli("--ground-truth", str(raw), "--stem", "000001", "--out", str(out),
-                "--set", "forklift.inflation_radius=1")
+    r = run_tool(COSTMAP, "--ground-truth", raw, "--stem", "000001", "--out", out,
+                 "--set", "forklift.inflation_radius=1")
     assert r.returncode == 2 and "unknown class name 'forklift'" in r.stderr
     assert "static, dynamic, human, default" in r.stderr
 
     broken = tmp_path / "broken"
     write_frame(broken, "000005")
     (broken / "cameras" / "000005.json").unlink()
-    r = run_cli("--ground-truth", str(broken), "--stem", "000005", "--out", str(tmp_path / "b"))
+    r = run_tool(COSTMAP, "--ground-truth", broken, "--stem", "000005", "--out", tmp_path / "b")
     assert r.returncode == 2 and "000005.json not found" in r.stderr
     assert not (tmp_path / "b").exists() or not list((tmp_path / "b").iterdir())
+
+
+def test_cli_run_that_cannot_be_used_is_one_error_line(raw, tmp_path):
+    """A --run folder that is no training run, and a bad --score-thresh: the model stack's
+    errors reach the CLI as CostmapErrors (exit 2, one line, no output)."""
+    frame = [str(raw / "images" / "000001.png"), str(raw / "depth" / "000001.exr"),
+             str(raw / "cameras" / "000001.json")]
+    common = ["--image", frame[0], "--depth", frame[1], "--camera", frame[2]]
+    for extra, words in (([], "not a training run folder"), (["--score-thresh", "2"],
+                                                             "--score-thresh")):
+        out = tmp_path / "out"
+        r = run_tool(COSTMAP, "--run", tmp_path / "no_run", *common, "--out", out, *extra)
+        assert r.returncode == 2 and words in r.stderr, r.stderr
+        assert r.stderr.count("error:") == 1
+        assert not out.exists() or not list(out.iterdir())
 
 
 # Picker frames: static and dynamic boxes near the camera; people near it or at the image edge

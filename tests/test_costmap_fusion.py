@@ -5,18 +5,11 @@ import math
 
 import numpy as np
 import pytest
+from scenes import FAST_DECAY, down_camera, random_sequence
 
 from riskmap.costmap.fusion import FusedCostmap, FusionError
-from riskmap.costmap.geometry import (
-    Camera,
-    GridSpec,
-    backproject,
-    points_in_band,
-    ray_pixels,
-    ray_points,
-)
+from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.inflation import inflate_layers
-from riskmap.costmap.labels import frame_points
 from riskmap.costmap.layers.inflation import InflationLayer
 from riskmap.costmap.params import CostmapParamError, CostmapParams, apply_overrides, load_params
 from riskmap.costmap.raytrace import crossed_cells
@@ -132,14 +125,6 @@ def test_moved_box_is_cleared_by_ray_tracing_within_its_range_only():
     assert np.array_equal(semantic, f.semantic) and np.array_equal(classic, f.classic)
 
 
-def down_camera(x=0.0, y=0.0, z=4.0, w=160, h=120, focal=80.0):
-    """A camera z m above (x, y) looking straight down: image x = world x, image y = -y."""
-    K = np.array([[focal, 0.0, w / 2], [0.0, focal, h / 2], [0.0, 0.0, 1.0]])
-    T = np.array([[1.0, 0.0, 0.0, x], [0.0, -1.0, 0.0, y], [0.0, 0.0, -1.0, z],
-                  [0, 0, 0, 1.0]])
-    return Camera(w, h, K, T)
-
-
 def test_moved_box_in_depth_frames_is_cleared_and_marked_again():
     camera = down_camera()
     grid = centred_grid()
@@ -164,37 +149,6 @@ def test_moved_box_in_depth_frames_is_cleared_and_marked_again():
     # The floor of the camera's footprint (8 m x 6 m) is known, beyond it unknown.
     assert f.semantic[grid.world_to_cell(0.0, 2.0)] == 0
     assert f.semantic[grid.world_to_cell(4.5, 4.5)] == 255
-
-
-def test_one_pass_projection_gives_the_points_of_backproject():
-    rng = np.random.default_rng(3)
-    yaw, pitch = 0.7, -0.3  # a camera 1.2 m up, pitched down: points span the band's edges
-    fwd = np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw),
-                    math.sin(pitch)])
-    right = np.array([math.sin(yaw), -math.cos(yaw), 0.0])
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([right, np.cross(fwd, right), fwd])
-    T[:3, 3] = (1.0, -2.0, 1.2)
-    camera = Camera(90, 70, np.array([[60.0, 0, 44.5], [0, 60.0, 34.5], [0, 0, 1]]), T)
-    depth = rng.uniform(0.2, 8.0, (70, 90)).astype(np.float32)
-    bad = rng.random(depth.shape)
-    depth[bad < 0.05], depth[(bad > 0.05) & (bad < 0.1)] = np.nan, np.inf
-    depth[(bad > 0.1) & (bad < 0.12)] = -1.0
-    params = apply_overrides(CostmapParams(), ["labels.method=mask"])
-    want = points_in_band(backproject(camera, depth), params.min_height, params.max_height)
-    for _ in range(5):
-        mask = rng.random(depth.shape) < rng.uniform(0.05, 0.9)
-        fp = frame_points([Detection(mask, "dynamic")], depth, camera, params)
-        np.testing.assert_allclose(fp.obstacles, want, rtol=0, atol=1e-12)
-        labelled = points_in_band(backproject(camera, depth, mask), 0.05, 2.0)
-        assert 0 < len(labelled) < mask.sum()
-        np.testing.assert_allclose(fp.labelled[0][1], labelled, rtol=0, atol=1e-12)
-    for max_rays in (50, 3000, 10 ** 6):  # fewer and more than the valid pixels
-        want = backproject(camera, depth, ray_pixels(depth, max_rays))
-        want = want[want[:, 2] <= 2.0]
-        got = ray_points(camera, depth, max_rays, 2.0)
-        assert len(got) == len(want) and len(want) < max_rays
-        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
 
 
 # ---------------------------------------------------------------------------- persistence
@@ -323,35 +277,9 @@ def test_a_tracked_person_keeps_the_human_label_through_missed_frames_then_decay
 
 # ---------------------------------------------------------------------------- incremental
 
-def random_sequence(f, rng, frames, step=0.15):
-    """Drive ``f`` through random frames: moves, marks of every class, rays, people seen now
-    and then, occasional jumps; yields each update."""
-    robot = np.zeros(2)
-    people = rng.uniform(-3, 3, (4, 2))
-    vel = rng.uniform(-1.2, 1.2, (4, 2))
-    t = 0.0
-    for i in range(frames):
-        dt = float(rng.choice([0.05, 0.1, 0.3, 1.0]))
-        t += dt
-        robot += rng.uniform(-step, step, 2) * (12 if i % 17 == 16 else 1)
-        people += vel * dt
-        pts = {n: robot + rng.normal(0, 1.2, (int(rng.integers(0, 40)), 2))
-               for n in ("static", "dynamic", "human", None)}
-        ang = rng.uniform(0, 2 * np.pi, 150)
-        dist = rng.uniform(0.2, 4.0, 150)
-        ends = np.concatenate([robot + np.column_stack([np.cos(ang), np.sin(ang)])
-                               * dist[:, None], *pts.values()])
-        seen = people[rng.random(len(people)) < 0.5]
-        yield f.update(pts, robot, ends, t, robot_pose=robot, humans=seen)
-
-
-FAST = ["dynamic.persistence_s=0.4", "human.persistence_s=0.3", "obstacle_max_range=2.0",
-        "raytrace_max_range=2.5"]
-
-
 @pytest.mark.parametrize("rolling", [False, True])
 def test_incremental_updates_equal_a_full_recompute_on_random_sequences(rolling):
-    params = apply_overrides(CostmapParams(), FAST)
+    params = apply_overrides(CostmapParams(), FAST_DECAY)
     grid = GridSpec(220, 180, 0.1, -11.0, -9.0)
     whole = grid.width * grid.height
     for seed in range(2):
@@ -380,7 +308,7 @@ def test_the_equality_check_catches_a_window_without_its_padding(monkeypatch):
         self.costs[i][b[0]:b[1], b[2]:b[3]] = out
 
     monkeypatch.setattr(InflationLayer, "_inflate", unpadded)
-    params = apply_overrides(CostmapParams(), FAST)
+    params = apply_overrides(CostmapParams(), FAST_DECAY)
     f = FusedCostmap(params, GridSpec(220, 180, 0.1, -11.0, -9.0))
     differ = 0
     for _ in random_sequence(f, np.random.default_rng(0), 25):

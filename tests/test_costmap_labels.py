@@ -1,31 +1,20 @@
 """Geometry first, classes second: every depth point in the band is an obstacle, detections
 only label cells; the lethal cells never depend on the detections (single frame and fused)."""
 
-import math
-
 import numpy as np
 import pytest
+from scenes import LEVEL_F, LEVEL_H, LEVEL_W, forward_camera
 
 from riskmap.costmap.fusion import FusedCostmap
-from riskmap.costmap.geometry import Camera, GridSpec
+from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.labels import label_pixels
 from riskmap.costmap.params import CostmapParamError, CostmapParams, LabelParams, apply_overrides
 from riskmap.costmap.pipeline.frame import costmap_from_frame, obstacles_from_detections
 from riskmap.costmap.types import Detection
 
-W, H, F = 96, 72, 60.0
+W, H, F = LEVEL_W, LEVEL_H, LEVEL_F  # forward_camera's image
 CLASSES = ("static", "dynamic", "human", None)
 METHODS = ("mask", "dilated", "box_depth")
-
-
-def forward_camera(x=0.0, y=0.0, z=1.0, yaw=0.0):
-    """A level camera at height z looking along world +x rotated by yaw (OpenCV axes)."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    R = np.array([[s, 0.0, c], [-c, 0.0, s], [0.0, -1.0, 0.0]])  # columns: x_cam, y_cam, z_cam
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, (x, y, z)
-    K = np.array([[F, 0, W / 2], [0, F, H / 2], [0, 0, 1.0]])
-    return Camera(W, H, K, T)
 
 
 def random_frame(rng):

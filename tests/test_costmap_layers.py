@@ -1,22 +1,20 @@
 """The layer interface: the plugins list (order, names, parameters), the keep-out layer as the
 example of a new layer, and the fusion core's imports."""
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import yaml
-from test_costmap_fusion import FAST, random_sequence
+from inprocess import run_python
+from scenes import FAST_DECAY, random_sequence
 
-from riskmap.costmap.fusion import FusedCostmap, FusionError
+from riskmap.costmap.fusion import FusedCostmap
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.layers import check_plugins
-from riskmap.costmap.layers.base import LAYERS
 from riskmap.costmap.layers.keepout import polygon_cells
 from riskmap.costmap.layers.obstacle import ObstacleGrid
 from riskmap.costmap.master import semantic_costmap
 from riskmap.costmap.params import CostmapParamError, CostmapParams, apply_overrides, load_params
+from riskmap.costmap.registry import builtin_layers
 from riskmap.costmap.types import Human
 
 GRID = GridSpec(120, 100, 0.05, 0.0, 0.0)  # 6 m x 5 m from the world origin
@@ -29,23 +27,24 @@ KEEPOUT = ["plugins=obstacle,inflation,social,keepout,unknown",
 def test_default_plugins_are_the_registered_layers_in_order():
     params = CostmapParams()
     assert params.plugins == ("obstacle", "inflation", "social", "unknown")
-    assert {"obstacle", "inflation", "social", "keepout", "unknown"} <= set(LAYERS)
-    check_plugins(params)
+    assert params.classic_plugins == ("obstacle", "inflation", "unknown")
+    assert {"obstacle", "inflation", "social", "keepout", "unknown"} <= set(builtin_layers())
+    assert [params.layer(n).order for n in params.plugins] == ["first", None, None, "last"]
 
 
 @pytest.mark.parametrize("plugins, words", [
-    ("obstacle,inflation,speed", ["unknown layer(s) speed", "valid:", "keepout"]),
-    ("inflation,obstacle", ["must start with obstacle"]),
+    ("obstacle,inflation,speed", ["unknown layer 'speed'", "valid:", "keepout", "plugin:"]),
+    ("inflation,obstacle", ["obstacle must come first"]),
     ("obstacle,unknown,inflation", ["unknown must come last"]),
     ("obstacle,inflation,inflation", ["more than once"]),
 ])
 def test_bad_plugin_lists_are_errors_that_name_the_fix(plugins, words):
-    params = apply_overrides(CostmapParams(), [f"plugins={plugins}"])
+    # checked once, when the parameters are built: no map can be made of a bad list
     with pytest.raises(CostmapParamError) as e:
-        check_plugins(params)
+        apply_overrides(CostmapParams(), [f"plugins={plugins}"])
     assert all(w in str(e.value) for w in words), str(e.value)
-    with pytest.raises(FusionError):
-        FusedCostmap(params, GRID)
+    with pytest.raises(CostmapParamError, match="classic_plugins: obstacle must come first"):
+        load_params(None, ["classic_plugins=inflation,obstacle"])
 
 
 def test_plugins_and_a_layer_section_come_from_yaml(tmp_path):
@@ -54,8 +53,7 @@ def test_plugins_and_a_layer_section_come_from_yaml(tmp_path):
                                     "keepout": {"polygons": [ZONE]}}))
     params = load_params(path)
     assert params.plugins == ("obstacle", "inflation", "keepout")
-    assert params.plugin_params["keepout"]["polygons"] == [ZONE]
-    check_plugins(params)
+    assert [[list(c) for c in p] for p in params.section("keepout").polygons] == [ZONE]
     # a section for a layer the list does not name is an unknown key
     path.write_text(yaml.safe_dump({"keepout": {"polygons": [ZONE]}}))
     with pytest.raises(CostmapParamError, match="unknown key.*keepout.*plugins"):
@@ -69,9 +67,8 @@ def test_plugins_and_a_layer_section_come_from_yaml(tmp_path):
     ({"polygons": [ZONE], "inflation_radius": -1}, [">= 0"]),
 ])
 def test_bad_keepout_parameters_are_errors(spec, words):
-    params = CostmapParams(plugins=("obstacle", "keepout"), plugin_params={"keepout": spec})
     with pytest.raises(CostmapParamError) as e:
-        check_plugins(params)
+        CostmapParams(plugins=("obstacle", "keepout"), plugin_params={"keepout": spec})
     assert all(w in str(e.value) for w in words), str(e.value)
 
 
@@ -99,7 +96,7 @@ def test_keepout_is_lethal_inside_and_inflated_outside_on_an_empty_map():
 
 
 def test_keepout_in_the_fused_map_equals_its_full_recompute_also_rolling():
-    params = apply_overrides(CostmapParams(), FAST + KEEPOUT[:1]
+    params = apply_overrides(CostmapParams(), FAST_DECAY + KEEPOUT[:1]
                              + ["keepout.polygons=[[[-2,-2],[0,-2],[0,0],[-2,0]]]",
                                 "keepout.inflation_radius=0.5"])
     for rolling in (False, True):
@@ -130,6 +127,5 @@ def test_the_fusion_core_imports_no_plotting_ros_or_torch():
     code = ("import sys, riskmap.costmap.fusion, riskmap.costmap.layers; "
             "print(sorted(m for m in ('matplotlib', 'rosbags', 'torch', 'detectron2') "
             "if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, timeout=120)
+    out = run_python("-c", code, timeout=120, check=True)  # a fresh interpreter's imports
     assert out.stdout.strip() == "[]", out.stdout

@@ -2,20 +2,22 @@
 yaml.safe_load, its names checked against Nav2's documentation, and read back into the
 project's parameters."""
 
-import subprocess
-import sys
-from pathlib import Path
-
-import inprocess
 import numpy as np
 import pytest
 import yaml
+from inprocess import run_tool
 
 from riskmap.costmap.io.map_server import read_map_server
-from riskmap.costmap.io.nav2 import load_costmap_params, params_from_nav2, write_nav2_params
-from riskmap.costmap.params import CostmapParamError, CostmapParams, apply_overrides
+from riskmap.costmap.io.nav2 import write_nav2_params
+from riskmap.costmap.params import (
+    CostmapParamError,
+    CostmapParams,
+    apply_overrides,
+    load_params,
+    nav2_to_dict,
+)
 
-REPO = Path(__file__).resolve().parent.parent
+COSTMAP = "tools/costmap.py"
 
 # Quoted from Nav2's docs (docs.nav2.org, configuration guide: costmap_2d, Obstacle Layer,
 # Inflation Layer, Plugin Container Layer, Keepout Filter) and nav2_costmap_2d's
@@ -90,7 +92,7 @@ def test_nav2_file_reads_back_into_the_same_margins(tmp_path):
         "classic.inflation_radius=1.2",
         "min_height=0.1", "raytrace_max_range=5", "track_unknown=false"])
     path = write_nav2_params(tmp_path / "nav2.yaml", params)["nav2_params"]
-    back = load_costmap_params(path)
+    back = load_params(path)
     for name, inf in params.classes.items():
         assert back.classes[name].inflation_radius == inf.inflation_radius
         assert back.classes[name].cost_scaling_factor == inf.cost_scaling_factor
@@ -98,23 +100,20 @@ def test_nav2_file_reads_back_into_the_same_margins(tmp_path):
     assert (back.min_height, back.raytrace_max_range, back.track_unknown) == (0.1, 5.0, False)
     assert back.inscribed_radius == params.inscribed_radius
     with pytest.raises(CostmapParamError, match="semantic_costmap"):
-        params_from_nav2({"local_costmap": {"local_costmap": {"ros__parameters": {}}}})
+        nav2_to_dict({"local_costmap": {"local_costmap": {"ros__parameters": {}}}})
 
 
 def test_cli_writes_the_nav2_file_alone_and_refuses_a_bad_name(tmp_path):
-    tool = [sys.executable, str(REPO / "tools" / "costmap.py")]
     out = tmp_path / "nav2" / "costmap.yaml"
-    res = subprocess.run([*tool, "--nav2-params", str(out), "--set", "human.inflation_radius=3"],
-                         capture_output=True, text=True, timeout=300)
+    res = run_tool(COSTMAP, "--nav2-params", out, "--set", "human.inflation_radius=3")
     assert res.returncode == 0, res.stderr
     sem = yaml.safe_load(out.read_text())["semantic_costmap"]["semantic_costmap"]
     assert sem["ros__parameters"]["semantic_human"]["human_inflation"]["inflation_radius"] == 3
-    res = subprocess.run([*tool, "--nav2-params", str(tmp_path / "x.txt")],
-                         capture_output=True, text=True, timeout=300)
+    res = run_tool(COSTMAP, "--nav2-params", tmp_path / "x.txt")
     assert res.returncode == 2 and ".yaml" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "x.txt").exists()
     # and --params reads the Nav2 file back
-    back = load_costmap_params(out)
+    back = load_params(out)
     assert back.classes["human"].inflation_radius == 3.0
     assert np.isclose(back.classes["static"].inflation_radius, 0.5)
 
@@ -134,8 +133,7 @@ def test_new_costmap_options_refuse_nonsense(tmp_path, args, words):
     plugins list and --strip given nonsense."""
     (tmp_path / "a_file").write_text("not a folder\n")
     before = sorted(p.name for p in tmp_path.rglob("*"))
-    res = inprocess.run_tool(REPO / "tools" / "costmap.py",
-                             *[a.format(t=tmp_path) for a in args])
+    res = run_tool(COSTMAP, *[a.format(t=tmp_path) for a in args])
     assert res.returncode == 2, res.stderr
     assert "Traceback" not in res.stderr
     err = [line for line in res.stderr.splitlines() if "error:" in line]

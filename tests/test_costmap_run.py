@@ -1,13 +1,8 @@
 """Costmap from a really trained (tiny, CPU) run: the --run path of tools/costmap.py."""
 
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
-
-REPO = Path(__file__).resolve().parent.parent
+from inprocess import run_python
 
 
 @pytest.fixture(scope="module")
@@ -23,11 +18,10 @@ def test_cli_from_a_trained_run(tiny_run, tmp_path):
     frame = lambda s: [str(raw / "images" / f"{s}.png"), str(raw / "depth" / f"{s}.exr"),
                        str(raw / "cameras" / f"{s}.json")]
     img, dep, cam = frame("000001")
-    r = subprocess.run(
-        [sys.executable, str(REPO / "tools" / "costmap.py"), "--run", str(run), "--image", img,
-         "--depth", dep, "--camera", cam, "--out", str(out), "--score-thresh", "0.0",
-         "--size", "6", "6", "--prev-frame", *frame("000000")],
-        cwd=REPO, capture_output=True, text=True, timeout=300)
+    # A process of its own: the progress it logs (basicConfig, once a process) is checked.
+    r = run_python("tools/costmap.py", "--run", run, "--image", img, "--depth", dep, "--camera",
+                   cam, "--out", out, "--score-thresh", "0.0", "--size", "6", "6", "--prev-frame",
+                   *frame("000000"), timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     for suffix in ("_semantic.pgm", "_semantic.yaml", "_classic.yaml", "_semantic_costs.npy",
                    "_classic_occupancy.npy", "_comparison.png"):

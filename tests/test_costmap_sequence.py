@@ -2,21 +2,18 @@
 looking down, driving +x; a rack, a lift truck that moves, a person walking at 1 m/s) fused
 over time, world-fixed and rolling; the tracker's velocity error; bad input exits 2."""
 
-import importlib.util
 import json
 import re
 import shutil
-import subprocess
-import sys
-from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
+from inprocess import load_tool, run_tool
+from scenes import FRAMES, RACK, ROBOT_V, TRUCK_AFTER, TRUCK_BEFORE, TRUCK_MOVES, write_sequence
 
 import riskmap.engine.predictor
 from riskmap.costmap.params import CostmapParams
-from riskmap.costmap.pipeline.drive import fuse_sequence
+from riskmap.costmap.pipeline.drive import fuse_drive, fuse_sequence
 from riskmap.costmap.pipeline.sequence import (
     TrackingQuality,
     ground_truth_detector,
@@ -28,72 +25,9 @@ from riskmap.costmap.pipeline.sequence import (
 from riskmap.costmap.types import Human
 from riskmap.data.exr import write_exr
 from riskmap.data.sequence import read_sequence
+from riskmap.experiments.costmap_table import fused_drive
 
-REPO = Path(__file__).resolve().parent.parent
-W, H, F, CAM_Z = 160, 120, 80.0, 4.0
-FPS, FRAMES, ROBOT_V = 10.0, 12, 0.5  # the camera drives +x at 0.5 m/s
-RACK = (1.5, -1.0)
-TRUCK_BEFORE, TRUCK_AFTER, TRUCK_MOVES = (0.0, -1.5), (-1.0, -1.5), 6
-PERSON_START, PERSON_V = np.array([-1.0, 1.0]), np.array([1.0, 0.0])
-
-
-def camera(x):
-    """Camera file of a camera CAM_Z m above (x, 0) looking straight down (image x = world x,
-    image y = -world y)."""
-    K = [[F, 0.0, W / 2], [0.0, F, H / 2], [0.0, 0.0, 1.0]]
-    T = [[1.0, 0.0, 0.0, x], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, CAM_Z], [0, 0, 0, 1.0]]
-    return {"width": W, "height": H, "K": K, "world_from_camera": T}
-
-
-def render(cx, objects):
-    """Depth (m) and index of boxes (pass index, centre (x, y) m, half side m, top m) seen
-    from above; the floor at CAM_Z; taller boxes hide lower ones."""
-    depth = np.full((H, W), CAM_Z, np.float32)
-    index = np.zeros((H, W), np.float32)
-    u, v = np.arange(W), np.arange(H)
-    for idx, (ox, oy), half, top in sorted(objects, key=lambda o: o[3]):
-        z = CAM_Z - top
-        inside = ((np.abs(-(v - H / 2) * z / F - oy) <= half)[:, None]
-                  & (np.abs(cx + (u - W / 2) * z / F - ox) <= half)[None, :])
-        depth[inside], index[inside] = z, idx
-    return depth, index
-
-
-def write_sequence(raw: Path) -> Path:
-    """The raw layout folder of the synthetic sequence (docs/dataset.md, Sequences)."""
-    for sub in ("depth", "index", "cameras", "images"):
-        (raw / sub).mkdir(parents=True, exist_ok=True)
-    stems = [f"{k:06d}" for k in range(FRAMES)]
-    frames, person = [], {}
-    for k, stem in enumerate(stems):
-        t = k / FPS
-        x = ROBOT_V * t
-        walker = PERSON_START + PERSON_V * t
-        truck = TRUCK_BEFORE if k < TRUCK_MOVES else TRUCK_AFTER
-        depth, index = render(x, [(1, RACK, 0.2, 1.0), (2, truck, 0.3, 0.8),
-                                  (3, tuple(walker), 0.15, 1.7)])
-        write_exr(raw / "depth" / f"{stem}.exr", {"depth": depth})
-        write_exr(raw / "index" / f"{stem}.exr", {"index": index})
-        # The image carries the index for FakePredictor: blue = 60 x pass index.
-        image = np.zeros((H, W, 3), np.uint8)
-        image[..., 0] = (index * 60).astype(np.uint8)
-        cv2.imwrite(str(raw / "images" / f"{stem}.png"), image)
-        cam = camera(x)
-        (raw / "cameras" / f"{stem}.json").write_text(json.dumps(cam))
-        frames.append({"stem": stem, "frame": k, "t": t, "robot": {"x": x, "y": 0.0, "yaw": 0.0},
-                       "camera_file": f"cameras/{stem}.json",
-                       "world_from_camera": cam["world_from_camera"]})
-        person[stem] = {"t": t, "position": [*walker.tolist(), 0.0], "yaw": 0.0,
-                        "velocity": [*PERSON_V.tolist(), 0.0]}
-    (raw / "sequence.json").write_text(json.dumps({"fps": FPS, "num_frames": FRAMES,
-                                                   "frames": frames}))
-    scene = {"instances": {"1": {"object": "rack1", "category": "rack"},
-                           "2": {"object": "truck1", "category": "lift truck"},
-                           "3": {"object": "person1", "category": "human"}},
-             "people": {"3": {"object": "person1", "speed_mps": 1.0, "heading_rad": 0.0,
-                              "frames": person}}}
-    (raw / "scene.json").write_text(json.dumps(scene))
-    return raw
+COSTMAP = "tools/costmap.py"
 
 
 @pytest.fixture(scope="module")
@@ -101,19 +35,12 @@ def seq_raw(tmp_path_factory):
     return write_sequence(tmp_path_factory.mktemp("seq") / "raw" / "layout_0000").parent
 
 
-def load_cli():
-    spec = importlib.util.spec_from_file_location("cli_costmap", REPO / "tools" / "costmap.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 CATEGORIES = {1: ("rack", "static"), 2: ("lift truck", "dynamic"), 3: ("human", "human")}
 
 
 class FakePredictor:
-    """RunPredictor's interface: the pass indices that write_sequence put into the image's
-    blue channel, as perfect predictions."""
+    """RunPredictor's interface: the pass indices that scenes.write_sequence put into the
+    image's blue channel, as perfect predictions."""
 
     def __init__(self, run, score_thresh=0.5, operating_points=None):
         self.run = run
@@ -174,11 +101,34 @@ def test_library_fuses_the_raw_sequence_with_clearing_and_tracking(seq_raw):
     assert not np.array_equal(fused[0].semantic, last.semantic)
 
 
+def test_table3_drive_fuses_each_map_as_the_one_drive_path(seq_raw, tmp_path):
+    """Table 3's drive (the truth's map and each run's from the same frames) yields, frame by
+    frame, the maps that fuse_sequence makes of each detector's frames alone, and its truth's
+    last map is the one tools/costmap.py --sequence --ground-truth writes (fuse_drive)."""
+    seq = read_sequence(seq_raw / "layout_0000")
+    params = CostmapParams()
+    truth = ground_truth_detector(seq)
+    static_only = lambda paths: [d for d in truth(paths) if d.safety == "static"]
+    drive = [(d.k, d.truth.semantic.copy(), d.truth.classic.copy(), d.maps["run"].semantic.copy(),
+              d.detections["run"]) for d in fused_drive(seq.raw, {"run": static_only}, params)]
+    assert [k for k, *_ in drive] == list(range(FRAMES))
+    grid = path_grid(seq.robot[:, :2], params, 0.05)
+    alone_truth = fuse_sequence(sequence_frames(seq, truth), params.for_ground_truth(), grid)
+    alone_run = fuse_sequence(sequence_frames(seq, static_only), params, grid)
+    for (k, semantic, classic, run, dets), t, r in zip(drive, alone_truth, alone_run,
+                                                       strict=True):
+        assert np.array_equal(semantic, t.semantic) and np.array_equal(classic, t.classic), k
+        assert np.array_equal(run, r.semantic), k
+        assert [d.safety for d in dets] == [d.safety for d in r.detections] == ["static"]
+    # the run misses the truck and the person: its map differs, so the check is not vacuous
+    assert not np.array_equal(drive[-1][1], drive[-1][3])
+    paths = fuse_drive(params, tmp_path / "fused", sequence=seq.raw)
+    assert np.array_equal(np.load(paths["semantic_costs"]), drive[-1][1])
+
+
 def test_cli_fuses_a_sequence_from_ground_truth_and_reports_the_tracking_error(seq_raw, tmp_path):
     out = tmp_path / "fused"
-    r = subprocess.run([sys.executable, str(REPO / "tools" / "costmap.py"), "--sequence",
-                        str(seq_raw), "--ground-truth", "--out", str(out)],
-                       capture_output=True, text=True, cwd=REPO, timeout=300)
+    r = run_tool(COSTMAP, "--sequence", seq_raw, "--ground-truth", "--out", out)
     assert r.returncode == 0, r.stderr
     assert "tracking velocity error: mean 0.0" in r.stdout and "over 11 track-frames" in r.stdout
     summary = json.loads((out / "fused_fusion.json").read_text())
@@ -197,7 +147,7 @@ def test_cli_fuses_a_sequence_from_ground_truth_and_reports_the_tracking_error(s
 
 
 def test_cli_rolling_window_moves_by_whole_cells_with_the_robot(seq_raw, tmp_path, capsys):
-    cli = load_cli()
+    cli = load_tool(COSTMAP)
     out = tmp_path / "rolling"
     assert cli.main(["--sequence", str(seq_raw), "--ground-truth", "--rolling", "--size", "3",
                      "3", "--resolution", "0.1", "--max-frames", "8", "--name", "r",
@@ -244,8 +194,8 @@ def test_cli_bad_sequence_exits_2_naming_the_file(seq_raw, tmp_path, capsys, edi
     raw = tmp_path / "raw"
     shutil.copytree(seq_raw, raw)
     edit(raw / "layout_0000")
-    assert load_cli().main(["--sequence", str(raw), "--ground-truth",
-                            "--out", str(tmp_path / "o")]) == 2
+    assert load_tool(COSTMAP).main(["--sequence", str(raw), "--ground-truth",
+                                     "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "Traceback" not in err
     assert len(re.findall(message, err)) == 1, err
@@ -260,7 +210,7 @@ def test_cli_sequence_option_conflicts_exit_2(seq_raw, tmp_path, capsys, args, m
     argv = ["--sequence", str(seq_raw), "--out", str(tmp_path)]
     argv += args if "--ground-truth" in args else ["--ground-truth", *args]
     with pytest.raises(SystemExit) as e:
-        load_cli().parse_args(argv)
+        load_tool(COSTMAP).parse_args(argv)
     assert e.value.code == 2 and message in capsys.readouterr().err
 
 
@@ -268,7 +218,7 @@ def test_cli_sequence_from_a_run_uses_its_detections(seq_raw, tmp_path, monkeypa
     """--run: each frame's image goes through the run's predictor; perfect predictions
     labelling by their masks give the ground truth's costmaps."""
     monkeypatch.setattr(riskmap.engine.predictor, "RunPredictor", FakePredictor)
-    cli = load_cli()
+    cli = load_tool(COSTMAP)
     common = ["--sequence", str(seq_raw), "--max-frames", "6", "--resolution", "0.1"]
     assert cli.main([*common, "--run", str(tmp_path / "run"), "--out", str(tmp_path / "r"),
                      "--set", "labels.method=mask"]) == 0

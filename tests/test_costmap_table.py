@@ -3,20 +3,29 @@ CLI's bad input."""
 
 from pathlib import Path
 
-import inprocess
 import numpy as np
 import pytest
-from test_costmap_labels import forward_camera
+from inprocess import run_tool
+from scenes import LEVEL_H, LEVEL_W, forward_camera, write_frame
+from scenes import H as FH
+from scenes import W as FW
 
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.params import CostmapParams, apply_overrides
 from riskmap.costmap.pipeline.frame import costmap_from_frame
 from riskmap.costmap.pipeline.scoring import BIN_NAMES, TruthMap
 from riskmap.costmap.types import Detection
-from riskmap.experiments.costmap_table import CLASSIC, table3_frame, to_latex, to_markdown
+from riskmap.experiments.costmap_table import (
+    CLASSIC,
+    CostmapTableError,
+    frame_counts,
+    table3_frame,
+    to_latex,
+    to_markdown,
+)
 
-REPO = Path(__file__).resolve().parents[1]
-W, H = 96, 72
+W, H = LEVEL_W, LEVEL_H  # forward_camera's image
+EVAL = "tools/eval_costmap.py"
 CLASSES = ("static", "dynamic", "human")
 
 
@@ -109,11 +118,6 @@ def test_fixed_seed_reproduces_the_intervals_and_differences_are_paired():
     assert "safety_plain - individual_plain" in md and "\\toprule" in tex
 
 
-def run_cli(*args):
-    """``tools/eval_costmap.py`` in this process (its imports paid once; ``inprocess``)."""
-    return inprocess.run_tool(REPO / "tools" / "eval_costmap.py", *args)
-
-
 @pytest.mark.parametrize("setup, message", [
     (lambda d: None, "sweep folder .* not found"),
     (lambda d: d.mkdir(), "no finished run"),
@@ -123,7 +127,7 @@ def test_cli_bad_sweep_exits_2_naming_the_folder(tmp_path, setup, message):
 
     sweep = tmp_path / "sweep"
     setup(sweep)
-    r = run_cli(str(sweep))
+    r = run_tool(EVAL, str(sweep))
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert re.search(message, r.stderr) and str(sweep) in r.stderr
 
@@ -142,18 +146,17 @@ def test_cli_run_without_predictions_or_masks_exits_2_naming_the_file(tmp_path):
     (data / "annotations" / "safety_test.json").write_text(
         '{"images": [{"id": 1, "file_name": "raw/layout_0000/images/000000.png", '
         '"width": 96, "height": 72}], "annotations": [], "categories": []}')
-    r = run_cli(str(sweep), "--datasets", str(tmp_path / "datasets"))
+    r = run_tool(EVAL, str(sweep), "--datasets", str(tmp_path / "datasets"))
     assert r.returncode == 2 and "instances_predictions.pth not found" in r.stderr
     # Table 4 reads the same predictions: the same error, nothing written
-    r = inprocess.run_tool(REPO / "tools" / "eval_navigation.py", str(sweep), "--datasets",
-                           str(tmp_path / "datasets"))
+    r = run_tool("tools/eval_navigation.py", sweep, "--datasets", tmp_path / "datasets")
     assert r.returncode == 2 and "instances_predictions.pth not found" in r.stderr
     assert r.stderr.count("error:") == 1 and not (sweep / "table4.tex").exists()
     (run / "inference").mkdir()
     torch.save([{"image_id": 1, "instances": [{"image_id": 1, "category_id": 0, "score": 0.9,
                                                "bbox": [0, 0, 5, 5]}]}],
                run / "inference" / "instances_predictions.pth")
-    r = run_cli(str(sweep), "--datasets", str(tmp_path / "datasets"))
+    r = run_tool(EVAL, str(sweep), "--datasets", str(tmp_path / "datasets"))
     assert r.returncode == 2 and "predictions without masks" in r.stderr
     assert str(run / "inference" / "instances_predictions.pth") in r.stderr
     # with masks, the frame's missing depth is named
@@ -166,18 +169,15 @@ def test_cli_run_without_predictions_or_masks_exits_2_naming_the_file(tmp_path):
     torch.save([{"image_id": 1, "instances": [{"image_id": 1, "category_id": 0, "score": 0.9,
                                                "bbox": [0, 0, 5, 5], "segmentation": rle}]}],
                run / "inference" / "instances_predictions.pth")
-    r = run_cli(str(sweep), "--datasets", str(tmp_path / "datasets"))
+    r = run_tool(EVAL, str(sweep), "--datasets", str(tmp_path / "datasets"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "000000" in r.stderr and "not found" in r.stderr
     assert not (sweep / "table3.tex").exists()
 
 
 def test_a_grid_or_mask_mismatch_names_the_frame(tmp_path):
-    from test_costmap_frame import H as FH
-    from test_costmap_frame import W as FW
-    from test_costmap_frame import write_frame
-
-    from riskmap.experiments.costmap_table import CostmapTableError, TestFrame, frame_counts
+    # Imported here: pytest would take a module-level TestFrame for a class of tests.
+    from riskmap.experiments.costmap_table import TestFrame
 
     raw = tmp_path / "raw" / "layout_0000"
     write_frame(raw, "000000")
@@ -220,7 +220,7 @@ def test_cli_refuses_nonsense_options_before_any_work(tmp_path):
     for args, words in ((["--score-thresh", "-1"], "--score-thresh"),
                         (["--resolution", "0"], "--resolution"),
                         (["--max-frames", "0"], "--max-frames")):
-        r = run_cli(str(tmp_path), *args)
+        r = run_tool(EVAL, str(tmp_path), *args)
         assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr
 
 

@@ -2,14 +2,13 @@
 expected frame count and size, the GIF fallback, the strip PNG, pooling of large maps, the
 video of a rendered sequence."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import imageio.v2 as imageio
 import numpy as np
 import pytest
 from PIL import Image
+from scenes import FRAMES, write_sequence
 
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.io import video
@@ -158,18 +157,9 @@ def test_pooling_keeps_thin_obstacles_and_unknown_only_where_all_unknown():
     assert pooled.tolist() == [[0, 255], [255, 254]]
 
 
-def _synthetic_sequence(raw):
-    """tests/test_costmap_sequence.py's rendered walk (a rack, a lift truck that moves, a
-    person walking at 1 m/s), loaded from its file: one synthetic sequence for both."""
-    spec = importlib.util.spec_from_file_location(
-        "costmap_sequence_tests", Path(__file__).with_name("test_costmap_sequence.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.write_sequence(raw), module.FRAMES
-
-
 def test_sequence_video_of_a_rendered_walk(tmp_path):
-    raw, frames = _synthetic_sequence(tmp_path / "raw" / "layout_0000")
+    # The synthetic walk of the sequence tests: a rack, a lift truck that moves, a person.
+    raw, frames = write_sequence(tmp_path / "raw" / "layout_0000"), FRAMES
     out = fuse_drive(CostmapParams(), tmp_path, sequence=raw.parent, name="walk",
                      video=str(tmp_path / "walk.mp4"), strip=str(tmp_path / "strip.png"),
                      strip_count=3)

@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
 from pathlib import Path
 
-import inprocess
 import pytest
+from inprocess import run_tool
 
-REPO = Path(__file__).resolve().parent.parent
-TOOL = REPO / "tools" / "plot_curves.py"
+TOOL = "tools/plot_curves.py"
 RUNS = [f"{g}_{v}" for g in ("individual", "type", "safety") for v in ("plain", "aug")]
 HEADS, ALL = 40, 60  # iterations per stage
 STEP_S = {"heads": 0.6, "all": 1.2}  # detectron2 "time" per iteration (s)
@@ -51,11 +49,6 @@ def sweep(tmp_path):
     return root
 
 
-def run_tool(*args) -> subprocess.CompletedProcess:
-    """``tools/plot_curves.py`` in this process (its imports paid once; ``inprocess``)."""
-    return inprocess.run_tool(TOOL, *args)
-
-
 def read_csv(path: Path) -> list[dict]:
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
@@ -63,7 +56,7 @@ def read_csv(path: Path) -> list[dict]:
 
 def test_cli_writes_plot_and_csv_with_the_right_points(sweep, tmp_path):
     out = tmp_path / "plots" / "curves.png"
-    r = run_tool("--sweep", sweep, "--out", out)
+    r = run_tool(TOOL, "--sweep", sweep, "--out", out)
     assert r.returncode == 0, r.stderr
     assert out.is_file() and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rows = read_csv(out.with_suffix(".csv"))
@@ -134,18 +127,18 @@ def test_resumed_stage_truncated_line_and_eval_in_metrics(tmp_path):
 
 def test_bad_input_exits_2_without_output(tmp_path, sweep):
     out = tmp_path / "o.png"
-    r = run_tool("--sweep", tmp_path / "nope", "--out", out)
+    r = run_tool(TOOL, "--sweep", tmp_path / "nope", "--out", out)
     assert r.returncode == 2 and "sweep folder" in r.stderr and "nope" in r.stderr
     assert "Traceback" not in r.stderr
 
     empty = tmp_path / "empty"
     (empty / "safety_plain").mkdir(parents=True)
-    r = run_tool("--sweep", empty, "--out", out)
+    r = run_tool(TOOL, "--sweep", empty, "--out", out)
     assert r.returncode == 2 and "no run folder" in r.stderr
 
     bad = sweep / "type_aug" / "all" / "metrics.json"
     bad.write_text("{not json\n" + bad.read_text())
-    r = run_tool("--sweep", sweep, "--out", out)
+    r = run_tool(TOOL, "--sweep", sweep, "--out", out)
     assert r.returncode == 2 and "type_aug/all/metrics.json, line 1" in r.stderr
     assert "Traceback" not in r.stderr
     assert not out.exists() and not out.with_suffix(".csv").exists()

@@ -1,6 +1,9 @@
 """detectron2 registration of built datasets."""
 
+import os
+
 import pytest
+from inprocess import run_python
 
 from riskmap.data.coco_builder import build_coco
 from riskmap.data.synthetic import write_raw_dataset
@@ -81,13 +84,9 @@ def test_unknown_name_hint(built_root):
 
 def test_registration_in_a_fresh_process(built_root):
     """Import of riskmap.data.datasets registers under DETECTRON2_DATASETS (as workers see it)."""
-    import os
-    import subprocess
-    import sys
-
     code = ("import riskmap.data.datasets\nfrom detectron2.data import DatasetCatalog\n"
             "print(len(DatasetCatalog.get('mini_safety_train')))")
     env = dict(os.environ, DETECTRON2_DATASETS=str(built_root))
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    r = run_python("-c", code, env=env)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip().splitlines()[-1] == "6"

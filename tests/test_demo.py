@@ -2,29 +2,20 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 from types import SimpleNamespace
 
 import imageio.v2 as imageio
 import numpy as np
+from inprocess import load_tool
 from PIL import Image
 
 from riskmap.experiments import demo
 
-ROOT = Path(__file__).resolve().parent.parent
-
-
-def _demo_cli():
-    spec = importlib.util.spec_from_file_location("demo_cli", ROOT / "tools" / "demo.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
 
 def test_readme_png_is_opt_in(monkeypatch):
     assert demo.DemoSettings().readme_png is None
-    cli = _demo_cli()
+    cli = load_tool("tools/demo.py")
     seen = []
     # The full demo takes minutes; only the settings the CLI hands over are checked here.
     monkeypatch.setattr(cli, "run_demo", lambda s: seen.append(s) or {"unfinished_runs": []})
@@ -93,7 +84,7 @@ def test_scenario_drives_give_tables_3_and_4_and_the_drive_videos(tiny_sweep,
 
 
 def test_cli_refuses_negative_sequence_frames(capsys):
-    cli = _demo_cli()
+    cli = load_tool("tools/demo.py")
     try:
         cli.main(["--sequence-frames", "-1"])
     except SystemExit as e:

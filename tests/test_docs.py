@@ -14,14 +14,13 @@ import os
 import re
 import shlex
 import subprocess
-import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from inprocess import REPO, run_python
 
-REPO = Path(__file__).resolve().parent.parent
 DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 MANUALS = ("dataset", "rendering", "training", "sweep", "reports", "costmap", "benchmarks")
 README_MAX_LINES = 150
@@ -38,7 +37,7 @@ OPTION = re.compile(r"^(--[A-Za-z][\w-]*)")
 SHELL_SEPARATORS = {"&&", "||", ";", "|", "&", ">", ">>", "2>", "2>&1"}
 LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 HEADING = re.compile(r"^(#{1,6})\s+(.*?)\s*#*\s*$")
-REPO_PATH = re.compile(r"(?<![\w/.-])((?:riskmap|tools|tests|configs|weights|docs|\.ci)/[\w./-]*)")
+IN_REPO = re.compile(r"(?<![\w/.-])((?:riskmap|tools|tests|configs|weights|docs|\.ci)/[\w./-]*)")
 MODULE = re.compile(r"(?<![\w./-])riskmap(?:\.[A-Za-z_]\w*)+")
 
 
@@ -173,8 +172,7 @@ def _help(tool: str) -> tuple[int, str, str]:
     env = dict(os.environ)  # riskmap itself comes from the editable install (pip install -e .)
     env.setdefault("MPLBACKEND", "Agg")
     try:
-        r = subprocess.run([sys.executable, str(REPO / tool), "--help"], cwd=REPO, env=env,
-                           capture_output=True, text=True, timeout=HELP_TIMEOUT_S)
+        r = run_python(tool, "--help", env=env, timeout=HELP_TIMEOUT_S)
     except subprocess.TimeoutExpired:
         return -1, "", f"--help did not finish within {HELP_TIMEOUT_S} s"
     return r.returncode, r.stdout, r.stderr
@@ -373,7 +371,7 @@ def test_named_paths_and_modules_exist(doc):
     problems = []
     code, spans = _code(text)
     for number, piece in code + spans:
-        for m in REPO_PATH.finditer(piece):
+        for m in IN_REPO.finditer(piece):
             if piece[m.end():m.end() + 1] in ("*", "<", "{"):  # a pattern: tools/bench_*.py
                 continue
             path = m.group(1).rstrip(".")

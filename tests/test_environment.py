@@ -3,6 +3,7 @@ Mask R-CNN step on the CPU gives finite losses and gradients."""
 
 import numpy as np
 import pytest
+from tiny_runs import scratch_batch
 
 
 def test_bpy_builds_a_mesh():
@@ -88,7 +89,6 @@ def test_mask_rcnn_forward_backward_cpu():
     from detectron2.config import get_cfg
     from detectron2.modeling import build_model
     from detectron2.utils.events import EventStorage
-    from test_training import _scratch_batch
 
     cfg = get_cfg()
     cfg.merge_from_file(model_zoo.get_config_file(
@@ -103,7 +103,7 @@ def test_mask_rcnn_forward_backward_cpu():
     torch.manual_seed(0)
     model = build_model(cfg)
     model.train()
-    batch = _scratch_batch(64, 96)  # one 30x40-px box and its mask
+    batch = scratch_batch(64, 96)  # one 30x40-px box and its mask
     with EventStorage(0):
         losses = model(batch)
     assert set(losses) == {"loss_cls", "loss_box_reg", "loss_mask", "loss_rpn_cls",

@@ -10,11 +10,16 @@ import math
 import numpy as np
 import pycocotools.mask as mask_util
 import pytest
+import torch
 from detectron2.data import DatasetCatalog, MetadataCatalog
-from pycocotools.coco import COCO
+from inprocess import REPO, load_tool
 from pycocotools.cocoeval import COCOeval
+from tiny_runs import coco_doc, write_coco
 
 from riskmap.classes import load_class_table
+from riskmap.config import load_config
+from riskmap.data.coco_builder import build_coco
+from riskmap.data.synthetic import write_raw_dataset
 from riskmap.engine.bootstrap import ap50, read_eval_data
 from riskmap.engine.evaluation import (
     RiskmapEvaluator,
@@ -65,35 +70,6 @@ def test_lookup_mean_skips_missing_members():
     assert got["human"] is None
 
 
-def _square_rle(h, w, x0, y0, x1, y1):
-    m = np.zeros((h, w), np.uint8, order="F")
-    m[y0:y1, x0:x1] = 1
-    rle = mask_util.encode(np.asfortranarray(m))
-    rle["counts"] = rle["counts"].decode()
-    return rle
-
-
-def _coco_doc(grouping, objects, h=40, w=60, n_images=2):
-    """objects: list of (image_id, class name, (x0, y0, x1, y1))."""
-    classes = load_class_table().grouping(grouping).classes
-    images = [{"id": i + 1, "file_name": f"images/{i:06d}.png", "height": h, "width": w}
-              for i in range(n_images)]
-    anns = []
-    for k, (img, cls, (x0, y0, x1, y1)) in enumerate(objects):
-        anns.append({"id": k + 1, "image_id": img, "category_id": classes.index(cls) + 1,
-                     "bbox": [x0, y0, x1 - x0, y1 - y0], "area": (x1 - x0) * (y1 - y0),
-                     "iscrowd": 0, "segmentation": _square_rle(h, w, x0, y0, x1, y1)})
-    cats = [{"id": i + 1, "name": c} for i, c in enumerate(classes)]
-    return {"images": images, "annotations": anns, "categories": cats}
-
-
-def _coco(doc, tmp_path, name):
-    path = tmp_path / f"{name}.json"
-    path.write_text(json.dumps(doc))
-    with contextlib.redirect_stdout(io.StringIO()):
-        return COCO(str(path)), path
-
-
 def _results(doc, drop=(), score=0.9):
     out = []
     for a in doc["annotations"]:
@@ -109,8 +85,8 @@ OBJECTS = [(1, "human", (2, 2, 20, 30)), (1, "rack", (30, 5, 55, 35)),
 
 
 def test_perfect_predictions_give_100_per_class(tmp_path):
-    doc = _coco_doc("individual", OBJECTS)
-    gt, _ = _coco(doc, tmp_path, "gt")
+    doc = coco_doc("individual", OBJECTS)
+    gt, _ = write_coco(doc, tmp_path, "gt")
     for task in ("bbox", "segm"):
         ev = run_cocoeval(gt, _results(doc), task)
         per = per_class_ap50(ev)
@@ -120,8 +96,8 @@ def test_perfect_predictions_give_100_per_class(tmp_path):
 
 
 def test_one_missed_object_gives_hand_computed_ap50(tmp_path):
-    doc = _coco_doc("individual", OBJECTS)
-    gt, _ = _coco(doc, tmp_path, "gt")
+    doc = coco_doc("individual", OBJECTS)
+    gt, _ = write_coco(doc, tmp_path, "gt")
     # Miss the second human: recall reaches 1/2 at precision 1, so 51 of COCO's 101 recall
     # thresholds (0.00 ... 0.50) have precision 1 and the rest 0.
     ev = run_cocoeval(gt, _results(doc, drop={3}), "bbox")
@@ -132,8 +108,8 @@ def test_one_missed_object_gives_hand_computed_ap50(tmp_path):
 
 def test_per_class_ap50_equals_pycocotools_per_category(tmp_path):
     rng = np.random.default_rng(0)
-    doc = _coco_doc("individual", OBJECTS)
-    gt, _ = _coco(doc, tmp_path, "gt")
+    doc = coco_doc("individual", OBJECTS)
+    gt, _ = write_coco(doc, tmp_path, "gt")
     results = _results(doc, drop={2})
     for r in results:  # jitter boxes and scores so the APs are not trivial
         x, y, w, h = r["bbox"]
@@ -158,15 +134,15 @@ def test_per_class_ap50_equals_pycocotools_per_category(tmp_path):
 
 def test_remap_to_safety_on_constructed_case(tmp_path):
     # Individual ground truth and the safety ground truth of the same two images (ids differ).
-    ind = _coco_doc("individual", OBJECTS + [(2, "drill", (2, 30, 12, 39))])
-    saf = _coco_doc("safety", [(i, load_class_table().to_safety("individual")[c], b)
-                               for i, c, b in OBJECTS])
+    ind = coco_doc("individual", OBJECTS + [(2, "drill", (2, 30, 12, 39))])
+    saf = coco_doc("safety", [(i, load_class_table().to_safety("individual")[c], b)
+                              for i, c, b in OBJECTS])
     for im in saf["images"]:
         im["id"] += 100
     for a in saf["annotations"]:
         a["image_id"] += 100
-    ind_gt, _ = _coco(ind, tmp_path, "ind")
-    saf_gt, _ = _coco(saf, tmp_path, "saf")
+    ind_gt, _ = write_coco(ind, tmp_path, "ind")
+    saf_gt, _ = write_coco(saf, tmp_path, "saf")
     classes = list(load_class_table().grouping("individual").classes)
     preds = []
     for a in ind["annotations"]:
@@ -192,9 +168,9 @@ def test_nms_after_relabelling_drops_the_second_box_of_one_object(tmp_path):
     """One rack seen as "rack" and as "shelf": both are "static" after relabelling."""
     objects = [(1, "rack", (30, 5, 55, 35)), (1, "human", (2, 2, 20, 30)),
                (2, "rack", (5, 5, 25, 30))]
-    saf = _coco_doc("safety", [(i, load_class_table().to_safety("individual")[c], b)
-                               for i, c, b in objects])
-    saf_gt, _ = _coco(saf, tmp_path, "saf")
+    saf = coco_doc("safety", [(i, load_class_table().to_safety("individual")[c], b)
+                              for i, c, b in objects])
+    saf_gt, _ = write_coco(saf, tmp_path, "saf")
     classes = list(load_class_table().grouping("individual").classes)
     preds = [  # contiguous ids; the shelf box overlaps the rack of image 1 (IoU ~0.8)
         {"image_id": 1, "category_id": classes.index("rack"), "bbox": [30, 5, 25, 30],
@@ -227,15 +203,14 @@ def test_nms_after_relabelling_drops_the_second_box_of_one_object(tmp_path):
 
 def test_evaluator_and_results_json(tmp_path):
     """RiskmapEvaluator end to end on registered datasets, then results.json."""
-    import torch
     from detectron2.data.datasets import load_coco_json
     from detectron2.structures import Boxes, Instances
 
-    ind = _coco_doc("individual", OBJECTS)
-    saf = _coco_doc("safety", [(i, load_class_table().to_safety("individual")[c], b)
-                               for i, c, b in OBJECTS])
-    _, ind_path = _coco(ind, tmp_path, "ind")
-    _, saf_path = _coco(saf, tmp_path, "saf")
+    ind = coco_doc("individual", OBJECTS)
+    saf = coco_doc("safety", [(i, load_class_table().to_safety("individual")[c], b)
+                              for i, c, b in OBJECTS])
+    _, ind_path = write_coco(ind, tmp_path, "ind")
+    _, saf_path = write_coco(saf, tmp_path, "saf")
 
     names = {"evaltest_individual_test": (ind_path, "individual"),
              "evaltest_safety_test": (saf_path, "safety")}
@@ -297,20 +272,7 @@ def test_evaluator_and_results_json(tmp_path):
 
 def test_reevaluate_tool_compares_nms_and_rewrites_the_run(tmp_path, monkeypatch, capsys):
     """tools/reevaluate.py on a run folder with saved predictions of a built dataset."""
-    import importlib.util
-    from pathlib import Path
-
-    import torch
-
-    from riskmap.config import load_config
-    from riskmap.data.coco_builder import build_coco
-    from riskmap.data.synthetic import write_raw_dataset
-
-    repo = Path(__file__).resolve().parent.parent
-    spec = importlib.util.spec_from_file_location("reevaluate_tool",
-                                                  repo / "tools" / "reevaluate.py")
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+    tool = load_tool("tools/reevaluate.py")
     root = tmp_path / "datasets"
     raw = write_raw_dataset(tmp_path / "raw", 6, width=96, height=64, seed=3,
                             instances_per_image=(2, 3), categories=["rack", "human", "door"],
@@ -336,7 +298,7 @@ def test_reevaluate_tool_compares_nms_and_rewrites_the_run(tmp_path, monkeypatch
     (run / "inference").mkdir(parents=True)
     predictions = run / "inference" / "instances_predictions.pth"
     torch.save([{"image_id": i, "instances": d} for i, d in per_image.items()], predictions)
-    cfg = load_config(str(repo / "configs" / "cpu" / "individual_plain.yaml"),
+    cfg = load_config(str(REPO / "configs" / "cpu" / "individual_plain.yaml"),
                       ["RISKMAP.DATASET", "reeval"])
     (run / "config.yaml").write_text(cfg.dump())
 

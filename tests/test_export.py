@@ -14,15 +14,15 @@ import torch
 import torchvision  # noqa: F401  (registers the roi_align and nms ops the TorchScript calls)
 from detectron2.layers.mask_ops import paste_masks_in_image
 
-# The tiny dataset (96x64 renders) and quick training options (tested at 64 px: the renders'
-# own size) of tests/test_training.py; the in-process CLI loader of tests/test_gallery.py.
-from test_gallery import _load_tool
-from test_training import CPU_CONFIG, FAST, REPO, datasets_root  # noqa: F401  (a fixture)
+# The tiny dataset (conftest's datasets_root: 96x64 renders) and its quick training options
+# (tested at 64 px: the renders' own size).
+from inprocess import load_tool
+from tiny_runs import CPU_CONFIG, FAST
 
 from riskmap.engine.export import paste_masks, sidecar_path
 from riskmap.engine.predictor import RunPredictor
 
-TOOL = REPO / "tools" / "export_model.py"
+TOOL = "tools/export_model.py"
 # After one iteration the individual grouping's 13 classes score about 0.08 at best, none
 # above the predictor's default 0.5: both sides use 0.05 here.
 SCORE_THRESH = 0.05
@@ -33,14 +33,14 @@ SCORE_MARGIN = 1e-4
 
 
 @pytest.fixture(scope="module")
-def trained_run(datasets_root, tmp_path_factory):  # noqa: F811
+def trained_run(datasets_root, tmp_path_factory):
     """A CPU run trained for one iteration of stage heads on the tiny dataset, keeping at most
     MAX_DETECTIONS per image."""
     run = tmp_path_factory.mktemp("export") / "run"
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("DETECTRON2_DATASETS", str(datasets_root))
         mp.setenv("WANDB_MODE", "disabled")
-        rc = _load_tool(REPO / "train_net.py").cli([
+        rc = load_tool("train_net.py").cli([
             "--config-file", str(CPU_CONFIG), *FAST, "OUTPUT_DIR", str(run),
             "RISKMAP.HEADS_EPOCHS", "0.25", "RISKMAP.ALL_EPOCHS", "0.0",
             "RISKMAP.WANDB.ENABLED", "False", "TEST.DETECTIONS_PER_IMAGE", str(MAX_DETECTIONS)])
@@ -49,14 +49,14 @@ def trained_run(datasets_root, tmp_path_factory):  # noqa: F811
 
 
 @pytest.fixture(scope="module")
-def renders(datasets_root):  # noqa: F811
+def renders(datasets_root):
     paths = sorted((datasets_root.parent / "raw" / "images").glob("*.png"))
     assert len(paths) == 10
     return [cv2.imread(str(p), cv2.IMREAD_COLOR) for p in paths]
 
 
 def export(run, fmt, out) -> int:
-    return _load_tool(TOOL).main([str(run), "--format", fmt, "--out", str(out),
+    return load_tool(TOOL).main([str(run), "--format", fmt, "--out", str(out),
                                   "--score-thresh", str(SCORE_THRESH)])
 
 

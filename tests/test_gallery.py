@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 import torch
+from inprocess import REPO, load_tool, run_tool
+from tiny_runs import offline_runs, read_wandb_records
 
 from riskmap.classes import load_class_table
 from riskmap.data.ground_truth import load_ground_truth
@@ -19,24 +19,7 @@ from riskmap.data.synthetic import write_raw_dataset
 from riskmap.utils import colors as colors_mod
 from riskmap.utils import visualizer
 
-REPO = Path(__file__).resolve().parent.parent
-TOOL = REPO / "tools" / "gallery.py"
-
-
-def run_tool(*args, env=None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(TOOL), *map(str, args)], capture_output=True,
-                          text=True, cwd=REPO, timeout=300, env={**os.environ, **(env or {})})
-
-
-def _load_tool(path: Path):
-    """A CLI script as a module, to call its main() in this process (no second detectron2
-    import)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(f"cli_{path.stem}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+TOOL = "tools/gallery.py"
 
 
 def read_rgb(path: Path) -> np.ndarray:
@@ -66,7 +49,7 @@ def test_render_gallery_grid_html_and_wandb(tmp_path, raw_renders, monkeypatch):
     wandb_dir.mkdir()
     monkeypatch.setenv("WANDB_DIR", str(wandb_dir))
     monkeypatch.setenv("WANDB_MODE", "offline")
-    cli = _load_tool(TOOL)
+    cli = load_tool(TOOL)
     rc = cli.main(["--renders", str(raw_renders), "--out", str(out), "--max-images", "3",
                    "--cell-width", "192", "--wandb"])
     assert rc == 0
@@ -96,7 +79,7 @@ def test_render_gallery_grid_html_and_wandb(tmp_path, raw_renders, monkeypatch):
 
 def test_rerun_replaces_the_cells_folder_whole(tmp_path, raw_renders):
     out = tmp_path / "g.png"
-    cli = _load_tool(TOOL)
+    cli = load_tool(TOOL)
     assert cli.main(["--renders", str(raw_renders), "--out", str(out), "--max-images", "3"]) == 0
     assert cli.main(["--renders", str(raw_renders), "--out", str(out), "--max-images", "1"]) == 0
     assert len(list((tmp_path / "g_files").glob("row*.png"))) == 2  # no cells of the first run
@@ -209,27 +192,21 @@ def test_labels_neither_overlap_nor_run_off_the_image():
     assert x1 <= w and x0 == w - 80
 
 
-def test_bad_inputs_fail_clearly(tmp_path, raw_renders, capsys):
-    proc = run_tool("--renders", tmp_path, "--out", tmp_path / "x.png")
-    assert proc.returncode == 2 and "scene.json" in proc.stderr
-    assert "Traceback" not in proc.stderr
+def test_bad_inputs_fail_clearly(tmp_path, raw_renders):
+    # In this process: no detectron2 import each (tests/test_docs.py starts every tool once).
+    r = run_tool(TOOL, "--renders", tmp_path, "--out", tmp_path / "x.png")
+    assert r.returncode == 2 and "scene.json" in r.stderr
+    assert "Traceback" not in r.stderr
     assert not (tmp_path / "x.png").exists()
-    main = _load_tool(TOOL).main  # the other cases in this process: no detectron2 import each
-
-    def call(*args) -> tuple[int, str]:
-        try:
-            rc = main([str(a) for a in args])
-        except SystemExit as e:  # argparse's own errors
-            rc = e.code
-        return rc, capsys.readouterr().err
-
-    rc, err = call("--images", tmp_path, "--out", tmp_path / "x.png")
-    assert rc != 0 and "--runs" in err
-    rc, err = call("--images", tmp_path, "--runs", tmp_path / "nope", "--out", tmp_path / "x.png")
-    assert rc == 2 and "no .png/.jpg/.jpeg" in err
+    r = run_tool(TOOL, "--images", tmp_path, "--out", tmp_path / "x.png")
+    assert r.returncode != 0 and "--runs" in r.stderr
+    r = run_tool(TOOL, "--images", tmp_path, "--runs", tmp_path / "nope", "--out",
+                 tmp_path / "x.png")
+    assert r.returncode == 2 and "no .png/.jpg/.jpeg" in r.stderr
     (tmp_path / "a.png").write_bytes(cv2.imencode(".png", np.zeros((8, 8, 3), np.uint8))[1])
-    rc, err = call("--images", tmp_path, "--runs", tmp_path / "nope", "--out", tmp_path / "x.png")
-    assert rc == 2 and "not a finished run" in err
+    r = run_tool(TOOL, "--images", tmp_path, "--runs", tmp_path / "nope", "--out",
+                 tmp_path / "x.png")
+    assert r.returncode == 2 and "not a finished run" in r.stderr
     assert not (tmp_path / "x.png").exists() and not (tmp_path / "x.html").exists()
 
 
@@ -237,7 +214,7 @@ def test_failure_half_way_leaves_no_partial_gallery(tmp_path, capsys):
     raw = write_raw_dataset(tmp_path / "raw", 2, width=48, height=32, seed=5)
     (raw / "index" / "000001.exr").write_bytes(b"not an exr")
     out = tmp_path / "out" / "g.png"
-    rc = _load_tool(TOOL).main(["--renders", str(raw), "--out", str(out)])
+    rc = load_tool(TOOL).main(["--renders", str(raw), "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and "000001.exr" in err, err[-2000:]
     assert not out.parent.exists() or not any(out.parent.iterdir()), list(out.parent.iterdir())
@@ -262,7 +239,7 @@ def tiny_sweep(tmp_path_factory):
     old = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
     sweep = root / "runs" / "tiny"
-    train_net = _load_tool(REPO / "train_net.py")
+    train_net = load_tool("train_net.py")
     try:
         for name in MODEL_RUNS:
             rc = train_net.cli(["--config-file", str(REPO / "configs" / "cpu" / f"{name}.yaml"),
@@ -307,13 +284,11 @@ def test_model_gallery_cells_are_each_runs_predictions(tmp_path, tiny_sweep, mon
                               colors_mod.SAFETY_PALETTE[table.grouping("safety").index(safety)])
 
     out = tmp_path / "gallery.png"
-    rc = _load_tool(TOOL).main(["--images", str(tiny_sweep["images"]), "--runs", str(run),
+    rc = load_tool(TOOL).main(["--images", str(tiny_sweep["images"]), "--runs", str(run),
                                 "--out", str(out), "--max-images", "1", "--score-thresh",
                                 repr(thresh), "--cell-width", "128", "--input-column",
                                 "--wandb"])
     assert rc == 0
-    from test_wandb import offline_runs, read_wandb_records
-
     (logged,) = offline_runs(tmp_path / "wandb")["gallery"]
     projects = {r.run.project for r in read_wandb_records(logged["file"])
                 if r.WhichOneof("record_type") == "run"}

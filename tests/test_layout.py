@@ -9,7 +9,8 @@ import sys
 import zipfile
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+from inprocess import REPO, run_python
+
 PACKAGE = REPO / "riskmap"
 # Heavy optional dependencies: the only imports allowed inside functions.
 LAZY_OK = ("bpy", "bmesh", "mathutils", "wandb", "submitit")
@@ -54,9 +55,8 @@ def test_wheel_holds_every_subpackage(tmp_path):
     src = tmp_path / "src"
     shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
         ".git", ".venv", "build", "runs", "datasets", "weights", "*.egg-info", "__pycache__"))
-    subprocess.run([sys.executable, "-m", "pip", "wheel", ".", "--no-deps", "--no-build-isolation",
-                    "-q", "-w", str(tmp_path)], cwd=src, check=True, capture_output=True,
-                   timeout=300)
+    run_python("-m", "pip", "wheel", ".", "--no-deps", "--no-build-isolation", "-q", "-w",
+               tmp_path, cwd=src, timeout=300, check=True)
     wheel, = tmp_path.glob("riskmap-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     expected = {p.relative_to(REPO).as_posix() for p in PACKAGE.rglob("*.py")}
@@ -72,10 +72,11 @@ def test_import_layers_hold():
     costmap and render need no model; the real-time costmap core draws nothing; data never
     draws)."""
     lint = Path(sys.executable).parent / "lint-imports"
-    cmd = [str(lint)] if lint.is_file() else [
-        sys.executable, "-c", "import sys; from importlinter.cli import lint_imports_command; "
-        "sys.exit(lint_imports_command())"]
-    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    if lint.is_file():
+        res = subprocess.run([str(lint)], cwd=REPO, capture_output=True, text=True, timeout=300)
+    else:  # no console script: the same command through this interpreter
+        res = run_python("-c", "import sys; from importlinter.cli import lint_imports_command; "
+                         "sys.exit(lint_imports_command())", timeout=300)
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
     assert "BROKEN" not in res.stdout and "6 kept, 0 broken" in res.stdout, res.stdout
 
@@ -200,3 +201,89 @@ def test_the_cycle_check_can_fail(tmp_path, monkeypatch):
         assert "import cycle: riskmap.sub.a -> riskmap.sub.b -> riskmap.sub.a" in str(e)
     else:
         raise AssertionError("the planted cycle was not found")
+
+
+# ---------------------------------------------------------------------------- the tests' helpers
+
+LOADERS = {"spec_from_file_location", "module_from_spec", "import_module", "__import__"}
+PROCESS_CALLS = {"run", "Popen", "call", "check_call", "check_output"}
+
+
+def _is_sys_executable(node: ast.AST) -> bool:
+    return (isinstance(node, ast.Attribute) and node.attr == "executable"
+            and isinstance(node.value, ast.Name) and node.value.id == "sys")
+
+
+def _climbs_from_file(node: ast.AST) -> bool:
+    """``<...__file__...>.parent.parent`` or ``.parents[i]``: a path up to the repository."""
+    up = (isinstance(node, ast.Attribute) and node.attr == "parent"
+          and isinstance(node.value, ast.Attribute) and node.value.attr == "parent") or (
+        isinstance(node, ast.Subscript) and isinstance(node.value, ast.Attribute)
+        and node.value.attr == "parents")
+    return up and any(isinstance(n, ast.Name) and n.id == "__file__" for n in ast.walk(node))
+
+
+def _helper_bypasses(path: Path) -> list[str]:
+    """Lines of a file of tests/ that do by hand what tests/inprocess.py does once (REPO,
+    load_tool, run_tool, run_python, start_python): an import of a test module (shared code
+    lives in helper modules, shared fixtures in conftest.py), a REPO or ROOT of its own or a
+    path climbed from ``__file__`` to the repository, a script loaded with importlib, python
+    started with ``sys.executable``."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names = [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+        if any(part.startswith("test_") for name in names for part in name.split(".")):
+            found.append(f"{path.name}:{node.lineno} imports a test module")
+        targets = (node.targets if isinstance(node, ast.Assign) else
+                   [node.target] if isinstance(node, ast.AnnAssign) else [])
+        if any(isinstance(n, ast.Name) and n.id in ("REPO", "ROOT")
+               for t in targets for n in ast.walk(t)):
+            found.append(f"{path.name}:{node.lineno} defines REPO/ROOT")
+        if _climbs_from_file(node):
+            found.append(f"{path.name}:{node.lineno} climbs from __file__ to the repository")
+        called = node.func if isinstance(node, ast.Call) else None
+        name = getattr(called, "attr", getattr(called, "id", None))
+        if name in LOADERS:
+            found.append(f"{path.name}:{node.lineno} loads a module by hand ({name})")
+        starts_python = (
+            isinstance(node, (ast.List, ast.Tuple)) and node.elts
+            and _is_sys_executable(node.elts[0])) or (
+            isinstance(called, ast.Attribute) and called.attr in PROCESS_CALLS
+            and isinstance(called.value, ast.Name) and called.value.id == "subprocess"
+            and any(_is_sys_executable(n) for a in node.args for n in ast.walk(a)))
+        if starts_python:
+            found.append(f"{path.name}:{node.lineno} starts sys.executable itself")
+    return sorted(set(found), key=lambda s: (s.split(":")[0], int(s.split(":")[1].split()[0])))
+
+
+def test_tests_use_the_one_runner_loader_and_repo():
+    """Every file of tests/ but tests/inprocess.py itself: no imports between test modules, no
+    REPO of its own, no hand-rolled tool loader, no python started but through the helper."""
+    files = sorted(p for p in (REPO / "tests").glob("*.py") if p.name != "inprocess.py")
+    found = [line for p in files for line in _helper_bypasses(p)]
+    assert not found, "use tests/inprocess.py, conftest.py and the helper modules:\n" + \
+        "\n".join(found)
+
+
+def test_the_helper_check_can_fail(tmp_path):
+    """The check above finds each planted bypass, and not what only looks like one."""
+    planted = tmp_path / "test_planted.py"
+    planted.write_text(
+        "import subprocess, sys\n"
+        "from test_training import FAST\n"
+        "import tests.test_sweep\n"
+        "REPO = Path(__file__).resolve().parent.parent\n"
+        "root = Path(__file__).resolve().parents[1]\n"
+        "spec = importlib.util.spec_from_file_location('t', 'tools/x.py')\n"
+        "subprocess.run([sys.executable, 'tools/x.py'])\n"
+        "CLI = (sys.executable, 'tools/y.py')\n"
+        "subprocess.Popen(sys.executable)\n"
+        "lint = Path(sys.executable).parent / 'lint-imports'  # a path, not a process\n"
+        "DATA = Path(__file__).parent / 'data'  # beside the file, not the repository\n"
+        "from pytest_timeout import x  # not a test module\n")
+    assert [line.split(" ", 1)[0] for line in _helper_bypasses(planted)] == [
+        f"test_planted.py:{i}" for i in (2, 3, 4, 4, 5, 6, 7, 8, 9)]

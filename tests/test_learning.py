@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from inprocess import REPO, run_python
 
-REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / "configs" / "cpu" / "safety_plain.yaml"
 DATASET = "learnrender"
 COMMON = ["RISKMAP.DATASET", DATASET, "DATALOADER.NUM_WORKERS", "0",
@@ -40,10 +38,8 @@ def renders(tmp_path_factory) -> Path:
 
 def _run(args, datasets: Path, out: Path) -> dict:
     env = dict(os.environ, DETECTRON2_DATASETS=str(datasets), OMP_NUM_THREADS="2")
-    p = subprocess.run([sys.executable, str(REPO / "train_net.py"), "--config-file", str(CONFIG),
-                        *args, *COMMON, "OUTPUT_DIR", str(out)], env=env, cwd=REPO,
-                       capture_output=True, text=True, timeout=900)
-    assert p.returncode == 0, p.stderr[-4000:]
+    run_python("train_net.py", "--config-file", CONFIG, *args, *COMMON, "OUTPUT_DIR", out,
+               env=env, timeout=900, check=True)
     return json.loads((out / "results.json").read_text())
 
 

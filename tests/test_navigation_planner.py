@@ -4,12 +4,10 @@ benchmark at a tiny size (no timing is asserted)."""
 
 import heapq
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from inprocess import run_python
 
 from riskmap.costmap.geometry import GridSpec
 from riskmap.navigation import (
@@ -25,7 +23,6 @@ from riskmap.navigation import (
     traversal_weights,
 )
 
-ROOT = Path(__file__).resolve().parent.parent
 NEIGHBOURS = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc]
 
 
@@ -274,15 +271,13 @@ def test_params_from_a_yaml_section():
         PlannerParams.from_mapping([2.0])
 
 
-def _bench(*args):
-    return subprocess.run([sys.executable, str(ROOT / "tools" / "bench_planner.py"),
-                           *map(str, args)], capture_output=True, text=True, cwd=ROOT,
-                          timeout=300)
+# A process of its own: the benchmark pins itself to one CPU with the thread pools at 1.
+BENCH = "tools/bench_planner.py"
 
 
 def test_benchmark_runs_tiny_and_prints_the_ratio(tmp_path):
     out = tmp_path / "planner.json"
-    p = _bench("--cells", 120, "--problems", 3, "--json", out)
+    p = run_python(BENCH, "--cells", 120, "--problems", 3, "--json", out, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "ratio baseline / planner" in p.stdout
     assert "same optimal cost in every problem: yes" in p.stdout
@@ -295,7 +290,7 @@ def test_benchmark_runs_tiny_and_prints_the_ratio(tmp_path):
 
 @pytest.mark.parametrize("option", [("--problems", 0), ("--cells", -5), ("--resolution", 0)])
 def test_benchmark_refuses_bad_options_in_one_line(option):
-    p = _bench(*option)
+    p = run_python(BENCH, *option, timeout=300)
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and option[0] in lines[0]

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+from inprocess import run_tool
 
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.layers.obstacle import ObstacleGrid
@@ -125,12 +126,6 @@ def test_bad_settings_are_refused_naming_the_key():
 
 # ---------------------------------------------------------------------------- a real sweep
 
-def run_tool(name, *args):
-    import inprocess
-
-    return inprocess.run_tool(inprocess.REPO / "tools" / name, *args)
-
-
 def test_operating_points_are_chosen_on_validation_and_used_by_the_predictor(tiny_sweep):
     import json
 
@@ -139,7 +134,7 @@ def test_operating_points_are_chosen_on_validation_and_used_by_the_predictor(tin
 
     sweep, datasets = tiny_sweep
     run = sweep / "safety_plain"
-    r = run_tool("choose_operating_points.py", sweep, "--datasets", datasets)
+    r = run_tool("tools/choose_operating_points.py", sweep, "--datasets", datasets)
     assert r.returncode == 0, r.stderr
     assert "safety_plain: static >=" in r.stdout and "2 validation images" in r.stdout
     data = json.loads((run / "operating_points.json").read_text())
@@ -172,7 +167,7 @@ def test_the_asymmetric_cost_keeps_low_scoring_people():
 def test_eval_navigation_on_a_trained_sweep_writes_table4(tiny_sweep, tmp_path):
     sweep, datasets = tiny_sweep
     out = tmp_path / "t4" / "table4.tex"
-    r = run_tool("eval_navigation.py", sweep, "--datasets", datasets, "--out", out,
+    r = run_tool("tools/eval_navigation.py", sweep, "--datasets", datasets, "--out", out,
                  "--bootstrap", "50", "--goals", "4", "--quiet")
     assert r.returncode == 0, r.stderr
     for name in ("table4.tex", "table4.md", "table4.csv", "table4_problems.csv"):
@@ -200,7 +195,7 @@ def test_eval_navigation_refuses_bad_settings_writing_nothing(tiny_sweep, tmp_pa
                                                              message):
     sweep, datasets = tiny_sweep
     out = tmp_path / "t4" / "table4.tex"
-    r = run_tool("eval_navigation.py", sweep, "--datasets", datasets, "--out", out, *args)
+    r = run_tool("tools/eval_navigation.py", sweep, "--datasets", datasets, "--out", out, *args)
     assert r.returncode == 2 and message in r.stderr, r.stderr
     assert r.stderr.count("error:") == 1 and "Traceback" not in r.stderr
     assert not out.parent.exists() or not any(out.parent.iterdir())
@@ -218,7 +213,7 @@ def test_a_drive_without_people_is_refused_before_any_work(tiny_sweep, scenario_
     scene["people"] = {}
     (empty / "scene.json").write_text(json.dumps(scene))
     out = tmp_path / "t4" / "table4.tex"
-    r = run_tool("eval_navigation.py", sweep, "--datasets", datasets, "--out", out,
+    r = run_tool("tools/eval_navigation.py", sweep, "--datasets", datasets, "--out", out,
                  "--drive", empty)
     assert r.returncode == 2 and "the drive has no people" in r.stderr, r.stderr
     assert r.stderr.count("error:") == 1 and not out.parent.exists()

@@ -7,12 +7,11 @@ import json
 import os
 import shutil
 import socket
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from inprocess import REPO, run_tool
 
 from riskmap.config import load_config
 from riskmap.data.coco_builder import build_coco
@@ -22,7 +21,6 @@ from riskmap.experiments import sweep
 from riskmap.experiments.preflight import preflight, preflight_report
 from riskmap.utils.process import proc_start
 
-REPO = Path(__file__).resolve().parent.parent
 DATASET = load_config(str(REPO / "configs" / "cpu" / "safety_plain.yaml")).RISKMAP.DATASET
 
 
@@ -98,32 +96,29 @@ def test_cuda_without_a_gpu_is_named_for_local_runs_only(datasets, tmp_path):
     assert on_slurm == []
 
 
-def test_a_locked_run_folder_is_named_and_the_cli_submits_nothing(datasets, tmp_path):
+def test_a_locked_run_folder_is_named_and_the_cli_submits_nothing(datasets, tmp_path,
+                                                                  live_process):
     """A live job (here a sleeping process) holds safety_plain's folder: the preflight names it,
     and a second sweep exits 2 with nothing submitted; once the holder is dead it runs past."""
-    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
-    try:
-        run_dir = tmp_path / "runs" / "pf" / "safety_plain"
-        run_lock.acquire(run_dir, run_lock.LockHolder(
-            pid=holder.pid, host=socket.gethostname(),
-            started=proc_start(holder.pid)))
-        _, findings = _check(tmp_path)
-        assert [f.check for f in findings] == ["lock"]
-        assert f"pid {holder.pid}" in findings[0].message
+    holder = live_process
+    run_dir = tmp_path / "runs" / "pf" / "safety_plain"
+    run_lock.acquire(run_dir, run_lock.LockHolder(
+        pid=holder.pid, host=socket.gethostname(),
+        started=proc_start(holder.pid)))
+    _, findings = _check(tmp_path)
+    assert [f.check for f in findings] == ["lock"]
+    assert f"pid {holder.pid}" in findings[0].message
 
-        res = subprocess.run(
-            [sys.executable, str(REPO / "tools" / "sweep.py"), "--preset", "cpu", "--name", "pf",
-             "--runs-dir", str(tmp_path / "runs"), "--cluster", "local", "--only", "safety_plain"],
-            capture_output=True, text=True, timeout=300, cwd=tmp_path,
-            env={**os.environ, "WANDB_MODE": "offline"})
-        assert res.returncode == 2, res.stdout + res.stderr
-        assert f"safety_plain: lock: run folder {run_dir} is being trained by" in res.stderr
-        assert "nothing submitted" in res.stderr and "Traceback" not in res.stderr
-        assert sorted(p.name for p in run_dir.iterdir()) == [run_lock.LOCK_FILE]
-        assert not (tmp_path / "runs" / "pf" / "submitit").exists()
-    finally:
-        holder.kill()
-        holder.wait()
+    res = run_tool("tools/sweep.py", "--preset", "cpu", "--name", "pf", "--runs-dir",
+                   tmp_path / "runs", "--cluster", "local", "--only", "safety_plain",
+                   cwd=tmp_path, env={**os.environ, "WANDB_MODE": "offline"})
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert f"safety_plain: lock: run folder {run_dir} is being trained by" in res.stderr
+    assert "nothing submitted" in res.stderr and "Traceback" not in res.stderr
+    assert sorted(p.name for p in run_dir.iterdir()) == [run_lock.LOCK_FILE]
+    assert not (tmp_path / "runs" / "pf" / "submitit").exists()
+    holder.kill()
+    holder.wait()
     _, findings = _check(tmp_path)
     assert findings == [], "a dead holder's lock is stale"
 

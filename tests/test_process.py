@@ -5,24 +5,11 @@ from __future__ import annotations
 
 import os
 import stat
-import subprocess
-import time
 from pathlib import Path
 
+from inprocess import kill_to_zombie
+
 from riskmap.utils.process import pid_alive, proc_start, squeue_states
-
-
-def _state(pid: int) -> str:
-    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-
-
-def kill_to_zombie(proc: subprocess.Popen) -> None:
-    """Kill ``proc`` and wait until it is a zombie: exited, not reaped until ``proc.wait()``."""
-    proc.kill()
-    deadline = time.monotonic() + 30
-    while _state(proc.pid) != "Z" and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert _state(proc.pid) == "Z"
 
 
 def test_a_live_pid_is_alive_with_its_start_time_and_not_with_another(live_process):

@@ -4,51 +4,33 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from inprocess import load_tool, run_python, run_tool, start_python
 from PIL import Image
 from pycocotools.coco import COCO
+from scenes import RENDER, image_files
 
 from riskmap.classes import load_class_table
 from riskmap.data import exr
 from riskmap.data.coco_builder import coco_image_root
 from riskmap.render import RenderError, render_dataset
-from riskmap.render.dataset import is_complete, layout_dir, stem_of
+from riskmap.render.dataset import layout_dir, stem_of
 from riskmap.render.visibility import index_stats
 
-ROOT = Path(__file__).resolve().parent.parent
 W, H = 96, 54
 TINY = ["--resolution", f"{W}x{H}", "--samples", "4", "--no-progress"]
 BUILTIN = ["--num-images", "4", "--images-per-layout", "2", "--seed", "3",
            "--min-objects", "2", "--min-coverage", "0.1", *TINY]
 
 
-def run_cli(*args, check=True) -> subprocess.CompletedProcess:
-    p = subprocess.run([sys.executable, str(ROOT / "tools" / "render_dataset.py"), *map(str, args)],
-                       capture_output=True, text=True, cwd=ROOT, timeout=600)
-    if check and p.returncode != 0:
-        raise AssertionError(f"render_dataset.py failed ({p.returncode}):\n{p.stderr[-3000:]}")
-    return p
-
-
-def image_files(out: Path) -> dict[str, Path]:
-    """stem -> layout folder of every complete image under ``out``."""
-    found = {}
-    for raw in sorted(out.glob("layout_*")):
-        for png in (raw / "images").glob("*.png"):
-            if is_complete(raw, png.stem):
-                found[png.stem] = raw
-    return found
-
-
 @pytest.fixture(scope="module")
 def builtin_raw(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("render") / "raw"
-    run_cli("--out", out, *BUILTIN)
+    run_python(RENDER, "--out", out, *BUILTIN, check=True)
     return out
 
 
@@ -86,10 +68,8 @@ def test_builtin_outputs(builtin_raw):
 
 def test_builtin_output_builds_coco_for_all_groupings(builtin_raw, tmp_path):
     out = tmp_path / "coco"
-    p = subprocess.run([sys.executable, str(ROOT / "tools" / "build_coco.py"), "--src",
-                        str(builtin_raw), "--out", str(out), "--split", "2,1,1", "--seed", "0",
-                        "--workers", "1", "--min-area", "1"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    p = run_tool("tools/build_coco.py", "--src", builtin_raw, "--out", out, "--split", "2,1,1",
+                 "--seed", "0", "--workers", "1", "--min-area", "1")
     assert p.returncode == 0, p.stderr[-3000:]
     table = load_class_table()
     for grouping in ("individual", "type", "safety"):
@@ -138,12 +118,12 @@ def test_people_per_layout(tmp_path):
         reset_blender()
         _, _, info = build_factory(np.random.default_rng([0, 0, 1]), people=people)
         assert info["objects_per_class"]["human"] == expected, people
-    p = run_cli("--out", tmp_path / "raw", "--people", "5,2", *TINY, check=False)
+    p = run_python(RENDER, "--out", tmp_path / "raw", "--people", "5,2", *TINY)
     assert p.returncode == 2 and "--people needs 0 <= MIN <= MAX" in p.stderr
     assert not (tmp_path / "raw").exists()
 
 
-def test_denoise_prefilter_reaches_cycles(tmp_path):
+def test_denoise_prefilter_reaches_cycles(tmp_path, monkeypatch):
     import bpy
 
     from riskmap.render.engine import configure_render, reset_blender
@@ -158,23 +138,18 @@ def test_denoise_prefilter_reaches_cycles(tmp_path):
     with pytest.raises(RenderError, match="--denoise-prefilter must be one of"):
         RenderSettings(out=tmp_path, denoise_prefilter="fast")
     # the CLI option reaches the settings (its render stopped before Blender starts)
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("cli_render_dataset",
-                                                  ROOT / "tools" / "render_dataset.py")
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+    tool = load_tool(RENDER)
     seen = []
 
     def stop(settings):
         seen.append(settings.denoise_prefilter)
         raise RenderError("stopped by the test")
 
-    tool.render_settings = stop
+    monkeypatch.setattr(tool, "render_settings", stop)
     for argv, want in (([], "ACCURATE"), (["--denoise-prefilter", "FAST"], "FAST")):
         assert tool.main(["--out", str(tmp_path / "cli"), "--denoise", *argv]) == 2
         assert seen.pop() == want
-    p = run_cli("--out", tmp_path / "cli", "--denoise-prefilter", "fast", check=False)
+    p = run_python(RENDER, "--out", tmp_path / "cli", "--denoise-prefilter", "fast")
     assert p.returncode == 2 and "invalid choice: 'fast'" in p.stderr
 
 
@@ -183,8 +158,8 @@ def test_unsatisfiable_rules_fail_clearly(tmp_path):
         render_dataset(tmp_path / "a", num_images=1, resolution=(W, H), samples=4,
                        min_objects=100000, max_attempts=3, progress=False)
     assert not list((tmp_path / "a").rglob("*.png"))
-    p = run_cli("--out", tmp_path / "b", "--num-images", "1", "--min-coverage", "1.0",
-                "--max-attempts", "3", *TINY, check=False)
+    p = run_python(RENDER, "--out", tmp_path / "b", "--num-images", "1", "--min-coverage", "1.0",
+                   "--max-attempts", "3", *TINY)
     assert p.returncode != 0 and "--min-coverage" in p.stderr and "factory" in p.stderr
 
 
@@ -258,8 +233,9 @@ def user_blend(tmp_path_factory) -> tuple[Path, dict]:
 def test_user_scene_mapping_positions_and_planar_depth(user_blend, tmp_path):
     blend, expected = user_blend
     out = tmp_path / "raw"
-    run_cli("--out", out, "--scene", blend, "--num-images", "3", "--yaw", "0,0", "--pitch",
-            "0,0", "--roll", "0,0", "--min-objects", "2", "--min-coverage", "0.05", *TINY)
+    run_python(RENDER, "--out", out, "--scene", blend, "--num-images", "3", "--yaw", "0,0",
+               "--pitch", "0,0", "--roll", "0,0", "--min-objects", "2", "--min-coverage", "0.05",
+               *TINY, check=True)
     raw = layout_dir(out, 0)
     record = json.loads((raw / "scene.json").read_text())
     assert record["camera_mesh"] == "robot_paths" and record["camera_positions"] == 4
@@ -290,9 +266,9 @@ def test_hdri_world_and_no_hit_depth(user_blend, tmp_path):
     sky = np.ones((16, 32), np.float32)
     exr.write_exr(hdri, {"R": sky, "G": 0.05 * sky, "B": 0.05 * sky})
     out = tmp_path / "raw"
-    run_cli("--out", out, "--scene", user_blend[0], "--hdri", hdri, "--num-images", "1",
-            "--yaw", "0,0", "--pitch", "15,15", "--roll", "0,0", "--min-objects", "1",
-            "--min-coverage", "0.01", *TINY)
+    run_python(RENDER, "--out", out, "--scene", user_blend[0], "--hdri", hdri, "--num-images", "1",
+               "--yaw", "0,0", "--pitch", "15,15", "--roll", "0,0", "--min-objects", "1",
+               "--min-coverage", "0.01", *TINY, check=True)
     raw = layout_dir(out, 0)
     depth = exr.read_depth(raw / "depth" / f"{stem_of(0, 1)}.exr")
     rgb = np.asarray(Image.open(raw / "images" / f"{stem_of(0, 1)}.png"), np.float32)
@@ -354,10 +330,8 @@ def assert_same_images(a: Path, b: Path, stems) -> None:
 
 def test_interrupted_render_resumes_and_is_deterministic(builtin_raw, tmp_path):
     out = tmp_path / "raw"
-    cmd = [sys.executable, str(ROOT / "tools" / "render_dataset.py"), "--out", str(out),
-           *BUILTIN]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)
+    proc = start_python(RENDER, "--out", out, *BUILTIN, stdout=subprocess.DEVNULL,
+                        stderr=subprocess.PIPE, start_new_session=True)
     deadline = time.time() + 300
     while not image_files(out) and proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
@@ -371,7 +345,7 @@ def test_interrupted_render_resumes_and_is_deterministic(builtin_raw, tmp_path):
                          ("cameras", "json")):
             st = (raw / sub / f"{stem}.{ext}").stat()
             stamps[(stem, sub)] = (st.st_ino, st.st_mtime_ns)
-    p = run_cli("--out", out, *BUILTIN)
+    p = run_python(RENDER, "--out", out, *BUILTIN, check=True)
     assert f"({len(done)} already complete)" in p.stdout
     for (stem, sub), stamp in stamps.items():
         ext = "json" if sub == "cameras" else "png" if sub == "images" else "exr"
@@ -384,7 +358,8 @@ def test_interrupted_render_resumes_and_is_deterministic(builtin_raw, tmp_path):
 def test_shards_split_without_overlap(builtin_raw, tmp_path):
     got = []
     for i in range(2):
-        run_cli("--out", tmp_path / f"shard{i}", *BUILTIN, "--shard", f"{i}/2")
+        run_python(RENDER, "--out", tmp_path / f"shard{i}", *BUILTIN, "--shard", f"{i}/2",
+                   check=True)
         got.append(set(image_files(tmp_path / f"shard{i}")))
     assert got[0].isdisjoint(got[1])
     assert got[0] | got[1] == set(image_files(builtin_raw))

@@ -9,21 +9,19 @@ import os
 import re
 import signal
 import subprocess
-import sys
-import time
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
+from inprocess import run_python, start_python, wait_for
+from scenes import RENDER
 
 from riskmap.data import exr
 from riskmap.experiments.cluster import job_state
 from riskmap.experiments.render_array import ARRAY_FILE, LOG_FOLDER, MANIFEST_FILE
 from riskmap.render.dataset import is_complete, layout_dir, stem_of
 
-ROOT = Path(__file__).resolve().parent.parent
-CLI = [sys.executable, str(ROOT / "tools" / "render_dataset.py")]
 # 24 images a shard, 0.25-0.5 s each: SLURM's requeue (SIGTERM) takes a second or two to
 # reach the task, and with 12 a shard a fast machine finished the shard before it did
 NUM, SHARDS = 48, 2
@@ -33,11 +31,6 @@ DATASET = ["--num-images", str(NUM), "--images-per-layout", "12", "--seed", "5",
            "--samples", "4", "--no-progress"]
 ARRAY = ["--shards", str(SHARDS), "--cpus-per-shard", "1", "--mem-gb", "2",
          "--timeout-min", "30"]
-
-
-def run_cli(args, env=None, timeout=600) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *map(str, args)], capture_output=True, text=True, cwd=ROOT,
-                          env=env, timeout=timeout)
 
 
 def complete(out: Path) -> list[str]:
@@ -88,24 +81,16 @@ def assert_manifest(out: Path) -> None:
 def reference(tmp_path_factory) -> Path:
     """The same dataset rendered by one process (the default, no --cluster)."""
     out = tmp_path_factory.mktemp("reference") / "raw"
-    res = run_cli(["--out", out, *DATASET, "--threads", "1"])
+    res = run_python(RENDER, "--out", out, *DATASET, "--threads", "1")
     assert res.returncode == 0, res.stderr[-3000:]
     return out
-
-
-def _wait(predicate, timeout_s: float, what: str, poll_s: float = 0.1):
-    deadline = time.monotonic() + timeout_s
-    while not (value := predicate()):
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
-        time.sleep(poll_s)
-    return value
 
 
 def test_slurm_array_with_a_requeued_task_equals_one_process(tmp_path, reference, slurm):
     out = tmp_path / "raw"
     env = slurm.env
-    res = run_cli(["--out", out, *DATASET, "--cluster", "slurm", *ARRAY], env=env, timeout=120)
+    res = run_python(RENDER, "--out", out, *DATASET, "--cluster", "slurm", *ARRAY, env=env,
+                     timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "job array" in res.stdout
     record = json.loads((out / LOG_FOLDER / ARRAY_FILE).read_text())
@@ -116,7 +101,7 @@ def test_slurm_array_with_a_requeued_task_equals_one_process(tmp_path, reference
     # Requeue shard 1 once it has rendered an image (SIGTERM, then SIGKILL after KillWait).
     victim = 1
     mine = [stem_of(k, NUM) for k in range(victim, NUM, SHARDS)]
-    _wait(lambda: any(s in complete(out) for s in mine), 300, f"shard {victim}'s first image")
+    wait_for(lambda: any(s in complete(out) for s in mine), 300, f"shard {victim}'s first image")
     before = [s for s in complete(out) if s in mine]
     early = complete(out)
     kept = stamps(out, early)
@@ -128,7 +113,7 @@ def test_slurm_array_with_a_requeued_task_equals_one_process(tmp_path, reference
         refused.append(done.stderr.strip()) if done.returncode else None
         return done.returncode == 0
 
-    _wait(requeued, 30, f"scontrol requeue of shard {victim}", poll_s=1)
+    wait_for(requeued, 30, f"scontrol requeue of shard {victim}", poll_s=1)
     assert len(before) < len(mine), f"shard {victim} finished before it could be requeued"
 
     ids = ",".join(j["job_id"] for j in jobs.values())
@@ -138,8 +123,8 @@ def test_slurm_array_with_a_requeued_task_equals_one_process(tmp_path, reference
                            text=True)
         return q.returncode == 0 and not q.stdout.strip()
 
-    _wait(queue_empty, 420, "the render array to leave the queue", poll_s=1)
-    status = run_cli(["--out", out, "--status"], env=env)
+    wait_for(queue_empty, 420, "the render array to leave the queue", poll_s=1)
+    status = run_python(RENDER, "--out", out, "--status", env=env)
     log = Path(jobs[victim]["stdout"]).read_text(errors="replace")
     assert status.returncode == 0, status.stderr
     assert f"{SHARDS}/{SHARDS} shards finished; manifest:" in status.stdout, (
@@ -155,21 +140,22 @@ def test_slurm_array_with_a_requeued_task_equals_one_process(tmp_path, reference
     assert sorted(counts) == [stem_of(k, NUM) for k in range(NUM)]
     assert set(counts.values()) == {1}, {s: n for s, n in counts.items() if n > 1}
 
-    again = run_cli(["--out", out, *DATASET, "--cluster", "slurm", *ARRAY], env=env, timeout=120)
+    again = run_python(RENDER, "--out", out, *DATASET, "--cluster", "slurm", *ARRAY, env=env,
+                       timeout=120)
     assert again.returncode == 0, again.stderr
     assert again.stdout.count("complete, skipped") == SHARDS and "job array" not in again.stdout
 
 
 def test_local_array_interrupted_then_resumed_equals_one_process(tmp_path, reference):
     out = tmp_path / "raw"
-    cmd = [*CLI, "--out", str(out), *DATASET, "--cluster", "local", *ARRAY]
+    args = ["--out", out, *DATASET, "--cluster", "local", *ARRAY]
     # Two cores, one per shard: two tasks at a time. Ctrl-C the launcher mid-way.
     # As from a terminal: SIGINT at its default even where this run inherited it ignored (a
     # shell without job control starts background commands so, and children keep it).
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    _wait(lambda: len(complete(out)) >= 4 or proc.poll() is not None, 300, "four images")
+    proc = start_python(RENDER, *args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                        text=True, start_new_session=True,
+                        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    wait_for(lambda: len(complete(out)) >= 4 or proc.poll() is not None, 300, "four images")
     os.kill(proc.pid, signal.SIGINT)
     first = proc.communicate(timeout=120)[0]
     assert proc.returncode != 0, f"the launcher finished before it was interrupted:\n{first}"
@@ -179,8 +165,8 @@ def test_local_array_interrupted_then_resumed_equals_one_process(tmp_path, refer
     kept = stamps(out, partial)
     record = json.loads((out / LOG_FOLDER / ARRAY_FILE).read_text())
     stopped = [j for j in record["jobs"].values() if job_state(j) is not None]
-    _wait(lambda: not any(job_state(j) for j in stopped), 60, "the stopped jobs to exit")
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    wait_for(lambda: not any(job_state(j) for j in stopped), 60, "the stopped jobs to exit")
+    res = run_python(RENDER, *args)
     assert res.returncode == 0, first + res.stdout + res.stderr
     assert "every shard finished; manifest:" in res.stdout
     assert_manifest(out)
@@ -193,17 +179,17 @@ def test_local_array_interrupted_then_resumed_equals_one_process(tmp_path, refer
 
 def test_bad_array_options_exit_2(tmp_path):
     out = tmp_path / "raw"
-    bad = run_cli(["--out", out, *DATASET, "--shards", "4"])
+    bad = run_python(RENDER, "--out", out, *DATASET, "--shards", "4")
     assert bad.returncode == 2 and "--shards needs --cluster" in bad.stderr
-    bad = run_cli(["--out", out, *DATASET, "--cluster", "debug", "--shard", "0/2"])
+    bad = run_python(RENDER, "--out", out, *DATASET, "--cluster", "debug", "--shard", "0/2")
     assert bad.returncode == 2 and "give --shards N instead" in bad.stderr
-    bad = run_cli(["--out", out, "--status"])
+    bad = run_python(RENDER, "--out", out, "--status")
     assert bad.returncode == 2 and "has no render array" in bad.stderr and "Traceback" not in (
         bad.stderr)
     assert not out.exists()
     small = ["--out", out, *DATASET[2:], "--num-images", "2", "--cluster", "debug", "--shards", "2"]
-    ok = run_cli(small)
+    ok = run_python(RENDER, *small)
     assert ok.returncode == 0, ok.stderr[-3000:]
     assert "every shard finished" in ok.stdout and (out / MANIFEST_FILE).is_file()
-    other = run_cli([*small, "--seed", "6"])
+    other = run_python(RENDER, *small, "--seed", "6")
     assert other.returncode == 2 and "other options (seed)" in other.stderr, other.stderr

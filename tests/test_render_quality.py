@@ -3,32 +3,25 @@ against 16): real Cycles renders with and without OpenImageDenoise."""
 
 import json
 import shutil
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from inprocess import run_python
 
 from riskmap.data import exr
 from riskmap.experiments import render_quality as rq
 from riskmap.render.dataset import image_paths, stem_of
 
-ROOT = Path(__file__).resolve().parent.parent
+# Blender renders: a process each, as the tool is run.
+QUALITY = "tools/render_quality.py"
 TINY = ["--resolution", "96x54", "--crop", "0.25,0.75,0.25,0.75", "--samples", "1,4",
         "--reference", "16", "--threads", "1"]
-
-
-def run_cli(*args) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(ROOT / "tools" / "render_quality.py"),
-                           *map(str, args)], capture_output=True, text=True, cwd=ROOT,
-                          timeout=600)
 
 
 @pytest.fixture(scope="module")
 def measured(tmp_path_factory):
     out = tmp_path_factory.mktemp("quality") / "out"
-    res = run_cli("--out", out, *TINY)
+    res = run_python(QUALITY, "--out", out, *TINY)
     assert res.returncode == 0, res.stderr[-3000:]
     return out, res
 
@@ -55,7 +48,7 @@ def test_quality_table_figure_and_resume(measured):
     assert (out / "crops.png").stat().st_size > 1000
     assert f"chosen: {chosen['samples']} samples + OIDN" in res.stdout
 
-    again = run_cli("--out", out, *TINY)
+    again = run_python(QUALITY, "--out", out, *TINY)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "crop" not in again.stdout.split("| samples")[0], "a finished setting was rendered again"
     assert json.loads((out / "summary.json").read_text())["rows"] == summary["rows"]
@@ -73,9 +66,9 @@ def test_a_sample_dependent_index_is_reported(measured, tmp_path):
 
 
 def test_bad_options_exit_2(tmp_path):
-    bad = run_cli("--out", tmp_path / "q", *TINY, "--samples", "16")
+    bad = run_python(QUALITY, "--out", tmp_path / "q", *TINY, "--samples", "16")
     assert bad.returncode == 2 and "below --reference (16)" in bad.stderr
-    bad = run_cli("--out", tmp_path / "q", *TINY, "--crop", "0.5,0.4,0,1")
+    bad = run_python(QUALITY, "--out", tmp_path / "q", *TINY, "--crop", "0.5,0.4,0,1")
     assert bad.returncode == 2 and "--crop needs" in bad.stderr and "Traceback" not in bad.stderr
 
 

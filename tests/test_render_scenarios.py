@@ -8,7 +8,8 @@ import shutil
 
 import numpy as np
 import pytest
-from test_render import image_files, run_cli
+from inprocess import run_python
+from scenes import RENDER, image_files
 
 from riskmap.data import exr
 from riskmap.data.sequence import find_sequence, find_sequences, read_sequence
@@ -204,7 +205,7 @@ ARGS = ["--sequence", "--scenario", ",".join(DRIVES), "--num-images", str(N), "-
 @pytest.fixture(scope="module")
 def drives(tmp_path_factory):
     out = tmp_path_factory.mktemp("scenarios") / "raw"
-    p = run_cli("--out", out, *ARGS)
+    p = run_python(RENDER, "--out", out, *ARGS, check=True)
     assert "drive layout_0001 (head_on): a person in view within 6 m in" in p.stdout
     return out
 
@@ -263,10 +264,10 @@ def test_rendered_drives(drives):
 
 def test_shards_and_resume_give_the_same_drives(drives, tmp_path):
     out = tmp_path / "raw"
-    run_cli("--out", out, *ARGS, "--shard", "1/2")
-    run_cli("--out", out, *ARGS, "--shard", "0/2")
+    run_python(RENDER, "--out", out, *ARGS, "--shard", "1/2", check=True)
+    run_python(RENDER, "--out", out, *ARGS, "--shard", "0/2", check=True)
     (layout_dir(out, 1) / "images" / f"{stem_of(4, 2 * N)}.png").unlink()
-    p = run_cli("--out", out, *ARGS)
+    p = run_python(RENDER, "--out", out, *ARGS, check=True)
     assert "rendered 1 images (5 already complete)" in p.stdout
     for i in range(2):
         a, b = layout_dir(drives, i), layout_dir(out, i)
@@ -284,14 +285,14 @@ def test_an_older_sequence_json_is_brought_up_to_date(tmp_path):
     out = tmp_path / "raw"
     plain = ["--sequence", "--num-images", "2", "--fps", "2", "--seed", "8", "--resolution",
              "32x24", "--samples", "1", "--no-progress"]
-    run_cli("--out", out, *plain)
+    run_python(RENDER, "--out", out, *plain, check=True)
     path = layout_dir(out, 0) / "sequence.json"
     new = json.loads(path.read_text())
     old = {k: v for k, v in new.items() if k != "people_in_view_6m"}
     old["path"] = {k: v for k, v in new["path"].items() if k in ("length_m", "waypoints")}
     path.write_text(json.dumps(old))
     (layout_dir(out, 0) / "images" / f"{stem_of(1, 2)}.png").unlink()
-    assert "rendered 1 images" in run_cli("--out", out, *plain).stdout
+    assert "rendered 1 images" in run_python(RENDER, "--out", out, *plain, check=True).stdout
     assert json.loads(path.read_text()) == new
 
 
@@ -330,8 +331,8 @@ def test_narrow_aisle_in_blender(tmp_path):
      "cannot be placed"),
 ])
 def test_bad_scenarios_exit_2(tmp_path, args, message):
-    p = run_cli("--out", tmp_path / "raw", *args, "--resolution", "32x24", "--samples", "1",
-                "--no-progress", check=False)
+    p = run_python(RENDER, "--out", tmp_path / "raw", *args, "--resolution", "32x24", "--samples",
+                   "1", "--no-progress")
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines

@@ -5,12 +5,11 @@ import json
 import math
 import re
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
-from test_render import ROOT, image_files, run_cli
+from inprocess import run_python, run_tool
+from scenes import RENDER, image_files
 
 from riskmap.costmap.geometry import backproject, load_camera
 from riskmap.data import exr
@@ -37,7 +36,7 @@ STEMS = [stem_of(k, FRAMES) for k in range(FRAMES)]
 @pytest.fixture(scope="module")
 def seq_raw(tmp_path_factory):
     out = tmp_path_factory.mktemp("sequence") / "raw"
-    run_cli("--out", out, *SEQ)
+    run_python(RENDER, "--out", out, *SEQ, check=True)
     return out
 
 
@@ -53,11 +52,11 @@ def test_same_seed_same_sequence_and_resume(seq_raw, tmp_path):
     after the others, equals the first in index and depth EXRs, cameras, sequence.json and
     people records."""
     out = tmp_path / "raw"
-    run_cli("--out", out, *SEQ)
+    run_python(RENDER, "--out", out, *SEQ, check=True)
     for stem in STEMS[1::2]:  # drop frames 1, 3, 5: the rerun renders them after 0, 2, 4
         for sub, ext in (("images", "png"), ("index", "exr")):
             (layout_dir(out, 0) / sub / f"{stem}.{ext}").unlink()
-    p = run_cli("--out", out, *SEQ)
+    p = run_python(RENDER, "--out", out, *SEQ, check=True)
     assert "rendered 3 images (3 already complete)" in p.stdout
     assert sorted(image_files(out)) == sorted(image_files(seq_raw)) == STEMS
     assert records(out) == records(seq_raw)
@@ -136,11 +135,8 @@ def test_recorded_velocities_match_rendered_displacement(seq_raw):
 
 def test_sequence_builds_coco(seq_raw, tmp_path):
     out = tmp_path / "coco"
-    p = subprocess.run([sys.executable, str(ROOT / "tools" / "build_coco.py"), "--src",
-                        str(seq_raw), "--out", str(out), "--split", f"{FRAMES},0,0",
-                        "--seed", "0", "--workers", "1", "--min-area", "1",
-                        "--groupings", "safety"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    p = run_tool("tools/build_coco.py", "--src", seq_raw, "--out", out, "--split", f"{FRAMES},0,0",
+                 "--seed", "0", "--workers", "1", "--min-area", "1", "--groupings", "safety")
     assert p.returncode == 0, p.stderr[-3000:]
     coco = json.loads((out / "annotations" / "safety_train.json").read_text())
     assert sorted(i["file_name"].rsplit("/", 1)[-1] for i in coco["images"]) == [
@@ -221,7 +217,7 @@ def test_read_sequence_bad_input(seq_raw, tmp_path, file, edit, message):
      "drop --images-per-layout or make it >= --num-images"),
 ])
 def test_bad_options_exit_2(tmp_path, args, message):
-    p = run_cli("--out", tmp_path / "raw", *args, "--no-progress", check=False)
+    p = run_python(RENDER, "--out", tmp_path / "raw", *args, "--no-progress")
     assert p.returncode == 2 and message in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert not (tmp_path / "raw").exists()
 
@@ -234,7 +230,7 @@ def test_a_sequence_folder_takes_no_other_dataset(seq_raw, tmp_path, args):
     """Frames 6 and 7 remain to render, and the folder's scene.json is another dataset's."""
     out = tmp_path / "raw"
     shutil.copytree(seq_raw, out)
-    p = run_cli("--out", out, *args, "--no-progress", check=False)
+    p = run_python(RENDER, "--out", out, *args, "--no-progress")
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
     assert "scene.json holds a different layout" in p.stderr and "--sequence" in p.stderr
     assert sorted(image_files(out)) == STEMS
@@ -243,7 +239,7 @@ def test_a_sequence_folder_takes_no_other_dataset(seq_raw, tmp_path, args):
 def test_sequence_refuses_a_user_scene(tmp_path):
     scene = tmp_path / "room.blend"
     scene.write_bytes(b"")
-    p = run_cli("--out", tmp_path / "raw", "--sequence", "--scene", scene, check=False)
+    p = run_python(RENDER, "--out", tmp_path / "raw", "--sequence", "--scene", scene)
     assert p.returncode == 2 and "cannot be combined with --scene" in p.stderr, p.stderr
 
 

@@ -1,19 +1,17 @@
 """The sparse CPU ROIAlign gives torchvision's values and gradients, and the CPU preset uses it."""
 
 import itertools
-from pathlib import Path
 
 import pytest
 import torch
 from detectron2.layers import ROIAlign
 from detectron2.utils.events import EventStorage
+from inprocess import REPO
 from torchvision.ops import roi_align
 
 from riskmap.config import ConfigError, load_config
 from riskmap.modeling import build_model
 from riskmap.modeling.roi_align import SparseROIAlign, sparse_roi_align
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 def _rois(n_images: int, img_w: float, img_h: float, count: int, seed: int) -> torch.Tensor:

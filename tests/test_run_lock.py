@@ -5,18 +5,13 @@ from __future__ import annotations
 import json
 import os
 import socket
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
-from test_process import kill_to_zombie
+from inprocess import REPO, kill_to_zombie, run_python
 
 from riskmap.engine import run_lock
 from riskmap.engine.run_lock import LockHolder, RunLockedError
 from riskmap.utils.process import proc_start
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 def _holder_of(proc) -> LockHolder:
@@ -96,10 +91,9 @@ def test_a_requeued_slurm_job_takes_its_own_lock_back(tmp_path, live_process, mo
 def test_train_net_refuses_a_locked_run_folder(tmp_path, live_process):
     out = tmp_path / "run"
     run_lock.acquire(out, _holder_of(live_process))
-    res = subprocess.run(
-        [sys.executable, str(REPO / "train_net.py"), "--config-file",
-         str(REPO / "configs" / "cpu" / "safety_plain.yaml"), "OUTPUT_DIR", str(out),
-         "MODEL.WEIGHTS", ""], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    res = run_python("train_net.py", "--config-file",
+                     REPO / "configs" / "cpu" / "safety_plain.yaml", "OUTPUT_DIR", out,
+                     "MODEL.WEIGHTS", "", timeout=300, cwd=tmp_path)
     assert res.returncode == 2, res.stderr[-3000:]
     assert f"pid {live_process.pid}" in res.stderr and "Traceback" not in res.stderr
     assert sorted(p.name for p in out.iterdir()) == [run_lock.LOCK_FILE], "nothing written"

@@ -11,12 +11,12 @@ import json
 import os
 import re
 import subprocess
-import sys
 import time
 from pathlib import Path
 
-import inprocess
 import pytest
+from inprocess import REPO, run_python, run_tool, wait_for
+from tiny_runs import offline_runs
 
 from riskmap.config import load_config
 from riskmap.data.coco_builder import build_coco
@@ -25,8 +25,7 @@ from riskmap.engine import training
 from riskmap.engine.run_files import STAGES, run_names
 from riskmap.experiments import sweep
 
-REPO = Path(__file__).resolve().parent.parent
-SWEEP_CLI = [sys.executable, str(REPO / "tools" / "sweep.py")]
+SWEEP = "tools/sweep.py"
 # Tiny CPU runs (64 px, 2 + 6 iterations) with a checkpoint every 2 iterations, so a job can be
 # interrupted after its first checkpoint of stage "all" and still have iterations left.
 TINY = [
@@ -56,28 +55,6 @@ def _env(dataset_root: Path, extra: dict | None = None) -> dict:
     env = {**os.environ, "DETECTRON2_DATASETS": str(dataset_root), "WANDB_MODE": "offline"}
     env.update(extra or {})
     return env
-
-
-def _cli(args, env, cwd, timeout=600) -> subprocess.CompletedProcess:
-    return subprocess.run([*SWEEP_CLI, *args], env=env, cwd=cwd, capture_output=True, text=True,
-                          timeout=timeout)
-
-
-def _dry(args, env, cwd, timeout=None) -> subprocess.CompletedProcess:
-    """A ``--dry-run`` or bad-option call in this process (nothing is submitted; the tool's
-    imports are paid once, ``inprocess``)."""
-    return inprocess.run_tool(SWEEP_CLI[1], *args, cwd=cwd, env=env)
-
-
-def _wait(predicate, timeout_s: float, what: str, poll_s: float = 0.5):
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
-        time.sleep(poll_s)
 
 
 def _checkpoints(run_dir: Path) -> list[Path]:
@@ -129,8 +106,8 @@ def _diagnostics(folder: Path, env: dict, lines: int = 8) -> str:
 
 def test_dry_run_prints_configs_and_commands_and_submits_nothing(tmp_path, dataset_root):
     env = _env(dataset_root)
-    res = _dry(["--preset", "cpu", "--name", "dry", "--runs-dir", str(tmp_path / "runs"),
-                "--dry-run", "SOLVER.BASE_LR", "0.0123"], env, tmp_path, timeout=300)
+    res = run_tool(SWEEP, "--preset", "cpu", "--name", "dry", "--runs-dir", tmp_path / "runs",
+                   "--dry-run", "SOLVER.BASE_LR", "0.0123", env=env, cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert "preflight (local): every run can start" in res.stdout
     names = run_names()
@@ -157,11 +134,13 @@ def test_dry_run_prints_configs_and_commands_and_submits_nothing(tmp_path, datas
         assert block.count("no gradient clipping") == 2
     assert not (tmp_path / "runs").exists()
 
-    bad = _dry(["--preset", "cpu", "--dry-run", "--only", "nosuch_run"], env, tmp_path)
+    bad = run_tool(SWEEP, "--preset", "cpu", "--dry-run", "--only", "nosuch_run", env=env,
+                   cwd=tmp_path)
     assert bad.returncode == 2 and "nosuch_run" in bad.stderr and "safety_aug" in bad.stderr
-    bad = _dry(["--preset", "cpu", "--dry-run", "SOLVER.NO_SUCH_KEY", "1"], env, tmp_path)
+    bad = run_tool(SWEEP, "--preset", "cpu", "--dry-run", "SOLVER.NO_SUCH_KEY", "1", env=env,
+                   cwd=tmp_path)
     assert bad.returncode == 2 and "SOLVER.NO_SUCH_KEY" in bad.stderr
-    bad = _dry(["--preset", "nosuch", "--dry-run"], env, tmp_path)
+    bad = run_tool(SWEEP, "--preset", "nosuch", "--dry-run", env=env, cwd=tmp_path)
     assert bad.returncode == 2 and "nosuch" in bad.stderr
 
 
@@ -206,14 +185,14 @@ def test_seeds_plan_distinct_runs(tmp_path, dataset_root):
             sweep.parse_seeds(bad)
 
     env = _env(dataset_root)
-    res = _dry(["--preset", "cpu", "--name", "dry", "--runs-dir", str(tmp_path / "runs"),
-                "--dry-run", "--seeds", "0,1", "--only", "safety_aug"], env, tmp_path)
+    res = run_tool(SWEEP, "--preset", "cpu", "--name", "dry", "--runs-dir", tmp_path / "runs",
+                   "--dry-run", "--seeds", "0,1", "--only", "safety_aug", env=env, cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert "== safety_aug\n" in res.stdout and "== safety_aug_s1\n" in res.stdout
     assert re.search(r"OUTPUT_DIR \S*runs/dry/safety_aug_s1\b", res.stdout)
     assert "SEED = 0" in res.stdout and "SEED = 1" in res.stdout
     assert "2 runs of sweep" in res.stdout
-    bad = _dry(["--preset", "cpu", "--dry-run", "--seeds", "0,x"], env, tmp_path)
+    bad = run_tool(SWEEP, "--preset", "cpu", "--dry-run", "--seeds", "0,x", env=env, cwd=tmp_path)
     assert bad.returncode == 2 and "--seeds" in bad.stderr and "Traceback" not in bad.stderr
 
 
@@ -221,8 +200,9 @@ def test_dry_run_prints_the_paper_schedule_without_datasets(tmp_path):
     """The paper preset's schedule needs no dataset; the CPU preset's says it is unknown. The
     preflight then names what is missing and the dry run exits 2."""
     env = _env(tmp_path / "no_datasets")
-    res = _cli(["--dry-run", "--only", "safety_aug", "--runs-dir", str(tmp_path / "runs")], env,
-               tmp_path, timeout=300)
+    # Fresh processes: this one may have registered the datasets of other tests.
+    res = run_python(SWEEP, "--dry-run", "--only", "safety_aug", "--runs-dir", tmp_path / "runs",
+                     env=env, cwd=tmp_path, timeout=300)
     assert res.returncode == 2, res.stderr
     assert "preflight (" in res.stdout and "nothing submitted" in res.stdout
     assert "safety_aug: datasets: dataset industrial_safety_train is not built" in res.stdout
@@ -244,8 +224,8 @@ def test_dry_run_prints_the_paper_schedule_without_datasets(tmp_path):
     assert "heads: 10 epochs x 1000 = 10000 iterations, all: 5 epochs x 1000 = 5000" in header
     assert "lr 0.001 constant, no warm-up, gradients clipped to a global L2 norm of 5.0" in header
 
-    res = _cli(["--dry-run", "--preset", "cpu", "--only", "safety_plain", "--runs-dir",
-                str(tmp_path / "runs")], env, tmp_path, timeout=300)
+    res = run_python(SWEEP, "--dry-run", "--preset", "cpu", "--only", "safety_plain",
+                     "--runs-dir", tmp_path / "runs", env=env, cwd=tmp_path, timeout=300)
     assert res.returncode == 2, res.stderr
     assert "safety_plain: datasets: dataset cpu_demo_safety_train is not built" in res.stdout
     assert "iterations unknown: training set cpu_demo_safety_train is not registered" in res.stdout
@@ -262,7 +242,7 @@ def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):
     # Score threshold 0: even a barely trained model detects something, so AP has values.
     opts = [*TINY, "MODEL.ROI_HEADS.SCORE_THRESH_TEST", "0.0"]
     args = [*base, *opts]
-    res = _cli(args, env, tmp_path)
+    res = run_python(SWEEP, *args, env=env, cwd=tmp_path)
     assert res.returncode == 0, res.stdout + res.stderr
     folder = tmp_path / "runs" / "loc"
     run = folder / "safety_plain"
@@ -275,8 +255,6 @@ def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):
     assert (run / "inference" / "evaldata.npz").is_file()
     # The sweep ends with its summary: tables and curves in its folder, the wandb summary run in
     # the same wandb/ tree as the run's own (one `wandb sync runs/<sweep>/wandb/offline-run-*`).
-    from test_wandb import offline_runs
-
     assert "summary: wrote" in res.stderr + res.stdout
     assert all((folder / f).is_file() for f in ("table2.csv", "table2_mask.csv", "curves.png"))
     logged = offline_runs(folder)
@@ -286,7 +264,7 @@ def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):
 
     # Seed 0 is the run above (same folder, skipped); seed 1 trains beside it.
     seeded = [*base, "--seeds", "0,1", *opts]
-    res = _cli(seeded, env, tmp_path)
+    res = run_python(SWEEP, *seeded, env=env, cwd=tmp_path)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "safety_plain: finished" in res.stdout and "skipped" in res.stdout
     assert "safety_plain_s1: started" in res.stdout
@@ -301,9 +279,8 @@ def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):
     with_values = {c for c, v in both[0].items() if v is not None and both[1][c] is not None}
     assert with_values, both
 
-    table = subprocess.run([sys.executable, str(REPO / "tools" / "make_tables.py"), str(folder),
-                            "--quiet", "--bootstrap", "200"], env=env, cwd=tmp_path,
-                           capture_output=True, text=True, timeout=300)
+    table = run_python("tools/make_tables.py", folder, "--quiet", "--bootstrap", "200", env=env,
+                       cwd=tmp_path, timeout=300)
     assert table.returncode == 0, table.stderr
     assert "does not match" not in table.stderr and "evaldata" not in table.stderr
     csv = (folder / "table2.csv").read_text().splitlines()
@@ -318,7 +295,7 @@ def test_local_cluster_runs_and_rerun_skips_finished(tmp_path, dataset_root):
             assert r["plain_seeds_n"] == "2", r
     assert "\u00b1" in (folder / "table2.md").read_text()
 
-    again = _cli(seeded, env, tmp_path)
+    again = run_python(SWEEP, *seeded, env=env, cwd=tmp_path)
     assert again.returncode == 0, again.stderr
     assert again.stdout.count("skipped") == 2 and "started" not in again.stdout
 
@@ -357,7 +334,7 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
     args = ["--cluster", "slurm", "--preset", "cpu", "--name", "slurmtest", "--runs-dir",
             str(runs_dir), "--only", ",".join(names), "--cpus-per-run", "1", "--mem-gb", "3",
             "--timeout-min", "60", *TINY_INTERRUPTIBLE, "RISKMAP.WANDB.ENABLED", "False"]
-    res = _cli(args, env, tmp_path, timeout=120)
+    res = run_python(SWEEP, *args, env=env, cwd=tmp_path, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
     folder = runs_dir / "slurmtest"
     jobs = {json.loads((folder / n / "job.json").read_text())["run"]:
@@ -418,8 +395,8 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
         return not interrupt
 
     try:
-        _wait(interrupt_after_checkpoint, 300, f"checkpoints of {requeued} and {signalled}",
-              poll_s=0.1)
+        wait_for(interrupt_after_checkpoint, 300, f"checkpoints of {requeued} and {signalled}",
+                 poll_s=0.1)
     except AssertionError as exc:
         raise AssertionError(f"{exc}; still to interrupt {sorted(interrupt)}, refusals {errors}"
                              f"\n{_diagnostics(folder, env)}\n{slurm.log_tails()}") from None
@@ -434,8 +411,9 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
                              capture_output=True, text=True)
         return out.returncode == 0 and not out.stdout.strip()
 
-    _wait(queue_empty, 420, "the sweep's jobs to leave the queue", poll_s=2)
-    status = _cli(["--status", "--name", "slurmtest", "--runs-dir", str(runs_dir)], env, tmp_path)
+    wait_for(queue_empty, 420, "the sweep's jobs to leave the queue", poll_s=2)
+    status = run_python(SWEEP, "--status", "--name", "slurmtest", "--runs-dir", runs_dir, env=env,
+                        cwd=tmp_path)
     assert status.returncode == 0, status.stderr
     for name in names:
         run = folder / name
@@ -459,6 +437,6 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
         f"{_diagnostics(folder, env)}\n{slurm.log_tails()}")
     assert (folder / "curves.png").is_file() and not (folder / "wandb").exists()
 
-    again = _cli(args, env, tmp_path, timeout=120)
+    again = run_python(SWEEP, *args, env=env, cwd=tmp_path, timeout=120)
     assert again.returncode == 0, again.stderr
     assert again.stdout.count("skipped") == len(names) and "job array" not in again.stdout

@@ -7,21 +7,20 @@ import math
 import os
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
-import inprocess
 import numpy as np
 import pandas as pd
 import pytest
+from inprocess import REPO, run_python, run_tool
+from tiny_runs import coco_doc, offline_runs, read_wandb_records, write_coco
 
 from riskmap.classes import load_class_table
 from riskmap.engine.evaluation import lookup_mean
 from riskmap.experiments.tables import DASH, Bootstrap, write_tables
 
-REPO = Path(__file__).resolve().parent.parent
 FIXTURE = REPO / "tests" / "data" / "paper_table2.json"
-TOOL = REPO / "tools" / "make_tables.py"
+TOOL = "tools/make_tables.py"
 RUNS = [f"{g}_{v}" for g in ("individual", "type", "safety") for v in ("plain", "aug")]
 
 
@@ -43,11 +42,6 @@ def write_sweep(root: Path, paper: dict, skip=()) -> Path:
         (sweep / name).mkdir(parents=True, exist_ok=True)
         (sweep / name / "results.json").write_text(json.dumps(results))
     return sweep
-
-
-def run_tool(*args) -> subprocess.CompletedProcess:
-    """``tools/make_tables.py`` in this process (its imports paid once; ``inprocess``)."""
-    return inprocess.run_tool(TOOL, *args)
 
 
 def pdflatex(tex: Path) -> Path:
@@ -103,7 +97,7 @@ def value(frame, grouping, section, cls, variant):
 def test_paper_numbers_give_the_papers_table(tmp_path, paper):
     sweep = write_sweep(tmp_path, paper)
     out = tmp_path / "out" / "table2.tex"
-    proc = run_tool(sweep, "--out", out)
+    proc = run_tool(TOOL, sweep, "--out", out)
     assert proc.returncode == 0, proc.stderr
     assert "run folder missing" not in proc.stderr and "unfinished" not in proc.stderr
     csv = read_csv(out.with_suffix(".csv"))
@@ -143,7 +137,7 @@ def test_paper_numbers_give_the_papers_table(tmp_path, paper):
 
 def test_rows_alphabetical_within_each_grouping(tmp_path, paper):
     out = tmp_path / "t.tex"
-    assert run_tool(write_sweep(tmp_path, paper), "--out", out, "--quiet").returncode == 0
+    assert run_tool(TOOL, write_sweep(tmp_path, paper), "--out", out, "--quiet").returncode == 0
     csv = read_csv(out.with_suffix(".csv"))
     table = load_class_table()
     assert list(dict.fromkeys(csv.grouping)) == list(table.names)
@@ -161,7 +155,7 @@ def test_partial_sweep_shows_dashes_and_names_runs(tmp_path, paper):
     (sweep / "safety_plain" / "results.json").write_text("{not json")
     shutil.rmtree(sweep / "safety_aug")
     out = tmp_path / "partial" / "table2.tex"
-    proc = run_tool(sweep, "--out", out)
+    proc = run_tool(TOOL, sweep, "--out", out)
     assert proc.returncode == 0, proc.stderr
     for run in ("individual_aug", "type_aug", "safety_plain", "safety_aug"):
         assert run in proc.stderr, run
@@ -184,7 +178,7 @@ def test_empty_and_missing_sweep(tmp_path):
     # a folder that is no sweep at all is refused (tests/test_bad_input.py); a planned sweep
     # with no run finished yet gives the all-dash table
     (empty / "sweep.json").write_text("{}")
-    proc = run_tool(empty, "--fragment")
+    proc = run_tool(TOOL, empty, "--fragment")
     assert proc.returncode == 0, proc.stderr
     assert all(r in proc.stderr for r in RUNS)
     frame = read_csv(empty / "table2.csv")
@@ -196,7 +190,7 @@ def test_empty_and_missing_sweep(tmp_path):
                    "\\input{table2.tex}\n\\end{document}\n")
     pdflatex(doc)
 
-    proc = run_tool(tmp_path / "nope", "--out", tmp_path / "x.tex")
+    proc = run_tool(TOOL, tmp_path / "nope", "--out", tmp_path / "x.tex")
     assert proc.returncode == 2 and "nope" in proc.stderr
     assert not (tmp_path / "x.tex").exists() and not (tmp_path / "x.md").exists()
 
@@ -208,7 +202,7 @@ def test_values_missing_inside_a_finished_run(tmp_path, paper):
     results["bbox"]["per_class_AP50"]["tools"] = None  # NaN: no test instances
     del results["lookup_mean"]
     path.write_text(json.dumps(results))
-    proc = run_tool(sweep, "--quiet")
+    proc = run_tool(TOOL, sweep, "--quiet")
     assert proc.returncode == 0
     assert "type_plain: no AP50 (no test objects?) for tools" in proc.stderr
     assert "type_plain: results.json has no lookup_mean" in proc.stderr
@@ -260,8 +254,6 @@ def _write_run(run_dir: Path, grouping: str, augment: bool, objects, rng, preds=
     ``preds``: contiguous-id results to use instead of random ones. Returns the predictions
     relabelled to safety classes after NMS (lookup (b)), as safety-grouping results.
     """
-    from test_evaluation import _coco, _coco_doc
-
     from riskmap.engine.bootstrap import PerImageEval, write_eval_data
     from riskmap.engine.evaluation import (
         build_results,
@@ -274,10 +266,10 @@ def _write_run(run_dir: Path, grouping: str, augment: bool, objects, rng, preds=
     table = load_class_table()
     to_g = {c: c for c in USED} if grouping == "individual" else table.mapping("individual",
                                                                                 grouping)
-    doc = _coco_doc(grouping, [(i, to_g[c], b) for i, c, b in objects if to_g[c]],
-                    n_images=N_IMAGES)
+    doc = coco_doc(grouping, [(i, to_g[c], b) for i, c, b in objects if to_g[c]],
+                   n_images=N_IMAGES)
     run_dir.mkdir(parents=True)
-    gt, _ = _coco(doc, run_dir, "gt")
+    gt, _ = write_coco(doc, run_dir, "gt")
     classes = list(table.grouping(grouping).classes)
     preds = _predict(doc, rng) if preds is None else preds
     dataset_ids = [dict(p, category_id=p["category_id"] + 1) for p in preds]
@@ -287,9 +279,9 @@ def _write_run(run_dir: Path, grouping: str, augment: bool, objects, rng, preds=
     remapped = None
     if grouping != "safety":
         to_s = table.to_safety("individual")
-        saf_doc = _coco_doc("safety", [(i, to_s[c], b) for i, c, b in objects if to_s[c]],
-                            n_images=N_IMAGES)
-        saf_gt, _ = _coco(saf_doc, run_dir, "saf")
+        saf_doc = coco_doc("safety", [(i, to_s[c], b) for i, c, b in objects if to_s[c]],
+                           n_images=N_IMAGES)
+        saf_gt, _ = write_coco(saf_doc, run_dir, "saf")
         remapped = class_nms(remap_to_safety(preds, grouping, classes, saf_gt,
                                              {i: i for i in range(1, N_IMAGES + 1)}), 0.5)
         ev_s = run_cocoeval(saf_gt, remapped, "bbox")
@@ -333,7 +325,7 @@ def test_intervals_paired_differences_and_seeds(tmp_path, eval_sweep):
     from riskmap.engine.bootstrap import ap50, interval, read_eval_data, resample_counts
 
     out = tmp_path / "t" / "table2.tex"
-    proc = run_tool(eval_sweep, "--out", out, "--bootstrap", "400", "--bootstrap-seed", "3")
+    proc = run_tool(TOOL, eval_sweep, "--out", out, "--bootstrap", "400", "--bootstrap-seed", "3")
     assert proc.returncode == 0, proc.stderr
     assert "does not match" not in proc.stderr and "no inference" not in proc.stderr
     csv = read_csv(out.with_suffix(".csv"))
@@ -399,12 +391,12 @@ def test_intervals_paired_differences_and_seeds(tmp_path, eval_sweep):
     check_paper_ready(out, pdflatex(out))
 
     again = tmp_path / "again" / "table2.tex"
-    assert run_tool(eval_sweep, "--out", again, "--bootstrap", "400", "--bootstrap-seed",
+    assert run_tool(TOOL, eval_sweep, "--out", again, "--bootstrap", "400", "--bootstrap-seed",
                     "3", "--quiet").returncode == 0
     assert again.with_suffix(".csv").read_text() == out.with_suffix(".csv").read_text()
 
     none = tmp_path / "none" / "table2.tex"
-    assert run_tool(eval_sweep, "--out", none, "--bootstrap", "0", "--quiet").returncode == 0
+    assert run_tool(TOOL, eval_sweep, "--out", none, "--bootstrap", "0", "--quiet").returncode == 0
     plain = read_csv(none.with_suffix(".csv"))
     assert plain[["plain_lo", "plain_hi", "aug_lo", "aug_hi"]].isna().all().all()
     assert "95% lo" not in none.with_suffix(".md").read_text()
@@ -419,7 +411,7 @@ def test_eval_data_that_does_not_match_gives_no_interval(tmp_path, eval_sweep):
     doc["bbox"]["per_class_AP50"][cls] += 1.0
     path.write_text(json.dumps(doc))
     (sweep / "type_aug" / "inference" / "evaldata.npz").unlink()
-    proc = run_tool(sweep, "--quiet", "--bootstrap", "50")
+    proc = run_tool(TOOL, sweep, "--quiet", "--bootstrap", "50")
     assert proc.returncode == 0, proc.stderr
     assert "type_plain: " in proc.stderr and "does not match its results.json" in proc.stderr
     assert "type_aug: no inference/evaldata.npz" in proc.stderr
@@ -436,7 +428,7 @@ def test_results_without_grouping_are_an_error_naming_the_file(tmp_path, paper):
     del doc["grouping"]
     path.write_text(json.dumps(doc))
     out = tmp_path / "out" / "table2.tex"
-    proc = run_tool(sweep, "--out", out)
+    proc = run_tool(TOOL, sweep, "--out", out)
     assert proc.returncode == 2
     assert str(path) in proc.stderr and "grouping" in proc.stderr
     assert "Traceback" not in proc.stderr
@@ -446,8 +438,6 @@ def test_results_without_grouping_are_an_error_naming_the_file(tmp_path, paper):
 def test_wandb_summary_run_holds_table2(tmp_path, eval_sweep):
     """make_tables --wandb: Table 2 with its intervals, seeds and both lookups, and the curves,
     in the sweep's summary run; the tool writes only the tables (curves.png stays as it was)."""
-    from test_wandb import offline_runs
-
     env = {k: v for k, v in os.environ.items() if k not in ("WANDB_API_KEY", "WANDB_SERVICE")}
     env.update(WANDB_MODE="offline", WANDB_DIR=str(tmp_path / "wandb"))
     out = tmp_path / "w" / "table2.tex"
@@ -457,9 +447,9 @@ def test_wandb_summary_run_holds_table2(tmp_path, eval_sweep):
     metrics.write_text("".join(json.dumps({"iteration": i, "total_loss": 3.0 - i / 10,
                                            "time": 0.5}) + "\n" for i in (19, 39)))
     before = sorted(p.name for p in eval_sweep.iterdir())
-    proc = subprocess.run([sys.executable, str(TOOL), str(eval_sweep), "--out", str(out),
-                           "--bootstrap", "100", "--quiet", "--wandb"], capture_output=True,
-                          text=True, cwd=REPO, timeout=300, env=env)
+    # A process of its own: wandb's service of this process is not the tool's.
+    proc = run_python(TOOL, eval_sweep, "--out", out, "--bootstrap", "100", "--quiet", "--wandb",
+                      timeout=300, env=env)
     assert proc.returncode == 0, proc.stderr
     assert "wandb: table2, curves logged into summary run" in proc.stderr
     assert "curves.png is left as it was" in proc.stderr
@@ -496,8 +486,6 @@ def test_the_demo_ends_with_the_summary_run_of_both_tables(tmp_path, eval_sweep,
     """make demo's last phase logs Table 2 of boxes and of masks into the sweep's summary run,
     in the sweep's wandb/ tree (where its runs log), offline; the project is the runs'. The
     sweep's own end (write_summary) is tests/test_sweep.py's."""
-    from test_wandb import offline_runs, read_wandb_records
-
     from riskmap.experiments.demo import DemoSettings, summary_phase
 
     sweep = tmp_path / "sweep"
@@ -542,7 +530,7 @@ def test_mask_table_reads_the_segm_values(tmp_path, paper):
         m = masks.xs(section, level="section")[["plain", "aug"]]
         assert len(b) and np.allclose(m.to_numpy(), b.to_numpy() / 2, equal_nan=True), section
     assert "on instance masks" in masks.attrs["note"]
-    proc = run_tool(tmp_path / "paper_sweep", "--task", "segm", "--bootstrap", "0", "--quiet")
+    proc = run_tool(TOOL, tmp_path / "paper_sweep", "--task", "segm", "--bootstrap", "0", "--quiet")
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "paper_sweep" / "table2_mask.md").is_file()
 

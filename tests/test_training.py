@@ -4,40 +4,17 @@ from __future__ import annotations
 
 import json
 import os
-import struct
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import torch
+from inprocess import REPO, run_python
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from tiny_runs import CPU_CONFIG, FAST, read_wandb_records, scratch_batch
 
 from riskmap.config import ConfigError, load_config
 from riskmap.engine.training import epochs_to_iterations, stage_iterations
-
-REPO = Path(__file__).resolve().parent.parent
-CPU_CONFIG = REPO / "configs" / "cpu" / "individual_plain.yaml"
-DATASET = "tinysynth"
-CATEGORIES = ["human", "rack", "door"]
-# Small and quick: 64 px images, batch 2, wandb offline.
-FAST = ["RISKMAP.DATASET", DATASET, "INPUT.MIN_SIZE_TRAIN", "(64,)", "INPUT.MAX_SIZE_TRAIN",
-        "96", "INPUT.MIN_SIZE_TEST", "64", "INPUT.MAX_SIZE_TEST", "96", "SOLVER.IMS_PER_BATCH",
-        "2", "DATALOADER.NUM_WORKERS", "0", "RISKMAP.WANDB.MODE", "offline"]
-
-
-@pytest.fixture(scope="module")
-def datasets_root(tmp_path_factory):
-    """A synthetic dataset (8 train, 2 test images of 96x64 px) in every grouping."""
-    from riskmap.data.coco_builder import build_coco
-    from riskmap.data.synthetic import write_raw_dataset
-
-    root = tmp_path_factory.mktemp("datasets")
-    raw = write_raw_dataset(root.parent / "raw", 10, width=96, height=64, seed=3,
-                            instances_per_image=(1, 3), categories=CATEGORIES, with_depth=False)
-    build_coco(raw, root / DATASET, split=(8, 0, 2), seed=0, workers=1, progress=False)
-    return root
 
 
 @pytest.fixture()
@@ -58,14 +35,6 @@ def env(datasets_root, tmp_path, monkeypatch):
     return e
 
 
-def _train_net(args, env, check=True, timeout=600):
-    p = subprocess.run([sys.executable, str(REPO / "train_net.py"), *args], env=env,
-                       capture_output=True, text=True, timeout=timeout, cwd=REPO)
-    if check and p.returncode != 0:
-        raise AssertionError(f"train_net.py failed ({p.returncode}):\n{p.stderr[-4000:]}")
-    return p
-
-
 def _metrics(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
@@ -76,37 +45,6 @@ def tensorboard_steps(folder: Path, tag: str) -> list[int]:
     acc = EventAccumulator(str(folder))
     acc.Reload()
     return [e.step for e in acc.Scalars(tag)] if tag in acc.Tags()["scalars"] else []
-
-
-def read_wandb_records(run_file: Path) -> list:
-    """Every protobuf Record of an offline ``run-<id>.wandb`` file (wandb's log format).
-
-    The file: a 7-byte header, then 32 KiB blocks of records, each with a 7-byte header
-    (crc32, length, type: 1 full, 2 first, 3 middle, 4 last).
-    """
-    from wandb.proto import wandb_internal_pb2 as pb
-
-    data = run_file.read_bytes()
-    assert data[:4] == b":W&B", f"{run_file} is not a wandb log"
-    block, pos, buf, records = 32768, 7, b"", []
-    while pos + 7 <= len(data):
-        left = block - pos % block
-        if left < 7:
-            pos += left
-            continue
-        _, length, kind = struct.unpack("<IHB", data[pos:pos + 7])
-        pos += 7
-        if length == 0 and kind == 0:
-            pos += left - 7
-            continue
-        buf += data[pos:pos + length]
-        pos += length
-        if kind in (1, 4):
-            r = pb.Record()
-            r.ParseFromString(buf)
-            records.append(r)
-            buf = b""
-    return records
 
 
 def test_epochs_to_iterations():
@@ -282,20 +220,6 @@ def test_dry_run_schedule_of_the_paper_preset():
                       "gradients together <= 5 (full_model)") == 2
 
 
-def _scratch_batch(h=64, w=96):
-    from detectron2.structures import BitMasks, Boxes, Instances
-
-    inst = Instances((h, w))
-    inst.gt_boxes = Boxes(torch.tensor([[10.0, 10.0, 40.0, 50.0]]))
-    inst.gt_classes = torch.tensor([1])
-    m = torch.zeros(1, h, w, dtype=torch.bool)
-    m[0, 10:50, 10:40] = True
-    inst.gt_masks = BitMasks(m)
-    g = torch.Generator().manual_seed(0)
-    return [{"image": torch.randint(0, 255, (3, h, w), generator=g).float(), "instances": inst,
-             "height": h, "width": w}]
-
-
 def test_from_scratch_switches_frozen_bn_to_group_norm_and_trains():
     """MODEL.WEIGHTS "" on the paper preset: GroupNorm (logged), a frozen stem still builds, and
     the first iterations give sane finite losses (frozen BN of random weights: total ~100 at
@@ -340,7 +264,7 @@ def test_from_scratch_switches_frozen_bn_to_group_norm_and_trains():
     totals = []
     with EventStorage(0):
         for _ in range(2):
-            losses = model(_scratch_batch())
+            losses = model(scratch_batch())
             total = sum(losses.values())
             assert all(torch.isfinite(v) for v in losses.values()), losses
             totals.append(total.item())
@@ -385,8 +309,8 @@ def test_configs_differ_only_in_grouping_and_augmentation():
 
 
 def test_offline_model_zoo_weights_fail_fast_with_the_override(env, tmp_path):
-    p = _train_net(["--config-file", str(REPO / "configs" / "safety_plain.yaml"),
-                    *FAST, "OUTPUT_DIR", str(tmp_path / "run")], env, check=False, timeout=120)
+    p = run_python("train_net.py", "--config-file", REPO / "configs" / "safety_plain.yaml",
+                   *FAST, "OUTPUT_DIR", tmp_path / "run", env=env, timeout=120)
     assert p.returncode != 0
     assert "model_final_f10217.pkl" in p.stderr
     assert "MODEL.WEIGHTS /path/to/model_final_f10217.pkl" in p.stderr
@@ -492,9 +416,8 @@ def test_resume_after_kill_in_stage_all(env, tmp_path):
               "RISKMAP.ALL_EPOCHS", "3", "SOLVER.CHECKPOINT_PERIOD", "3",
               "OUTPUT_DIR", str(out)]
     # A test-only hook (tests/fault_injection.py) kills the process after iteration 7 of "all".
-    p = subprocess.run([sys.executable, str(REPO / "tests" / "fault_injection.py"),
-                        "--kill-after-iter", "7", "--kill-stage", "all", "--", *common], env=env,
-                       capture_output=True, text=True, timeout=600, cwd=REPO)
+    p = run_python("tests/fault_injection.py", "--kill-after-iter", "7", "--kill-stage", "all",
+                   "--", *common, env=env)
     assert p.returncode == -9, p.stderr[-3000:]  # SIGKILL inside stage "all"
     heads_final = out / "heads" / "model_final.pth"
     assert heads_final.is_file() and not (out / "all" / "model_final.pth").exists()
@@ -503,7 +426,7 @@ def test_resume_after_kill_in_stage_all(env, tmp_path):
     heads_state = {p.name: p.stat().st_mtime_ns for p in (out / "heads").iterdir()}
     time.sleep(0.01)
 
-    p = _train_net(["--resume", *common], env)
+    p = run_python("train_net.py", "--resume", *common, env=env, check=True)
     assert "Stage heads: finished earlier" in p.stderr + p.stdout
     assert {p.name: p.stat().st_mtime_ns for p in (out / "heads").iterdir()} == heads_state
     # This process loaded stage all's last checkpoint (iteration index 5) and went on at 6.
@@ -593,9 +516,9 @@ def test_stage_all_starts_from_heads_and_heads_keeps_the_resnet_frozen(env, tmp_
 
 def test_two_cpu_processes_over_gloo(env, tmp_path):
     out = tmp_path / "ddp"
-    p = _train_net(["--num-gpus", "2", "--config-file", str(CPU_CONFIG), *FAST,
-                    "RISKMAP.HEADS_EPOCHS", "1", "RISKMAP.ALL_EPOCHS", "1",
-                    "RISKMAP.WANDB.ENABLED", "False", "OUTPUT_DIR", str(out)], env)
+    p = run_python("train_net.py", "--num-gpus", "2", "--config-file", CPU_CONFIG, *FAST,
+                   "RISKMAP.HEADS_EPOCHS", "1", "RISKMAP.ALL_EPOCHS", "1",
+                   "RISKMAP.WANDB.ENABLED", "False", "OUTPUT_DIR", out, env=env, check=True)
     text = (out / "log.txt").read_text()
     assert "World size: 2" in text
     doc = json.loads((out / "results.json").read_text())

@@ -4,48 +4,11 @@ the one ``wandb/`` tree of a sweep's runs and its summary run (no wandb server, 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
-from test_training import CPU_CONFIG, read_wandb_records
+from tiny_runs import CPU_CONFIG, offline_runs
 
 from riskmap.config import load_config
-
-
-def offline_run(run_file: Path) -> dict:
-    """What an offline ``run-<id>.wandb`` file says: ``config`` (key -> value), ``summary``
-    (the final one: every summary record replayed, removals included), ``history`` (keys
-    logged), ``group`` and ``job_type``."""
-    out = {"config": {}, "summary": {}, "history": set(), "group": None, "job_type": None}
-    for r in read_wandb_records(run_file):
-        kind = r.WhichOneof("record_type")
-        if kind == "run":
-            out["group"], out["job_type"] = r.run.run_group, r.run.job_type
-            out["config"].update({i.key: json.loads(i.value_json) for i in r.run.config.update})
-        elif kind == "config":
-            out["config"].update({i.key: json.loads(i.value_json) for i in r.config.update})
-        elif kind == "history":
-            out["history"] |= {i.key or "/".join(i.nested_key) for i in r.history.item}
-        elif kind == "summary":
-            for i in r.summary.update:
-                out["summary"]["/".join(i.nested_key) or i.key] = json.loads(i.value_json)
-            for i in r.summary.remove:
-                out["summary"].pop("/".join(i.nested_key) or i.key, None)
-    return out
-
-
-def offline_runs(wandb_root: Path) -> dict[str, dict]:
-    """job type -> :func:`offline_run` of every offline run under ``<wandb_root>/wandb/``
-    (one per job type expected), after wandb's service has closed the files."""
-    import wandb
-
-    wandb.teardown()
-    runs = {}
-    for f in sorted(wandb_root.glob("wandb/offline-run-*/run-*.wandb")):
-        doc = offline_run(f)
-        doc["file"] = f
-        runs.setdefault(doc["job_type"], []).append(doc)
-    return runs
 
 
 def test_training_run_config_and_final_summary(tmp_path, monkeypatch):

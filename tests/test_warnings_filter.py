@@ -5,10 +5,8 @@ That every entry point installs it: tests/test_docs.py, test_every_cli_help_is_f
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
+from inprocess import run_python
 
 THIRD_PARTY = ("`torch.jit.script` is deprecated", "torch.meshgrid: in an upcoming release",
                "No CUDA runtime is found", "is_fx_tracing will return true")
@@ -37,8 +35,7 @@ warnings.warn("a future warning of our own", FutureWarning)
 
 @pytest.mark.parametrize("install", [False, True])
 def test_filter_hides_third_party_warnings_only(install):
-    r = subprocess.run([sys.executable, "-c", SCRIPT.format(install=install)],
-                       capture_output=True, text=True, timeout=300)
+    r = run_python("-c", SCRIPT.format(install=install), timeout=300)  # a fresh interpreter
     assert r.returncode == 0, r.stderr
     for msg in THIRD_PARTY:
         assert (msg in r.stderr) is not install, (msg, r.stderr)

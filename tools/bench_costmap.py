@@ -2,9 +2,11 @@
 """Benchmark of the semantic costmap update on one core against two baselines in the same run.
 
 Scenes on a 2000x2000 grid of 5 cm cells (100 m x 100 m), largest radius 2 m (humans):
-  hall    - a warehouse: walls, rack rows and pillars (static), pallets, lift trucks and
-            doors (dynamic), 30 walking people as two legs each (human, with velocities:
-            proxemic costs), laser clutter without class (default), an unknown border;
+  hall    - the benchmarks' one warehouse (riskmap.costmap.pipeline.benchmark, the hall
+            tools/bench_fusion.py drives through) at t = 0: walls, rack rows, pillars and
+            boxes (static), pallets and carts (dynamic), 42 walking people (human, with
+            velocities: proxemic costs), laser clutter without class (default), a 2 m
+            unknown border;
   clutter - every class scattered at random over the whole map (0.2 % of cells each),
             people too: no free space for the windowing to skip (a hard case).
 Two updates are timed, each reported on its own:
@@ -43,6 +45,7 @@ from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E
 
 filter_third_party_warnings()
 
+import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from riskmap.costmap.geometry import GridSpec  # noqa: E402
@@ -56,7 +59,12 @@ from riskmap.costmap.inflation import (  # noqa: E402
 from riskmap.costmap.layers.obstacle import ObstacleGrid  # noqa: E402
 from riskmap.costmap.master import semantic_costmap  # noqa: E402
 from riskmap.costmap.params import CostmapParams  # noqa: E402
-from riskmap.costmap.pipeline.benchmark import add_grid_options, one_core  # noqa: E402
+from riskmap.costmap.pipeline.benchmark import (  # noqa: E402
+    Hall,
+    add_grid_options,
+    hall_scene,
+    one_core,
+)
 from riskmap.costmap.types import Human  # noqa: E402
 
 # cells/s, Nav2's new inflation layer, one thread, 2000x2000, 2 m; published for another
@@ -64,72 +72,9 @@ from riskmap.costmap.types import Human  # noqa: E402
 NAV2_ANCHOR = 81.8e6
 
 
-def _rect(mask, grid, x0, y0, x1, y1):
-    r0, c0 = grid.world_to_cell(x0, y0)
-    r1, c1 = grid.world_to_cell(x1, y1)
-    mask[max(0, r0):max(0, r1 + 1), max(0, c0):max(0, c1 + 1)] = True
-
-
-def _disc(mask, grid, x, y, radius):
-    r, c = grid.world_to_cell(x, y)
-    k = int(np.ceil(radius / grid.resolution))
-    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
-    rr, cc = r + yy[(yy**2 + xx**2) * grid.resolution**2 <= radius**2], \
-        c + xx[(yy**2 + xx**2) * grid.resolution**2 <= radius**2]
-    ok = (rr >= 0) & (rr < grid.height) & (cc >= 0) & (cc < grid.width)
-    mask[rr[ok], cc[ok]] = True
-
-
-def hall_scene(grid: GridSpec, seed: int = 0):
-    """Warehouse obstacles per class, walking people and an unknown border."""
-    rng = np.random.default_rng(seed)
-    size_x, size_y = grid.width * grid.resolution, grid.height * grid.resolution
-    obs = ObstacleGrid.empty(grid)
-    static = np.zeros(grid.shape, bool)
-    for x0, y0, x1, y1 in ((0, 0, size_x, 0.2), (0, size_y - 0.2, size_x, size_y),
-                           (0, 0, 0.2, size_y), (size_x - 0.2, 0, size_x, size_y)):
-        _rect(static, grid, x0, y0, x1, y1)
-    for row in range(8):  # two blocks of rack rows, 1.1 m deep, 3.5 m aisles
-        y = 8 + row * 4.6
-        for x0 in (6.0, 54.0):
-            _rect(static, grid, x0, y, x0 + 40.0, y + 1.1)
-            _rect(static, grid, x0, y + 46.0, x0 + 40.0, y + 47.1)
-    for x in np.arange(5, size_x, 12.0):  # pillars
-        for y in (45.0, 50.0):
-            _rect(static, grid, x, y, x + 0.4, y + 0.4)
-    obs.add_mask("static", static)
-    dynamic = np.zeros(grid.shape, bool)
-    for _ in range(60):  # pallets and cartons in the aisles
-        x, y = rng.uniform(3, size_x - 3), rng.uniform(3, size_y - 3)
-        _rect(dynamic, grid, x, y, x + 1.2, y + 0.8)
-    for _ in range(8):  # lift trucks
-        x, y = rng.uniform(3, size_x - 3), rng.uniform(3, size_y - 3)
-        _rect(dynamic, grid, x, y, x + 2.4, y + 1.2)
-    for x in (20.0, 50.0, 80.0):  # doors in the outer walls
-        _rect(dynamic, grid, x, 0.2, x + 2.0, 0.3)
-        _rect(dynamic, grid, x, size_y - 0.3, x + 2.0, size_y - 0.2)
-    obs.add_mask("dynamic", dynamic)
-    human = np.zeros(grid.shape, bool)
-    humans = []
-    for _ in range(30):
-        x, y = rng.uniform(3, size_x - 3), rng.uniform(3, size_y - 3)
-        heading = rng.uniform(-np.pi, np.pi)
-        side = np.array([-np.sin(heading), np.cos(heading)]) * 0.12
-        _disc(human, grid, x + side[0], y + side[1], 0.07)
-        _disc(human, grid, x - side[0], y - side[1], 0.07)
-        speed = rng.uniform(0.3, 1.6)
-        humans.append(Human(x, y, speed * np.cos(heading), speed * np.sin(heading)))
-    obs.add_mask("human", human)
-    laser = np.column_stack([rng.uniform(1, size_x - 1, 400), rng.uniform(1, size_y - 1, 400)])
-    obs.add_points(None, laser + [grid.origin_x, grid.origin_y])
-    unknown = np.zeros(grid.shape, bool)
-    b = int(2.0 / grid.resolution)
-    unknown[:b] = unknown[-b:] = True
-    unknown[:, :b] = unknown[:, -b:] = True
-    return obs, humans, unknown
-
-
 def clutter_scene(grid: GridSpec, seed: int = 0, density: float = 0.002):
+    """Every class at random over the whole map (``density`` of the cells each) and 30
+    people with velocities; nothing unknown."""
     rng = np.random.default_rng(seed)
     obs = ObstacleGrid.empty(grid)
     for name in obs.names:
@@ -184,8 +129,6 @@ def formula_check(single: np.ndarray, radius: float, k: float, inscribed: float,
     Prints how many cells differ from ``table_costs`` and how many of those lie at a distance
     exactly on the inflation or inscribed radius (untimed; a check of the distances).
     """
-    import cv2
-
     d = cv2.distanceTransform((single == 0).view(np.uint8), cv2.DIST_L2,
                               cv2.DIST_MASK_PRECISE).astype(np.float64)
     costs = cost_of_distance(d * res, inscribed, radius, k)
@@ -221,7 +164,7 @@ def main(argv=None) -> int:
     print(f"context only (published for another machine, not measured here): Nav2's new "
           f"inflation layer, {NAV2_ANCHOR / 1e6:.1f} M cells/s for one 2 m layer on 2000x2000")
     for scene in args.scenes:
-        obs, humans, unknown = (hall_scene if scene == "hall" else clutter_scene)(grid)
+        obs, humans, unknown = hall_scene(Hall(grid)) if scene == "hall" else clutter_scene(grid)
         counts = ", ".join(f"{name} {int(obs.mask(name).sum())}" for name in obs.names)
         print(f"\n[{scene}] obstacle cells: {counts}; people with velocity: {len(humans)}")
         update = functools.partial(semantic_costmap, obs, params, humans, unknown)

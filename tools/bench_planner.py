@@ -49,7 +49,7 @@ from scipy.sparse.csgraph import dijkstra  # noqa: E402
 from riskmap.costmap.geometry import GridSpec  # noqa: E402
 from riskmap.costmap.layers.obstacle import ObstacleGrid  # noqa: E402
 from riskmap.costmap.master import semantic_costmap  # noqa: E402
-from riskmap.costmap.params import CostmapParams  # noqa: E402
+from riskmap.costmap.params import RESOLUTION_M, CostmapParams  # noqa: E402
 from riskmap.costmap.pipeline.benchmark import one_core  # noqa: E402
 from riskmap.costmap.types import Human  # noqa: E402
 from riskmap.navigation import GridPlanner, PlannerParams, draw_goals  # noqa: E402
@@ -165,7 +165,7 @@ def main(argv=None) -> int:
     p.add_argument("--problems", type=int, default=50, help="start/goal pairs timed")
     p.add_argument("--seed", type=int, default=0, help="seed of the map and the problems")
     p.add_argument("--cells", type=int, default=400, help="grid side in cells")
-    p.add_argument("--resolution", type=float, default=0.05, help="cell size (m)")
+    p.add_argument("--resolution", type=float, default=RESOLUTION_M, help="cell size (m)")
     p.add_argument("--cpu", type=int, default=None,
                    help="CPU to pin to (default: the first allowed one)")
     p.add_argument("--json", default=None, metavar="OUT", help="also write the figures here")
@@ -273,7 +273,8 @@ def main(argv=None) -> int:
     met = med <= TARGET_MS
     print(f"target: median <= {TARGET_MS:g} ms per problem at 20 m x 20 m, 5 cm (planner, CPU "
           f"median): {'met' if met else 'MISSED'} ({med:.2f} ms"
-          + ("" if (args.cells, args.resolution) == (400, 0.05) else ", on another grid") + ")")
+          + ("" if (args.cells, args.resolution) == (400, RESOLUTION_M)
+             else ", on another grid") + ")")
     print(f"same optimal cost in every problem: {'yes' if not differ else 'NO'}")
     result.update(target_ms=TARGET_MS, target_met=met, costs_equal=not differ)
     if args.json:

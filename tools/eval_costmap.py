@@ -27,9 +27,7 @@ filter_third_party_warnings()
 
 from riskmap.classes import ClassTableError  # noqa: E402
 from riskmap.costmap.geometry import GeometryError  # noqa: E402
-from riskmap.costmap.io.nav2 import load_costmap_params  # noqa: E402
-from riskmap.costmap.layers import check_plugins  # noqa: E402
-from riskmap.costmap.params import CostmapParamError, apply_overrides  # noqa: E402
+from riskmap.costmap.params import CostmapParamError, load_params  # noqa: E402
 from riskmap.costmap.types import FrameError  # noqa: E402
 from riskmap.data.exr import ExrError  # noqa: E402
 from riskmap.data.sequence import SequenceError  # noqa: E402
@@ -58,8 +56,7 @@ def main(argv=None) -> int:
     if bad:
         p.error(bad)
     try:
-        params = apply_overrides(load_costmap_params(args.params), args.overrides)
-        check_plugins(params)
+        params = load_params(args.params, args.overrides)
         df = evaluate_sweep(args.sweep, params=params, datasets=args.datasets, drive=args.drive,
                             score_thresh=args.score_thresh, resolution=args.resolution,
                             max_frames=args.max_frames, resamples=args.bootstrap,

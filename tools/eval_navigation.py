@@ -33,9 +33,7 @@ import yaml  # noqa: E402
 
 from riskmap.classes import ClassTableError  # noqa: E402
 from riskmap.costmap.geometry import GeometryError  # noqa: E402
-from riskmap.costmap.io.nav2 import load_costmap_params  # noqa: E402
-from riskmap.costmap.layers import check_plugins  # noqa: E402
-from riskmap.costmap.params import CostmapParamError, apply_overrides  # noqa: E402
+from riskmap.costmap.params import CostmapParamError, load_params  # noqa: E402
 from riskmap.costmap.types import FrameError  # noqa: E402
 from riskmap.data.exr import ExrError  # noqa: E402
 from riskmap.data.sequence import SequenceError  # noqa: E402
@@ -105,8 +103,7 @@ def main(argv=None) -> int:
     watch_output(out.parent)
     try:
         planner = planner_params(args.planner)
-        params = apply_overrides(load_costmap_params(args.params), args.overrides)
-        check_plugins(params)
+        params = load_params(args.params, args.overrides)
         scorer = evaluate_navigation(
             args.sweep, params=params, planner=planner, datasets=args.datasets,
             drive=args.drive, score_thresh=args.score_thresh, resolution=args.resolution,

@@ -4,27 +4,27 @@ Costs: 254 lethal, 253 inscribed, 252·exp(−k·(d − r_inscribed)) up to each
 radius, 0 free, 255 unknown; grids are ``[row, col]`` with row 0 the lowest y and the origin the
 world (x, y) in metres of cell (0, 0)'s lower-left corner.
 
-The real-time core (no plotting, no ROS, no torch; importing this package loads only it):
-``types`` (detections, poses, people, checks), ``params`` (per-class margins, the ``plugins``
-list), ``geometry`` (camera, back-projection, grid), ``labels`` (which depth points a detection
-labels), ``inflation`` (fast and reference inflation), ``layer`` (the layer interface and the one
-combine rule), the layers ``obstacle_layer``, ``inflation_layer``, ``social`` (proxemic cost,
-tracker), ``keepout_layer``, ``unknown_layer``, ``layers`` (single-frame semantic and classic
-costmaps), ``raytrace``, ``fusion`` (frames fused over time, incrementally).
+The real-time core, at the package's top (no plotting, no ROS, no torch; importing this
+package loads only it): ``errors`` (the one :class:`~riskmap.costmap.errors.CostmapError`
+base), ``costs`` (the cost values, unknown space, the OccupancyGrid translation), ``params``
+(every parameter and default, and the one front door :func:`load_params`), ``registry`` (which
+class a ``plugins`` name picks), ``types`` (detections, poses, people, the input
+:class:`~riskmap.costmap.types.RgbdFrame` and the result
+:class:`~riskmap.costmap.types.CostmapFrame`), ``geometry`` (camera, the one projection
+kernel, :class:`GridSpec` with world↔cell and cell windows), ``labels`` (the one frame
+preprocessing :func:`observe`), ``inflation`` (kernels), ``raytrace``, ``tracker`` (people),
+``master`` (the combine rule, single-frame maps), ``fusion`` (frames fused over time,
+incrementally); ``layers/`` (the interface, their build, one file per layer).
 
-Around it: ``frame`` (one RGB-D frame end to end), ``pipeline`` (a sequence fused into sinks),
-``sequence`` (a rendered sequence as fusion input), ``scoring`` (Table 3's counts), ``io``
-(map_server, .npy), ``figure`` and ``video`` (drawing), ``bag`` (ROS 2 bags), ``benchmark``.
+Over it: ``io/`` (map_server files, the Nav2 parameter file, figure, video, ROS 2 ``bag/``)
+and ``pipeline/`` (``frame``: one RGB-D frame end to end; ``drive``: the one drive path, frames
+fused into sinks; ``sequence``: a rendered drive as input; ``scoring``: Table 3's counts;
+``benchmark``: the benchmarks' hall).
 """
 
-from riskmap.costmap.fusion import (
-    FrameObservation,
-    FusedCostmap,
-    FusionError,
-    FusionUpdate,
-    frame_observation,
-)
+from riskmap.costmap.fusion import FusedCostmap, FusionError, FusionUpdate
 from riskmap.costmap.geometry import Camera, GridSpec, load_camera
+from riskmap.costmap.labels import Observation, observe
 from riskmap.costmap.layers.obstacle import ObstacleGrid
 from riskmap.costmap.master import classic_costmap, semantic_costmap
 from riskmap.costmap.params import CostmapParams, Inflation, SocialParams, load_params
@@ -35,7 +35,6 @@ __all__ = [
     "Camera",
     "CostmapParams",
     "Detection",
-    "FrameObservation",
     "FusedCostmap",
     "FusionError",
     "FusionUpdate",
@@ -43,12 +42,13 @@ __all__ = [
     "Human",
     "HumanTracker",
     "Inflation",
+    "Observation",
     "ObstacleGrid",
     "RobotPose",
     "SocialParams",
     "classic_costmap",
-    "frame_observation",
     "load_camera",
     "load_params",
+    "observe",
     "semantic_costmap",
 ]

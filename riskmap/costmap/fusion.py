@@ -33,27 +33,26 @@ from riskmap.costmap.geometry import (
     Box,
     Camera,
     GridSpec,
-    check_depth,
     merge,
-    ray_points,
     shift_array,
     union,
 )
-from riskmap.costmap.labels import frame_points
-from riskmap.costmap.layers import check_plugins, classic_layers, layer_of, semantic_layers
+from riskmap.costmap.labels import observe
+from riskmap.costmap.layers import build_layers, layer_of
 from riskmap.costmap.layers.base import LayerUpdate
 from riskmap.costmap.layers.obstacle import ObstacleGrid, ObstacleLayer
 from riskmap.costmap.layers.social import SocialLayer
 from riskmap.costmap.master import classic_costmap, combine, semantic_costmap
 from riskmap.costmap.params import (
     DEFAULT_CLASS,
+    MAX_RAYS,
     CostmapParamError,
     CostmapParams,
     check_class_name,
     valid_class_names,
 )
 from riskmap.costmap.tracker import HumanTracker
-from riskmap.costmap.types import Detection, Human, check_detections, people_of
+from riskmap.costmap.types import Detection, Human
 
 
 class FusionError(CostmapError):
@@ -83,47 +82,6 @@ class FusionUpdate:
     def bounds(self) -> Box | None:
         """The union of the windows, or None when nothing was recomputed."""
         return union(self.windows) if self.windows else None
-
-
-@dataclass(frozen=True)
-class FrameObservation:
-    """One RGB-D frame's input to :meth:`FusedCostmap.update`: labelled points (N, 2, world
-    m) per safety class (None: no class), the sensor's floor position (m), the depth rays'
-    endpoints (M, 2, m), the people's positions (P, 2, m) and every obstacle point (K, 2, m)
-    of the frame."""
-
-    points: dict[str | None, np.ndarray]
-    sensor_xy: tuple[float, float]
-    ray_ends_xy: np.ndarray
-    humans: np.ndarray
-    obstacles: np.ndarray | None = None
-
-
-def frame_observation(detections: list[Detection], depth: np.ndarray, camera: Camera,
-                      params: CostmapParams, max_rays: int = 20000) -> FrameObservation:
-    """The fusion input of one frame.
-
-    Obstacle points: every valid-depth pixel in the height band; labelled points: those each
-    detection labels (``params.labels``, as single-frame costmaps); people: the centroid of
-    each human instance's labelled points. Rays: at most
-    ``max_rays`` valid-depth pixels (evenly spread), floor points included (they are the
-    evidence of free floor), points above ``max_height`` left out (projected to the floor,
-    a ray to the ceiling would clear the cells under it).
-    """
-    depth = check_depth(depth)
-    check_detections(detections, depth)
-    # One numba pass each (frame_points, ray_points): a tenth of the time of backproject on a
-    # 640 x 480 frame.
-    fp = frame_points(detections, depth, camera, params)
-    points: dict[str | None, list[np.ndarray]] = {}
-    for safety, pts in fp.labelled:
-        points.setdefault(safety, []).append(pts[:, :2])
-    rays = ray_points(camera, depth, max_rays, params.max_height)[:, :2]
-    people = people_of(fp.labelled, params)
-    return FrameObservation({k: np.concatenate(v) for k, v in points.items()},
-                            (float(camera.position[0]), float(camera.position[1])), rays,
-                            np.array([(h.x, h.y) for h in people], np.float64).reshape(-1, 2),
-                            fp.obstacles[:, :2])
 
 
 def _xy_array(value, where: str) -> np.ndarray:
@@ -159,25 +117,18 @@ class FusedCostmap:
 
     def __init__(self, params: CostmapParams, grid: GridSpec, *, rolling: bool = False,
                  tracker: HumanTracker | None = None):
-        try:
-            check_plugins(params)
-        except CostmapParamError as e:
-            raise FusionError(str(e)) from None
         self.params = params
         self.rolling = rolling
         self.grid = grid
         self._anchor = (grid.origin_x, grid.origin_y)
         self._offset = (0, 0)  # (rows, cols) of the window's cell (0, 0) from the anchor
-        self.names = valid_class_names()
-        if len(self.names) > 8:
-            raise FusionError(f"at most 8 obstacle classes fit a uint8 layer grid, got "
-                              f"{self.names}")
+        self.names = valid_class_names()  # at most MAX_CLASSES: CostmapParams checks
         human = params.classes[params.social.human_class].persistence_s
         self.tracker = (HumanTracker(max_missed=None, max_age_s=human) if tracker is None
                         else tracker)
         self.obstacle = ObstacleLayer(params, grid, track_unknown=params.track_unknown)
-        self.layers = semantic_layers(params, self.obstacle, grid, tracker=self.tracker)
-        self.classic_layers = classic_layers(params, self.obstacle)
+        self.layers = build_layers(params, self.obstacle, grid, tracker=self.tracker)
+        self.classic_layers = build_layers(params, self.obstacle, grid, map="classic")
         self._social = layer_of(self.layers, SocialLayer)
         # Each layer updates once per update, the shared obstacle layer first.
         self._updating = list({id(la): la for la in [*self.layers, *self.classic_layers]
@@ -295,9 +246,10 @@ class FusedCostmap:
         return geometry[near]
 
     def update_frame(self, detections: list[Detection], depth: np.ndarray, camera: Camera,
-                     t_s: float, robot_pose=None, max_rays: int = 20000) -> FusionUpdate:
-        """:meth:`update` with one RGB-D frame's detections (see :func:`frame_observation`)."""
-        obs = frame_observation(detections, depth, camera, self.params, max_rays)
+                     t_s: float, robot_pose=None, max_rays: int = MAX_RAYS) -> FusionUpdate:
+        """:meth:`update` with one RGB-D frame's detections: the frame's points and at most
+        ``max_rays`` depth rays (:func:`~riskmap.costmap.labels.observe`)."""
+        obs = observe(detections, depth, camera, self.params, max_rays)
         return self.update(obs.points, obs.sensor_xy, obs.ray_ends_xy, t_s, robot_pose,
                            obs.humans, obs.obstacles)
 

@@ -73,6 +73,11 @@ def load_camera(path: str | os.PathLike) -> Camera:
     return Camera(w, h, K, T)
 
 
+# Windows (boxes) are cells ``(row0, row1, col0, col1)``, half-open, of one grid: Nav2's
+# update bounds in cells.
+Box = tuple[int, int, int, int]
+
+
 @dataclass(frozen=True)
 class GridSpec:
     """A map grid: ``width`` x ``height`` cells of ``resolution`` m, origin (m) as costmap_2d."""
@@ -105,23 +110,70 @@ class GridSpec:
         return cls(int(round(size_x / resolution)), int(round(size_y / resolution)),
                    resolution, float(x0), float(y0))
 
-    def world_to_cell(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(row, col) int arrays of world points (m); points outside give indices out of range."""
-        col = np.floor((np.asarray(x) - self.origin_x) / self.resolution).astype(np.int64)
-        row = np.floor((np.asarray(y) - self.origin_y) / self.resolution).astype(np.int64)
-        return row, col
+    def cell_coords(self, x, y) -> tuple[np.ndarray, np.ndarray]:
+        """(row, col) of world points (m) as float cells from the origin: cell (r, c) spans
+        [r, r + 1) x [c, c + 1); the ray tracer's coordinates, floored by :meth:`world_to_cell`."""
+        return ((np.asarray(y) - self.origin_y) / self.resolution,
+                (np.asarray(x) - self.origin_x) / self.resolution)
 
-    def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
-        """World x of each column centre and y of each row centre (m)."""
-        xs = self.origin_x + (np.arange(self.width) + 0.5) * self.resolution
-        ys = self.origin_y + (np.arange(self.height) + 0.5) * self.resolution
+    def world_to_cell(self, x, y) -> tuple[np.ndarray, np.ndarray]:
+        """(row, col) int arrays of world points (m); points outside give indices out of range."""
+        row, col = self.cell_coords(x, y)
+        return np.floor(row).astype(np.int64), np.floor(col).astype(np.int64)
+
+    def contains(self, row, col) -> np.ndarray:
+        """Bool: cells (row, col) lie on the grid."""
+        row, col = np.asarray(row), np.asarray(col)
+        return (row >= 0) & (row < self.height) & (col >= 0) & (col < self.width)
+
+    def cells_of(self, xy) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(row, col, inside) of world points ``xy`` (N, >=2, m): int64 cells (out of range
+        for points off the grid) and bool, the point's cell lies on the grid."""
+        xy = np.asarray(xy, np.float64)
+        if xy.ndim != 2:
+            xy = xy.reshape(-1, 2)
+        row, col = self.world_to_cell(xy[:, 0], xy[:, 1])
+        return row, col, self.contains(row, col)
+
+    def flat_cells(self, xy) -> np.ndarray:
+        """Flat indices (row · width + col, int64, in order, repeats kept) of the cells of the
+        world points ``xy`` (N, >=2, m) on the grid; points off it are dropped."""
+        row, col, ok = self.cells_of(xy)
+        return row[ok] * self.width + col[ok]
+
+    def window(self, x0: float, y0: float, x1: float, y1: float) -> Box:
+        """The box of cells from the cell of world (x0, y0) to that of (x1, y1) (m, x0 <= x1,
+        y0 <= y1), both included, clipped to the grid; empty (row0 >= row1 or col0 >= col1)
+        when the rectangle misses it."""
+        r0, c0 = self.world_to_cell(x0, y0)
+        r1, c1 = self.world_to_cell(x1, y1)
+        return (max(0, int(r0)), min(self.height, int(r1) + 1),
+                max(0, int(c0)), min(self.width, int(c1) + 1))
+
+    def cell_centres(self, box: Box | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """World x of each column centre and y of each row centre (m), of ``box``'s columns
+        and rows (default: the whole grid)."""
+        r0, r1, c0, c1 = whole(self) if box is None else box
+        xs = self.origin_x + (np.arange(c0, c1) + 0.5) * self.resolution
+        ys = self.origin_y + (np.arange(r0, r1) + 0.5) * self.resolution
         return xs, ys
+
+    def centre_xy(self, row, col) -> tuple[np.ndarray, np.ndarray]:
+        """World (x, y) (m) of the centres of cells (row, col) (ints or int arrays)."""
+        return (self.origin_x + (np.asarray(col) + 0.5) * self.resolution,
+                self.origin_y + (np.asarray(row) + 0.5) * self.resolution)
+
+    def box_extent(self, box: Box) -> tuple[float, float, float, float]:
+        """(x0, x1, y0, y1) in metres of the cells of ``box``, for ``imshow(origin='lower')``."""
+        r0, r1, c0, c1 = box
+        res = self.resolution
+        return (self.origin_x + c0 * res, self.origin_x + c1 * res,
+                self.origin_y + r0 * res, self.origin_y + r1 * res)
 
     @property
     def extent(self) -> tuple[float, float, float, float]:
         """(x0, x1, y0, y1) in metres, for matplotlib's ``imshow(origin='lower')``."""
-        return (self.origin_x, self.origin_x + self.width * self.resolution,
-                self.origin_y, self.origin_y + self.height * self.resolution)
+        return self.box_extent(whole(self))
 
 
 def check_depth(depth: np.ndarray, where: str = "depth") -> np.ndarray:
@@ -136,6 +188,7 @@ def check_depth(depth: np.ndarray, where: str = "depth") -> np.ndarray:
 
 
 def valid_depth(depth: np.ndarray) -> np.ndarray:
+    """Bool (H, W): the pixels with a depth reading (finite, > 0)."""
     return np.isfinite(depth) & (depth > 0)
 
 
@@ -153,9 +206,47 @@ def check_sizes(camera: Camera, depth: np.ndarray, pixels: np.ndarray | None = N
         )
 
 
+@njit(cache=True, nogil=True)
+def _is_reading(z) -> bool:
+    """A depth reading: finite and > 0 (NaN fails both)."""
+    return z > 0.0 and z < np.inf
+
+
+def pinhole(camera: Camera) -> tuple[float, ...]:
+    """The camera as :func:`pixel_to_world` takes it: (cx, fx, cy, fy) of K, then the top
+    three rows of world_from_camera, row by row (16 floats; a tuple, so that a kernel's call
+    passes no array)."""
+    K, T = camera.K, camera.world_from_camera
+    return (float(K[0, 2]), float(K[0, 0]), float(K[1, 2]), float(K[1, 1]),
+            *(float(t) for t in T[:3].ravel()))
+
+
+# Every kernel that calls pixel_to_world lives in this file: numba's cache of a compiled kernel
+# is keyed by its own file alone, so a caller elsewhere would keep an edited kernel's old code.
+@njit(cache=True, nogil=True)
+def pixel_to_world(P, u, v, z):
+    """World point (x, y, z) (m) of pixel (u, v) at planar depth ``z`` (m), camera ``P`` =
+    :func:`pinhole`: the one pinhole back-projection, which every kernel that projects
+    pixels calls. The operations' order is fixed (the golden costmaps depend on it):
+    ``xc = (u - cx) / fx · z``, then ``T[a, 0]·xc + T[a, 1]·yc + T[a, 2]·z + T[a, 3]``."""
+    xc = (u - P[0]) / P[1] * z
+    yc = (v - P[2]) / P[3] * z
+    return (P[4] * xc + P[5] * yc + P[6] * z + P[7],
+            P[8] * xc + P[9] * yc + P[10] * z + P[11],
+            P[12] * xc + P[13] * yc + P[14] * z + P[15])
+
+
+@njit(cache=True, nogil=True)
+def _project_pixels(v, u, z, P, out):
+    """out[i] = world point of pixel (u[i], v[i]) at depth z[i] (m)."""
+    for i in range(v.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = pixel_to_world(P, u[i], v[i], z[i])
+
+
 def backproject(camera: Camera, depth: np.ndarray, pixels: np.ndarray | None = None
                 ) -> np.ndarray:
-    """World points (N, 3) in metres of the valid-depth pixels selected by bool ``pixels``.
+    """World points (N, 3) in metres of the valid-depth pixels selected by bool ``pixels``,
+    in row-major pixel order.
 
     ``pixels`` (H, W) bool, or None for every pixel; invalid depth is skipped.
     """
@@ -164,13 +255,38 @@ def backproject(camera: Camera, depth: np.ndarray, pixels: np.ndarray | None = N
     if pixels is not None:
         sel &= pixels
     v, u = np.nonzero(sel)
-    z = depth[v, u].astype(np.float64)
-    K = camera.K
-    xc = (u - K[0, 2]) / K[0, 0] * z
-    yc = (v - K[1, 2]) / K[1, 1] * z
-    T = camera.world_from_camera
-    pts = np.stack([xc, yc, z], axis=1) @ T[:3, :3].T + T[:3, 3]
-    return pts
+    out = np.empty((len(v), 3), np.float64)
+    _project_pixels(v, u, depth[v, u].astype(np.float64), pinhole(camera), out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _project_band(depth, P, zmin, zmax, xyz, band):
+    """xyz[v, u] = world point (m) of each valid-depth pixel; band = its z in [zmin, zmax]."""
+    for v in range(depth.shape[0]):
+        for u in range(depth.shape[1]):
+            z = np.float64(depth[v, u])
+            if not _is_reading(z):
+                continue
+            x, y, zw = pixel_to_world(P, u, v, z)
+            xyz[v, u, 0] = x
+            xyz[v, u, 1] = y
+            xyz[v, u, 2] = zw
+            band[v, u] = zmin <= zw <= zmax
+
+
+def project_image(camera: Camera, depth: np.ndarray, min_height: float, max_height: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Every pixel in one pass: world points (H, W, 3, m; undefined where depth has no
+    reading) and bool (H, W), the pixel has a reading whose world z lies in [min_height,
+    max_height] (m). ``xyz[band]`` are :func:`backproject`'s points in the band, in order."""
+    depth = np.ascontiguousarray(depth, dtype=np.float32)
+    check_sizes(camera, depth)
+    h, w = depth.shape
+    xyz = np.empty((h, w, 3), np.float64)
+    band = np.zeros((h, w), np.bool_)
+    _project_band(depth, pinhole(camera), float(min_height), float(max_height), xyz, band)
+    return xyz, band
 
 
 def points_in_band(points: np.ndarray, min_height: float, max_height: float) -> np.ndarray:
@@ -185,30 +301,9 @@ def mark_cells(grid: GridSpec, xy: np.ndarray, out: np.ndarray | None = None,
     if out is None:
         out = np.zeros(grid.shape, dtype=np.uint8)
     if len(xy):
-        row, col = grid.world_to_cell(xy[:, 0], xy[:, 1])
-        ok = (row >= 0) & (row < grid.height) & (col >= 0) & (col < grid.width)
+        row, col, ok = grid.cells_of(xy)
         out[row[ok], col[ok]] |= np.uint8(value)
     return out
-
-
-def ray_pixels(depth: np.ndarray, max_rays: int) -> np.ndarray:
-    """Bool (H, W): at most ``max_rays`` valid-depth pixels, evenly spread in row-major order."""
-    v, u = np.nonzero(valid_depth(depth))
-    if len(v) > max_rays:
-        keep = np.linspace(0, len(v) - 1, max_rays).astype(np.int64)
-        v, u = v[keep], u[keep]
-    sel = np.zeros(depth.shape, dtype=bool)
-    sel[v, u] = True
-    return sel
-
-
-@njit(cache=True, nogil=True)
-def _to_world(T, K, u, v, z, out, n):
-    """out[n] = world point (m) of pixel (u, v) at planar depth z (m)."""
-    xc = (u - K[0, 2]) / K[0, 0] * z
-    yc = (v - K[1, 2]) / K[1, 1] * z
-    for a in range(3):
-        out[n, a] = T[a, 0] * xc + T[a, 1] * yc + T[a, 2] * z + T[a, 3]
 
 
 @njit(cache=True, nogil=True)
@@ -216,13 +311,12 @@ def _count_valid(depth):
     n = 0
     for v in range(depth.shape[0]):
         for u in range(depth.shape[1]):
-            z = depth[v, u]
-            n += z > 0.0 and z < np.inf
+            n += _is_reading(depth[v, u])
     return n
 
 
 @njit(cache=True, nogil=True)
-def _project_picked(depth, keep, K, T, zmax, out):
+def _project_picked(depth, keep, P, zmax, out):
     """World points of the valid-depth pixels whose row-major rank among them is in the
     sorted ``keep``, with z <= zmax; count."""
     n = 0
@@ -233,30 +327,30 @@ def _project_picked(depth, keep, K, T, zmax, out):
             if p == keep.shape[0]:
                 return n
             z = np.float64(depth[v, u])
-            if not (z > 0.0 and z < np.inf):
+            if not _is_reading(z):
                 continue
             if rank == keep[p]:
                 p += 1
-                _to_world(T, K, u, v, z, out, n)
+                out[n, 0], out[n, 1], out[n, 2] = pixel_to_world(P, u, v, z)
                 if out[n, 2] <= zmax:
                     n += 1
             rank += 1
     return n
 
 
-def ray_points(camera: Camera, depth: np.ndarray, max_rays: int, max_height: float
-               ) -> np.ndarray:
-    """World points (N, 3, m) of the pixels :func:`ray_pixels` picks, those above
-    ``max_height`` m left out; in one pass."""
+def ray_points(camera: Camera, depth: np.ndarray, max_rays: int,
+               max_height: float = math.inf) -> np.ndarray:
+    """World points (N, 3, m) of the depth rays: at most ``max_rays`` valid-depth pixels,
+    evenly spread over them in row-major order, those above ``max_height`` m left out; in one
+    pass."""
     depth = np.ascontiguousarray(depth, dtype=np.float32)
     check_sizes(camera, depth)
     valid = _count_valid(depth)
-    # ray_pixels' pick: evenly spread over the valid pixels in row-major order
+    # Row-major ranks among the valid pixels, evenly spread.
     keep = (np.linspace(0, valid - 1, max_rays).astype(np.int64) if valid > max_rays
             else np.arange(valid, dtype=np.int64))
     out = np.empty((len(keep), 3), np.float64)
-    n = _project_picked(depth, keep, camera.K, camera.world_from_camera, float(max_height),
-                        out)
+    n = _project_picked(depth, keep, pinhole(camera), float(max_height), out)
     return out[:n]
 
 
@@ -265,12 +359,19 @@ def observed_cells(grid: GridSpec, camera: Camera, depth: np.ndarray, max_rays: 
     """Bool grid of cells some depth ray saw: the cells with a reading, and those before it.
 
     A polar form of costmap_2d's ray-trace clearing on the floor plane: the readings (at most
-    ``max_rays`` valid pixels, evenly spread) are binned by bearing from the camera, bins about
-    one cell wide at the farthest reading (each takes the farthest reading within two bins); a
-    cell is seen when its centre is at most one cell farther from the camera than its bin's
-    reach.
+    ``max_rays`` valid pixels, evenly spread: :func:`ray_points`) are binned by bearing from
+    the camera, bins about one cell wide at the farthest reading (each takes the farthest
+    reading within two bins); a cell is seen when its centre is at most one cell farther from
+    the camera than its bin's reach.
+
+    The single frame's known space. The fused map walks every ray instead
+    (:func:`riskmap.costmap.raytrace.crossed_cells`, costmap_2d's exact clearing, cut at
+    ``raytrace_max_range``): one image's rays fan out and leave gaps between them at range
+    that only later frames fill, so this form closes the gaps by bearing and has no range cut,
+    and it costs one pass over the cells in reach, not one walk per ray. The two give
+    different cells; the single-frame costmaps (golden) are this one's.
     """
-    pts = backproject(camera, depth, ray_pixels(depth, max_rays))
+    pts = ray_points(camera, depth, max_rays)
     seen = np.zeros(grid.shape, dtype=bool)
     if not len(pts):
         return seen
@@ -285,31 +386,21 @@ def observed_cells(grid: GridSpec, camera: Camera, depth: np.ndarray, max_rays: 
     np.maximum.at(reach, bins, rng)
     # Readings sparser than the bins leave bins empty or short of the true reach: each bin
     # takes the farthest reading within two bins either side.
-
     reach = maximum_filter1d(reach, size=5, mode="wrap")
     # Only cells within the readings' reach of the camera can be seen.
-    row_lo, col_lo = grid.world_to_cell(np.array(cx - far), np.array(cy - far))
-    row_hi, col_hi = grid.world_to_cell(np.array(cx + far), np.array(cy + far))
-    r0, r1 = max(0, int(row_lo)), min(grid.height, int(row_hi) + 1)
-    c0, c1 = max(0, int(col_lo)), min(grid.width, int(col_hi) + 1)
-    if r0 < r1 and c0 < c1:
-        xs, ys = grid.cell_centres()
-        gx = xs[c0:c1][None, :] - cx
-        gy = ys[r0:r1][:, None] - cy
+    box = grid.window(cx - far, cy - far, cx + far, cy + far)
+    if area(box):
+        xs, ys = grid.cell_centres(box)
+        gx = xs[None, :] - cx
+        gy = ys[:, None] - cy
         cb = (np.floor((np.arctan2(gy, gx) + np.pi) * to_bin).astype(np.int64)) % nbins
-        seen[r0:r1, c0:c1] = np.hypot(gx, gy) <= reach[cb] + grid.resolution
-    row, col = grid.world_to_cell(pts[:, 0], pts[:, 1])
-    ok = (row >= 0) & (row < grid.height) & (col >= 0) & (col < grid.width)
+        seen[box[0]:box[1], box[2]:box[3]] = np.hypot(gx, gy) <= reach[cb] + grid.resolution
+    row, col, ok = grid.cells_of(pts)
     seen[row[ok], col[ok]] = True
     return seen
 
 
 # ---------------------------------------------------------------------------- windows
-# Windows (boxes) are cells ``(row0, row1, col0, col1)``, half-open, of one grid: Nav2's
-# update bounds in cells.
-
-Box = tuple[int, int, int, int]
-
 
 def whole(grid: GridSpec) -> Box:
     return (0, grid.height, 0, grid.width)

@@ -21,6 +21,10 @@ labels of classes whose margin is at least ``default``'s (inflation radius); a c
 narrower margin (static) labels its mask pixels only, so a loose box never shrinks the margin
 of a neighbouring obstacle that the detector missed (``labels.narrow_from_box`` lifts that
 rule: racks with empty masks then get their static margin from their box).
+
+:func:`observe` is the one preprocessing of a frame, for single-frame costmaps and the fused
+map alike: checks, the projection of every pixel (one numba pass), the labels, the people and,
+for the fused map, the depth rays.
 """
 
 from __future__ import annotations
@@ -29,10 +33,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numba import njit
 
-from riskmap.costmap.geometry import Camera, check_sizes
-from riskmap.costmap.params import DEFAULT_CLASS, LabelParams
+from riskmap.costmap.geometry import Camera, check_depth, project_image, ray_points
+from riskmap.costmap.params import DEFAULT_CLASS, CostmapParams, LabelParams
+from riskmap.costmap.types import Detection, Human, check_detections, people_of
 
 
 def mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
@@ -80,46 +84,51 @@ def label_pixels(mask: np.ndarray, box, depth: np.ndarray, labels: LabelParams,
     return out
 
 
-@njit(cache=True, nogil=True)
-def _project_band(depth, K, T, zmin, zmax, xyz, band):
-    """xyz[v, u] = world point (m) of each valid-depth pixel; band = in [zmin, zmax]."""
-    for v in range(depth.shape[0]):
-        for u in range(depth.shape[1]):
-            z = np.float64(depth[v, u])
-            if not (z > 0.0 and z < np.inf):  # NaN fails both
-                continue
-            xc = (u - K[0, 2]) / K[0, 0] * z
-            yc = (v - K[1, 2]) / K[1, 1] * z
-            for a in range(3):
-                xyz[v, u, a] = T[a, 0] * xc + T[a, 1] * yc + T[a, 2] * z + T[a, 3]
-            band[v, u] = zmin <= xyz[v, u, 2] <= zmax
-
-
 @dataclass(frozen=True)
-class FramePoints:
-    """A frame's obstacle points and their labels (world m, (N, 3)).
+class Observation:
+    """One RGB-D frame's input to a costmap (world metres): what :func:`observe` makes of it.
 
-    ``obstacles``: every valid depth point in the height band; ``labelled``: per detection
-    (in order) its safety class (None: none) and the obstacle points it labels.
+    ``obstacles`` (K, 3): every valid-depth point in the height band; ``labelled``: per
+    detection (in order) its safety class (None: none) and the obstacle points (N, 3) it
+    labels; ``humans``: one person (no motion) at the centroid of each human instance's
+    labelled points; ``sensor_xy``: the camera's floor position; ``ray_ends_xy`` (M, 2): the
+    depth rays' endpoints, None when no rays were asked for.
     """
 
     obstacles: np.ndarray
     labelled: list[tuple[str | None, np.ndarray]]
+    humans: list[Human]
+    sensor_xy: tuple[float, float]
+    ray_ends_xy: np.ndarray | None = None
+
+    @property
+    def points(self) -> dict[str | None, np.ndarray]:
+        """The labelled points (N, 2) per safety class (None: no class), the fused map's
+        ``points``."""
+        out: dict[str | None, list[np.ndarray]] = {}
+        for safety, pts in self.labelled:
+            out.setdefault(safety, []).append(pts[:, :2])
+        return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def frame_points(detections, depth: np.ndarray, camera: Camera, params) -> FramePoints:
-    """Obstacle points of one frame and the points each of ``detections`` labels.
+def observe(detections: list[Detection], depth: np.ndarray, camera: Camera,
+            params: CostmapParams, max_rays: int | None = None) -> Observation:
+    """The one preprocessing of an RGB-D frame, for single-frame costmaps and the fused map.
 
-    ``depth`` (H, W) planar metres as float32, checked; ``params``: CostmapParams (height
-    band and ``labels``). Points are in row-major pixel order, as :func:`backproject`'s.
+    ``depth`` (H, W) planar metres (checked: 2D, some valid pixel, the camera's size, the
+    detections' masks' size and classes). Obstacle points: every valid-depth pixel in the
+    height band; labelled points: those each detection labels (``params.labels``); points in
+    row-major pixel order, as :func:`~riskmap.costmap.geometry.backproject`'s. Rays (with
+    ``max_rays``, e.g. :data:`~riskmap.costmap.params.MAX_RAYS`): at most ``max_rays``
+    valid-depth pixels, evenly spread, floor points included (they are the evidence of free
+    floor), points above ``max_height`` left out (projected to the floor, a ray to the ceiling
+    would clear the cells under it).
     """
-    depth = np.ascontiguousarray(depth, dtype=np.float32)
-    check_sizes(camera, depth)
-    h, w = depth.shape
-    xyz = np.empty((h, w, 3), np.float64)
-    band = np.zeros((h, w), np.bool_)
-    _project_band(depth, camera.K, camera.world_from_camera, float(params.min_height),
-                  float(params.max_height), xyz, band)
+    depth = np.ascontiguousarray(check_depth(depth))
+    check_detections(detections, depth)
+    # One numba pass over the pixels (and one over the rays): every point projected once,
+    # labels pick theirs by pixel.
+    xyz, band = project_image(camera, depth, params.min_height, params.max_height)
     labelled = []
     floor = params.classes[DEFAULT_CLASS].inflation_radius
     for det in detections:
@@ -127,4 +136,7 @@ def frame_points(detections, depth: np.ndarray, camera: Camera, params) -> Frame
                 or params.inflation(det.safety).inflation_radius >= floor)
         sel = label_pixels(det.mask, det.box, depth, params.labels, grow) & band
         labelled.append((det.safety, xyz[sel]))
-    return FramePoints(xyz[band], labelled)
+    rays = (None if max_rays is None
+            else ray_points(camera, depth, max_rays, params.max_height)[:, :2])
+    sensor = (float(camera.position[0]), float(camera.position[1]))
+    return Observation(xyz[band], labelled, people_of(labelled, params), sensor, rays)

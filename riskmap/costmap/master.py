@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from riskmap.costmap.geometry import Box, whole
-from riskmap.costmap.layers import classic_layers, semantic_layers
+from riskmap.costmap.layers import build_layers
 from riskmap.costmap.layers.base import Layer
 from riskmap.costmap.layers.obstacle import ObstacleGrid, ObstacleLayer
 from riskmap.costmap.params import CostmapParams
@@ -46,15 +46,17 @@ def semantic_costmap(obstacles: ObstacleGrid, params: CostmapParams, humans=(),
     """
     method = "scipy" if reference else method
     obstacle = ObstacleLayer.of(obstacles, params, unknown)
-    return _master(semantic_layers(params, obstacle, obstacles.grid, method=method,
-                                   humans=humans))
+    return _master(build_layers(params, obstacle, obstacles.grid, method=method,
+                                humans=humans))
 
 
 def classic_costmap(obstacles: ObstacleGrid, params: CostmapParams,
                     unknown: np.ndarray | None = None, reference: bool = False) -> np.ndarray:
-    """The classic costmap: every obstacle inflated with ``params.classic``, no classes."""
+    """The classic costmap (``params.classic_plugins``): every obstacle inflated with
+    ``params.classic``, no classes."""
     obstacle = ObstacleLayer.of(obstacles, params, unknown)
-    return _master(classic_layers(params, obstacle, "scipy" if reference else "fast"))
+    return _master(build_layers(params, obstacle, obstacles.grid, map="classic",
+                                method="scipy" if reference else "fast"))
 
 
 def combine(layers: Sequence[Layer], master: np.ndarray, box: Box) -> None:

@@ -1,15 +1,21 @@
-"""Costmap parameters: per-safety-class inflation, the robot, the height band, social costs.
+"""Costmap parameters, and their one front door.
 
 Units: metres, metres per second, cost values 0..255 (costmap_2d convention). The class
 names are the safety classes of the class table (``datasets/classes.csv``) plus
-``default``, the margin of obstacles that have no class (e.g. laser points). Parameters
-come from the dataclass defaults, a YAML file (:func:`load_params`) and
-``CLASS.KEY=VALUE`` overrides (:func:`apply_overrides`), in that order.
+``default``, the margin of obstacles that have no class (e.g. laser points).
+
+:func:`load_params` is the one way in: it parses a file once (the project's YAML, or a Nav2
+parameter file written by ``tools/costmap.py --nav2-params``, told apart by
+``ros__parameters``) into a mapping, applies ``CLASS.KEY=VALUE`` overrides (``--set``) to that
+mapping, and builds :class:`CostmapParams` once; building checks everything, the ``plugins``
+lists and each listed layer's own section included (:mod:`riskmap.costmap.registry` finds the
+layer classes). Every default is written once, here.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +24,7 @@ import yaml
 
 from riskmap.classes import SAFETY, load_class_table
 from riskmap.costmap.errors import CostmapError
+from riskmap.costmap.registry import LayerLookupError, layer_class
 
 DEFAULT_CLASS = "default"
 
@@ -50,8 +57,11 @@ MAX_RAYS = 20000
 DEFAULT_MARGIN = (1.0, 3.0)
 
 
-# The layers of the semantic map, in order (riskmap.costmap.layers; Nav2's ``plugins:``).
+# The layers of the semantic and the classic map, in order (Nav2's ``plugins:``).
 DEFAULT_PLUGINS = ("obstacle", "inflation", "social", "unknown")
+CLASSIC_PLUGINS = ("obstacle", "inflation", "unknown")
+# At most this many obstacle classes (safety classes + default) fit the uint8 label grids.
+MAX_CLASSES = 8
 
 
 class CostmapParamError(CostmapError):
@@ -203,10 +213,13 @@ class CostmapParams:
     raytrace_max_range: float = 3.0
     labels: LabelParams = LabelParams()
     plugins: tuple[str, ...] = DEFAULT_PLUGINS
+    classic_plugins: tuple[str, ...] = CLASSIC_PLUGINS
     plugin_params: dict = field(default_factory=dict)
+    plugin_paths: dict = field(default_factory=dict)
 
     def __post_init__(self):
         valid = valid_class_names()
+        check_class_count(valid)
         for name in self.classes:
             check_class_name(name)
         missing = [n for n in valid if n not in self.classes]
@@ -221,14 +234,7 @@ class CostmapParams:
                 "layer does (until a ray clears them); set classic.persistence_s instead")
         self.social.check()
         self.labels.check()
-        if (not isinstance(self.plugins, tuple) or not self.plugins
-                or not all(isinstance(n, str) and n for n in self.plugins)):
-            raise CostmapParamError(f"plugins must be a non-empty list of layer names, got "
-                                    f"{self.plugins!r}")
-        stray = [n for n in self.plugin_params if n not in self.plugins]
-        if stray:
-            raise CostmapParamError(f"parameters for layer(s) {', '.join(stray)} that plugins "
-                                    f"({', '.join(self.plugins)}) does not list")
+        self._check_plugins()
         if self.inscribed_radius < 0:
             raise CostmapParamError(f"inscribed_radius must be >= 0, got {self.inscribed_radius}")
         if not (self.obstacle_max_range > 0 and self.raytrace_max_range > 0):
@@ -240,6 +246,55 @@ class CostmapParams:
             raise CostmapParamError(
                 f"min_height ({self.min_height}) must be below max_height ({self.max_height})"
             )
+
+    def _check_plugins(self) -> None:
+        """Both ``plugins`` lists name layers once each, in the order they declare
+        (:attr:`~riskmap.costmap.layers.base.Layer.order`); every listed layer's own section is
+        parsed (once) by the layer's ``Params``; no section for a layer not listed."""
+        for key in ("plugins", "classic_plugins"):
+            names = getattr(self, key)
+            if (not isinstance(names, tuple) or not names
+                    or not all(isinstance(n, str) and n for n in names)):
+                raise CostmapParamError(f"{key} must be a non-empty list of layer names, got "
+                                        f"{names!r}")
+        listed = (*self.plugins, *self.classic_plugins)
+        stray = [n for n in (*self.plugin_params, *self.plugin_paths) if n not in listed]
+        if stray:
+            raise CostmapParamError(f"parameters for layer(s) {', '.join(sorted(set(stray)))} "
+                                    f"that plugins ({', '.join(self.plugins)}) does not list")
+        sections = dict(self.plugin_params)
+        for key in ("plugins", "classic_plugins"):
+            names = getattr(self, key)
+            dup = sorted({n for n in names if names.count(n) > 1})
+            if dup:
+                raise CostmapParamError(f"{key}: {', '.join(dup)} listed more than once")
+            for i, n in enumerate(names):
+                cls = self.layer(n)
+                if cls.order == "first" and i != 0:
+                    raise CostmapParamError(f"{key}: {n} must come first (every other layer "
+                                            f"reads its cells), got {', '.join(names)}")
+                if cls.order == "last" and i != len(names) - 1:
+                    raise CostmapParamError(f"{key}: {n} must come last (it overrides the "
+                                            f"layers before it), got {', '.join(names)}")
+                spec = sections.get(n)
+                if cls.Params is None:
+                    if spec:
+                        raise CostmapParamError(f"{n}: layer {n!r} takes no parameters of its "
+                                                f"own, got {', '.join(spec)}")
+                elif not isinstance(spec, cls.Params):
+                    sections[n] = parse_section(cls.Params, spec or {}, n)
+        object.__setattr__(self, "plugin_params", sections)
+
+    def layer(self, name: str) -> type:
+        """The layer class that ``name`` in a ``plugins`` list picks."""
+        try:
+            return layer_class(name, self.plugin_paths.get(name))
+        except LayerLookupError as e:
+            raise CostmapParamError(f"plugins: {e}") from None
+
+    def section(self, name: str):
+        """The parsed own section of layer ``name`` (its ``Params`` object), or None."""
+        return self.plugin_params.get(name)
 
     def inflation(self, class_name: str | None) -> Inflation:
         """The inflation of a safety class; ``None`` (no class) gets ``default``."""
@@ -256,7 +311,27 @@ class CostmapParams:
         return max(i.inflation_radius for i in self.classes.values())
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The parameters as the project's YAML mapping (what :func:`load_params` reads back
+        into equal parameters): plain values, each layer's section under its name."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+               if f.name not in ("plugin_params", "plugin_paths")}
+        out = {k: _plain(v) for k, v in out.items()}
+        for name, sec in self.plugin_params.items():
+            out[name] = _plain(sec)
+        for name, path in self.plugin_paths.items():
+            out[name] = {"plugin": path, **out.get(name, {})}
+        return out
+
+
+def _plain(value):
+    """Dataclasses, tuples and mappings as plain YAML values (lists, dicts, floats)."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (tuple, list)):
+        return [_plain(v) for v in value]
+    return value
 
 
 def safety_class_names() -> tuple[str, ...]:
@@ -266,6 +341,15 @@ def safety_class_names() -> tuple[str, ...]:
 
 def valid_class_names() -> tuple[str, ...]:
     return (*safety_class_names(), DEFAULT_CLASS)
+
+
+def check_class_count(names) -> None:
+    """CostmapParamError unless ``names`` (the obstacle classes) fit the uint8 label grids."""
+    if len(names) > MAX_CLASSES:
+        raise CostmapParamError(
+            f"at most {MAX_CLASSES} obstacle classes (safety classes + default) fit a uint8 "
+            f"label grid, got {len(names)}: {', '.join(names)}; merge safety classes in "
+            "datasets/classes.csv")
 
 
 def check_class_name(name: str, where: str = "") -> None:
@@ -279,64 +363,110 @@ def check_class_name(name: str, where: str = "") -> None:
         )
 
 
-def _build(data: dict, where: str) -> CostmapParams:
-    base = CostmapParams()
-    known = {f.name for f in dataclasses.fields(CostmapParams)} - {"plugin_params"}
-    plugins = _plugin_names(data.get("plugins", base.plugins), where)
-    sections = {k: v for k, v in data.items() if k not in known and k in plugins}
-    unknown = [k for k in data if k not in known and k not in sections
-               and k != "plugin_params"]
+SECTIONS = ("classes", "classic", "social", "labels")  # the nested fields of CostmapParams
+
+
+def _field_default(name: str):
+    """The default of CostmapParams' field ``name``, without building a CostmapParams."""
+    f = next(f for f in dataclasses.fields(CostmapParams) if f.name == name)
+    return f.default_factory() if f.default is dataclasses.MISSING else f.default
+
+
+def build_params(data: dict, where: str) -> CostmapParams:
+    """The one build: :class:`CostmapParams` from a parsed mapping (the project's YAML keys;
+    a listed layer's own section under its name, with ``plugin: package.module:Class`` for a
+    layer from outside). Values are cast to the fields' types; every error names ``where``
+    and the key."""
+    if not isinstance(data, dict):
+        raise CostmapParamError(f"{where}: expected a mapping of parameters at the top level, "
+                                f"got {type(data).__name__}")
+    known = {f.name for f in dataclasses.fields(CostmapParams)} - {"plugin_params",
+                                                                   "plugin_paths"}
+    kw = {k: _plugin_names(data[k], f"{where}: {k}")
+          for k in ("plugins", "classic_plugins") if k in data}
+    listed = (*kw.get("plugins", DEFAULT_PLUGINS), *kw.get("classic_plugins", CLASSIC_PLUGINS))
+    unknown = [k for k in data if k not in known and k not in listed]
     if unknown:
         raise CostmapParamError(
-            f"{where}: unknown key(s) {', '.join(unknown)}; valid: {', '.join(sorted(known))}, "
-            "or the name of a layer listed in plugins (its parameters)"
-        )
-    kw = {"plugins": plugins}
-    extra = dict(data.get("plugin_params") or {})
-    for name, spec in sections.items():
-        if spec is not None and not isinstance(spec, dict):
-            raise CostmapParamError(f"{where}: {name}: expected a mapping of the layer's "
-                                    f"parameters, got {spec!r}")
-        extra[name] = dict(spec or {})
-    kw["plugin_params"] = extra
+            f"{where}: unknown key(s) {', '.join(map(str, unknown))}; valid: "
+            f"{', '.join(sorted(known))}, or the name of a layer listed in plugins (its "
+            "parameters)")
+    sections, paths = {}, {}
     for k, v in data.items():
-        if k in ("plugins", "plugin_params") or k in sections:
+        if k in ("plugins", "classic_plugins"):
             continue
-        try:
-            if k == "classes":
-                if not isinstance(v, dict):
-                    raise CostmapParamError(f"{where}: 'classes' must be a mapping")
-                classes = dict(base.classes)
-                for name, spec in v.items():
-                    check_class_name(name, where)
-                    classes[name] = _replace(classes[name], spec, f"{where}: classes.{name}")
-                kw[k] = classes
-            elif k in ("classic", "social", "labels"):
-                kw[k] = _replace(getattr(base, k), v, f"{where}: {k}")
-            else:
-                kw[k] = _coerce(getattr(base, k), v)
-        except (TypeError, ValueError) as e:
-            raise CostmapParamError(f"{where}: bad value for {k!r}: {e}") from None
-    return CostmapParams(**kw)
+        if k not in known:  # a listed layer's own section
+            if v is not None and not isinstance(v, dict):
+                raise CostmapParamError(f"{where}: {k}: expected a mapping of the layer's "
+                                        f"parameters, got {v!r}")
+            spec = dict(v or {})
+            if "plugin" in spec:
+                paths[k] = spec.pop("plugin")
+            sections[k] = spec
+        elif k == "classes":
+            if not isinstance(v, dict):
+                raise CostmapParamError(f"{where}: classes must be a mapping of class name -> "
+                                        f"margin, got {v!r}")
+            classes = _field_default("classes")
+            for name, spec in v.items():
+                check_class_name(name, where)
+                classes[name] = _replace(classes[name], spec, f"{where}: classes.{name}")
+            kw[k] = classes
+        elif k in SECTIONS:
+            kw[k] = _replace(_field_default(k), v, f"{where}: {k}")
+        else:
+            kw[k] = _coerce(_field_default(k), v, f"{where}: {k}")
+    return CostmapParams(**kw, plugin_params=sections, plugin_paths=paths)
+
+
+def parse_section(cls: type, spec, where: str):
+    """A layer's own section: ``cls.parse(spec, where)`` when the ``Params`` class defines
+    one, else ``cls`` with the mapping's keys cast to its fields' types."""
+    try:
+        if hasattr(cls, "parse"):
+            return cls.parse(spec, where)
+        return _replace(cls(), spec, where)
+    except CostmapParamError:
+        raise
+    except (TypeError, ValueError) as e:
+        raise CostmapParamError(str(e)) from None
 
 
 def _plugin_names(value, where: str) -> tuple[str, ...]:
-    """The ``plugins`` list from YAML (a list) or an override (``a,b,c``)."""
+    """A ``plugins`` list from YAML (a list) or an override (``a,b,c``)."""
     if isinstance(value, str):
         value = [v.strip() for v in value.split(",") if v.strip()]
     if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-        raise CostmapParamError(f"{where}: plugins must be a list of layer names, got {value!r}")
+        raise CostmapParamError(f"{where}: expected a list of layer names, got {value!r}")
     return tuple(value)
 
 
-def _coerce(default, value):
+def _coerce(default, value, where: str):
+    """``value`` as the type of ``default``: a bool from true/false, a finite-or-inf float or
+    an int from a number or its text; a mapping or list where a number goes is refused."""
+    if isinstance(value, (dict, list, tuple)) and not isinstance(default, (dict, list, tuple)):
+        raise CostmapParamError(f"{where}: expected {type(default).__name__}, got "
+                                f"{type(value).__name__} {value!r}")
     if isinstance(default, bool):
-        if isinstance(value, str):
-            if value.lower() not in ("true", "false"):
-                raise ValueError(f"{value!r} is not true/false")
+        if isinstance(value, str) and value.lower() in ("true", "false"):
             return value.lower() == "true"
-        return bool(value)
-    return type(default)(value)
+        if isinstance(value, bool):
+            return value
+        raise CostmapParamError(f"{where}: expected true or false, got {value!r}")
+    try:
+        if isinstance(default, float):
+            out = float(value)
+            if math.isnan(out):
+                raise ValueError("NaN")
+            return out
+        if isinstance(default, int):
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError("not a whole number")
+            return int(value)
+        return type(default)(value)
+    except (TypeError, ValueError) as e:
+        raise CostmapParamError(f"{where}: expected {type(default).__name__}, got {value!r} "
+                                f"({e})") from None
 
 
 def _replace(obj, spec, where: str):
@@ -348,62 +478,180 @@ def _replace(obj, spec, where: str):
     names = [f.name for f in dataclasses.fields(obj)]
     bad = [key for key in spec if key not in names]
     if bad:
-        raise CostmapParamError(f"{where}: unknown key(s) {', '.join(bad)}; valid: "
+        raise CostmapParamError(f"{where}: unknown key(s) {', '.join(map(str, bad))}; valid: "
                                 + ", ".join(names))
     try:
-        return dataclasses.replace(obj, **{key: _coerce(getattr(obj, key), val)
+        return dataclasses.replace(obj, **{key: _coerce(getattr(obj, key), val,
+                                                        f"{where}.{key}")
                                            for key, val in spec.items()})
+    except CostmapParamError:
+        raise
     except (TypeError, ValueError) as e:
         raise CostmapParamError(f"{where}: bad value ({e})") from None
 
 
-def load_params(path: str | os.PathLike | None = None) -> CostmapParams:
-    """Parameters from a YAML file (keys as :class:`CostmapParams`), or the defaults."""
-    if path is None:
-        return CostmapParams()
-
+def read_params_file(path: str | os.PathLike) -> dict:
+    """The parameter mapping of a file, parsed once: the project's YAML as it is, a Nav2
+    parameter file (``ros__parameters``) through :func:`nav2_to_dict`."""
     path = Path(path)
     if not path.is_file():
         raise CostmapParamError(f"costmap parameter file {path} not found")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as e:
+        data = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
         raise CostmapParamError(f"{path}: not valid YAML ({e})") from None
+    if data is None:
+        return {}
+    if is_nav2_file(data):
+        return nav2_to_dict(data, str(path))
     if not isinstance(data, dict):
         raise CostmapParamError(f"{path}: expected a mapping of parameters at the top level")
-    return _build(data, str(path))
+    return data
+
+
+def load_params(path: str | os.PathLike | None = None, overrides=()) -> CostmapParams:
+    """The front door: parameters from a file (the project's YAML or a Nav2 file; None: the
+    defaults) with ``overrides`` (``CLASS.KEY=VALUE``, see :func:`merge_overrides`) applied
+    to the parsed mapping, built once."""
+    data = {} if path is None else read_params_file(path)
+    where = "overrides" if path is None else str(path)
+    if overrides:
+        data = merge_overrides(data, overrides)
+        where = f"{where} with overrides" if path is not None else where
+    return build_params(data, where)
 
 
 def apply_overrides(params: CostmapParams, overrides: list[str]) -> CostmapParams:
-    """Apply ``CLASS.KEY=VALUE`` (e.g. ``human.inflation_radius=2.5``) and ``KEY=VALUE``.
+    """``params`` with ``overrides`` applied (for code that holds parameters already)."""
+    return build_params(merge_overrides(params.to_dict(), overrides), "overrides")
+
+
+def merge_overrides(data: dict, overrides) -> dict:
+    """A copy of the parameter mapping ``data`` with ``CLASS.KEY=VALUE`` (e.g.
+    ``human.inflation_radius=2.5``) and ``KEY=VALUE`` set.
 
     ``CLASS`` is a safety class, ``default``, ``classic``, ``social``, ``labels`` or a layer of
     ``plugins`` (its value is read as YAML, e.g. ``keepout.polygons=[[[0,0],[1,0],[1,1]]]``);
-    ``plugins=obstacle,inflation,...`` sets the layer list.
+    ``plugins=obstacle,inflation,...`` sets the layer list. Values stay text for the build to
+    cast (a number, true/false); nothing is built here.
     """
-    data = params.to_dict()
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    fields = {f.name for f in dataclasses.fields(CostmapParams)}
     for item in overrides:
-        key, sep, value = item.partition("=")
-        if not sep:
+        key, sep, value = str(item).partition("=")
+        if not sep or not key:
             raise CostmapParamError(f"override {item!r}: expected KEY=VALUE or CLASS.KEY=VALUE")
-        val = value
         head, dot, sub = key.partition(".")
+        where = f"override {item!r}"
         if not dot:
-            data[head] = val
-        elif head in ("classic", "social", "labels"):
-            _set_field(data[head], sub, val, item)
-        elif head in data["plugin_params"] or head in _plugin_names(data["plugins"], item):
-            # a layer's own parameters: checked by the layer (riskmap.costmap.layers)
-            data["plugin_params"].setdefault(head, {})[sub] = yaml.safe_load(val)
-        else:
-            check_class_name(head, f"override {item!r}")
-            _set_field(data["classes"][head], sub, val, item)
-    return _build(data, "overrides")
+            data[head] = value
+        elif head in SECTIONS[1:]:
+            _set_field(data, head, sub, value, dataclasses.asdict(_field_default(head)), where)
+        elif head in fields:
+            raise CostmapParamError(f"{where}: {head} takes no sub-key; write {head}=VALUE")
+        elif head in valid_class_names():
+            classes = {k: dict(v) for k, v in (data.get("classes") or {}).items()}
+            _set_field(classes, head, sub, value, dataclasses.asdict(Inflation(0.0, 0.0)),
+                       where)
+            data["classes"] = classes
+        else:  # a layer's own section: the layer checks its keys and values
+            listed = (*_plugin_names(data.get("plugins", DEFAULT_PLUGINS), where),
+                      *_plugin_names(data.get("classic_plugins", CLASSIC_PLUGINS), where))
+            if head not in listed:
+                check_class_name(head, f"{where} (nor a layer listed in plugins)")
+            try:
+                parsed = yaml.safe_load(value)
+            except yaml.YAMLError as e:
+                raise CostmapParamError(f"{where}: not valid YAML ({e})") from None
+            section = dict(data.get(head) or {})
+            section[sub] = parsed
+            data[head] = section
+    return data
 
 
-def _set_field(target: dict, key: str, val, item: str) -> None:
-    if key not in target:
-        raise CostmapParamError(
-            f"override {item!r}: unknown key {key!r}; valid: {', '.join(target)}"
-        )
-    target[key] = val
+def _set_field(data: dict, head: str, key: str, value: str, valid: dict, where: str) -> None:
+    if key not in valid:
+        raise CostmapParamError(f"{where}: unknown key {key!r}; valid: {', '.join(valid)}")
+    section = data.get(head)
+    section = dict(section) if isinstance(section, dict) else {}
+    section[key] = value
+    data[head] = section
+
+
+# ---------------------------------------------------------------------------- Nav2 files
+# The names tools/costmap.py --nav2-params writes (riskmap.costmap.io.nav2) and that a Nav2
+# file is read back by.
+
+NAV2_SEMANTIC_NODE, NAV2_CLASSIC_NODE = "semantic_costmap", "classic_costmap"
+# A node no Nav2 process runs: the project's own parameters as one YAML string (a ROS 2
+# parameter may be a string; nested lists such as keep-out polygons may not), so that what
+# Nav2's layers cannot express (persistence, keep-out radius, social costs, label method,
+# keep-out zones, outside layers) survives the round trip.
+NAV2_PROJECT_NODE = "riskmap_costmap"
+NAV2_CONTAINER_PREFIX = "semantic_"  # semantic_<class>: one container layer per class
+
+
+def is_nav2_file(data) -> bool:
+    """Whether a loaded YAML mapping is a Nav2 parameter file (``<node>: ros__parameters``)."""
+    return isinstance(data, dict) and any(
+        isinstance(v, dict) and any(isinstance(w, dict) and "ros__parameters" in w
+                                    for w in v.values())
+        for v in data.values())
+
+
+def nav2_to_dict(data: dict, where: str = "Nav2 parameters") -> dict:
+    """The parameter mapping of a Nav2 file written by ``tools/costmap.py --nav2-params``:
+    the project's own mapping from the ``riskmap_costmap`` node, overlaid by what Nav2's
+    nodes hold (they win where a user edited them): the robot radius, unknown tracking, the
+    height band and ranges, each class's margin from its ``semantic_<class>`` container and
+    the classic margin."""
+    def node(name, required=True):
+        try:
+            return data[name][name]["ros__parameters"]
+        except (KeyError, TypeError):
+            if not required:
+                return None
+            raise CostmapParamError(f"{where}: no {name}: {name}: ros__parameters (a file of "
+                                    "tools/costmap.py --nav2-params has it)") from None
+
+    sem, cls = node(NAV2_SEMANTIC_NODE), node(NAV2_CLASSIC_NODE)
+    out: dict = {}
+    project = node(NAV2_PROJECT_NODE, required=False)
+    if project is not None:
+        try:
+            out = yaml.safe_load(project["params_yaml"]) or {}
+        except (KeyError, TypeError, yaml.YAMLError) as e:
+            raise CostmapParamError(f"{where}: {NAV2_PROJECT_NODE}.params_yaml: expected the "
+                                    f"project's parameters as one YAML string ({e})") from None
+        if not isinstance(out, dict):
+            raise CostmapParamError(f"{where}: {NAV2_PROJECT_NODE}.params_yaml: expected a "
+                                    "mapping")
+    classes = {k: dict(v) for k, v in (out.get("classes") or {}).items()
+               if isinstance(v, dict)}
+    try:
+        for name in sem["plugins"]:
+            layer = sem[name]
+            cname = name.removeprefix(NAV2_CONTAINER_PREFIX)
+            if (not isinstance(layer, dict) or not name.startswith(NAV2_CONTAINER_PREFIX)
+                    or cname not in valid_class_names()):
+                raise CostmapParamError(f"{where}: {NAV2_SEMANTIC_NODE}.{name}: expected a "
+                                        f"container layer named {NAV2_CONTAINER_PREFIX}<class>"
+                                        f", classes: {', '.join(valid_class_names())}")
+            inf = layer[f"{cname}_inflation"]
+            classes.setdefault(cname, {}).update(
+                inflation_radius=inf["inflation_radius"],
+                cost_scaling_factor=inf["cost_scaling_factor"])
+        c = cls["inflation_layer"]
+        src = cls["obstacle_layer"]["depth"]
+        out.update(
+            inscribed_radius=sem["robot_radius"], track_unknown=sem["track_unknown_space"],
+            min_height=src["min_obstacle_height"], max_height=src["max_obstacle_height"],
+            obstacle_max_range=src["obstacle_max_range"],
+            raytrace_max_range=src["raytrace_max_range"], classes=classes)
+        classic = dict(out.get("classic") or {})
+        classic.update(inflation_radius=c["inflation_radius"],
+                       cost_scaling_factor=c["cost_scaling_factor"])
+        out["classic"] = classic
+    except (KeyError, TypeError, AttributeError) as e:
+        raise CostmapParamError(f"{where}: missing or bad Nav2 parameter {e}") from None
+    return out

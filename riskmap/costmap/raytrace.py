@@ -85,15 +85,17 @@ def crossed_cells(grid: GridSpec, origin_xy, ends_xy: np.ndarray, max_range: flo
                   ) -> np.ndarray:
     """Flat cell indices (row · width + col, int64, repeats possible) that the rays from
     ``origin_xy`` (world m) to each of ``ends_xy`` (N, 2, world m) cross, cut at
-    ``max_range`` m; the endpoint cells of uncut rays are not among them."""
+    ``max_range`` m; the endpoint cells of uncut rays are not among them.
+
+    The fused map's clearing (costmap_2d's): every ray walked exactly, over frames. A single
+    frame's known cells come from :func:`riskmap.costmap.geometry.observed_cells` instead,
+    which fills the gaps between one image's rays by bearing (see there why).
+    """
     ends = np.asarray(ends_xy, dtype=np.float64)
-    res = grid.resolution
-    fx0 = (float(origin_xy[0]) - grid.origin_x) / res
-    fy0 = (float(origin_xy[1]) - grid.origin_y) / res
+    fy0, fx0 = (float(v) for v in grid.cell_coords(float(origin_xy[0]), float(origin_xy[1])))
     cells = np.empty((len(ends), 2), np.float64)
-    cells[:, 0] = (ends[:, 0] - grid.origin_x) / res
-    cells[:, 1] = (ends[:, 1] - grid.origin_y) / res
-    max_len = max_range / res
+    cells[:, 1], cells[:, 0] = grid.cell_coords(ends[:, 0], ends[:, 1])
+    max_len = max_range / grid.resolution
     # A walk takes at most |Δcol| + |Δrow| + 1 <= 2·max_len + 3 cells.
     out = np.empty(len(ends) * (2 * int(math.ceil(max_len)) + 3), np.int64)
     n = _trace(fx0, fy0, cells, max_len, grid.height, grid.width, out)

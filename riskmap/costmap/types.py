@@ -1,6 +1,7 @@
-"""The costmap's shared types: detections, poses, people, one costmap update to write, the
-writers' interface (:class:`StreamWriter`), and their checks. Imports no plotting and no ROS,
-so every module (the real-time fusion core included) can use them.
+"""The costmap's shared types: detections, poses, people, the input frame (:class:`RgbdFrame`),
+the costmap result (:class:`CostmapFrame`), the writers' interface (:class:`StreamWriter`),
+and their checks. Imports no plotting and no ROS, so every module (the real-time fusion core
+included) can use them.
 
 Units: image pixels for masks and boxes, world metres (z up, floor z = 0) for positions, m/s
 for velocities, radians (world frame, x axis = 0, counter-clockwise) for headings.
@@ -11,7 +12,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -109,23 +110,41 @@ class RgbdFrame:
 
 @dataclass(frozen=True)
 class CostmapFrame:
-    """One fused update to write: time ``t_s`` (s from the sequence's start), its ``grid``,
-    uint8 costs ``semantic`` and ``classic`` (H, W; row 0 = lowest y), the robot's floor pose
-    ((x m, y m, yaw rad), a :class:`~riskmap.costmap.pipeline.frame.RobotPose` or None), the people
-    (objects with ``x``, ``y`` m and optional ``vx``, ``vy`` m/s, ``heading`` rad,
-    ``track_id``; e.g. :class:`~riskmap.costmap.layers.social.Human`) and, for the video's class
-    colours, the :class:`~riskmap.costmap.layers.obstacle.ObstacleGrid` of the marks (or None). Any
-    object with these attributes will do (e.g. a ``fusion.FusedFrame``). Optional, for the
-    video: ``paths`` (``"classic"``/``"semantic"`` -> (N, 2) world m, a path planned on that
-    map) and ``truth_people`` ((P, 2) world m, the people's true floor positions)."""
+    """Both costmaps of one frame, or of the fused map after one update, and what they were
+    made from: the one costmap result, yielded by the single-frame and the drive paths and
+    taken by ``save_costmaps``, the comparison figure and the sinks (video, strip, bag).
+
+    ``t_s`` s (from the drive's start; a single frame's tracker time), ``grid`` (its origin
+    moves with a rolling window), uint8 costs ``semantic`` and ``classic`` (H, W; row 0 =
+    lowest y; None in a strip's frames that are not drawn), the robot's floor pose (a
+    :class:`RobotPose`, (x m, y m, yaw rad) or None), ``humans`` (:class:`Human`, with
+    ``track_id`` when tracked), ``obstacles`` (the
+    :class:`~riskmap.costmap.layers.obstacle.ObstacleGrid` of the marks, for class colours;
+    None where not made), ``unknown`` (bool (H, W) of unobserved cells, or None), the
+    ``params`` they were made with and the ``detections`` that labelled them.
+
+    A fused update adds ``index`` (the frame's number in the drive), ``name`` (the frame's),
+    ``observed`` (the tracks this frame saw), ``update`` (the
+    :class:`~riskmap.costmap.fusion.FusionUpdate`) and ``seconds`` (wall time of the whole
+    update, the frame's projection included). For the video: ``paths`` (``"classic"``/
+    ``"semantic"`` -> (N, 2) world m, a path planned on that map) and ``truth_people`` ((P, 2)
+    world m, the people's true floor positions)."""
 
     t_s: float
     grid: GridSpec
-    semantic: np.ndarray
-    classic: np.ndarray
-    robot: object = None
-    humans: tuple = ()
-    obstacles: object = None
+    semantic: np.ndarray | None
+    classic: np.ndarray | None
+    robot: RobotPose | tuple[float, float, float] | None = None
+    humans: tuple[Human, ...] = ()
+    obstacles: object = None  # an ObstacleGrid (layers sit above this module)
+    unknown: np.ndarray | None = None
+    params: CostmapParams | None = field(default=None, repr=False)
+    detections: list[Detection] | None = None
+    index: int = 0
+    name: str = ""
+    observed: tuple[Human, ...] = ()
+    update: object = None  # a FusionUpdate (the fusion sits above this module)
+    seconds: float = 0.0
     paths: dict | None = None
     truth_people: np.ndarray | None = None
 

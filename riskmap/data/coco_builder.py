@@ -47,12 +47,12 @@ from tqdm import tqdm
 
 from riskmap.classes import DISTRACTOR, OBJECT, ClassTableError, load_class_table
 from riskmap.data.exr import ExrError, read_index
+from riskmap.data.names import SPLITS
 from riskmap.utils.atomic import atomic_path, fsync_dir, write_json
 from riskmap.utils.cli import check_folder
 
 logger = logging.getLogger(__name__)
 
-SPLITS = ("train", "val", "test")
 DEFAULT_MIN_AREA = 10  # pixels; smaller slivers (object edges behind occluders) are noise
 CACHE_DIR = ".build_cache"
 CACHE_VERSION = 2  # 2: keys cover scene.json and the class table

@@ -19,7 +19,8 @@ from detectron2.data import DatasetCatalog, MetadataCatalog
 from detectron2.data.datasets import load_coco_json
 
 from riskmap.classes import SAFETY, load_class_table
-from riskmap.data.coco_builder import SPLITS, coco_image_root
+from riskmap.data.coco_builder import coco_image_root
+from riskmap.data.names import DatasetName, DatasetNameError
 
 logger = logging.getLogger(__name__)
 
@@ -33,21 +34,19 @@ def datasets_root(root: str | os.PathLike | None = None) -> Path:
 
 def discover(root: str | os.PathLike | None = None) -> dict[str, dict]:
     """name -> {dataset, grouping, split, json_file, image_root} of every built dataset."""
-    table = load_class_table()
     found: dict[str, dict] = {}
     base = datasets_root(root)
     if not base.is_dir():
         return found
     for ann in sorted(base.glob("*/annotations/*.json")):
-        stem = ann.stem
-        grouping, _, split = stem.rpartition("_")
-        if split not in SPLITS or grouping not in table.names:
-            continue
-        dataset = ann.parent.parent.name
-        found[f"{dataset}_{grouping}_{split}"] = {
-            "dataset": dataset,
-            "grouping": grouping,
-            "split": split,
+        try:
+            name = DatasetName.of_annotation(ann)
+        except DatasetNameError:
+            continue  # not a split of a table grouping (e.g. the class-agnostic "object")
+        found[name.name] = {
+            "dataset": name.dataset,
+            "grouping": name.grouping,
+            "split": name.split,
             "json_file": str(ann.resolve()),
             "image_root": str(coco_image_root(ann)),
         }

@@ -27,6 +27,7 @@ import logging
 import math
 import os
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +40,7 @@ from pycocotools.cocoeval import COCOeval
 from torchvision.ops import batched_nms
 
 from riskmap.classes import SAFETY, load_class_table
+from riskmap.data.names import DatasetName
 from riskmap.engine.bootstrap import (
     EVAL_DATA_FILE,
     INFERENCE_DIR,  # noqa: F401 (re-exported for riskmap.engine.training)
@@ -166,11 +168,12 @@ def class_nms(results: list[dict], iou_thresh: float) -> list[dict]:
     return [results[j] for j in sorted(keep)]
 
 
-def safety_dataset_name(dataset_name: str, dataset: str, grouping: str) -> str | None:
+def safety_dataset_name(dataset_name: str) -> str | None:
     """The safety dataset holding the same images as ``dataset_name`` (None for safety)."""
-    if grouping == SAFETY:
+    name = DatasetName.parse(dataset_name)
+    if name.grouping == SAFETY:
         return None
-    return f"{dataset}_{SAFETY}_{dataset_name.rpartition('_')[2]}"
+    return replace(name, grouping=SAFETY).name
 
 
 def image_id_map_by_file(src: COCO, dst: COCO) -> dict[int, int]:

@@ -642,7 +642,7 @@ class Trainer(DefaultTrainer):
 
 def build_evaluator(cfg, dataset_name: str, output_dir: str | None = None) -> RiskmapEvaluator:
     """RiskmapEvaluator with lookup (b) for the individual/type groupings."""
-    safety = safety_dataset_name(dataset_name, cfg.RISKMAP.DATASET, cfg.RISKMAP.GROUPING)
+    safety = safety_dataset_name(dataset_name)
     if safety is not None:
         check_registered([safety])
     return RiskmapEvaluator(dataset_name, output_dir=output_dir, safety_dataset=safety,

@@ -30,12 +30,13 @@ import yaml
 from pycocotools import mask as mask_util
 from tqdm import tqdm
 
-from riskmap.classes import load_class_table
+from riskmap.classes import SAFETY, load_class_table
 from riskmap.costmap.fusion import FusedCostmap
 from riskmap.costmap.geometry import Camera, GridSpec
 from riskmap.costmap.labels import mask_box
-from riskmap.costmap.params import CostmapParams, safety_class_names
-from riskmap.costmap.pipeline.frame import FrameCostmap, costmap_from_frame, ground_truth_frame
+from riskmap.costmap.params import RESOLUTION_M, CostmapParams, safety_class_names
+from riskmap.costmap.pipeline.drive import fuse_maps
+from riskmap.costmap.pipeline.frame import costmap_from_frame, ground_truth_frame
 from riskmap.costmap.pipeline.scoring import BIN_NAMES, MapCounts, TruthMap, pooled
 from riskmap.costmap.pipeline.sequence import (
     ground_truth_detector,
@@ -43,8 +44,9 @@ from riskmap.costmap.pipeline.sequence import (
     run_detector,
     sequence_frames,
 )
-from riskmap.costmap.types import Detection, FrameError, RgbdFrame
+from riskmap.costmap.types import CostmapFrame, Detection, FrameError, RgbdFrame
 from riskmap.data.datasets import discover
+from riskmap.data.names import DatasetName
 from riskmap.data.sequence import Sequence, find_sequences, read_sequence
 from riskmap.engine.bootstrap import INFERENCE_DIR, interval, resample_counts
 from riskmap.engine.operating_points import OperatingPoints, run_operating_points
@@ -125,7 +127,7 @@ def _dataset_json(name: str, root) -> dict:
 
 def test_frames(dataset: str, root=None, limit: int | None = None) -> list[TestFrame]:
     """The safety grouping's test images of ``dataset`` (under ``root``), in file order."""
-    info = _dataset_json(f"{dataset}_safety_test", root)
+    info = _dataset_json(DatasetName(dataset, SAFETY, "test").name, root)
     images = json.loads(Path(info["json_file"]).read_text())["images"]
     frames = []
     for img in sorted(images, key=lambda i: i["file_name"]):
@@ -187,12 +189,12 @@ class TestFrameMaps:
 
     frame: TestFrame
     camera: Camera
-    truth: FrameCostmap
-    maps: dict[str, FrameCostmap]
+    truth: CostmapFrame
+    maps: dict[str, CostmapFrame]
 
 
 def test_frame_maps(frames: list[TestFrame], detections: dict[str, list[list[Detection]]],
-                    params: CostmapParams, resolution: float = 0.05
+                    params: CostmapParams, resolution: float = RESOLUTION_M
                     ) -> Iterator[TestFrameMaps]:
     """Per frame, the ground truth's and each run's costmaps on a :data:`SIZE_M` m map at
     ``resolution`` centred on the camera (each run's detections of that frame from
@@ -212,7 +214,7 @@ def test_frame_maps(frames: list[TestFrame], detections: dict[str, list[list[Det
 
 
 def frame_counts(frames: list[TestFrame], detections: dict[str, list[list[Detection]]],
-                 params: CostmapParams, resolution: float = 0.05, progress=None
+                 params: CostmapParams, resolution: float = RESOLUTION_M, progress=None
                  ) -> dict[str, list[MapCounts]]:
     """Per map (``classic`` and each run of ``detections``), the counts of every frame."""
     scorer = Table3Scorer(params)
@@ -242,26 +244,28 @@ class DriveFrame:
     detections: dict[str, list[Detection]]
 
 
+# The truth's key among a fused drive's maps (a run's name is never empty).
+_TRUTH = ""
+
+
 def fused_drive(raw_dir: str | os.PathLike, detectors: dict, params: CostmapParams,
-                resolution: float = 0.05, max_frames: int | None = None
+                resolution: float = RESOLUTION_M, max_frames: int | None = None
                 ) -> Iterator[DriveFrame]:
     """A rendered drive fused frame by frame, world-fixed over its path, from its ground
     truth (``params.for_ground_truth()``) and from each detector's detections
-    (``run_detector(predictor)`` of :mod:`riskmap.costmap.pipeline.sequence`); the states are live
+    (``run_detector(predictor)`` of :mod:`riskmap.costmap.pipeline.sequence`), in the one
+    drive loop (:func:`~riskmap.costmap.pipeline.drive.fuse_maps`); the states are live
     (valid until the next frame)."""
     seq = read_sequence(raw_dir)
     n = len(seq) if max_frames is None else min(len(seq), max_frames)
     grid = path_grid(seq.robot[:n, :2], params, resolution)
     truth = FusedCostmap(params.for_ground_truth(), grid)
     fusions = {r: FusedCostmap(params, grid) for r in detectors}
-    for k, fr in enumerate(sequence_frames(seq, ground_truth_detector(seq), range(n))):
-        truth.update_frame(fr.detections, fr.depth, fr.camera, fr.t_s, fr.robot)
-        paths = seq.paths(k)
-        dets = {}
-        for run, detect in detectors.items():
-            dets[run] = detect(paths)
-            fusions[run].update_frame(dets[run], fr.depth, fr.camera, fr.t_s, fr.robot)
-        yield DriveFrame(seq, k, fr, truth, fusions, dets)
+    detect = {r: (lambda k, fr, d=d: d(seq.paths(k))) for r, d in detectors.items()}
+    frames = sequence_frames(seq, ground_truth_detector(seq), range(n))
+    for fr, maps in fuse_maps(frames, {_TRUTH: truth, **fusions}, detect, copy=False):
+        yield DriveFrame(seq, maps[_TRUTH].index, fr, truth, fusions,
+                         {r: maps[r].detections for r in detectors})
 
 
 def detection_recall(truth: list[Detection], dets: list[Detection],
@@ -315,7 +319,7 @@ class Table3Scorer:
         return pd.concat(parts, ignore_index=True)
 
 
-def drive_counts(raw_dirs, detectors: dict, params: CostmapParams, resolution: float = 0.05,
+def drive_counts(raw_dirs, detectors: dict, params: CostmapParams, resolution: float = RESOLUTION_M,
                  max_frames: int | None = None, progress=None
                  ) -> tuple[dict[str, list[MapCounts]], dict[str, list[np.ndarray]]]:
     """Rendered drives (one layout folder or a list) fused from the ground truth and from each
@@ -602,7 +606,7 @@ def add_pass_arguments(p) -> None:
     p.add_argument("--score-thresh", type=float, default=None,
                    help="one score threshold for every class (default: each run's operating "
                         "points, tools/choose_operating_points.py, else 0.5)")
-    p.add_argument("--resolution", type=float, default=0.05, help="cell size in m")
+    p.add_argument("--resolution", type=float, default=RESOLUTION_M, help="cell size in m")
     p.add_argument("--max-frames", type=int, default=None, help="the first N frames only")
     p.add_argument("--bootstrap", type=int, default=1000, metavar="N",
                    help="frame resamples of the intervals (0: none)")
@@ -645,7 +649,7 @@ def drive_folders(drives) -> list[Path]:
 
 def sweep_passes(sweep: str | os.PathLike, scorers: list, *,
                  params: CostmapParams | None = None, datasets=None, drive=None,
-                 score_thresh: float | None = None, resolution: float = 0.05,
+                 score_thresh: float | None = None, resolution: float = RESOLUTION_M,
                  max_frames: int | None = None, drive_runs: Iterable[str] | None = None,
                  test: bool = True) -> None:
     """One pass over a sweep's held-out test frames (with ``test``) and its rendered drives,
@@ -688,7 +692,7 @@ def sweep_passes(sweep: str | os.PathLike, scorers: list, *,
 
 def evaluate_sweep(sweep: str | os.PathLike, *, params: CostmapParams | None = None,
                    datasets=None, drive=None, score_thresh: float | None = None,
-                   resolution: float = 0.05, max_frames: int | None = None,
+                   resolution: float = RESOLUTION_M, max_frames: int | None = None,
                    resamples: int = 1000, seed: int = 0,
                    drive_runs: Iterable[str] | None = None) -> pd.DataFrame:
     """Table 3 of a sweep's finished runs: the held-out test frames (source

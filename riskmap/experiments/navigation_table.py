@@ -43,6 +43,7 @@ import pandas as pd
 
 from riskmap.costmap.costs import INSCRIBED, LETHAL
 from riskmap.costmap.geometry import GridSpec
+from riskmap.costmap.params import RESOLUTION_M
 from riskmap.data.sequence import read_sequence
 from riskmap.engine.bootstrap import interval, resample_counts
 from riskmap.experiments.costmap_table import (
@@ -308,8 +309,7 @@ def _cell(grid: GridSpec, x: float, y: float):
 def _world(grid: GridSpec, cells: np.ndarray) -> np.ndarray:
     """(N, 2) world (x, y) m of cell centres (N, 2) (row, col)."""
     cells = np.asarray(cells, float).reshape(-1, 2)
-    return np.column_stack([grid.origin_x + (cells[:, 1] + 0.5) * grid.resolution,
-                            grid.origin_y + (cells[:, 0] + 0.5) * grid.resolution])
+    return np.column_stack(grid.centre_xy(cells[:, 0], cells[:, 1]))
 
 
 def _discs(grid: GridSpec, centres, radius: float) -> np.ndarray:
@@ -628,7 +628,7 @@ def check_drives(drives: list[Path]) -> None:
 
 def evaluate_navigation(sweep: str | os.PathLike, *, params=None, planner: PlannerParams =
                         DEFAULT_PARAMS, datasets=None, drive=None,
-                        score_thresh: float | None = None, resolution: float = 0.05,
+                        score_thresh: float | None = None, resolution: float = RESOLUTION_M,
                         max_frames: int | None = None, drive_runs: Iterable[str] | None = None,
                         goals: int = GOALS_PER_FRAME, goal_range=GOAL_RANGE_M, seed: int = 0,
                         figure_run: str | None = None, test: bool = True

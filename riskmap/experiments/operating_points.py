@@ -25,8 +25,9 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from riskmap.classes import SAFETY
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.params import CostmapParams, safety_class_names
+from riskmap.costmap.params import RESOLUTION_M, CostmapParams, safety_class_names
 from riskmap.costmap.pipeline.frame import (
     costmap_from_frame,
     detections_from_run,
@@ -35,6 +36,7 @@ from riskmap.costmap.pipeline.frame import (
 )
 from riskmap.costmap.pipeline.scoring import TruthMap, pooled
 from riskmap.data.datasets import discover
+from riskmap.data.names import DatasetName
 from riskmap.engine.operating_points import (
     DEFAULT_SCORE,
     OperatingPoints,
@@ -70,7 +72,7 @@ class ValImage:
 
 def val_images(dataset: str, root=None) -> list[ValImage]:
     """The safety grouping's validation images of ``dataset`` with their true boxes."""
-    name = f"{dataset}_safety_val"
+    name = DatasetName(dataset, SAFETY, "val").name
     info = discover(root).get(name)
     if info is None:
         raise OperatingPointError(f"dataset {name} not found under {root or '$DETECTRON2_DATASETS'}"
@@ -212,7 +214,7 @@ def choose_operating_points(run_dir: str | os.PathLike, images: list[ValImage],
 
 def coverage_curves(images: list[ValImage], detections: list[list], params: CostmapParams,
                     thresholds=CURVE_THRESHOLDS, size_m: float = 20.0,
-                    resolution: float = 0.05) -> dict[str, np.ndarray]:
+                    resolution: float = RESOLUTION_M) -> dict[str, np.ndarray]:
     """Per safety class, (coverage, over-cost) (fractions) of the single-frame costmap along
     ``thresholds`` (every class at the same threshold), pooled over the images: the class's
     margin coverage against the ground truth and the share of truly free cells its own layer

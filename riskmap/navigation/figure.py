@@ -27,12 +27,6 @@ PATH_COLOR = "tab:blue"
 PERSON_EDGE = "magenta"
 
 
-def _extent(grid: GridSpec, r0, r1, c0, c1):
-    res = grid.resolution
-    return (grid.origin_x + c0 * res, grid.origin_x + c1 * res,
-            grid.origin_y + r0 * res, grid.origin_y + r1 * res)
-
-
 def write_paths_figure(path: str | os.PathLike, grid: GridSpec, maps: dict[str, np.ndarray],
                        paths: dict[str, np.ndarray | None], persons: np.ndarray,
                        start: tuple[int, int], goal: tuple[int, int], title: str = "",
@@ -51,13 +45,11 @@ def write_paths_figure(path: str | os.PathLike, grid: GridSpec, maps: dict[str, 
     pad = int(round(margin_m / grid.resolution))
     r0, c0 = np.maximum(allc.min(axis=0) - pad, 0)
     r1, c1 = np.minimum(allc.max(axis=0) + pad + 1, grid.shape)
-    extent = _extent(grid, r0, r1, c0, c1)
-    res = grid.resolution
+    extent = grid.box_extent((r0, r1, c0, c1))
 
     def world(cells_rc):
         cells_rc = np.asarray(cells_rc, float).reshape(-1, 2)
-        return (grid.origin_x + (cells_rc[:, 1] + 0.5) * res,
-                grid.origin_y + (cells_rc[:, 0] + 0.5) * res)
+        return grid.centre_xy(cells_rc[:, 0], cells_rc[:, 1])
 
     n = len(maps)
     fig, axes = plt.subplots(1, n, figsize=(3.6 * n + 0.8, 4.0), dpi=120, squeeze=False)

@@ -191,9 +191,8 @@ def world_to_cell(grid: GridSpec, x: float, y: float) -> Cell:
 
 def cell_centre(grid: GridSpec, cell: Cell) -> tuple[float, float]:
     """World (x, y) (m) of a cell's centre."""
-    row, col = as_cell(cell, grid.shape)
-    return (grid.origin_x + (col + 0.5) * grid.resolution,
-            grid.origin_y + (row + 0.5) * grid.resolution)
+    x, y = grid.centre_xy(*as_cell(cell, grid.shape))
+    return float(x), float(y)
 
 
 def check_costmap(costmap: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ from scipy.ndimage import distance_transform_edt
 
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.params import DEFAULT_CLASS
+from riskmap.costmap.types import CostmapFrame, floor_pose
 from riskmap.utils.atomic import write_bytes
 from riskmap.utils.colors import safety_colors
 
@@ -179,11 +180,12 @@ def comparison_figure(grid: GridSpec, classic: np.ndarray, semantic: np.ndarray,
     return fig
 
 
-def write_comparison_figure(path: str | os.PathLike, grid: GridSpec, classic: np.ndarray,
-                            semantic: np.ndarray, robot=None, humans=(), title: str = "",
-                            obstacles=None, params=None) -> Path:
-    """PNG of :func:`comparison_figure` (same arguments), written atomically."""
-    fig = comparison_figure(grid, classic, semantic, robot, humans, title, obstacles, params)
+def write_comparison_figure(path: str | os.PathLike, frame: CostmapFrame, title: str = ""
+                            ) -> Path:
+    """PNG of :func:`comparison_figure` of a :class:`CostmapFrame` (its grid, costmaps, robot,
+    people, obstacles and parameters), written atomically."""
+    fig = comparison_figure(frame.grid, frame.classic, frame.semantic, floor_pose(frame.robot),
+                            frame.humans, title, frame.obstacles, frame.params)
     buf = io.BytesIO()
     try:
         fig.savefig(buf, format="png", dpi=110)

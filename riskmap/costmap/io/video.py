@@ -1,12 +1,12 @@
 """Video and frame strip of a fused sequence: the classic and the semantic costmap side by
-side, with the robot's path, the people's tracks and a legend.
+side, with the robot's path, the people's tracks and a legend. Sinks of the one drive path
+(:func:`riskmap.costmap.pipeline.drive.fuse_to_sinks`): they only draw the frames they get.
 
-Frames are objects with ``t_s`` (s), ``grid`` (:class:`~riskmap.costmap.geometry.GridSpec`,
-may move: a rolling window), ``semantic`` and ``classic`` (uint8 costs, row 0 = lowest y),
-``robot`` ((x m, y m, yaw rad) or None), ``humans`` (objects with ``x``, ``y`` m and
-optional ``vx``, ``vy`` m/s, ``track_id``) and optionally ``obstacles`` (an
-:class:`~riskmap.costmap.layers.obstacle.ObstacleGrid` whose lethal cells are drawn in their safety
-class's colour), e.g. :class:`riskmap.costmap.types.CostmapFrame`. Costs are coloured as in
+Frames are :class:`riskmap.costmap.types.CostmapFrame` s: ``t_s`` (s), ``grid`` (may move: a
+rolling window), ``semantic`` and ``classic`` (uint8 costs, row 0 = lowest y), ``robot``,
+``humans`` (with ``track_id`` when tracked), ``obstacles`` (None, or the
+:class:`~riskmap.costmap.layers.obstacle.ObstacleGrid` whose lethal cells are drawn in their
+safety class's colour) and optionally ``paths`` and ``truth_people``. Costs are coloured as in
 :mod:`riskmap.costmap.io.figure`. The MP4 is H.264 (yuv420p) through imageio-ffmpeg's own
 ffmpeg binary; without an encoder a GIF (Pillow) is written instead.
 """
@@ -125,7 +125,7 @@ class _History:
         robot = floor_pose(frame.robot)
         if robot is not None:
             self.path.append(robot[:2])
-        for h in getattr(frame, "humans", ()) or ():
+        for h in frame.humans or ():
             tid = getattr(h, "track_id", None)
             if tid is not None:
                 self.tracks.setdefault(int(tid), []).append((float(h.x), float(h.y)))
@@ -188,10 +188,10 @@ class _Panel:
         grid = frame.grid
         plan = np.asarray(plan if plan is not None else np.empty((0, 2)), float).reshape(-1, 2)
         self.plan.set_data(plan[:, 0], plan[:, 1])
-        truth = getattr(frame, "truth_people", None)
+        truth = frame.truth_people
         truth = np.asarray(truth if truth is not None else np.empty((0, 2)), float)
         self.truth.set_data(truth.reshape(-1, 2)[:, 0], truth.reshape(-1, 2)[:, 1])
-        rgb = _panel_rgb(costs, getattr(frame, "obstacles", None), self.colors)
+        rgb = _panel_rgb(costs, frame.obstacles, self.colors)
         if self.image is None:
             self.image = self.ax.imshow(rgb, origin="lower", extent=grid.extent,
                                         interpolation="nearest", zorder=0)
@@ -211,7 +211,7 @@ class _Panel:
             self._arrow(x, y, yaw, 0.5, ROBOT_COLOR)
         else:
             self.robot.set_data([], [])
-        humans = list(getattr(frame, "humans", ()) or ())
+        humans = list(frame.humans or ())
         self.people.set_data([float(h.x) for h in humans], [float(h.y) for h in humans])
         for h in humans:
             hd = _heading(h)
@@ -231,7 +231,7 @@ def _check(frame, k: int) -> None:
 
 
 def _class_names(frame) -> tuple[str, ...]:
-    obs = getattr(frame, "obstacles", None)
+    obs = frame.obstacles
     return tuple(obs.names) if obs is not None else valid_class_names()
 
 
@@ -276,7 +276,7 @@ class FrameRenderer:
             self.axes[1].set_title("semantic: margin per safety class", fontsize=10)
             self._panels = [_Panel(ax, self.colors) for ax in self.axes]
         self.history.add(frame)
-        paths = getattr(frame, "paths", None) or {}
+        paths = frame.paths or {}
         self._panels[0].update(frame, frame.classic, self.history, paths.get("classic"))
         self._panels[1].update(frame, frame.semantic, self.history, paths.get("semantic"))
         head = f"{self.title}   " if self.title else ""
@@ -403,7 +403,7 @@ def strip_figure(frames: Sequence, *, count: int = 4, params=None, title: str = 
                 k += 1
             f = frames[pick]
             _check(f, pick)
-            paths = getattr(f, "paths", None) or {}
+            paths = f.paths or {}
             for row, (costs, name) in enumerate(((f.classic, "classic"),
                                                  (f.semantic, "semantic"))):
                 ax = axes[row][col]
@@ -452,12 +452,12 @@ class StripWriter(StreamWriter):
         self.count, self.params, self.title = count, params, title
         self._kept: list[CostmapFrame] = []
 
-    def add(self, f) -> None:
+    def add(self, f: CostmapFrame) -> None:
         k = len(self._kept)
         self._kept.append(
             CostmapFrame(f.t_s, f.grid, f.semantic.copy(), f.classic.copy(), f.robot,
-                         tuple(f.humans), f.obstacles, getattr(f, "paths", None),
-                         getattr(f, "truth_people", None)) if k in self.picks
+                         tuple(f.humans), f.obstacles, paths=f.paths,
+                         truth_people=f.truth_people) if k in self.picks
             else CostmapFrame(f.t_s, f.grid, None, None, f.robot, tuple(f.humans)))
 
     def close(self) -> Path:

@@ -22,11 +22,37 @@ from riskmap.costmap.inflation import (
     opencv_inflate_layers,
     reference_inflate_layers,
 )
-from riskmap.costmap.layers.base import Layer, LayerUpdate, max_into, register_layer
+from riskmap.costmap.layers.base import Layer, LayerUpdate, Nav2Export, max_into
 from riskmap.costmap.layers.obstacle import OBSTACLE, ObstacleLayer
-from riskmap.costmap.params import CostmapParams, Inflation
+from riskmap.costmap.params import NAV2_CONTAINER_PREFIX, RESOLUTION_M, CostmapParams, Inflation
+from riskmap.costmap.registry import register_layer
 
 METHODS = ("fast", "scipy", "opencv")
+
+# Nav2's plugin names (nav2_costmap_2d), its combination_method 1 = Max, and the topic of the
+# points a detector labels with class <c> ("all": every obstacle point, for the classic map).
+OBSTACLE_PLUGIN = "nav2_costmap_2d::ObstacleLayer"
+INFLATION_PLUGIN = "nav2_costmap_2d::InflationLayer"
+CONTAINER_PLUGIN = "nav2_costmap_2d::PluginContainerLayer"
+COMBINE_MAX = 1
+POINTS_TOPIC = "/riskmap/{}/points"
+
+
+def nav2_obstacle_layer(params: CostmapParams, topic: str) -> dict:
+    """A Nav2 ObstacleLayer entry marking and clearing from the PointCloud2 ``topic``."""
+    band = {"min_obstacle_height": params.min_height, "max_obstacle_height": params.max_height}
+    source = {"topic": topic, "data_type": "PointCloud2", "marking": True, "clearing": True,
+              **band, "obstacle_max_range": params.obstacle_max_range,
+              "raytrace_max_range": params.raytrace_max_range}
+    return {"plugin": OBSTACLE_PLUGIN, "enabled": True, "observation_sources": "depth",
+            **band, "combination_method": COMBINE_MAX, "depth": source}
+
+
+def nav2_inflation_layer(inf: Inflation) -> dict:
+    """A Nav2 InflationLayer entry with one class's margin."""
+    return {"plugin": INFLATION_PLUGIN, "enabled": True,
+            "inflation_radius": inf.inflation_radius,
+            "cost_scaling_factor": inf.cost_scaling_factor, "inflate_unknown": False}
 
 
 @register_layer("inflation")
@@ -58,7 +84,30 @@ class InflationLayer(Layer):
 
     @classmethod
     def from_build(cls, build) -> InflationLayer:
+        if build.map == "classic":
+            return cls.classic(build.obstacle, build.params, build.method)
         return cls.semantic(build.obstacle, build.params, build.method)
+
+    @classmethod
+    def nav2(cls, params: CostmapParams, section, *, map: str = "semantic",
+             resolution: float = RESOLUTION_M) -> Nav2Export:
+        """Nav2 inflates every lethal cell of its master alike, so each class's margin needs
+        its own submap: a PluginContainerLayer ``semantic_<class>`` holding an ObstacleLayer
+        on that class's points and an InflationLayer with its margin. The classic map: one
+        obstacle layer on every point and one inflation with ``classic``."""
+        if map == "classic":
+            return Nav2Export({"obstacle_layer": nav2_obstacle_layer(params,
+                                                                     POINTS_TOPIC.format("all")),
+                               "inflation_layer": nav2_inflation_layer(params.classic)})
+        plugins = {}
+        for name, inf in params.classes.items():
+            plugins[NAV2_CONTAINER_PREFIX + name] = {
+                "plugin": CONTAINER_PLUGIN, "enabled": True, "combination_method": COMBINE_MAX,
+                "plugins": [f"{name}_obstacles", f"{name}_inflation"],
+                f"{name}_obstacles": nav2_obstacle_layer(params, POINTS_TOPIC.format(name)),
+                f"{name}_inflation": nav2_inflation_layer(inf)}
+        return Nav2Export(plugins, left_out="a class's keepout_radius (Nav2's InflationLayer "
+                          "takes its 253 radius from the robot's footprint, one for all layers)")
 
     @classmethod
     def semantic(cls, obstacle: ObstacleLayer, params: CostmapParams, method: str = "fast"

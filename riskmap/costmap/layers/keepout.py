@@ -22,9 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from riskmap.costmap.geometry import Box, GridSpec, shift_array
+from riskmap.costmap.geometry import Box, GridSpec, area, box_of, shift_array
 from riskmap.costmap.inflation import inflate_layers, layer_kernel
-from riskmap.costmap.layers.base import Layer, LayerBuild, max_into, register_layer
+from riskmap.costmap.layers.base import Layer, LayerBuild, Nav2Export, max_into
+from riskmap.costmap.params import RESOLUTION_M
+from riskmap.costmap.registry import register_layer
 
 
 @dataclass(frozen=True)
@@ -73,16 +75,11 @@ def polygon_cells(grid: GridSpec, polygon) -> np.ndarray:
     """Bool grid of the cells whose centre lies inside ``polygon`` ((x, y) m; even-odd)."""
     out = np.zeros(grid.shape, bool)
     poly = np.asarray(polygon, np.float64)
-    res = grid.resolution
-    c0 = max(0, int(np.floor((poly[:, 0].min() - grid.origin_x) / res)))
-    c1 = min(grid.width, int(np.ceil((poly[:, 0].max() - grid.origin_x) / res)) + 1)
-    r0 = max(0, int(np.floor((poly[:, 1].min() - grid.origin_y) / res)))
-    r1 = min(grid.height, int(np.ceil((poly[:, 1].max() - grid.origin_y) / res)) + 1)
-    if c0 >= c1 or r0 >= r1:
+    # Only the cells of the polygon's bounding box can have their centre inside.
+    box = grid.window(*poly.min(axis=0), *poly.max(axis=0))
+    if not area(box):
         return out
-    x = grid.origin_x + (np.arange(c0, c1) + 0.5) * res
-    y = grid.origin_y + (np.arange(r0, r1) + 0.5) * res
-    px, py = np.meshgrid(x, y)
+    px, py = np.meshgrid(*grid.cell_centres(box))
     inside = np.zeros(px.shape, bool)
     for (xa, ya), (xb, yb) in zip(poly, np.roll(poly, -1, axis=0)):
         if ya == yb:
@@ -90,12 +87,21 @@ def polygon_cells(grid: GridSpec, polygon) -> np.ndarray:
         crosses = (ya > py) != (yb > py)
         xcross = xa + (py - ya) * (xb - xa) / (yb - ya)
         inside ^= crosses & (px < xcross)
-    out[r0:r1, c0:c1] = inside
+    out[box[0]:box[1], box[2]:box[3]] = inside
     return out
+
+
+KEEPOUT_FILTER = "nav2_costmap_2d::KeepoutFilter"
+FILTER_INFO_TOPIC, MASK_TOPIC = "/costmap_filter_info", "/keepout_filter_mask"
+MASK_MARGIN_M = 1.0  # the mask covers the zones' box grown by this much
 
 
 @register_layer("keepout")
 class KeepoutLayer(Layer):
+    """The zones' costs, computed once per grid origin; see the module docstring."""
+
+    Params = KeepoutParams
+
     def __init__(self, grid: GridSpec, zones: KeepoutParams, inscribed_radius: float):
         self.zones = zones
         self.kernel = layer_kernel(0, inscribed_radius, zones.inflation_radius,
@@ -105,13 +111,36 @@ class KeepoutLayer(Layer):
         self._reported = False
 
     @classmethod
-    def check_spec(cls, spec: dict, where: str) -> None:
-        KeepoutParams.parse(spec, where)
+    def from_build(cls, build: LayerBuild) -> KeepoutLayer:
+        return cls(build.grid, build.section, build.params.inscribed_radius)
 
     @classmethod
-    def from_build(cls, build: LayerBuild) -> KeepoutLayer:
-        return cls(build.grid, KeepoutParams.parse(build.spec, "keepout"),
-                   build.params.inscribed_radius)
+    def nav2(cls, params, section: KeepoutParams, *, map: str = "semantic",
+             resolution: float = RESOLUTION_M) -> Nav2Export:
+        """Nav2's KeepoutFilter with its mask (100 inside a zone, 0 elsewhere, over the
+        zones' box grown by :data:`MASK_MARGIN_M`; map_server files beside the parameter
+        file), served by a map server and a costmap filter info server."""
+        if map == "classic":
+            return Nav2Export()
+        corners = np.concatenate([np.asarray(p) for p in section.polygons])
+        lo = corners.min(axis=0) - MASK_MARGIN_M
+        hi = corners.max(axis=0) + MASK_MARGIN_M
+        w, h = (int(np.ceil(v / resolution)) for v in hi - lo)
+        grid = GridSpec(w, h, resolution, float(lo[0]), float(lo[1]))
+        inside = np.zeros(grid.shape, bool)
+        for poly in section.polygons:
+            inside |= polygon_cells(grid, poly)
+        mask = np.where(inside, 100, 0).astype(np.int8)
+        return Nav2Export(
+            filters={"keepout_filter": {"plugin": KEEPOUT_FILTER, "enabled": True,
+                                        "filter_info_topic": FILTER_INFO_TOPIC}},
+            nodes={"keepout_mask_server": {"topic_name": MASK_TOPIC,
+                                           "yaml_filename": "{keepout_mask}"},
+                   "costmap_filter_info_server": {
+                       "type": 0, "filter_info_topic": FILTER_INFO_TOPIC,
+                       "mask_topic": MASK_TOPIC, "base": 0.0, "multiplier": 1.0}},
+            masks={"keepout_mask": (mask, grid)},
+            left_out="the keep-out zones' own inflation (Nav2 does not inflate filters)")
 
     def _costs(self, grid: GridSpec) -> np.ndarray:
         inside = np.zeros(grid.shape, bool)
@@ -132,9 +161,7 @@ class KeepoutLayer(Layer):
         self._reported = True
         if changed is None or not changed.any():
             return []
-        rows = np.nonzero(changed.any(axis=1))[0]
-        cols = np.nonzero(changed.any(axis=0))[0]
-        return [(int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)]
+        return [box_of(np.flatnonzero(changed), self.grid.width)]
 
     def update_costs(self, master: np.ndarray, box: Box) -> None:
         max_into(master, self.costs, box)

@@ -44,9 +44,17 @@ from riskmap.costmap.geometry import (
     shift_array,
     union,
 )
-from riskmap.costmap.layers.base import Layer, LayerUpdate, register_layer
-from riskmap.costmap.params import DEFAULT_CLASS, CostmapParams, check_class_name, valid_class_names
+from riskmap.costmap.layers.base import Layer, LayerUpdate, Nav2Export
+from riskmap.costmap.params import (
+    DEFAULT_CLASS,
+    RESOLUTION_M,
+    CostmapParams,
+    check_class_count,
+    check_class_name,
+    valid_class_names,
+)
 from riskmap.costmap.raytrace import crossed_cells
+from riskmap.costmap.registry import register_layer
 
 OBSTACLE = "obstacle"  # the channel of the class-blind obstacle bit
 
@@ -62,8 +70,7 @@ class ObstacleGrid:
     @classmethod
     def empty(cls, grid: GridSpec) -> ObstacleGrid:
         names = valid_class_names()
-        if len(names) > 8:
-            raise ValueError(f"at most 8 obstacle classes fit a uint8 layer grid, got {names}")
+        check_class_count(names)  # no CostmapParams here to have checked them
         return cls(grid, np.zeros(grid.shape, np.uint8), names)
 
     def bit(self, class_name: str | None) -> int:
@@ -212,14 +219,21 @@ class ObstacleLayer(Layer):
     ``seen`` is None when unknown space is not tracked.
     """
 
+    order = "first"  # the other layers read its cells
+
+    @classmethod
+    def nav2(cls, params, section, *, map: str = "semantic", resolution: float = RESOLUTION_M
+             ) -> Nav2Export:
+        """Nothing of its own: Nav2's obstacle layers sit in the inflation layer's export
+        (one per class), the persistence of a class's marks has no Nav2 parameter."""
+        return Nav2Export(left_out="the label persistence per class (persistence_s), the "
+                          "track labels and the label method (labels)")
+
     def __init__(self, params: CostmapParams, grid: GridSpec, track_unknown: bool = True,
                  decays: bool = True):
         self.params = params
         self.grid = grid
-        self.names = valid_class_names()
-        if len(self.names) > 8:
-            raise ValueError(f"at most 8 obstacle classes fit a uint8 layer grid, got "
-                             f"{self.names}")
+        self.names = valid_class_names()  # at most MAX_CLASSES: CostmapParams checks
         shape = grid.shape
         self.bits = np.zeros(shape, np.uint8)
         self.geometry = np.zeros(shape, np.uint8)
@@ -358,10 +372,7 @@ class ObstacleLayer(Layer):
                     n += len(sel)
         # Known as well: the endpoints' cells within the ray-trace range.
         dist = np.hypot(ends[:, 0] - sensor[0], ends[:, 1] - sensor[1])
-        near = ends[dist <= self.params.raytrace_max_range]
-        row, col = g.world_to_cell(near[:, 0], near[:, 1])
-        ok = (row >= 0) & (row < g.height) & (col >= 0) & (col < w)
-        self._see(row[ok] * w + col[ok], known)
+        self._see(g.flat_cells(ends[dist <= self.params.raytrace_max_range]), known)
         return n
 
     def _see(self, idx: np.ndarray, known: list[Box]) -> None:
@@ -372,12 +383,8 @@ class ObstacleLayer(Layer):
             known.append(box_of(new, self.grid.width))
 
     def _cells_in_range(self, sensor: np.ndarray, xy: np.ndarray) -> np.ndarray:
-        g = self.grid
-        near = xy[np.hypot(xy[:, 0] - sensor[0], xy[:, 1] - sensor[1])
-                  <= self.params.obstacle_max_range]
-        row, col = g.world_to_cell(near[:, 0], near[:, 1])
-        ok = (row >= 0) & (row < g.height) & (col >= 0) & (col < g.width)
-        return row[ok] * g.width + col[ok]
+        return self.grid.flat_cells(xy[np.hypot(xy[:, 0] - sensor[0], xy[:, 1] - sensor[1])
+                                       <= self.params.obstacle_max_range])
 
     def _mark(self, sensor: np.ndarray, pts: dict[str, np.ndarray], geometry: np.ndarray,
               t: np.float32, known: list[Box]) -> int:

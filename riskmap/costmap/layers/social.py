@@ -12,9 +12,10 @@ import math
 import numpy as np
 from numba import njit
 
-from riskmap.costmap.geometry import GridSpec, grow, merge
-from riskmap.costmap.layers.base import Layer, max_into, register_layer
-from riskmap.costmap.params import SocialParams
+from riskmap.costmap.geometry import GridSpec, area, grow, merge
+from riskmap.costmap.layers.base import Layer, Nav2Export, max_into
+from riskmap.costmap.params import RESOLUTION_M, SocialParams
+from riskmap.costmap.registry import register_layer
 from riskmap.costmap.tracker import HumanTracker
 from riskmap.costmap.types import Human
 
@@ -58,12 +59,9 @@ def proxemic_box(grid: GridSpec, human: Human, params: SocialParams
     motion = _reach(human, params)
     if motion is None:
         return None
-    reach, res = motion[2], grid.resolution
-    c0 = max(0, int(math.floor((human.x - reach - grid.origin_x) / res)))
-    c1 = min(grid.width, int(math.floor((human.x + reach - grid.origin_x) / res)) + 1)
-    r0 = max(0, int(math.floor((human.y - reach - grid.origin_y) / res)))
-    r1 = min(grid.height, int(math.floor((human.y + reach - grid.origin_y) / res)) + 1)
-    return (r0, r1, c0, c1) if r0 < r1 and c0 < c1 else None
+    reach = motion[2]
+    box = grid.window(human.x - reach, human.y - reach, human.x + reach, human.y + reach)
+    return box if area(box) else None
 
 
 def add_proxemic_cost(grid: GridSpec, human: Human, params: SocialParams,
@@ -123,6 +121,11 @@ class SocialLayer(Layer):
     @classmethod
     def from_build(cls, build) -> SocialLayer:
         return cls(build.grid, build.params.social, build.tracker, build.humans)
+
+    @classmethod
+    def nav2(cls, params, section, *, map: str = "semantic", resolution: float = RESOLUTION_M
+             ) -> Nav2Export:
+        return Nav2Export(left_out="the proxemic costs around people (social; no Nav2 layer)")
 
     def update_bounds(self, update) -> list[tuple[int, int, int, int]]:
         if update is None:

@@ -13,18 +13,31 @@ import numpy as np
 
 from riskmap.costmap.costs import apply_unknown
 from riskmap.costmap.geometry import Box
-from riskmap.costmap.layers.base import Layer, register_layer
+from riskmap.costmap.layers.base import Layer, Nav2Export
 from riskmap.costmap.layers.obstacle import ObstacleLayer
+from riskmap.costmap.params import RESOLUTION_M
+from riskmap.costmap.registry import register_layer
 
 
 @register_layer("unknown")
 class UnknownLayer(Layer):
+    """Unknown space: cells no ray saw stay 255 unless inscribed or lethal (costmap_2d's
+    ``track_unknown_space`` with ``inflate_unknown: false``)."""
+
+    order = "last"  # it overrides what the layers before it wrote
+
     def __init__(self, obstacle: ObstacleLayer):
         self.obstacle = obstacle
 
     @classmethod
     def from_build(cls, build) -> UnknownLayer:
         return cls(build.obstacle)
+
+    @classmethod
+    def nav2(cls, params, section, *, map: str = "semantic", resolution: float = RESOLUTION_M
+             ) -> Nav2Export:
+        """Nav2 keeps unknown space with the node's ``track_unknown_space``."""
+        return Nav2Export()
 
     def update_costs(self, master: np.ndarray, box: Box) -> None:
         seen = self.obstacle.seen

@@ -2,32 +2,39 @@
 into writers, behind ``tools/costmap.py --sequence/--from-rosbag``, the drive's video and
 strip and Table 3's drives.
 
-:func:`fuse_sequence` fuses frames (:class:`RgbdFrame`) one by one and yields the map after
-each (:class:`FusedFrame`); :func:`fuse_to_sinks` hands every update, as a
-:class:`~riskmap.costmap.types.CostmapFrame`, to each sink (a
+:func:`fuse_maps` is the one loop over a drive's frames: it fuses each frame into one or more
+named maps (e.g. the ground truth's and each run's, every map with its own detections of the
+same frames) and yields, per frame, the frame and each map after it (a
+:class:`~riskmap.costmap.types.CostmapFrame`); :func:`fuse_sequence` is that loop for one
+map; :func:`fuse_to_sinks` hands every update to each sink (a
 :class:`~riskmap.costmap.types.StreamWriter`: a ROS 2 bag, a video, a frame strip), scores the
 tracker's velocities against the ground truth when given and returns a
 :class:`FusionSummary`; :func:`fuse_drive` reads a drive, picks its grid and detections (a
 predictor's, or the sequence's ground truth) and writes the outputs
-(:func:`write_drive_outputs`). :func:`sequence_grid` is the grid choice the tools share.
+(:func:`write_drive_outputs`). :func:`sequence_grid` is the grid choice the tools share;
+:func:`add_drive_arguments` and :func:`check_drive_arguments` are ``tools/costmap.py``'s
+options of a drive.
 """
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import dataclasses
 import logging
 import os
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from riskmap.costmap.fusion import FusedCostmap, FusionError, FusionUpdate
+from riskmap.costmap.fusion import FusedCostmap, FusionError
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.io.bag import (
+    DEPTH_ENCODINGS,
+    MAP_FRAME,
     BagError,
     CostmapBagWriter,
     Topics,
@@ -35,8 +42,8 @@ from riskmap.costmap.io.bag import (
     read_rgbd_bag,
 )
 from riskmap.costmap.io.video import StripWriter, VideoWriter
-from riskmap.costmap.params import CostmapParams
-from riskmap.costmap.pipeline.frame import FrameCostmap, detections_from_run, save_costmaps
+from riskmap.costmap.params import MAP_SIZE_M, MAX_RAYS, RESOLUTION_M, CostmapParams
+from riskmap.costmap.pipeline.frame import FRAME_ONLY, detections_from_run, save_costmaps
 from riskmap.costmap.pipeline.sequence import (
     TrackingQuality,
     ground_truth_detector,
@@ -46,18 +53,20 @@ from riskmap.costmap.pipeline.sequence import (
     truth_at,
     velocity_errors,
 )
-from riskmap.costmap.types import CostmapFrame, Human, RgbdFrame, RobotPose
-from riskmap.data.sequence import read_sequence
+from riskmap.costmap.types import CostmapFrame, Detection, FrameError, RgbdFrame, RobotPose
+from riskmap.data.sequence import SequenceError, read_sequence
 from riskmap.utils.atomic import write_json
 
 log = logging.getLogger(__name__)
 
 # frame index -> ground-truth people's floor positions (P, 2, m) and velocities (P, 2, m/s)
 Truth = Callable[[int], tuple[np.ndarray, np.ndarray]]
+# (frame index, frame) -> a map's detections of that frame
+FrameDetector = Callable[[int, RgbdFrame], list[Detection]]
 
 
 def sequence_grid(xy: np.ndarray, params: CostmapParams, *, rolling: bool = False,
-                  size: tuple[float, float] = (10.0, 10.0), resolution: float = 0.05,
+                  size: tuple[float, float] = MAP_SIZE_M, resolution: float = RESOLUTION_M,
                   origin: tuple[float, float] | None = None) -> GridSpec:
     """The map of a drive over robot positions ``xy`` (N, 2, m): a ``size`` (m) window on the
     first position with ``rolling``, a ``size`` map from ``origin`` (m) when given, else a
@@ -65,9 +74,57 @@ def sequence_grid(xy: np.ndarray, params: CostmapParams, *, rolling: bool = Fals
     if rolling:
         return GridSpec.centred(float(xy[0, 0]), float(xy[0, 1]), *size, resolution)
     if origin is not None:
-        return GridSpec(int(round(size[0] / resolution)), int(round(size[1] / resolution)),
-                        resolution, origin[0], origin[1])
+        return GridSpec.from_origin(*origin, *size, resolution)
     return path_grid(xy, params, resolution)
+
+
+def fuse_maps(frames: Iterable[RgbdFrame], fusions: Mapping[str, FusedCostmap],
+              detect: Mapping[str, FrameDetector] | None = None, *, max_rays: int = MAX_RAYS,
+              copy: bool = True) -> Iterator[tuple[RgbdFrame, dict[str, CostmapFrame]]]:
+    """Fuse ``frames`` (strictly increasing ``t_s``) one by one into every map of ``fusions``
+    (name -> :class:`FusedCostmap`, updated in order) and yield, per frame, the frame and
+    each map after it. Map ``name`` fuses ``detect[name](k, frame)``'s detections of frame
+    ``k`` when given, else the frame's own. Each :class:`CostmapFrame` has the update's
+    ``index``, ``name``, ``t_s``, the map's ``grid`` (its origin moves with a rolling window),
+    ``semantic`` and ``classic`` (copies; ``copy=False``: the live arrays, valid until the next
+    frame), the robot's pose (the frame's, else the camera's floor position and heading),
+    ``humans`` (every track at ``t_s``, predicted at constant velocity), ``observed`` (the
+    tracks this frame saw), ``params``, ``detections``, the ``update`` and its ``seconds``
+    (wall time of the update, the frame's projection included; a detector's time is not).
+    ``obstacles`` and ``unknown`` are left None (``fusion.obstacles()`` and ``~fusion.seen``
+    make them)."""
+    detect = detect or {}
+    for i, fr in enumerate(frames):
+        robot = fr.robot or RobotPose(float(fr.camera.position[0]),
+                                      float(fr.camera.position[1]), fr.camera.yaw)
+        maps = {}
+        for key, fusion in fusions.items():
+            dets = detect[key](i, fr) if key in detect else fr.detections
+            start = time.perf_counter()
+            try:
+                upd = fusion.update_frame(dets, fr.depth, fr.camera, fr.t_s, robot, max_rays)
+            except FusionError as e:
+                raise FusionError(f"frame {fr.name or i}: {e}") from None
+            seconds = time.perf_counter() - start
+            semantic, classic = ((fusion.semantic.copy(), fusion.classic.copy()) if copy
+                                 else (fusion.semantic, fusion.classic))
+            maps[key] = CostmapFrame(
+                float(fr.t_s), fusion.grid, semantic, classic, robot, tuple(fusion.humans),
+                params=fusion.params, detections=dets, index=i, name=fr.name,
+                observed=tuple(fusion.observed), update=upd, seconds=seconds)
+        yield fr, maps
+
+
+def fuse_sequence(frames: Iterable[RgbdFrame], params: CostmapParams, grid: GridSpec, *,
+                  rolling: bool = False, max_rays: int = MAX_RAYS, copy: bool = True,
+                  fusion: FusedCostmap | None = None) -> Iterator[CostmapFrame]:
+    """:func:`fuse_maps` for one map of the frames' own detections: a :class:`FusedCostmap`
+    on ``grid`` (world-fixed, or with ``rolling`` the window's size and anchor), the map
+    after each frame; ``fusion``: continue an existing map instead (``params``, ``grid`` and
+    ``rolling`` are then its own)."""
+    fusion = FusedCostmap(params, grid, rolling=rolling) if fusion is None else fusion
+    for _, maps in fuse_maps(frames, {"": fusion}, max_rays=max_rays, copy=copy):
+        yield maps[""]
 
 
 @dataclass
@@ -78,7 +135,7 @@ class FusionSummary:
 
     records: list[dict]
     tracking: TrackingQuality | None
-    last: FusedFrame
+    last: CostmapFrame
     fusion: FusedCostmap
 
     @property
@@ -105,7 +162,7 @@ class FusionSummary:
 
 def fuse_to_sinks(frames: Iterable[RgbdFrame], params: CostmapParams, grid: GridSpec,
                   sinks: Sequence = (), truth: Truth | None = None, *, rolling: bool = False,
-                  max_rays: int = 20000) -> FusionSummary:
+                  max_rays: int = MAX_RAYS) -> FusionSummary:
     """Fuse ``frames`` on ``grid`` (with ``rolling``, a window that follows the robot) and add
     each update to every sink (closed on success, aborted on an error: no partial file).
     ``truth``: the ground truth of frame k's people, for the tracker's velocity errors. Sinks
@@ -131,8 +188,7 @@ def fuse_to_sinks(frames: Iterable[RgbdFrame], params: CostmapParams, grid: Grid
                 record["velocity_errors_mps"] = err.tolist()
             records.append(record)
             if sinks:
-                out = CostmapFrame(fused.t_s, g, fused.semantic, fused.classic, r,
-                                   tuple(fused.humans), fusion.obstacles() if marks else None)
+                out = dataclasses.replace(fused, obstacles=fusion.obstacles()) if marks else fused
                 for s in sinks:
                     s.add(out)
             log.info("frame %s (t = %.2f s): %d marked, %d cleared, %d decayed, %d people, "
@@ -145,57 +201,11 @@ def fuse_to_sinks(frames: Iterable[RgbdFrame], params: CostmapParams, grid: Grid
                          last, fusion)
 
 
-@dataclass(frozen=True)
-class FusedFrame:
-    """The fused map after frame ``index``: ``semantic`` and ``classic`` uint8 (H, W) on
-    ``grid`` (its origin moves with a rolling window), the robot's pose, ``humans`` (every
-    track at ``t_s``, predicted at constant velocity, with ``track_id``), ``observed`` (the
-    tracks this frame saw), the :class:`FusionUpdate` and ``seconds``, the wall time of the
-    whole update (projection of the frame included)."""
-
-    index: int
-    name: str
-    t_s: float
-    grid: GridSpec
-    semantic: np.ndarray
-    classic: np.ndarray
-    robot: RobotPose
-    humans: list[Human]
-    observed: list[Human]
-    update: FusionUpdate
-    seconds: float
-
-
-def fuse_sequence(frames: Iterable[RgbdFrame], params: CostmapParams, grid: GridSpec, *,
-                  rolling: bool = False, max_rays: int = 20000, copy: bool = True,
-                  fusion: FusedCostmap | None = None) -> Iterator[FusedFrame]:
-    """Fuse ``frames`` (strictly increasing ``t_s``) one by one into a :class:`FusedCostmap`
-    on ``grid`` (world-fixed, or with ``rolling`` the window's size and anchor) and yield the
-    map after each. ``copy=False`` yields the live arrays (valid until the next frame);
-    ``fusion``: continue an existing map instead (``params``, ``grid`` and ``rolling`` are
-    then its own)."""
-    fusion = FusedCostmap(params, grid, rolling=rolling) if fusion is None else fusion
-    for i, fr in enumerate(frames):
-        robot = fr.robot or RobotPose(float(fr.camera.position[0]),
-                                      float(fr.camera.position[1]), fr.camera.yaw)
-        start = time.perf_counter()
-        try:
-            upd = fusion.update_frame(fr.detections, fr.depth, fr.camera, fr.t_s, robot,
-                                      max_rays)
-        except FusionError as e:
-            raise FusionError(f"frame {fr.name or i}: {e}") from None
-        seconds = time.perf_counter() - start
-        semantic, classic = ((fusion.semantic.copy(), fusion.classic.copy()) if copy
-                             else (fusion.semantic, fusion.classic))
-        yield FusedFrame(i, fr.name, float(fr.t_s), fusion.grid, semantic, classic, robot,
-                         list(fusion.humans), list(fusion.observed), upd, seconds)
-
-
-
 def write_drive_outputs(frames: Iterable[RgbdFrame], params: CostmapParams, grid: GridSpec,
                         out: str | os.PathLike, name: str, *, n: int, fps: float, title: str,
                         map_title: str, header: dict, truth: Truth | None = None,
-                        rolling: bool = False, max_rays: int = 20000, rosbag: str | None = None,
+                        rolling: bool = False, max_rays: int = MAX_RAYS,
+                        rosbag: str | None = None,
                         video: str | None = None, strip: str | None = None,
                         strip_count: int = 4) -> dict:
     """Fuse ``frames`` (``n`` of them, ``fps`` per second) and write the outputs under
@@ -211,9 +221,8 @@ def write_drive_outputs(frames: Iterable[RgbdFrame], params: CostmapParams, grid
     summary = fuse_to_sinks(frames, params, grid, list(sinks.values()), truth,
                             rolling=rolling, max_rays=max_rays)
     fusion, last = summary.fusion, summary.last
-    result = FrameCostmap(last.grid, last.semantic, last.classic, fusion.obstacles(),
-                          list(fusion.humans), last.robot,
-                          ~fusion.seen if params.track_unknown else None, params)
+    result = dataclasses.replace(last, obstacles=fusion.obstacles(),
+                                 unknown=~fusion.seen if params.track_unknown else None)
     paths = save_costmaps(result, out, name, title=map_title)
     paths["fusion_json"] = write_json(Path(out) / f"{name}_fusion.json",
                                       summary.as_dict(**header), indent=1)
@@ -227,14 +236,13 @@ def write_drive_outputs(frames: Iterable[RgbdFrame], params: CostmapParams, grid
     return paths
 
 
-
 def fuse_drive(params: CostmapParams, out: str | os.PathLike, *, sequence=None, bag=None,
                topics: Topics | None = None, bag_options: dict | None = None,
                make_predictor=None,
                source: str = "ground truth", name: str = "fused", max_frames: int | None = None,
-               rolling: bool = False, size: tuple[float, float] = (10.0, 10.0),
-               resolution: float = 0.05, origin: tuple[float, float] | None = None,
-               max_rays: int = 20000, rosbag: str | None = None, video: str | None = None,
+               rolling: bool = False, size: tuple[float, float] = MAP_SIZE_M,
+               resolution: float = RESOLUTION_M, origin: tuple[float, float] | None = None,
+               max_rays: int = MAX_RAYS, rosbag: str | None = None, video: str | None = None,
                strip: str | None = None, strip_count: int = 4,
                export_rosbag: str | None = None, depth_encoding: str = "32FC1") -> dict:
     """Fuse a rendered ``sequence`` folder or a recorded ``bag`` (with ``topics`` and
@@ -262,7 +270,10 @@ def fuse_drive(params: CostmapParams, out: str | os.PathLike, *, sequence=None, 
         times = np.array([f.t_s for f in recorded])
         label = str(bag)
     else:
-        seq = read_sequence(sequence)
+        try:
+            seq = read_sequence(sequence)
+        except SequenceError as e:
+            raise FrameError(str(e)) from None
         n = len(seq) if max_frames is None else min(len(seq), max_frames)
         xy, times, label = seq.robot[:n, :2], seq.times[:n], str(seq.raw)
     fps = 1.0 / float(np.median(np.diff(times))) if n > 1 else 10.0  # the recording's rate
@@ -291,3 +302,92 @@ def fuse_drive(params: CostmapParams, out: str | os.PathLike, *, sequence=None, 
         max_rays=max_rays, rosbag=rosbag, video=video, strip=strip, strip_count=strip_count)
     paths.update(exported)
     return paths
+
+
+def add_drive_arguments(p: argparse.ArgumentParser) -> None:
+    """``tools/costmap.py``'s options of a drive: its source (``--sequence``, or
+    ``--from-rosbag`` and the bag's topics), the map (``--rolling``), the outputs (``--rosbag``,
+    ``--video``, ``--strip``, ``--export-rosbag``), ``--max-frames`` and ``--max-rays``."""
+    p.add_argument("--sequence", metavar="RAW_SEQUENCE_DIR",
+                   help="a rendered sequence (the --out folder of tools/render_dataset.py "
+                        "--sequence, or its layout_0000): fuse its frames over time")
+    p.add_argument("--rolling", action="store_true",
+                   help="--sequence: a robot-centred rolling window of --size (default: a "
+                        "world-fixed map over the robot's path, or --origin and --size)")
+    p.add_argument("--from-rosbag", metavar="BAG",
+                   help="a ROS 2 bag of an RGB-D camera (colour, depth, camera_info, tf or a "
+                        "pose topic): fuse its frames over time, detections by --run")
+    p.add_argument("--rgb-topic", default=Topics.rgb,
+                   help=f"--from-rosbag: colour images, rgb8/bgr8 (default {Topics.rgb})")
+    p.add_argument("--depth-topic", default=Topics.depth,
+                   help="--from-rosbag: depth registered to the colour camera, 16UC1 mm or "
+                        f"32FC1 m (default {Topics.depth})")
+    p.add_argument("--camera-info-topic", default=Topics.info,
+                   help=f"--from-rosbag: the colour camera's CameraInfo (default {Topics.info})")
+    p.add_argument("--pose-topic",
+                   help="--from-rosbag: the camera pose from this PoseStamped, "
+                        "PoseWithCovarianceStamped or Odometry topic instead of tf")
+    p.add_argument("--pose-frame",
+                   help="--from-rosbag with --pose-topic: the frame whose pose the topic "
+                        "gives (default: Odometry's child frame, else the image's frame)")
+    p.add_argument("--world-frame", default=MAP_FRAME,
+                   help=f"--from-rosbag: the fixed frame of tf lookups (default {MAP_FRAME})")
+    p.add_argument("--sync-tolerance", type=float, default=0.01, metavar="S",
+                   help="--from-rosbag: the most seconds between a colour image and its "
+                        "depth and camera_info (default 0.01)")
+    p.add_argument("--rosbag", metavar="OUT_BAG",
+                   help="--sequence/--from-rosbag: write every fused map to this ROS 2 bag "
+                        "folder (OccupancyGrid, robot pose, tf, people)")
+    p.add_argument("--video", metavar="OUT_MP4",
+                   help="--sequence/--from-rosbag: write the classic and semantic maps side "
+                        "by side as an MP4 (a GIF where no encoder exists)")
+    p.add_argument("--strip", metavar="OUT_PNG",
+                   help="--sequence/--from-rosbag: write a PNG strip of --strip-count frames "
+                        "evenly spread over the drive (classic above semantic)")
+    p.add_argument("--strip-count", type=int, default=4, metavar="N",
+                   help="--strip: frames in the strip (default 4)")
+    p.add_argument("--export-rosbag", metavar="OUT_BAG",
+                   help="--sequence: also write the sequence's frames as a ROS 2 camera "
+                        "recording (what --from-rosbag reads)")
+    p.add_argument("--depth-encoding", choices=DEPTH_ENCODINGS, default="32FC1",
+                   help="--export-rosbag: depth as 32FC1 metres (exact) or 16UC1 mm")
+    p.add_argument("--max-frames", type=int,
+                   help="--sequence/--from-rosbag: fuse only the first N frames")
+    p.add_argument("--max-rays", type=int, default=MAX_RAYS,
+                   help=f"--sequence: depth rays per frame for clearing (default {MAX_RAYS})")
+
+
+def check_drive_arguments(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``p.error`` for :func:`add_drive_arguments`' options that do not go together: with a
+    drive (``--sequence``, ``--from-rosbag``) no single frame's option (:data:`FRAME_ONLY`),
+    without one none of a drive's."""
+    if args.from_rosbag:
+        if args.sequence:
+            p.error("--from-rosbag and --sequence are two sources of frames; give one")
+        if args.export_rosbag:
+            p.error("--export-rosbag writes a --sequence as a bag; the input is a bag already")
+        if not args.run:
+            p.error("--from-rosbag needs --run: a bag holds no annotations")
+        if not args.sync_tolerance >= 0:
+            p.error("--sync-tolerance must be >= 0 seconds")
+    elif args.pose_frame and not args.pose_topic:
+        p.error("--pose-frame needs --pose-topic")
+    if args.sequence or args.from_rosbag:
+        given = [f"--{k.replace('_', '-')}" for k in FRAME_ONLY if getattr(args, k)]
+        if given:
+            p.error(f"{'--sequence' if args.sequence else '--from-rosbag'} takes frames, "
+                    f"poses and times from its input; drop {', '.join(given)}")
+        if args.ground_truth:
+            p.error("with --sequence, give --ground-truth without a folder: the sequence's own "
+                    "ground truth is used")
+        if ((args.max_frames is not None and args.max_frames < 1) or args.max_rays < 1
+                or args.strip_count < 1):
+            p.error("--max-frames, --max-rays and --strip-count must be >= 1")
+        if args.rolling and args.origin is not None:
+            p.error("--rolling centres the window on the robot; drop --origin")
+        return
+    if args.rolling or args.max_frames is not None:
+        p.error("--rolling and --max-frames need --sequence")
+    if args.rosbag or args.video or args.strip or args.export_rosbag:
+        p.error("--rosbag, --video, --strip and --export-rosbag need --sequence (or "
+                "--from-rosbag)")

@@ -11,18 +11,21 @@ frames, one with an instance of every safety class inside the map (for the compa
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 import math
 import os
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from riskmap.classes import INDIVIDUAL, load_class_table
+from riskmap.classes import INDIVIDUAL, ClassTableError, load_class_table
 from riskmap.costmap.costs import translate_to_occupancy
+from riskmap.costmap.errors import CostmapError
 from riskmap.costmap.geometry import (
     Camera,
     GeometryError,
@@ -36,36 +39,36 @@ from riskmap.costmap.geometry import (
 )
 from riskmap.costmap.io.figure import write_comparison_figure
 from riskmap.costmap.io.map_server import save_npy, write_map_server
-from riskmap.costmap.labels import FramePoints, frame_points, mask_box
+from riskmap.costmap.labels import mask_box, observe
 from riskmap.costmap.layers.obstacle import ObstacleGrid
 from riskmap.costmap.master import classic_costmap, semantic_costmap
-from riskmap.costmap.params import CostmapParams, check_class_name, safety_class_names
+from riskmap.costmap.params import (
+    MAP_SIZE_M,
+    RESOLUTION_M,
+    CostmapParams,
+    check_class_name,
+    safety_class_names,
+)
 from riskmap.costmap.tracker import HumanTracker, match_motions
 from riskmap.costmap.types import (
+    CostmapFrame,
     Detection,
     FrameError,
     Human,
     RobotPose,
-    check_detections,
-    people_of,
 )
 from riskmap.data.exr import ExrError, read_depth, read_index
 
 log = logging.getLogger(__name__)
 
+# Options of a single frame that a drive (--sequence, --from-rosbag) takes from its input.
+FRAME_ONLY = ("stem", "image", "depth", "camera", "robot", "laser", "human", "prev",
+              "prev_frame", "dt")
+FRAME_DT_S = 0.1  # seconds between a single frame's earlier frames (--dt), unless given
 
-@dataclass
-class FrameCostmap:
-    """Both costmaps of one frame (uint8, row 0 = lowest y) and what they were made from."""
 
-    grid: GridSpec
-    semantic: np.ndarray
-    classic: np.ndarray
-    obstacles: ObstacleGrid
-    humans: list[Human]
-    robot: RobotPose
-    unknown: np.ndarray | None
-    params: CostmapParams = field(repr=False, default_factory=CostmapParams)
+class DetectorError(CostmapError):
+    """The detector (a trained run) cannot be used: no model, bad operating points."""
 
 
 # ---------------------------------------------------------------------------- inputs
@@ -126,7 +129,10 @@ def detections_from_ground_truth(index_path: str | os.PathLike, scene_path: str 
         instances = json.loads(scene_path.read_text())["instances"]
     except (json.JSONDecodeError, KeyError, TypeError) as e:
         raise FrameError(f"{scene_path}: needs an 'instances' mapping ({e})") from None
-    index = read_index(index_path)
+    try:
+        index = read_index(index_path)
+    except ExrError as e:
+        raise FrameError(str(e)) from None
     table = load_class_table()
     to_safety = table.to_safety(INDIVIDUAL)
     dets = []
@@ -138,7 +144,10 @@ def detections_from_ground_truth(index_path: str | os.PathLike, scene_path: str 
             raise FrameError(f"{index_path}: pass index {idx} has no entry with a 'category' "
                              f"in {scene_path}")
         cat = info["category"]
-        table.check_individual(cat, str(scene_path))
+        try:
+            table.check_individual(cat, str(scene_path))
+        except ClassTableError as e:
+            raise FrameError(str(e)) from None
         safety = to_safety[cat]
         if safety is None:
             continue
@@ -206,39 +215,31 @@ def read_laser(path: str | os.PathLike) -> np.ndarray:
 
 # ---------------------------------------------------------------------------- costmaps
 
-def detection_points(detections: list[Detection], depth: np.ndarray, camera: Camera,
-                     params: CostmapParams) -> FramePoints:
-    """The frame's obstacle points (every valid depth point in the height band) and, per
-    detection, its safety class and the points it labels (world m, (N, 3);
-    ``params.labels``)."""
-    depth = check_depth(depth)
-    check_detections(detections, depth)
-    return frame_points(detections, depth, camera, params)
-
-
 def obstacles_from_detections(detections: list[Detection], depth: np.ndarray, camera: Camera,
                               grid: GridSpec, params: CostmapParams,
                               laser_xy: np.ndarray | None = None
                               ) -> tuple[ObstacleGrid, list[Human]]:
     """Obstacle cells (every depth point in the band, and ``laser_xy`` (N, 2, world m)) with
     the classes the detections label them with, and one person per human instance with
-    labelled points."""
-    points = detection_points(detections, depth, camera, params)
-    geometry = points.obstacles[:, :2]
+    labelled points (:func:`~riskmap.costmap.labels.observe`, the fused map's preprocessing
+    too)."""
+    obs = observe(detections, depth, camera, params)
+    geometry = obs.obstacles[:, :2]
     if laser_xy is not None and len(laser_xy):
         geometry = np.concatenate([geometry, np.asarray(laser_xy, np.float64)[:, :2]])
-    obstacles = ObstacleGrid.from_points(grid, geometry, points.labelled)
-    return obstacles, people_of(points.labelled, params)
+    return ObstacleGrid.from_points(grid, geometry, obs.labelled), obs.humans
 
 
 def costmap_from_frame(detections: list[Detection], depth: np.ndarray, camera: Camera, *,
                        params: CostmapParams | None = None, grid: GridSpec | None = None,
-                       robot: RobotPose | None = None, size: tuple[float, float] = (10.0, 10.0),
-                       resolution: float = 0.05, laser_xy: np.ndarray | None = None,
+                       robot: RobotPose | None = None,
+                       size: tuple[float, float] = MAP_SIZE_M,
+                       resolution: float = RESOLUTION_M, laser_xy: np.ndarray | None = None,
                        human_motions: list[Human] | None = None,
                        tracker: HumanTracker | None = None, time_s: float = 0.0
-                       ) -> FrameCostmap:
-    """Semantic and classic costmaps of one frame.
+                       ) -> CostmapFrame:
+    """Semantic and classic costmaps of one frame (a :class:`CostmapFrame` at ``time_s``
+    with its obstacles, people, unknown cells, parameters and detections).
 
     ``robot`` defaults to the camera's floor position and heading; ``grid`` to ``size``
     metres (x, y) at ``resolution`` m centred on the robot. People get velocities from
@@ -260,7 +261,8 @@ def costmap_from_frame(detections: list[Detection], depth: np.ndarray, camera: C
     unknown = ~observed_cells(grid, camera, depth) if params.track_unknown else None
     semantic = semantic_costmap(obstacles, params, humans, unknown)
     classic = classic_costmap(obstacles, params, unknown)
-    return FrameCostmap(grid, semantic, classic, obstacles, humans, robot, unknown, params)
+    return CostmapFrame(float(time_s), grid, semantic, classic, robot, tuple(humans), obstacles,
+                        unknown, params, detections)
 
 
 # ---------------------------------------------------------------------------- frame choice
@@ -295,8 +297,8 @@ def obstacles_inside(camera: Camera, depth: np.ndarray, detections: list[Detecti
 
 def pick_contrast_frame(frames, *, classes: tuple[str, ...] | None = None,
                         params: CostmapParams | None = None,
-                        size: tuple[float, float] = (10.0, 10.0), resolution: float = 0.05
-                        ) -> FrameChoice | None:
+                        size: tuple[float, float] = MAP_SIZE_M,
+                        resolution: float = RESOLUTION_M) -> FrameChoice | None:
     """The frame, among ``frames`` ((raw folder, stem) pairs, as for
     :func:`write_costmap_outputs`), in which every class of ``classes`` (default: every safety
     class) has a ground-truth instance inside the map, or None if no frame has all of them.
@@ -324,7 +326,7 @@ def pick_contrast_frame(frames, *, classes: tuple[str, ...] | None = None,
     return best
 
 
-def save_costmaps(result: FrameCostmap, out_dir: str | os.PathLike, name: str,
+def save_costmaps(result: CostmapFrame, out_dir: str | os.PathLike, name: str,
                   title: str = "") -> dict[str, Path]:
     """Write both costmaps (map_server PGM+YAML, raw ``.npy``, OccupancyGrid int8 ``.npy``)
     and the comparison figure into ``out_dir``; returns the paths by key."""
@@ -337,10 +339,7 @@ def save_costmaps(result: FrameCostmap, out_dir: str | os.PathLike, name: str,
         paths[f"{kind}_occupancy"] = save_npy(out / f"{name}_{kind}_occupancy.npy", occ)
         paths[f"{kind}_yaml"] = write_map_server(out / f"{name}_{kind}.yaml", occ, result.grid)
         paths[f"{kind}_pgm"] = paths[f"{kind}_yaml"].with_suffix(".pgm")
-    paths["figure"] = write_comparison_figure(
-        out / f"{name}_comparison.png", result.grid, result.classic, result.semantic,
-        result.robot.as_tuple(), result.humans, title, obstacles=result.obstacles,
-        params=result.params)
+    paths["figure"] = write_comparison_figure(out / f"{name}_comparison.png", result, title)
     return paths
 
 
@@ -358,8 +357,8 @@ def read_frame_files(depth_file: str | os.PathLike, camera_file: str | os.PathLi
     return depth, camera
 
 
-def costmap_from_run_frames(make_predictor, frames, *, frame_dt: float = 0.1, **options
-                            ) -> FrameCostmap:
+def costmap_from_run_frames(make_predictor, frames, *, frame_dt: float = FRAME_DT_S, **options
+                            ) -> CostmapFrame:
     """The costmaps of the last of ``frames`` ((image, depth, camera) files, oldest first)
     with a trained run's detections; the earlier frames feed the people tracker, ``frame_dt``
     seconds apart. Every file is read and checked before ``make_predictor()`` loads the model;
@@ -378,10 +377,11 @@ def costmap_from_run_frames(make_predictor, frames, *, frame_dt: float = 0.1, **
 
 def write_costmap_outputs(raw_dir: str | os.PathLike, stem: str, out_dir: str | os.PathLike, *,
                           params: CostmapParams | None = None, grid: GridSpec | None = None,
-                          robot: RobotPose | None = None, size: tuple[float, float] = (10.0, 10.0),
-                          resolution: float = 0.05, laser_xy: np.ndarray | None = None,
+                          robot: RobotPose | None = None,
+                          size: tuple[float, float] = MAP_SIZE_M,
+                          resolution: float = RESOLUTION_M, laser_xy: np.ndarray | None = None,
                           human_motions: list[Human] | None = None,
-                          previous_stems: tuple[str, ...] = (), frame_dt: float = 0.1,
+                          previous_stems: tuple[str, ...] = (), frame_dt: float = FRAME_DT_S,
                           name: str | None = None) -> dict[str, Path]:
     """All outputs + the figure of one raw-dataset frame, from its ground truth (its true
     masks label the obstacle cells: ``labels.method`` ``mask``).
@@ -412,3 +412,74 @@ def robot_from_args(values: list[float] | None) -> RobotPose | None:
     if values is None:
         return None
     return RobotPose(float(values[0]), float(values[1]), math.radians(float(values[2])))
+
+
+def write_frame_outputs(out_dir: str | os.PathLike, params: CostmapParams, *,
+                        raw_dir: str | os.PathLike | None = None, stem: str | None = None,
+                        frames: Sequence[tuple[str, str, str]] = (),
+                        make_predictor: Callable | None = None, source: str = "",
+                        name: str | None = None, origin: tuple[float, float] | None = None,
+                        size: tuple[float, float] = MAP_SIZE_M,
+                        resolution: float = RESOLUTION_M, robot: Sequence[float] | None = None,
+                        laser: str | os.PathLike | None = None,
+                        human_velocities: Sequence[Sequence[float]] = (),
+                        previous_stems: Sequence[str] = (), frame_dt: float | None = None
+                        ) -> dict[str, Path]:
+    """The single-frame path of ``tools/costmap.py``: every output and the figure of one frame
+    in ``out_dir``. From the ground truth of ``stem`` in ``raw_dir`` (``previous_stems`` feed
+    the people tracker), or, without ``raw_dir``, from ``make_predictor()``'s detections on
+    ``frames`` ((image, depth, camera) files, oldest first, the last one the frame; files named
+    after its image unless ``name``), titled ``source``.
+
+    ``origin``: a ``size`` (m) map from this lower-left corner (m; default: centred on the
+    robot); ``robot``: (x m, y m, yaw degrees), default the camera's; ``laser``: a file of
+    class-less points (:func:`read_laser`); ``human_velocities``: (x m, y m, vx m/s, vy m/s)
+    of people whose motion is known; ``frame_dt``: seconds between frames (default
+    :data:`FRAME_DT_S`). Returns ``{output: path}``.
+    """
+    frame_dt = FRAME_DT_S if frame_dt is None else frame_dt
+    grid = None if origin is None else GridSpec.from_origin(*origin, *size, resolution)
+    motions = [Human(x, y, vx, vy) for x, y, vx, vy in human_velocities]
+    common = dict(params=params, grid=grid, robot=robot_from_args(robot), size=tuple(size),
+                  resolution=resolution, laser_xy=read_laser(laser) if laser else None,
+                  human_motions=motions or None)
+    if raw_dir is not None:
+        return write_costmap_outputs(raw_dir, stem, out_dir, name=name,
+                                     previous_stems=tuple(previous_stems), frame_dt=frame_dt,
+                                     **common)
+    result = costmap_from_run_frames(make_predictor, frames, frame_dt=frame_dt, **common)
+    name = name or Path(frames[-1][0]).stem
+    return save_costmaps(result, out_dir, name, title=f"{name}: {source}")
+
+
+def add_frame_arguments(p: argparse.ArgumentParser) -> None:
+    """``tools/costmap.py``'s options of a single frame (:data:`FRAME_ONLY`)."""
+    p.add_argument("--stem", help="frame stem in the raw folder (with --ground-truth)")
+    p.add_argument("--image", help="RGB image (with --run)")
+    p.add_argument("--depth", help="depth EXR (channel 'depth', metres) or .npy (with --run)")
+    p.add_argument("--camera",
+                   help="camera JSON: width, height, K, world_from_camera (with --run)")
+    p.add_argument("--robot", nargs=3, type=float, metavar=("X", "Y", "YAW_DEG"),
+                   help="robot pose in the world (default: the camera's floor position/heading)")
+    p.add_argument("--laser", help="class-less obstacle points (N x 2 world m, .npy or .csv); "
+                                   "they get the 'default' margin")
+    p.add_argument("--human", nargs=4, type=float, action="append", default=[],
+                   metavar=("X", "Y", "VX", "VY"),
+                   help="known velocity (m/s) of the person nearest to X Y (repeatable)")
+    p.add_argument("--prev", nargs="+", default=[], metavar="STEM",
+                   help="earlier frames, oldest first, for the people tracker (--ground-truth)")
+    p.add_argument("--prev-frame", nargs=3, action="append", default=[],
+                   metavar=("IMAGE", "DEPTH", "CAMERA"),
+                   help="an earlier frame for the people tracker (--run; repeatable, oldest first)")
+    p.add_argument("--dt", type=float, help=f"seconds between frames (default {FRAME_DT_S:g})")
+
+
+def check_frame_arguments(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``p.error`` unless a single frame's source (``--ground-truth RAW`` or ``--run``) has
+    its files (:func:`add_frame_arguments`)."""
+    if args.ground_truth == "":
+        p.error("--ground-truth needs a raw folder (or --sequence)")
+    if args.ground_truth and not args.stem:
+        p.error("--ground-truth needs --stem")
+    if args.run and not (args.image and args.depth and args.camera):
+        p.error("--run needs --image, --depth and --camera")

@@ -3,7 +3,7 @@ tracker's velocity error against the renderer's ground truth.
 
 The raw files are read by :func:`riskmap.data.sequence.read_sequence` (times, robot and camera
 poses, one camera, people's ground truth); this module turns its frames into
-:class:`~riskmap.costmap.pipeline.drive.RgbdFrame` s with detections from the ground truth or from a
+:class:`~riskmap.costmap.types.RgbdFrame` s with detections from the ground truth or from a
 trained run. Positions are world metres (z up, floor z = 0), velocities m/s, times seconds.
 """
 
