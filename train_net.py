@@ -80,4 +80,4 @@ def cli(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(run_guarded(cli))
+    sys.exit(run_guarded(cli, resumable=True))

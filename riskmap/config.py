@@ -3,18 +3,25 @@
 ``add_riskmap_config(cfg)`` adds every key with its default; ``load_config`` merges a
 config file and command-line overrides and turns detectron2's bare "Non-existent key"
 errors into a message that names the key, the file and the valid choices.
+
+Every config file (a preset, a run's ``config.yaml``, their ``_BASE_`` files) is read by
+:func:`read_config_file` with ``yaml.safe_load``: a Python tag (``!!python/object/apply:...``)
+is refused with a ConfigError naming the file and constructs nothing. (detectron2's own
+file merge falls back to PyYAML's unsafe loader there: it warns, then runs the tag.)
 """
 
 from __future__ import annotations
 
 import difflib
 import logging
+import os
 import re
 from pathlib import Path
 
 import yaml
 from detectron2.config import CfgNode as CN
 from detectron2.config import get_cfg
+from detectron2.config.compat import downgrade_config, guess_version, upgrade_config
 
 import riskmap.modeling.backbone  # noqa: F401  (registers the CPU preset's backbone)
 from riskmap.classes import REPO_ROOT, ClassTableError, load_class_table
@@ -31,6 +38,7 @@ CLIP_TYPES = ("value", "norm", "full_model")
 # Norms that hold statistics learned elsewhere: random weights give them nothing to freeze.
 FROZEN_NORMS = ("FrozenBN",)
 SCRATCH_NORM = "GN"
+BASE_KEY = "_BASE_"  # detectron2's key of the files a config file builds on
 
 logger = logging.getLogger(__name__)
 
@@ -274,6 +282,106 @@ def resolve_weights_path(weights: str) -> str:
     return str(in_repo) if in_repo.is_file() else weights
 
 
+def _yaml_error(e: yaml.YAMLError, path: Path) -> ConfigError:
+    """One line naming the file (and line) of a YAML error: a refused tag or bad syntax."""
+    mark = getattr(e, "problem_mark", None)
+    where = f"{path}, line {mark.line + 1}" if mark is not None else str(path)
+    problem = " ".join(str(getattr(e, "problem", None) or e).split())
+    tag = re.search(r"tag '([^']+)'", problem)
+    if isinstance(e, yaml.constructor.ConstructorError) and tag:
+        kind = "python tag" if "python/" in tag.group(1) else "tag"
+        return ConfigError(f"{where}: {kind} {tag.group(1)} refused: config files are read "
+                           "with a safe YAML loader, which constructs no Python objects and "
+                           "runs nothing; remove the tag (a config from elsewhere may hold "
+                           "code) and write the value as plain YAML")
+    return ConfigError(f"config file {where}: not valid YAML ({problem}); fix the file "
+                       "(brackets and quotes closed, two-space indents)")
+
+
+def _merge_dicts(a: dict, b: dict, path: Path) -> None:
+    """Merge dict ``a`` into ``b`` (``a`` wins), as detectron2 merges a file into its base."""
+    for k, v in a.items():
+        if isinstance(v, dict) and k in b:
+            if not isinstance(b[k], dict):
+                raise ConfigError(f"config file {path}: cannot inherit key {k!r} from its "
+                                  f"{BASE_KEY} (a mapping there is a value here)")
+            _merge_dicts(v, b[k], path)
+        else:
+            b[k] = v
+
+
+def read_config_file(path: str | os.PathLike, _seen: tuple[Path, ...] = ()) -> dict:
+    """A config file as a dict, its ``_BASE_`` files merged in as detectron2 does (a relative
+    ``_BASE_`` is relative to the file; a list merges in order; the file wins), read with
+    ``yaml.safe_load`` only: a Python tag is a ConfigError naming the file, never run."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {path} not found")
+    if path.resolve() in _seen:
+        raise ConfigError(f"config file {path}: its {BASE_KEY} files include it again "
+                          f"({' -> '.join(str(p) for p in (*_seen, path.resolve()))})")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise _yaml_error(e, path) from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"config file {path}: not a text file ({e})") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {path}: expected a mapping of config keys, got "
+                          f"{type(data).__name__}")
+    if BASE_KEY not in data:
+        return data
+    bases = data.pop(BASE_KEY)
+    base: dict = {}
+    for b in bases if isinstance(bases, list) else [bases]:
+        if not isinstance(b, str) or "://" in b:
+            raise ConfigError(f"config file {path}: {BASE_KEY} {b!r} must name a local file")
+        b_path = Path(os.path.expanduser(b))
+        if not b_path.is_absolute():
+            b_path = path.parent / b_path
+        if not b_path.is_file():
+            raise ConfigError(f"config file {path}: its {BASE_KEY} {b_path} not found")
+        _merge_dicts(read_config_file(b_path, (*_seen, path.resolve())), base, path)
+    _merge_dicts(data, base, path)
+    return base
+
+
+def merge_config_file(cfg: CN, path: str | os.PathLike) -> None:
+    """Merge config file ``path`` (:func:`read_config_file`: safe YAML, ``_BASE_`` resolved)
+    into ``cfg`` with detectron2's key and type checks and its upgrade of older config
+    VERSIONs, as detectron2's own file merge does; errors are ConfigError naming the file."""
+    path = Path(path)
+    try:
+        loaded = CN(read_config_file(path))
+        version = loaded.get("VERSION", None)
+        if version is None:
+            version = guess_version(loaded, str(path))
+        if version > cfg.VERSION:
+            raise ConfigError(f"config file {path}: VERSION {version} is newer than this "
+                              f"detectron2's {cfg.VERSION}; update detectron2")
+        if version == cfg.VERSION:
+            cfg.merge_from_other_cfg(loaded)
+        else:
+            logger.warning("config file %s: upgrading its VERSION %s to %s", path, version,
+                           cfg.VERSION)
+            old = downgrade_config(cfg, to_version=version)
+            old.merge_from_other_cfg(loaded)
+            new = upgrade_config(old)
+            cfg.clear()
+            cfg.update(new)
+    except (KeyError, AssertionError) as e:
+        err = _unknown_key_error(cfg, e, f"config file {path} (or its {BASE_KEY})")
+        if err is None:
+            raise ConfigError(f"config file {path}: {e}") from e
+        raise err from None
+    except ValueError as e:  # yacs: a value of the wrong type
+        if isinstance(e, ConfigError):
+            raise
+        raise ConfigError(f"config file {path}: {' '.join(str(e).split())}") from e
+
+
 def load_config(config_file: str | None, opts: list[str] | None = None) -> CN:
     """detectron2 defaults + RISKMAP keys + ``config_file`` + ``opts``, derived keys set.
 
@@ -288,20 +396,7 @@ def load_config(config_file: str | None, opts: list[str] | None = None) -> CN:
         path = Path(config_file)
         if not path.is_file():
             raise ConfigError(f"config file {config_file} not found")
-        try:
-            cfg.merge_from_file(str(path))
-        except yaml.YAMLError as e:
-            # The mark names the file that failed: config_file or one of its _BASE_ files.
-            mark = getattr(e, "problem_mark", None)
-            where = f"{mark.name}, line {mark.line + 1}" if mark is not None else config_file
-            raise ConfigError(f"config file {where}: not valid YAML "
-                              f"({getattr(e, 'problem', None) or e}); fix the file (brackets "
-                              "and quotes closed, two-space indents)") from None
-        except (KeyError, AssertionError) as e:
-            err = _unknown_key_error(cfg, e, f"config file {config_file} (or its _BASE_)")
-            if err is None:
-                raise ConfigError(f"config file {config_file}: {e}") from e
-            raise err from None
+        merge_config_file(cfg, path)
     if opts:
         if len(opts) % 2:
             raise ConfigError(f"command-line overrides must be KEY VALUE pairs, got {opts}")

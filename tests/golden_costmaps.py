@@ -119,8 +119,9 @@ def compute() -> dict[str, str]:
         out[f"{name}/full_recompute/semantic"] = digest(semantic)
         out[f"{name}/full_recompute/classic"] = digest(classic)
         for fr in frames[::3]:
+            # the 10 m map centred on the robot the digests were made with
             fc = costmap_from_frame(fr.detections, fr.depth, fr.camera, params=params,
-                                    robot=fr.robot)
+                                    robot=fr.robot, size=(10.0, 10.0))
             out[f"{name}/frame/{fr.name}/semantic"] = digest(fc.semantic)
             out[f"{name}/frame/{fr.name}/classic"] = digest(fc.classic)
     return out

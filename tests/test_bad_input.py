@@ -273,7 +273,10 @@ def test_the_guard_maps_every_fault_to_one_line(capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("error: ") and words in err, err
     assert run_guarded(raising(KeyboardInterrupt())) == EXIT_INTERRUPTED
-    assert capsys.readouterr().err.startswith("interrupted")
+    err = capsys.readouterr().err
+    assert err.startswith("interrupted") and "resume" not in err  # nothing to resume
+    assert run_guarded(raising(KeyboardInterrupt()), resumable=True) == EXIT_INTERRUPTED
+    assert "rerun the same command to resume" in capsys.readouterr().err
     with pytest.raises(ValueError):  # a bug stays a traceback
         run_guarded(raising(ValueError("bug")))
 

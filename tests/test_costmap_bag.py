@@ -8,11 +8,14 @@ import cv2
 import imageio.v2 as imageio
 import numpy as np
 import pytest
+import yaml
 from inprocess import load_tool
+from mcap_ros2.reader import read_ros2_messages
 from PIL import Image
 from rosbags.rosbag2 import Reader, Writer
 
 from riskmap.costmap.costs import translate_to_occupancy
+from riskmap.costmap.fusion import FusionError
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.io.bag import (
     CLASSIC_TOPIC,
@@ -21,6 +24,7 @@ from riskmap.costmap.io.bag import (
     SEMANTIC_TOPIC,
     TYPESTORE,
     BagError,
+    CostmapBagWriter,
     Topics,
     export_sequence_bag,
     matrix_from_quaternion,
@@ -30,8 +34,14 @@ from riskmap.costmap.io.bag import (
     read_rgbd_bag,
     write_costmap_bag,
 )
-from riskmap.costmap.params import CostmapParams
-from riskmap.costmap.pipeline.drive import RgbdFrame, fuse_sequence
+from riskmap.costmap.labels import Observation, observe
+from riskmap.costmap.params import CostmapParams, apply_overrides
+from riskmap.costmap.pipeline.drive import (
+    RgbdFrame,
+    frame_points,
+    fuse_sequence,
+    fuse_to_sinks,
+)
 from riskmap.costmap.pipeline.sequence import sequence_frames
 from riskmap.costmap.types import CostmapFrame, Detection, Human
 from riskmap.data.exr import read_depth, write_exr
@@ -476,3 +486,134 @@ def test_max_frames_reads_the_first_frames_only(tmp_path):
     frames = read_rgbd_bag(out, max_frames=2)
     assert [f.t_s for f in frames] == pytest.approx([r["t"] for r in records[:2]])
     assert np.allclose(frames[1].camera.world_from_camera, records[1]["world_from_camera"])
+
+
+# ---------------------------------------------------------------------------- points for Nav2
+
+
+class PointsSink:
+    """A sink that keeps what each frame carries (``needs_points`` as given)."""
+
+    def __init__(self, needs_points):
+        self.needs_points = needs_points
+        self.points, self.path = [], None
+
+    def add(self, frame):
+        self.points.append(None if frame.points is None
+                           else {k: v.copy() for k, v in frame.points.items()})
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        pass
+
+
+def _cloud_xyz(msg) -> np.ndarray:
+    """(N, 3) float32 of a decoded PointCloud2 of x, y, z float32 (checked)."""
+    assert [(f.name, f.offset, f.datatype, f.count) for f in msg.fields] == [
+        ("x", 0, 7, 1), ("y", 4, 7, 1), ("z", 8, 7, 1)]  # 7 = PointField.FLOAT32
+    assert (msg.height, msg.point_step, msg.row_step) == (1, 12, 12 * msg.width)
+    assert not msg.is_bigendian and msg.is_dense
+    return np.frombuffer(bytes(msg.data), "<f4").reshape(msg.width, 3)
+
+
+def test_the_bag_carries_each_class_s_points_as_pointcloud2(tmp_path):
+    """A short drive with a static box and a person, written with the costmap bag writer and
+    read back by mcap_ros2 (a reader this project does not write): on /riskmap/<class>/points
+    and /riskmap/all/points one PointCloud2 per frame in ``map`` at the frame's stamp, with
+    the frame's own labelled points (float32), default = the obstacle points no class
+    labels; without a sink that asks for them no frame carries points (no work)."""
+    raw = tmp_path / "layout_0000"
+    make_sequence(raw, n=3, w=64, h=48)
+    box = np.zeros((48, 64), bool)
+    box[10:24, 20:40] = True
+    person = np.zeros((48, 64), bool)
+    person[4:20, 44:58] = True
+    dets = [Detection(box, "static"), Detection(person, "human")]
+    params = apply_overrides(CostmapParams(), ["labels.method=mask"])
+    grid = GridSpec.centred(1.5, 2.2, 12.0, 12.0, 0.05)
+    seq = read_sequence(raw)
+    blind = PointsSink(False)
+    fuse_to_sinks(sequence_frames(seq, lambda paths: dets), params, grid, [blind])
+    assert blind.points == [None] * 3
+    bag, wants = CostmapBagWriter(tmp_path / "bag"), PointsSink(True)
+    fuse_to_sinks(sequence_frames(seq, lambda paths: dets), params, grid, [bag, wants])
+    # what each frame's detections label, from the frame itself
+    expect = []
+    for fr in sequence_frames(seq, lambda paths: dets):
+        obs = observe(fr.detections, fr.depth, fr.camera, params)
+        lab = dict(obs.labelled)
+        taken = np.zeros(len(obs.obstacles), bool)
+        for pts in lab.values():
+            taken |= (obs.obstacles[:, None, :] == pts[None]).all(-1).any(-1)
+        expect.append({"all": obs.obstacles, "static": lab["static"], "human": lab["human"],
+                       "dynamic": np.empty((0, 3)), "default": obs.obstacles[~taken]})
+    assert all(len(e["static"]) and len(e["human"]) and len(e["default"]) for e in expect)
+    got: dict[str, list] = {}
+    (mcap,) = (tmp_path / "bag").glob("*.mcap")
+    for m in read_ros2_messages(str(mcap), topics=[f"/riskmap/{k}/points" for k in expect[0]]):
+        assert m.channel.message_encoding == "cdr"
+        assert m.schema.name == "sensor_msgs/msg/PointCloud2"
+        got.setdefault(m.channel.topic.split("/")[2], []).append(m)
+    assert sorted(got) == sorted(expect[0]) == sorted(set(params.classes) | {"all"})
+    for name, msgs in got.items():
+        assert len(msgs) == 3, name
+        for k, m in enumerate(msgs):
+            stamp = DEFAULT_START_NS + round(seq.times[k] * 1e9)
+            h = m.ros_msg.header
+            assert (h.frame_id, h.stamp.sec * 10**9 + h.stamp.nanosec) == ("map", stamp)
+            assert m.log_time_ns == stamp
+            xyz = _cloud_xyz(m.ros_msg)
+            assert np.array_equal(xyz, expect[k][name].astype(np.float32)), (name, k)
+            assert np.array_equal(xyz, wants.points[k][name].astype(np.float32))
+    # the grids are still there, one per frame
+    assert len(read_costmap_bag(tmp_path / "bag")) == 3
+
+
+def test_cli_drive_writes_the_nav2_file_of_its_map_and_the_points(tmp_path, cli, capsys):
+    """--nav2-params beside a drive on a static map: the file has the map the drive made
+    (width/height its size rounded up to whole metres, origin_x/y its origin); --rosbag
+    carries the points the file's obstacle layers subscribe to."""
+    raw = tmp_path / "raw" / "layout_0000"
+    make_sequence(raw, n=2, w=64, h=48)
+    out = tmp_path / "out"
+    assert cli.main(["--sequence", str(raw.parent), "--run", str(tmp_path / "run"),
+                     "--score-thresh", "0", "--resolution", "0.1", "--out", str(out),
+                     "--rosbag", str(out / "costmaps"), "--nav2-params",
+                     str(out / "nav2.yaml")]) == 0
+    assert f"nav2_params: {out / 'nav2.yaml'}" in capsys.readouterr().out
+    grid = read_costmap_bag(out / "costmaps")[-1].grid
+    ros = yaml.safe_load((out / "nav2.yaml").read_text())["semantic_costmap"][
+        "semantic_costmap"]["ros__parameters"]
+    assert ros["rolling_window"] is False
+    assert (ros["width"], ros["height"]) == (math.ceil(grid.width * 0.1 - 1e-9),
+                                             math.ceil(grid.height * 0.1 - 1e-9))
+    assert (ros["origin_x"], ros["origin_y"]) == pytest.approx((grid.origin_x, grid.origin_y))
+    topics = {ros["semantic_static"]["static_obstacles"]["depth"]["topic"],
+              ros["semantic_default"]["default_obstacles"]["depth"]["topic"]}
+    (mcap,) = (out / "costmaps").glob("*.mcap")
+    static = [m.ros_msg.width for m in read_ros2_messages(str(mcap), topics=sorted(topics))
+              if m.channel.topic == "/riskmap/static/points"]
+    assert len(static) == 2 and all(static)  # the box's points, in each frame
+
+
+def test_frame_points_classes_default_and_track_labelled_points():
+    """frame_points: each class its labelled points, default the obstacle points no safety
+    class labels (a detection without a class's included), the human class the points a
+    tracked person labelled, at the middle of the height band."""
+    every = np.array([[1.0, 0.0, 0.5], [2.0, 0.0, 0.6], [3.0, 0.0, 0.7], [4.0, 0.0, 0.8]])
+    obs = Observation(every, [("static", every[:1]), (None, every[1:2]), ("human", every[2:3])],
+                      [], (0.0, 0.0))
+    track = np.array([[4.0, 0.0]])
+    params = CostmapParams()
+    pts = frame_points(obs, track, params)
+    assert sorted(pts) == sorted([*params.classes, "all"])
+    assert np.array_equal(pts["all"], every)
+    assert np.array_equal(pts["static"], every[:1]) and len(pts["dynamic"]) == 0
+    assert np.array_equal(pts["default"], every[[1, 3]])
+    band = (params.min_height + params.max_height) / 2
+    assert np.array_equal(pts["human"], [[3.0, 0.0, 0.7], [4.0, 0.0, band]])
+    assert np.array_equal(frame_points(obs, None, params)["human"], every[2:3])
+    with pytest.raises(FusionError, match="update_frame"):
+        frame_points(None, None, params)

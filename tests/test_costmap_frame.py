@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 from inprocess import run_tool
-from scenes import CAM_Z, F, H, W, camera_json, down_camera, write_frame
+from scenes import CAM_Z, F, H, W, camera_json, down_camera, forward_camera, write_frame
 
-from riskmap.costmap.geometry import GeometryError, GridSpec, load_camera
+from riskmap.costmap.geometry import Camera, GeometryError, GridSpec, load_camera
 from riskmap.costmap.io.map_server import read_map_server
 from riskmap.costmap.params import CostmapParamError, CostmapParams, apply_overrides
 from riskmap.costmap.pipeline.frame import (
@@ -71,7 +71,8 @@ def test_box_mask_on_depth_plane_projects_into_exactly_the_expected_cells(tmp_pa
 
 def test_ground_truth_frame_writes_every_output(raw, tmp_path):
     out = tmp_path / "out"
-    paths = write_costmap_outputs(raw, "000001", out, previous_stems=("000000",), frame_dt=0.1)
+    paths = write_costmap_outputs(raw, "000001", out, previous_stems=("000000",), frame_dt=0.1,
+                                  size=(10.0, 10.0))  # centred on the camera, cells below
     for key in ("semantic_costs", "semantic_occupancy", "semantic_yaml", "semantic_pgm",
                 "classic_costs", "classic_occupancy", "classic_yaml", "classic_pgm", "figure"):
         assert paths[key].is_file(), key
@@ -244,7 +245,7 @@ def test_picker_takes_the_frame_with_every_class_inside_and_skips_the_person_out
     assert obstacles_inside(camera, depth, dets, grid, CostmapParams()) == {
         "static": 1, "dynamic": 1, "human": 0}
     assert pick_contrast_frame([pairs["out"]], size=size) is None
-    # In the default 10 m map the same person is inside.
+    # In the default map (the camera's view and the margins) the same person is inside.
     assert pick_contrast_frame([pairs["out"]]).stem == "000000"
 
     choice = pick_contrast_frame([pairs["out"], pairs["in"]], size=size)
@@ -269,7 +270,7 @@ def test_figure_has_cost_colour_bar_class_legend_and_class_margins(raw):
 
     camera, depth, dets = ground_truth_frame(raw, "000001")
     params = CostmapParams()
-    res = costmap_from_frame(dets, depth, camera, params=params)
+    res = costmap_from_frame(dets, depth, camera, params=params, size=(10.0, 10.0))
     far = Human(30.0, 30.0)  # a person outside the map must not widen the axes
     fig = comparison_figure(res.grid, res.classic, res.semantic, res.robot.as_tuple(),
                             [*res.humans, far], "t", obstacles=res.obstacles, params=params)
@@ -310,3 +311,78 @@ def test_figure_has_cost_colour_bar_class_legend_and_class_margins(raw):
         assert reach(semantic_ax, "static") == pytest.approx(width + 2 * 0.5, abs=0.15)
     finally:
         plt.close(fig)
+
+
+def test_figure_draws_only_rings_that_change_costs_and_says_when_maps_are_equal():
+    import matplotlib.pyplot as plt
+
+    from riskmap.costmap.io.figure import class_colors, comparison_figure
+    from riskmap.costmap.layers.obstacle import ObstacleGrid
+    from riskmap.costmap.master import classic_costmap, semantic_costmap
+
+    grid = GridSpec(160, 120, 0.05, 0.0, 0.0)
+    params = CostmapParams()
+    person = np.array([[2.0, 3.0]])
+    rack = np.array([[6.0, 1.0], [6.05, 1.0]])
+
+    def drawn(fig, name, colours):
+        ax = fig.axes[1]  # the semantic panel
+        return any(len(c.get_edgecolor()) and np.allclose(c.get_edgecolor()[0][:3],
+                                                          colours[name])
+                   for c in ax.collections if hasattr(c, "get_edgecolor"))
+
+    # the person's cells labelled static too (a loose box): its 2 m ring wins everywhere, so
+    # no static ring there; the rack's static label narrows its margin: its ring is drawn
+    for points, static_ring in (([("human", person), ("static", person)], False),
+                                ([("human", person), ("static", rack)], True)):
+        every = np.concatenate([p for _, p in points])
+        obstacles = ObstacleGrid.from_points(grid, every, points)
+        semantic = semantic_costmap(obstacles, params)
+        classic = classic_costmap(obstacles, params)
+        fig = comparison_figure(grid, classic, semantic, obstacles=obstacles, params=params)
+        try:
+            colours = class_colors(obstacles.names)
+            assert drawn(fig, "human", colours)
+            assert drawn(fig, "static", colours) == static_ring
+            texts = [t.get_text() for t in fig.legends[0].get_texts()]
+            assert any(t.startswith("static") and t.endswith("(changes no cost here)")
+                       for t in texts) == (not static_ring), texts
+            assert "EQUAL" not in fig.axes[1].get_title()
+        finally:
+            plt.close(fig)
+    # only unlabelled obstacles, default's margin = classic's: the two maps are equal, and the
+    # figure says so
+    obstacles = ObstacleGrid.from_points(grid, rack, [])
+    semantic, classic = semantic_costmap(obstacles, params), classic_costmap(obstacles, params)
+    assert np.array_equal(semantic, classic)
+    fig = comparison_figure(grid, classic, semantic, obstacles=obstacles, params=params)
+    try:
+        assert "EQUAL to the classic map" in fig.axes[1].get_title()
+    finally:
+        plt.close(fig)
+
+
+def test_a_single_frame_map_is_the_cameras_view_with_the_camera_at_its_edge():
+    from riskmap.costmap.pipeline.frame import forward_grid
+
+    params = apply_overrides(CostmapParams(), ["obstacle_max_range=8"])
+    for yaw, behind in ((0.0, "x0"), (math.pi / 2, "y0"), (math.pi, "x1")):
+        camera = forward_camera(x=1.0, y=2.0, z=1.0, yaw=yaw)
+        g = forward_grid(camera, params)
+        x0, x1, y0, y1 = g.extent
+        edges = {"x0": x0 - 1.0, "x1": 1.0 - x1, "y0": y0 - 2.0}
+        assert abs(edges[behind]) < 0.051, (yaw, g.extent)  # the camera on the edge behind it
+        ahead = {"x0": x1 - 1.0, "x1": 1.0 - x0, "y0": y1 - 2.0}[behind]
+        # as far ahead as the marking range and the widest (human, 2 m) margin
+        assert ahead == pytest.approx(8.0 + params.max_radius, abs=0.051), (yaw, g.extent)
+    # a camera looking down sees a patch around itself: grown by the margin on every side
+    g = forward_grid(down_camera(), params)
+    x0, x1, y0, y1 = g.extent
+    assert x0 < -2.0 and x1 > 2.0 and y0 < -2.0 and y1 > 2.0
+    # and it is the default map of a frame
+    depth = np.full((40, 60), 3.0, np.float32)
+    camera = forward_camera(z=1.0)
+    camera = Camera(60, 40, np.array([[30.0, 0, 29.5], [0, 30.0, 19.5], [0, 0, 1]]),
+                    camera.world_from_camera)
+    res = costmap_from_frame([], depth, camera, params=params)
+    assert res.grid == forward_grid(camera, params)

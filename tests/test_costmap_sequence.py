@@ -144,6 +144,17 @@ def test_cli_fuses_a_sequence_from_ground_truth_and_reports_the_tracking_error(s
     row = int(np.floor((RACK[1] - g["origin"][1]) / 0.05))
     assert sem[row, col] == 254
     assert (out / "fused_comparison.png").is_file() and (out / "fused_classic.yaml").is_file()
+    assert "warning" not in r.stderr
+
+
+def test_a_drive_that_marks_nothing_warns_with_the_ranges_to_set(seq_raw, tmp_path):
+    # a camera 4 m above the floor: with a 1 m marking range no point marks anything
+    r = run_tool(COSTMAP, "--sequence", seq_raw, "--ground-truth", "--out", tmp_path,
+                 "--set", "obstacle_max_range=1", "--max-frames", "3")
+    assert r.returncode == 0, r.stderr
+    warning = [line for line in r.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warning) == 1 and "obstacle_max_range (1 m" in warning[0], r.stderr
+    assert "--set obstacle_max_range=8" in warning[0] and "costmap.yaml" in warning[0]
 
 
 def test_cli_rolling_window_moves_by_whole_cells_with_the_robot(seq_raw, tmp_path, capsys):

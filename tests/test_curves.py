@@ -138,10 +138,12 @@ def test_bad_input_exits_2_without_output(tmp_path, sweep):
 
     bad = sweep / "type_aug" / "all" / "metrics.json"
     bad.write_text("{not json\n" + bad.read_text())
-    r = run_tool(TOOL, "--sweep", sweep, "--out", out)
+    r = run_tool(TOOL, sweep, "--out", out)  # the folder as an argument, as its siblings take
     assert r.returncode == 2 and "type_aug/all/metrics.json, line 1" in r.stderr
     assert "Traceback" not in r.stderr
     assert not out.exists() and not out.with_suffix(".csv").exists()
+    r = run_tool(TOOL, sweep, "--sweep", sweep, "--out", out)
+    assert r.returncode == 2 and "give the sweep folder once" in r.stderr
 
 
 def test_log_curves_to_an_offline_wandb_run(sweep, tmp_path, monkeypatch):

@@ -61,7 +61,9 @@ def check_paper_ready(tex: Path, pdf: Path) -> None:
     \\resizebox shrinks it) on one page; and the same as a fragment in a two-column paper."""
     text = tex.read_text()
     caption = [ln for ln in text.splitlines() if ln.startswith(r"\caption{")]
-    assert len(caption) == 1 and len(caption[0]) < 100 and ". " not in caption[0], caption
+    # with lookup rows two floats (class rows, lookup rows), each a short caption
+    assert len(caption) in (1, 2), caption
+    assert all(len(c) < 100 and ". " not in c for c in caption), caption
     assert r"\end{tabular}}" in text, "the note is not a paragraph after the tabular"
     note = text.split(r"\end{tabular}}", 1)[1]
     assert "pycocotools" in note and "bootstrap interval" in note

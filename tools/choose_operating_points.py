@@ -30,6 +30,7 @@ from riskmap.classes import ClassTableError  # noqa: E402
 from riskmap.costmap.types import FrameError  # noqa: E402
 from riskmap.data.exr import ExrError  # noqa: E402
 from riskmap.engine.operating_points import OperatingPointsError  # noqa: E402
+from riskmap.engine.run_folder import RunFolderError  # noqa: E402
 from riskmap.experiments.costmap_table import (  # noqa: E402
     CostmapTableError,
     sweep_dataset,
@@ -71,7 +72,7 @@ def main(argv=None) -> int:
         images = val_images(sweep_dataset(runs), root)
         out = choose_for_runs({r: runs[r] for r in chosen}, images, figure_runs=figures)
     except (OperatingPointError, OperatingPointsError, CostmapTableError, FrameError, ExrError,
-            ClassTableError, FileNotFoundError) as e:
+            ClassTableError, FileNotFoundError, RunFolderError) as e:
         return fail(str(e))
     for name, res in out.items():
         th = ", ".join(f"{c} >= {t:g}" for c, t in res["thresholds"].items())

@@ -39,7 +39,9 @@ from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E
 filter_third_party_warnings()
 
 from riskmap.costmap.errors import CostmapError  # noqa: E402
+from riskmap.costmap.geometry import GridSpec  # noqa: E402
 from riskmap.costmap.io.bag import Topics  # noqa: E402
+from riskmap.costmap.io.map_server import read_map_server  # noqa: E402
 from riskmap.costmap.io.nav2 import write_nav2_params  # noqa: E402
 from riskmap.costmap.params import (  # noqa: E402
     MAP_SIZE_M,
@@ -85,8 +87,10 @@ def parse_args(argv=None):
                    help="override a parameter, e.g. human.inflation_radius=2.5, "
                         "classic.inflation_radius=1.0, social.velocity_factor=2, "
                         f"inscribed_radius=0.3; classes: {', '.join(valid_class_names())}")
-    p.add_argument("--size", nargs=2, type=float, default=MAP_SIZE_M, metavar=("X", "Y"),
-                   help="map size in metres (default {:g} {:g})".format(*MAP_SIZE_M))
+    p.add_argument("--size", nargs=2, type=float, metavar=("X", "Y"),
+                   help="map size in metres (default: a single frame's map is the camera's "
+                        "view out to obstacle_max_range plus the widest margin; a rolling "
+                        "window or an --origin map is {:g} {:g})".format(*MAP_SIZE_M))
     p.add_argument("--resolution", type=float, default=RESOLUTION_M,
                    help=f"cell size, m (default {RESOLUTION_M:g})")
     p.add_argument("--origin", nargs=2, type=float, metavar=("X", "Y"),
@@ -116,30 +120,47 @@ def run(args) -> dict:
     params = load_params(args.params, overrides)
     written = {}
     if args.nav2_params:
+        window = tuple(args.size or MAP_SIZE_M)
+        # now (a bad name fails before any run) with --size/--origin's map; beside a run of
+        # a static map once more at its end, with the run's map (nav2_beside_run)
         written = write_nav2_params(args.nav2_params, params, resolution=args.resolution,
-                                    rolling=tuple(args.size) if args.rolling else None)
+                                    rolling=window if args.rolling else None,
+                                    grid=GridSpec.from_origin(*(args.origin or (0.0, 0.0)),
+                                                              *window, args.resolution))
         if not (args.run or args.ground_truth is not None):
             return written
     make_predictor, source = (run_predictor(args.run, args.score_thresh) if args.run
                               else (None, "ground truth"))
     if args.sequence or args.from_rosbag:
-        return {**written, **fuse_drive(
+        return {**written, **nav2_beside_run(args, params, fuse_drive(
             params, args.out, sequence=args.sequence, bag=args.from_rosbag,
             topics=Topics(args.rgb_topic, args.depth_topic, args.camera_info_topic),
             bag_options=dict(world_frame=args.world_frame, pose_topic=args.pose_topic,
                              pose_frame=args.pose_frame, sync_tolerance_s=args.sync_tolerance),
             make_predictor=make_predictor, source=source, name=args.name or "fused",
-            max_frames=args.max_frames, rolling=args.rolling, size=tuple(args.size),
+            max_frames=args.max_frames, rolling=args.rolling, size=tuple(args.size or MAP_SIZE_M),
             resolution=args.resolution, origin=args.origin, max_rays=args.max_rays,
             rosbag=args.rosbag, video=args.video, strip=args.strip,
             strip_count=args.strip_count, export_rosbag=args.export_rosbag,
-            depth_encoding=args.depth_encoding)}
-    return {**written, **write_frame_outputs(
+            depth_encoding=args.depth_encoding))}
+    return {**written, **nav2_beside_run(args, params, write_frame_outputs(
         args.out, params, raw_dir=args.ground_truth or None, stem=args.stem,
         frames=[*args.prev_frame, (args.image, args.depth, args.camera)] if args.run else (),
         make_predictor=make_predictor, source=source, name=args.name, origin=args.origin,
-        size=tuple(args.size), resolution=args.resolution, robot=args.robot, laser=args.laser,
-        human_velocities=args.human, previous_stems=args.prev, frame_dt=args.dt)}
+        size=args.size and tuple(args.size), resolution=args.resolution, robot=args.robot,
+        laser=args.laser,
+        human_velocities=args.human, previous_stems=args.prev, frame_dt=args.dt))}
+
+
+def nav2_beside_run(args, params, outputs: dict) -> dict:
+    """``--nav2-params`` beside a run of a static map (no --rolling): the file written again
+    with the map the run made (its size and origin, from its map_server file); then the
+    run's outputs."""
+    if not args.nav2_params or args.rolling:
+        return outputs
+    grid = read_map_server(outputs["semantic_yaml"])[1]
+    return {**write_nav2_params(args.nav2_params, params, resolution=args.resolution,
+                                grid=grid), **outputs}
 
 
 def run_predictor(run_dir: str, score_thresh: float | None):
@@ -153,11 +174,12 @@ def run_predictor(run_dir: str, score_thresh: float | None):
 
     def make_predictor():
         # torch and detectron2 take seconds to load: only a --run that got this far needs them
-        from riskmap.engine.predictor import RunPredictor
+        from riskmap.engine.predictor import RunFolderError, RunPredictor
 
         try:
             return RunPredictor(run_dir, operating_points=points)
-        except FileNotFoundError as e:  # not a training run, or no finished stage
+        except (FileNotFoundError, RunFolderError) as e:  # not a training run, no finished
+            # stage, or a refused one (a python tag in config.yaml, config and weights disagree)
             raise DetectorError(str(e)) from None
     return make_predictor, f"{Path(run_dir).name} ({points.describe()})"
 

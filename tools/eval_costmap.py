@@ -10,7 +10,8 @@ classes) and the classic one (one margin): margin coverage per safety class, ove
 class confusion of obstacle cells, by distance from the camera, with 95 % bootstrap intervals
 over frames and paired differences (safety-trained − lookup from the finer runs; each − classic).
 With --drive, the same over a rendered drive fused frame by frame (the runs detect on its
-images). Writes LaTeX, Markdown and CSV; --wandb logs it into the sweep's summary run. Bad input
+images). Writes LaTeX (--fragment: the table* floats alone, to \\input in a paper),
+Markdown and CSV; --wandb logs it into the sweep's summary run. Bad input
 exits 2 with one line naming the file.
 """
 
@@ -32,6 +33,7 @@ from riskmap.costmap.types import FrameError  # noqa: E402
 from riskmap.data.exr import ExrError  # noqa: E402
 from riskmap.data.sequence import SequenceError  # noqa: E402
 from riskmap.engine.operating_points import OperatingPointsError  # noqa: E402
+from riskmap.engine.run_folder import RunFolderError  # noqa: E402
 from riskmap.experiments.costmap_table import (  # noqa: E402
     CostmapTableError,
     add_pass_arguments,
@@ -51,6 +53,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=None,
                    help="LaTeX output (default <sweep>/table3.tex); .md and .csv go beside it")
     add_pass_arguments(p)
+    p.add_argument("--fragment", action="store_true",
+                   help="LaTeX floats only (table*), for \\input in a paper")
     args = p.parse_args(argv)
     bad = check_pass_arguments(args)
     if bad:
@@ -61,9 +65,10 @@ def main(argv=None) -> int:
                             score_thresh=args.score_thresh, resolution=args.resolution,
                             max_frames=args.max_frames, resamples=args.bootstrap,
                             seed=args.bootstrap_seed, drive_runs=args.drive_runs)
-        out = write_table3(df, args.out or args.sweep / "table3.tex")
+        out = write_table3(df, args.out or args.sweep / "table3.tex", not args.fragment)
     except (CostmapTableError, CostmapParamError, FrameError, GeometryError, ExrError,
-            SequenceError, ClassTableError, OperatingPointsError, FileNotFoundError) as e:
+            SequenceError, ClassTableError, OperatingPointsError, FileNotFoundError,
+            RunFolderError) as e:
         return fail(str(e))
     if not args.quiet:
         print(out["md"].read_text())

@@ -24,6 +24,7 @@ filter_third_party_warnings()
 from riskmap.classes import ClassTableError  # noqa: E402
 from riskmap.data.exr import ExrError  # noqa: E402
 from riskmap.data.ground_truth import GroundTruthError  # noqa: E402
+from riskmap.engine.run_folder import RunFolderError  # noqa: E402
 from riskmap.experiments.gallery import (  # noqa: E402
     GalleryError,
     log_to_wandb,
@@ -89,7 +90,7 @@ def main(argv=None) -> int:
                                    name=Path(args.out).stem, runs=args.runs or ())
             print(f"logged to wandb: {run_dir}")
     except (GalleryError, GroundTruthError, VisualizerError, ImageReadError, ClassTableError,
-            ExrError, FileNotFoundError) as e:
+            ExrError, FileNotFoundError, RunFolderError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     return 0

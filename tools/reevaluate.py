@@ -11,7 +11,10 @@ evaluates lookup (b) (predictions relabelled to safety classes, against the safe
 truth) without NMS and with class-wise NMS at IoU --nms (default: the run's
 RISKMAP.LOOKUP_NMS_THRESH), and prints bbox AP50 [%] per safety class for both. --write
 rewrites the run's results.json and inference/evaldata.npz from the evaluation at --nms
-(e.g. for runs evaluated before the NMS or the bootstrap intervals existed).
+(e.g. for runs evaluated before the NMS or the bootstrap intervals existed); the previous
+files are kept beside them as results.json.<UTC time>.bak and evaldata.npz.<UTC time>.bak
+(rename one back to undo). A run whose config.yaml, weights and results.json disagree (e.g.
+a config edited to another grouping) or whose config.yaml holds a Python tag is refused.
 Datasets come from $DETECTRON2_DATASETS (default ./datasets), as in training.
 """
 
@@ -51,7 +54,8 @@ def main(argv=None) -> int:
                    help="IoU threshold of the NMS after relabelling (default: the run's "
                    "RISKMAP.LOOKUP_NMS_THRESH)")
     p.add_argument("--write", action="store_true",
-                   help="rewrite results.json and inference/evaldata.npz with NMS at --nms")
+                   help="rewrite results.json and inference/evaldata.npz with NMS at --nms, "
+                   "keeping the previous ones as <file>.<UTC time>.bak")
     args = p.parse_args(argv)
 
     for run in args.runs:

@@ -226,4 +226,4 @@ def submit(settings: RenderSettings, a) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(run_guarded(main))
+    sys.exit(run_guarded(main, resumable=True))

@@ -37,7 +37,7 @@ from riskmap.costmap.geometry import (
     shift_array,
     union,
 )
-from riskmap.costmap.labels import observe
+from riskmap.costmap.labels import Observation, observe
 from riskmap.costmap.layers import build_layers, layer_of
 from riskmap.costmap.layers.base import LayerUpdate
 from riskmap.costmap.layers.obstacle import ObstacleGrid, ObstacleLayer
@@ -68,7 +68,8 @@ class FusionUpdate:
     moved (the cell [r, c] of before is [r - rows, c - cols] now); ``marked``: obstacle cells
     marked where there were none; ``cleared``, ``decayed``: class marks (cell, class) removed
     by rays and by decay; ``track_labelled``: obstacle points labelled human by a tracked
-    person whom the frame's detections missed (``social.track_label_radius``).
+    person whom the frame's detections missed (``social.track_label_radius``), and
+    ``track_points`` those points ((N, 2) world m).
     """
 
     windows: tuple[Box, ...]
@@ -77,6 +78,7 @@ class FusionUpdate:
     cleared: int
     decayed: int
     track_labelled: int = 0
+    track_points: np.ndarray | None = None
 
     @property
     def bounds(self) -> Box | None:
@@ -112,7 +114,9 @@ class FusedCostmap:
     ``classic`` are the current uint8 costmaps (H, W), ``grid`` the current grid, ``humans``
     the people as predicted for the last update's time, ``observed`` the tracks the last
     update saw (their positions then, velocities as estimated), ``social`` their proxemic
-    costs (uint8 layer), ``seen`` the known cells (bool); treat them as read-only.
+    costs (uint8 layer), ``seen`` the known cells (bool), ``observation`` the last
+    :meth:`update_frame`'s :class:`~riskmap.costmap.labels.Observation` (the frame's points;
+    None after a plain :meth:`update`, replaced by the next frame's); treat them as read-only.
     """
 
     def __init__(self, params: CostmapParams, grid: GridSpec, *, rolling: bool = False,
@@ -139,6 +143,7 @@ class FusedCostmap:
         self.t_s: float | None = None
         self._t0: float | None = None
         self._res = grid.resolution
+        self.observation: Observation | None = None
 
     @property
     def bits(self) -> np.ndarray:
@@ -182,6 +187,7 @@ class FusedCostmap:
         :class:`~riskmap.costmap.types.Human` s, of the people seen (their velocities come
         from the tracker).
         """
+        self.observation = None  # update_frame sets its frame's once this update is done
         t_s = float(t_s)
         if not math.isfinite(t_s):
             raise FusionError(f"t_s must be a finite time in seconds, got {t_s}")
@@ -227,7 +233,7 @@ class FusedCostmap:
             windows += boxes
         ob = self.obstacle
         return FusionUpdate(tuple(merge(windows)), shift, ob.marked, ob.cleared, ob.decayed,
-                            len(track_pts))
+                            len(track_pts), track_pts)
 
     def _track_label_points(self, t_s: float, people: np.ndarray, geometry: np.ndarray
                             ) -> np.ndarray:
@@ -250,8 +256,10 @@ class FusedCostmap:
         """:meth:`update` with one RGB-D frame's detections: the frame's points and at most
         ``max_rays`` depth rays (:func:`~riskmap.costmap.labels.observe`)."""
         obs = observe(detections, depth, camera, self.params, max_rays)
-        return self.update(obs.points, obs.sensor_xy, obs.ray_ends_xy, t_s, robot_pose,
-                           obs.humans, obs.obstacles)
+        upd = self.update(obs.points, obs.sensor_xy, obs.ray_ends_xy, t_s, robot_pose,
+                          obs.humans, obs.obstacles)
+        self.observation = obs
+        return upd
 
     def _recentre(self, x: float, y: float) -> tuple[int, int]:
         """Move the window so that world (x, y) lies in its centre cell; the shift in cells.

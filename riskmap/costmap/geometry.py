@@ -25,6 +25,13 @@ from numba import njit
 from scipy.ndimage import maximum_filter1d
 
 from riskmap.costmap.errors import CostmapError
+from riskmap.data.schemas import (
+    MAX_EXTENT_M,
+    MAX_IMAGE_SIDE,
+    CameraFile,
+    check_intrinsics,
+    validate,
+)
 
 
 class GeometryError(CostmapError):
@@ -39,6 +46,22 @@ class Camera:
     height: int
     K: np.ndarray
     world_from_camera: np.ndarray
+
+    def __post_init__(self):
+        """GeometryError unless the size is positive, ``K`` a finite, non-singular pinhole
+        (fx, fy > 0) and ``world_from_camera`` 4x4 finite: whatever the camera came from."""
+        whole = all(isinstance(n, (int, np.integer)) and not isinstance(n, bool)
+                    for n in (self.width, self.height))
+        if not (whole and 0 < self.width <= MAX_IMAGE_SIDE and 0 < self.height <= MAX_IMAGE_SIDE):
+            raise GeometryError(f"camera size {self.width!r}x{self.height!r}: width and height "
+                                f"must be whole pixels in 1..{MAX_IMAGE_SIDE}")
+        problem = check_intrinsics(self.K)
+        if problem:
+            raise GeometryError(f"camera K {problem}; give the pinhole intrinsics in pixels")
+        T = np.asarray(self.world_from_camera)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise GeometryError("camera world_from_camera must be a 4x4 pose of finite numbers "
+                                f"(got shape {T.shape}); check the pose source")
 
     @property
     def position(self) -> np.ndarray:
@@ -60,17 +83,33 @@ def load_camera(path: str | os.PathLike) -> Camera:
                             "cameras/<stem>.json")
     try:
         data = json.loads(path.read_text())
-        K = np.asarray(data["K"], dtype=np.float64)
-        T = np.asarray(data["world_from_camera"], dtype=np.float64)
-        w, h = int(data["width"]), int(data["height"])
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-        raise GeometryError(
-            f"camera file {path}: needs width, height, K (3x3) and world_from_camera (4x4) ({e})"
-        ) from None
-    if K.shape != (3, 3) or T.shape != (4, 4) or K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise GeometryError(f"camera file {path}: K must be 3x3 with fx, fy > 0 and "
-                            f"world_from_camera 4x4 (got {K.shape}, {T.shape})")
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise GeometryError(f"camera file {path}: not readable JSON ({e}); write it as "
+                            "docs/schemas.md describes") from None
+    cam = validate(CameraFile, data, f"camera file {path}", GeometryError,
+                   "write width, height, K (3x3) and world_from_camera (4x4) as "
+                   "docs/schemas.md describes")
+    K = np.asarray(cam.K, dtype=np.float64)
+    T = np.asarray(cam.world_from_camera, dtype=np.float64)
+    w, h = cam.width, cam.height
     return Camera(w, h, K, T)
+
+
+# The most cells a map grid may have (10^8: 400 MB for a float32 layer; a 500 m square at
+# 0.05 m): a larger one is refused, not allocated. MAX_EXTENT_M (riskmap.data.schemas, 10 km)
+# bounds the world coordinates of grids, poses and keep-out zones.
+MAX_CELLS = 10**8
+
+
+def _cells(size_m: float, resolution: float) -> int:
+    """Whole cells of ``size_m`` m at ``resolution`` m (GeometryError when either is not a
+    positive finite number or the count is beyond MAX_CELLS)."""
+    n = size_m / resolution if resolution > 0 else math.nan
+    if not (0 < n <= MAX_CELLS and math.isfinite(resolution)):
+        raise GeometryError(f"map size {size_m} m at resolution {resolution} m gives "
+                            f"{n} cells; give a positive size and resolution with at most "
+                            f"{MAX_CELLS:.0e} cells (MAX_CELLS)")
+    return int(round(n))
 
 
 # Windows (boxes) are cells ``(row0, row1, col0, col1)``, half-open, of one grid: Nav2's
@@ -89,8 +128,16 @@ class GridSpec:
     origin_y: float
 
     def __post_init__(self):
-        if self.width <= 0 or self.height <= 0 or not self.resolution > 0:
+        if self.width <= 0 or self.height <= 0 or not 0 < self.resolution < math.inf:
             raise GeometryError(f"grid needs positive size and resolution, got {self}")
+        if self.width * self.height > MAX_CELLS:
+            raise GeometryError(
+                f"grid of {self.width} x {self.height} cells is more than {MAX_CELLS:.0e} "
+                f"(MAX_CELLS); use a smaller map size or a coarser resolution than "
+                f"{self.resolution} m")
+        if not (abs(self.origin_x) <= MAX_EXTENT_M and abs(self.origin_y) <= MAX_EXTENT_M):
+            raise GeometryError(f"grid origin ({self.origin_x}, {self.origin_y}) m is not "
+                                f"finite or beyond {MAX_EXTENT_M:g} m of the world origin")
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -99,7 +146,7 @@ class GridSpec:
     @classmethod
     def centred(cls, x: float, y: float, size_x: float, size_y: float, resolution: float):
         """A grid of ``size_x`` x ``size_y`` metres centred on world (x, y)."""
-        w, h = int(round(size_x / resolution)), int(round(size_y / resolution))
+        w, h = _cells(size_x, resolution), _cells(size_y, resolution)
         return cls(w, h, resolution, x - w * resolution / 2, y - h * resolution / 2)
 
     @classmethod
@@ -107,7 +154,7 @@ class GridSpec:
                     resolution: float):
         """A grid of ``size_x`` x ``size_y`` metres (whole cells, rounded) whose cell (0, 0)'s
         lower-left corner is world (x0, y0)."""
-        return cls(int(round(size_x / resolution)), int(round(size_y / resolution)),
+        return cls(_cells(size_x, resolution), _cells(size_y, resolution),
                    resolution, float(x0), float(y0))
 
     def cell_coords(self, x, y) -> tuple[np.ndarray, np.ndarray]:
@@ -177,8 +224,13 @@ class GridSpec:
 
 
 def check_depth(depth: np.ndarray, where: str = "depth") -> np.ndarray:
-    """Depth (H, W) as float32; raise if it is not 2D or has no valid pixel at all."""
-    depth = np.asarray(depth, dtype=np.float32)
+    """Depth (H, W) as float32; raise if it is not 2D real numbers or has no valid pixel at
+    all."""
+    raw = np.asarray(depth)
+    if raw.dtype.kind not in "fiu":
+        raise GeometryError(f"{where}: depth must be real numbers (metres), got dtype "
+                            f"{raw.dtype}; check the depth file")
+    depth = raw.astype(np.float32, copy=False)
     if depth.ndim != 2:
         raise GeometryError(f"{where}: depth must be a 2D image (H, W), got shape {depth.shape}")
     if not np.any(np.isfinite(depth) & (depth > 0)):

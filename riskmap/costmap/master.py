@@ -18,6 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from riskmap.costmap.geometry import Box, whole
+from riskmap.costmap.inflation import inflate_layers, layer_kernel
 from riskmap.costmap.layers import build_layers
 from riskmap.costmap.layers.base import Layer
 from riskmap.costmap.layers.obstacle import ObstacleGrid, ObstacleLayer
@@ -64,3 +65,17 @@ def combine(layers: Sequence[Layer], master: np.ndarray, box: Box) -> None:
     master[box[0]:box[1], box[2]:box[3]] = 0
     for layer in layers:
         layer.update_costs(master, box)
+
+
+def class_costs(obstacles: ObstacleGrid, params: CostmapParams,
+                classes: tuple[str, ...]) -> np.ndarray:
+    """uint8 [len(classes), H, W]: the costs of class c's inflation layer alone."""
+    res = obstacles.grid.resolution
+    out = np.zeros((len(classes), *obstacles.bits.shape), np.uint8)
+    for k, name in enumerate(classes):
+        i = obstacles.names.index(name)
+        c = params.classes[name]
+        kern = layer_kernel(i, c.inscribed(params.inscribed_radius), c.inflation_radius,
+                            c.cost_scaling_factor, res)
+        out[k] = inflate_layers(obstacles.bits & np.uint8(1 << i), [kern])
+    return out

@@ -52,6 +52,13 @@ _CLASS_DEFAULTS = {
 MAP_SIZE_M = (10.0, 10.0)
 RESOLUTION_M = 0.05
 MAX_RAYS = 20000
+# Size limits tied to the grid, so that a parameter file cannot ask for kernels or windows
+# that exhaust memory: a margin (inflation, keep-out, inscribed or track-label radius) of at
+# most MAX_RADIUS_M metres (a kernel of (2 · 50 m / resolution)² cells, 4·10^6 at 0.05 m), a
+# label dilation of at most MAX_DILATE_PX pixels; a map grid has at most
+# riskmap.costmap.geometry.MAX_CELLS cells (10^8).
+MAX_RADIUS_M = 50.0
+MAX_DILATE_PX = 255
 # The margin of obstacles without a class and of the classic map: (inflation_radius m,
 # cost_scaling_factor 1/m).
 DEFAULT_MARGIN = (1.0, 3.0)
@@ -97,6 +104,11 @@ class Inflation:
                 f"class {name!r}: inflation_radius ({self.inflation_radius}) and "
                 f"cost_scaling_factor ({self.cost_scaling_factor}) must be >= 0"
             )
+        if not self.inflation_radius <= MAX_RADIUS_M:
+            raise CostmapParamError(
+                f"class {name!r}: inflation_radius ({self.inflation_radius}) must be at most "
+                f"{MAX_RADIUS_M:g} m (MAX_RADIUS_M)"
+            )
         if not 0 <= self.keepout_radius <= self.inflation_radius:
             raise CostmapParamError(
                 f"class {name!r}: keepout_radius ({self.keepout_radius}) must be in 0 .. "
@@ -136,9 +148,9 @@ class SocialParams:
     def check(self) -> None:
         if not 0 <= self.amplitude <= 252:
             raise CostmapParamError(f"social.amplitude must be in 0..252, got {self.amplitude}")
-        if not 0 <= self.track_label_radius < INF:
-            raise CostmapParamError(f"social.track_label_radius must be a finite >= 0 m (0: "
-                                    f"off), got {self.track_label_radius}")
+        if not 0 <= self.track_label_radius <= MAX_RADIUS_M:
+            raise CostmapParamError(f"social.track_label_radius must be in 0..{MAX_RADIUS_M:g} "
+                                    f"m (0: off), got {self.track_label_radius}")
         check_class_name(self.human_class, "social.human_class")
         if self.covariance <= 0 or self.velocity_factor < 0 or self.cutoff <= 0:
             raise CostmapParamError(
@@ -170,9 +182,9 @@ class LabelParams:
         if not self.depth_tolerance > 0:
             raise CostmapParamError(f"labels.depth_tolerance must be > 0 m, got "
                                     f"{self.depth_tolerance}")
-        if self.dilate_px < 0:
-            raise CostmapParamError(f"labels.dilate_px must be >= 0 pixels, got "
-                                    f"{self.dilate_px}")
+        if not 0 <= self.dilate_px <= MAX_DILATE_PX:
+            raise CostmapParamError(f"labels.dilate_px must be in 0..{MAX_DILATE_PX} pixels, "
+                                    f"got {self.dilate_px}")
 
 
 def _default_classes() -> dict[str, Inflation]:
@@ -235,8 +247,9 @@ class CostmapParams:
         self.social.check()
         self.labels.check()
         self._check_plugins()
-        if self.inscribed_radius < 0:
-            raise CostmapParamError(f"inscribed_radius must be >= 0, got {self.inscribed_radius}")
+        if not 0 <= self.inscribed_radius <= MAX_RADIUS_M:
+            raise CostmapParamError(f"inscribed_radius must be in 0..{MAX_RADIUS_M:g} m, got "
+                                    f"{self.inscribed_radius}")
         if not (self.obstacle_max_range > 0 and self.raytrace_max_range > 0):
             raise CostmapParamError(
                 f"obstacle_max_range ({self.obstacle_max_range}) and raytrace_max_range "

@@ -128,7 +128,10 @@ class CostmapFrame:
     :class:`~riskmap.costmap.fusion.FusionUpdate`) and ``seconds`` (wall time of the whole
     update, the frame's projection included). For the video: ``paths`` (``"classic"``/
     ``"semantic"`` -> (N, 2) world m, a path planned on that map) and ``truth_people`` ((P, 2)
-    world m, the people's true floor positions)."""
+    world m, the people's true floor positions). For the bag: ``points`` (the frame's obstacle
+    points, float (N, 3) world m by topic name: each class of ``params.classes`` -> the points
+    that class labels, ``"all"`` -> every obstacle point; None unless a sink asks for them,
+    see :func:`~riskmap.costmap.pipeline.drive.frame_points`)."""
 
     t_s: float
     grid: GridSpec
@@ -147,6 +150,7 @@ class CostmapFrame:
     seconds: float = 0.0
     paths: dict | None = None
     truth_people: np.ndarray | None = None
+    points: dict | None = None
 
 
 def check_detections(detections: list[Detection], depth: np.ndarray) -> None:

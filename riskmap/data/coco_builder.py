@@ -48,6 +48,7 @@ from tqdm import tqdm
 from riskmap.classes import DISTRACTOR, OBJECT, ClassTableError, load_class_table
 from riskmap.data.exr import ExrError, read_index
 from riskmap.data.names import SPLITS
+from riskmap.data.schemas import SceneFile, validate
 from riskmap.utils.atomic import atomic_path, fsync_dir, write_json
 from riskmap.utils.cli import check_folder
 
@@ -107,12 +108,15 @@ def load_scene_mapping(raw_dir: Path) -> dict[int, dict]:
     path = raw_dir / "scene.json"
     try:
         data = json.loads(path.read_text())
-        inst = data["instances"]
-    except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise DatasetBuildError(
             f"{path}: cannot read the instance mapping ({e}); it must be JSON with an "
             '"instances" object: {"<pass index>": {"object": ..., "category": ...}}'
         ) from e
+    inst = {k: v.model_dump() for k, v in validate(
+        SceneFile, data, path, DatasetBuildError,
+        'it must hold an "instances" object: {"<pass index>": {"object": ..., "category": '
+        '...}} (docs/schemas.md)').instances.items()}
     table = load_class_table()
     out: dict[int, dict] = {}
     for key, entry in inst.items():
@@ -128,7 +132,7 @@ def load_scene_mapping(raw_dir: Path) -> dict[int, dict]:
                 table.check_individual(cat, where=f"{path} (pass index {idx})")
         except ClassTableError as e:
             raise DatasetBuildError(str(e)) from None
-        out[idx] = {"object": entry.get("object", ""), "category": cat}
+        out[idx] = {"object": entry.get("object") or "", "category": cat}
     return out
 
 

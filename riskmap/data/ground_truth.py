@@ -16,6 +16,7 @@ import numpy as np
 from riskmap.classes import BACKGROUND, INDIVIDUAL, ClassTable, load_class_table
 from riskmap.data.coco_builder import DatasetBuildError, find_raw_dirs
 from riskmap.data.exr import read_index
+from riskmap.data.schemas import SceneFile, validate
 from riskmap.utils.image import mask_box
 
 
@@ -51,11 +52,14 @@ def load_ground_truth(raw_dir: str | os.PathLike, stem: str,
     raw_dir = Path(raw_dir)
     scene_path = raw_dir / "scene.json"
     try:
-        instances = json.loads(scene_path.read_text())["instances"]
-    except (OSError, ValueError, KeyError, TypeError) as e:
+        scene = json.loads(scene_path.read_text())
+    except (OSError, ValueError) as e:
         raise GroundTruthError(
             f"{scene_path}: unreadable or without an 'instances' object ({e})"
         ) from None
+    instances = {k: v.model_dump() for k, v in validate(
+        SceneFile, scene, scene_path, GroundTruthError,
+        "mend the file or render the layout again (format: docs/schemas.md)").instances.items()}
     index = read_index(raw_dir / "index" / f"{stem}.exr")
     to_safety = table.to_safety(INDIVIDUAL)
     out = {"masks": [], "boxes": [], "labels": [], "safety": []}

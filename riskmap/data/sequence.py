@@ -18,6 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
+from riskmap.data.schemas import CameraFile, SceneFile, SequenceFile, validate
+
+# How to mend a file the schema refuses.
+_FIX = "render the sequence again, or mend the file (its format: docs/schemas.md)"
+
 
 class SequenceError(ValueError):
     """A raw folder that is not a complete, consistent sequence render."""
@@ -148,6 +153,7 @@ def read_sequence(raw_dir: str | os.PathLike, tol: float = 1e-6) -> Sequence:
     raw = find_sequence(raw_dir)
     seq_path = raw / "sequence.json"
     seq = _load(seq_path, "the sequence file")
+    validate(SequenceFile, seq, seq_path, SequenceError, _FIX)
     try:
         fps = float(seq["fps"])
         frames = list(seq["frames"])
@@ -172,6 +178,7 @@ def read_sequence(raw_dir: str | os.PathLike, tol: float = 1e-6) -> Sequence:
         cam_path = raw / "cameras" / f"{stem}.json"
         cam = _load(cam_path, f"the pose of frame {stem} of {seq_path}; finish the render "
                               "(rerun the same tools/render_dataset.py command)")
+        validate(CameraFile, cam, cam_path, SequenceError, _FIX)
         T = _array(cam_path, "world_from_camera", cam.get("world_from_camera"), (4, 4))
         if "world_from_camera" in f:
             listed = _array(seq_path, f"frames[{stem}].world_from_camera",
@@ -259,6 +266,7 @@ def people_in_view(seq: Sequence, max_distance_m: float = 6.0) -> np.ndarray:
 
 def _people(path: Path, stems: list[str]) -> dict[int, PersonTrack]:
     scene = _load(path, "the scene of the sequence; render the sequence again")
+    validate(SceneFile, scene, path, SequenceError, _FIX)
     if "people" not in scene:
         raise SequenceError(f"{path}: no 'people' key; this layout is not a --sequence render")
     out = {}

@@ -32,6 +32,7 @@ from detectron2.layers.mask_ops import _do_paste_mask
 
 from riskmap.engine.predictor import RunPredictor
 from riskmap.engine.run_files import CONFIG_FILE
+from riskmap.engine.run_folder import RunFolderError
 from riskmap.modeling import build_model
 from riskmap.utils.atomic import atomic_path, write_json
 
@@ -71,6 +72,8 @@ def _load(run_dir: Path, score_thresh: float) -> RunPredictor:
         if e.errno is not None:  # a real file system error: the CLI guard names it
             raise
         raise ExportError(str(e)) from e
+    except RunFolderError as e:  # a refused config.yaml, or config and weights disagree
+        raise ExportError(str(e)) from None
 
 
 def _traceable_model(pred: RunPredictor) -> torch.nn.Module:

@@ -1,7 +1,8 @@
 """Inference with a finished run: its config, final weights and class -> safety lookup.
 
-``RunPredictor(run_dir)`` reads ``run_dir/config.yaml`` and the last finished stage's
-``model_final.pth`` and runs on the CPU. ``predict_safety`` gives per detection the mask
+``RunPredictor(run_dir)`` reads ``run_dir/config.yaml`` (safe YAML) and the last finished
+stage's ``model_final.pth``, checked to agree (:mod:`riskmap.engine.run_folder`:
+RunFolderError otherwise), and runs on the CPU. ``predict_safety`` gives per detection the mask
 (HxW bool, input image pixels), box ``[x0, y0, x1, y1]`` in pixels, score, class of the
 run's grouping and its safety class (None: background in the safety grouping, e.g. tools).
 """
@@ -14,13 +15,14 @@ from pathlib import Path
 import numpy as np
 import torch
 from detectron2.checkpoint import DetectionCheckpointer
-from detectron2.config import get_cfg
 from detectron2.data import transforms as T
 
 from riskmap.classes import load_class_table
-from riskmap.config import add_riskmap_config
 from riskmap.engine.operating_points import OperatingPoints, run_operating_points
 from riskmap.engine.run_files import CONFIG_FILE
+from riskmap.engine.run_folder import RunFolderError, check_run, read_run_config
+
+__all__ = ["RunFolderError", "RunPredictor"]
 from riskmap.engine.training import final_weights
 from riskmap.modeling import build_model
 
@@ -45,10 +47,10 @@ class RunPredictor:
                 f"no heads/ or all/ model_final.pth in {run_dir}: the run has not finished a "
                 "stage; train it (train_net.py --resume) first"
             )
-        cfg = get_cfg()
-        add_riskmap_config(cfg)
-        cfg.set_new_allowed(False)
-        cfg.merge_from_file(str(cfg_file))
+        # Safe YAML (a Python tag is refused), then config, class table and weights must
+        # agree (RunFolderError otherwise): the outputs are never named by another grouping.
+        cfg = read_run_config(self.run_dir)
+        check_run(self.run_dir, cfg, weights)
         cfg.MODEL.DEVICE = "cpu"
         cfg.MODEL.WEIGHTS = str(weights)
         self.operating_points = operating_points

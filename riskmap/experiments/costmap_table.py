@@ -26,11 +26,11 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import yaml
 from pycocotools import mask as mask_util
 from tqdm import tqdm
 
 from riskmap.classes import SAFETY, load_class_table
+from riskmap.config import ConfigError, read_config_file
 from riskmap.costmap.fusion import FusedCostmap
 from riskmap.costmap.geometry import Camera, GridSpec
 from riskmap.costmap.labels import mask_box
@@ -90,10 +90,13 @@ def sweep_runs(sweep: str | os.PathLike) -> dict[str, Path]:
 def _run_config(run_dir: Path) -> dict:
     path = run_dir / CONFIG_FILE
     try:
-        cfg = yaml.safe_load(path.read_text())
+        cfg = read_config_file(path)  # safe YAML: a Python tag is refused, never run
+    except ConfigError as e:
+        raise CostmapTableError(str(e)) from None
+    try:
         return {"dataset": cfg["RISKMAP"]["DATASET"], "grouping": cfg["RISKMAP"]["GROUPING"],
                 "test": cfg["DATASETS"]["TEST"][0]}
-    except (OSError, yaml.YAMLError, KeyError, TypeError, IndexError) as e:
+    except (KeyError, TypeError, IndexError) as e:
         raise CostmapTableError(f"{path}: not a run config with RISKMAP.DATASET, "
                                 f"RISKMAP.GROUPING and DATASETS.TEST ({e})") from None
 
@@ -529,46 +532,137 @@ def _md_table(head: list[str], rows: list[list[str]]) -> str:
 
 
 def _tex(s: str) -> str:
-    return s.replace("_", r"\_").replace("–", "--").replace("−", "$-$")
+    return (s.replace("_", r"\_").replace("–", "--").replace(" - ", " $-$ ")
+            .replace("−", "$-$"))
 
 
-def to_latex(df: pd.DataFrame) -> str:
-    """Table 3 as a standalone LaTeX document (booktabs): per source the main table and the
-    paired differences."""
+def tex_number(value: float, signed: bool = False, digits: int = 1) -> str:
+    """A figure for LaTeX: a true minus sign (``$-$``), ``+`` before a positive difference
+    with ``signed``, and ``0.0``, never ``-0.0``, for what rounds to zero; ``--`` for none."""
+    if value is None or not math.isfinite(value):
+        return "--"
+    text = f"{value:.{digits}f}"
+    if float(text) == 0:
+        return f"{0:.{digits}f}"
+    if text.startswith("-"):
+        return "$-$" + text[1:]
+    return ("+" if signed else "") + text
+
+
+def _same_figures(a: dict | None, b: dict | None) -> bool:
+    if a is None or b is None:
+        return a is b
+    return all((not math.isfinite(a[k]) and not math.isfinite(b[k]))
+               or math.isclose(a[k], b[k], rel_tol=0, abs_tol=1e-12)
+               for k in ("value", "lo", "hi"))
+
+
+def classic_twins(df: pd.DataFrame, source: str) -> list[str]:
+    """The maps of ``source`` whose every figure of the main table (each class's coverage
+    and the over-cost, over all distances, value and interval) equals the classic map's:
+    the LaTeX table folds them into the classic row."""
+    sub = df[(df["source"] == source) & (df["distance"] == "all")]
+    classes = list(dict.fromkeys(sub[sub["metric"] == "coverage"]["class"]))
+    maps = [m for m in dict.fromkeys(sub[sub["metric"] == "coverage"]["map"]) if m != CLASSIC]
+    if _pick(sub, map=CLASSIC, metric="coverage") is None:
+        return []
+
+    def figures(m):
+        return [*(_pick(sub, map=m, metric="coverage", **{"class": c}) for c in classes),
+                _pick(sub, map=m, metric="over_cost")]
+
+    classic = figures(CLASSIC)
+    return [m for m in maps if all(_same_figures(a, b) for a, b in zip(figures(m), classic))]
+
+
+def latex_label(source: str) -> str:
+    """Table 3's ``\\label`` per source: ``tab:costmap-test-frames``,
+    ``tab:costmap-fused-drive``."""
+    return "tab:costmap-" + "-".join(source.split())
+
+
+def _tex_rows(df, source, metric_cov, metric_over, maps, signed) -> list[str]:
+    """Per map a row of values and under it a ``\\scriptsize`` row of their intervals."""
+    sub = df[(df["source"] == source) & (df["distance"] == "all")]
+    classes = list(dict.fromkeys(df[(df["source"] == source)
+                                    & (df["metric"] == "coverage")]["class"]))
+    out = []
+    for m, name in maps:
+        picks = [*(_pick(sub, map=m, metric=metric_cov, **{"class": c}) for c in classes),
+                 _pick(sub, map=m, metric=metric_over)]
+        vals = [tex_number(100 * r["value"], signed) if r else "--" for r in picks]
+        ints = [f"[{tex_number(100 * r['lo'])}, {tex_number(100 * r['hi'])}]"
+                if r and math.isfinite(r["lo"]) else "" for r in picks]
+        out.append(" & ".join([name, *vals]) + r" \\")
+        if any(ints):
+            out.append(" & ".join(["", *(rf"{{\scriptsize {i}}}" for i in ints)]) + r" \\")
+    return out
+
+
+def _head_cell(text: str) -> str:
+    return r"\begin{tabular}[b]{@{}c@{}}" + text + r"\end{tabular}"
+
+
+def to_latex(df: pd.DataFrame, standalone: bool = True) -> str:
+    """Table 3 as LaTeX (booktabs): per source a ``table*`` with the main figures per map
+    and the paired differences, each value's 95 % interval under it in ``\\scriptsize``,
+    true minus signs, a ``\\label`` (:func:`latex_label`) and a caption defining every
+    figure. Maps whose every figure equals the classic map's (:func:`classic_twins`) share
+    its row, marked ``classic$^{*}$`` and named in the caption; their differences to it
+    (all zero) are left out. ``standalone``: a whole document, else the floats only
+    (``--fragment``, to ``\\input`` in a paper)."""
     body = []
     for source in dict.fromkeys(df["source"]):
-        classes, rows = _main_rows(df, source)
-        _, diffs = _main_rows(df, source, "coverage_diff", "over_cost_diff")
-        frames = int(df[df["source"] == source]["frames"].iloc[0])
+        sub = df[df["source"] == source]
+        classes = list(dict.fromkeys(sub[sub["metric"] == "coverage"]["class"]))
+        frames = int(sub["frames"].iloc[0])
+        twins = classic_twins(df, source)
+        same = {CLASSIC, *twins}
+        maps = [m for m in dict.fromkeys(sub[sub["metric"] == "coverage"]["map"])
+                if m not in twins]
+        named = [(m, _tex(m) + (r"$^{*}$" if m == CLASSIC and twins else "")) for m in maps]
+        diffs = [m for m in dict.fromkeys(sub[sub["metric"] == "coverage_diff"]["map"])
+                 if not set(m.split(" - ")) <= same]
+        caption = (
+            rf"Costmap against its ground truth, {_tex(source)} ({frames} frames). "
+            r"Coverage: share (\%) of the known cells inside a safety class's ground-truth "
+            r"margin whose cost is at least the ground truth's minus 20; over-cost: share (\%) "
+            r"of the cells free in the ground truth that cost $\geq$128. Below each value, its "
+            r"95\,\% bootstrap interval over frames. Differences ``A $-$ B'' (percentage "
+            r"points) are paired on the same resamples: each safety-trained run against the "
+            r"lookup from the finer run of the same variant, and each map against classic (one "
+            r"margin, no detections). Every map keeps every obstacle the depth sees: only the "
+            r"margins differ.")
+        if twins:
+            caption += (r" $^{*}$classic = " + ", ".join(_tex(m) for m in twins)
+                        + r": every figure of these maps equals the classic map's, so they "
+                        r"share its row; their differences to it, all zero, are left out.")
         ncol = len(classes) + 2
-        body.append(r"\begin{table}[ht]\centering\small")
-        body.append(rf"\caption{{Costmap against its ground truth, {_tex(source)} ({frames} "
-                    r"frames): margin coverage and over-cost in \%, 95\,\% bootstrap interval "
-                    "over frames.}")
-        body.append(r"\begin{tabular}{l" + "c" * (ncol - 1) + "}")
-        body.append(r"\toprule")
-        body.append(" & ".join(["map", *(f"{c} coverage" for c in classes), "over-cost"])
-                    + r" \\")
-        body.append(r"\midrule")
-        for r in rows:
-            body.append(" & ".join(_tex(c) for c in r) + r" \\")
+        body += [r"\begin{table*}[t]", r"\centering", r"\small",
+                 rf"\caption{{{caption}}}", rf"\label{{{latex_label(source)}}}",
+                 r"\setlength{\tabcolsep}{4pt}",
+                 r"\begin{tabular}{@{}l" + "c" * (ncol - 1) + "@{}}", r"\toprule",
+                 " & ".join(["map", *(_head_cell(rf"{_tex(c)}\\coverage") for c in classes),
+                             _head_cell("over-\\\\cost")]) + r" \\", r"\midrule"]
+        body += _tex_rows(df, source, "coverage", "over_cost", named, False)
         if diffs:
             body.append(r"\midrule")
-            for r in diffs:
-                body.append(" & ".join(_tex(c) for c in r) + r" \\")
-        body.append(r"\bottomrule")
-        body.append(r"\end{tabular}")
-        body.append(r"\end{table}")
-    return latex_document("\n".join(body) + "\n", margin="1.5cm")
+            body += _tex_rows(df, source, "coverage_diff", "over_cost_diff",
+                              [(m, _tex(m)) for m in diffs], True)
+        body += [r"\bottomrule", r"\end{tabular}", r"\end{table*}"]
+    floats = "\n".join(body) + "\n"
+    return latex_document(floats, margin="1.5cm") if standalone else floats
 
 
-def write_table3(df: pd.DataFrame, tex_path: str | os.PathLike) -> dict[str, Path]:
-    """Table 3 as LaTeX at ``tex_path``, Markdown and CSV beside it (each written atomically)."""
+def write_table3(df: pd.DataFrame, tex_path: str | os.PathLike,
+                 standalone: bool = True) -> dict[str, Path]:
+    """Table 3 as LaTeX at ``tex_path`` (``standalone``: a whole document, else the floats
+    alone), Markdown and CSV beside it (each written atomically)."""
     tex = Path(tex_path)
     md, csv = tex.with_suffix(".md"), tex.with_suffix(".csv")
     write_text(csv, df.to_csv(index=False))
     write_text(md, to_markdown(df))
-    write_text(tex, to_latex(df))
+    write_text(tex, to_latex(df, standalone))
     return {"tex": tex, "md": md, "csv": csv}
 
 

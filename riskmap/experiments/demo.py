@@ -348,9 +348,11 @@ def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path, params: Costmap
         dets = detections_from_run(predictor, read_image(Path(raw_dir) / "images" /
                                                          f"{stem}.png"))
         result = costmap_from_frame(dets, depth, camera, params=params)
+        # its classic map is the ground truth's (depth only): written once, above
         paths = save_costmaps(result, s.out / "costmap", f"{stem}_{COSTMAP_RUN}",
                               title=f"frame {stem}: {COSTMAP_RUN} "
-                                    f"({predictor.operating_points.describe()})")
+                                    f"({predictor.operating_points.describe()})",
+                              kinds=("semantic",))
         out.update({f"{COSTMAP_RUN}_{k}": v for k, v in paths.items()})
     return out
 

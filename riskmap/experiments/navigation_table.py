@@ -54,6 +54,7 @@ from riskmap.experiments.costmap_table import (
     drive_folders,
     lookup_pairs,
     sweep_passes,
+    tex_number,
 )
 from riskmap.experiments.tables.formats import latex_document
 from riskmap.navigation.figure import write_paths_figure
@@ -526,48 +527,102 @@ def _tex(s: str) -> str:
             .replace("−", "$-$").replace(">=", r"$\geq$"))
 
 
+LATEX_COLUMNS = [("success", "success"), ("collision", "collision"),
+                 ("clear_1m", r"$\geq$1\,m clear"), ("min_person_m", "person dist. (m)"),
+                 ("within_10", r"within 1\,m"), ("length_vs_classic", "length / classic"),
+                 ("regret_pct", "regret")]
+
+
+def _tex_fmt(value, metric: str) -> str:
+    """A Table 4 figure for LaTeX (``_fmt``'s digits): a true minus sign, ``0.0`` never
+    ``-0.0``, ``--`` for none."""
+    digits = 2 if metric.endswith("_m") or "length" in metric else 1
+    return tex_number(value, digits=digits)
+
+
+def latex_twins(sub: pd.DataFrame, cols=LATEX_COLUMNS) -> list[str]:
+    """The maps of one source and subset whose every LaTeX figure (value and interval)
+    equals the classic map's: folded into its row."""
+    def figures(m):
+        return [_get(sub, map=m, metric=k) for k, _ in cols]
+
+    def same(a, b):
+        if a is None or b is None:
+            return a is None and b is None
+        return all((not math.isfinite(a[k]) and not math.isfinite(b[k]))
+                   or math.isclose(a[k], b[k], rel_tol=0, abs_tol=1e-12)
+                   for k in ("value", "lo", "hi"))
+
+    classic = figures(CLASSIC)
+    return [m for m in dict.fromkeys(sub[sub["metric"] == "success"]["map"])
+            if m != CLASSIC and all(same(a, b) for a, b in zip(figures(m), classic))]
+
+
+def _tex_head(text: str) -> str:
+    return r"\begin{tabular}[b]{@{}c@{}}" + text + r"\end{tabular}"
+
+
 def to_latex(df: pd.DataFrame, standalone: bool = True) -> str:
-    """Table 4 as LaTeX (booktabs): one ``table*`` per source with the passing problems'
-    figures per map (values, intervals under them in ``\\scriptsize``); ``standalone``: a
-    whole document, else the floats only (``\\input``)."""
+    """Table 4 as LaTeX (booktabs): one ``table*`` per source and subset with the figures
+    per map (values, intervals under them in ``\\scriptsize``), true minus signs, a
+    ``\\label`` (``tab:navigation-<test|drives>-<all|passing>``) and a caption defining every
+    figure. Maps whose every figure equals the classic map's (:func:`latex_twins`) share its
+    row, marked ``classic$^{*}$`` and named in the caption. ``standalone``: a whole
+    document, else the floats only (``--fragment``, to ``\\input``)."""
     body = []
-    cols = [("success", "success"), ("collision", "collision"),
-            ("clear_1m", r"$\geq$1\,m clear"), ("min_person_m", "person dist. (m)"),
-            ("within_10", r"within 1\,m"), ("length_vs_classic", "length / classic"),
-            ("regret_pct", "regret")]
+    cols = LATEX_COLUMNS
+    heads = {"clear_1m": r"$\geq$1\,m\\clear", "min_person_m": r"person\\dist.\ (m)",
+             "within_10": r"within\\1\,m", "length_vs_classic": r"length /\\classic"}
     for source in dict.fromkeys(df["source"]):
         for subset in SUBSETS:
             sub = df[(df["source"] == source) & (df["subset"] == subset)]
             if _get(sub, map=CLASSIC, metric="success") is None:
                 continue
             problems = int(_get(sub, map=CLASSIC, metric="success")["problems"])
+            frames = int(sub["frames"].iloc[0])
             label = f"tab:navigation-{'test' if source == TEST else 'drives'}-{subset}"
             what = ("all problems" if subset == "all"
                     else rf"problems passing within {PASS_WITHIN_M:g}\,m of a person")
+            twins = latex_twins(sub)
+            caption = (
+                rf"Navigation over the costmaps, {_tex(source)}, {what} ({problems} problems, "
+                rf"{frames} frames). Paths planned on each map with Nav2 Smac Planner 2D's "
+                r"cost and scored on the ground truth: success, share (\%) of problems whose "
+                r"path has no cell inscribed or lethal in the truth; collision, share (\%) "
+                r"with a path cell on a true obstacle; $\geq$1\,m clear, share (\%) of "
+                r"problems whose path keeps $\geq$1\,m from every true person; person dist., "
+                r"the minimum distance (m) from the path to a true person, mean over the "
+                r"paths found; within 1\,m, share (\%) of path length within 1\,m of a "
+                r"person; length / classic, path length over the classic map's path for the "
+                r"same problem; regret, ground-truth cost over the truth map's own path (\%). "
+                r"Below each value, its 95\,\% bootstrap interval over frames.")
+            if twins:
+                caption += (r" $^{*}$classic = " + ", ".join(_tex(m) for m in twins)
+                            + r": every figure of these maps equals the classic map's, so "
+                            r"they share its row.")
             body.append(r"\begin{table*}[t]\centering\small")
-            body.append(rf"\caption{{Navigation over the costmaps, {_tex(source)}, {what} "
-                        rf"({problems} problems). Paths planned on each map with Smac 2D's "
-                        r"cost and scored on the ground truth: success and collision in \%, "
-                        r"share of problems keeping $\geq$1\,m from every person, mean minimum "
-                        r"distance to a person, share of path length within 1\,m of a person, "
-                        r"length over the classic map's path and ground-truth cost regret "
-                        r"(\%); 95\,\% bootstrap intervals over frames below.}")
+            body.append(rf"\caption{{{caption}}}")
             body.append(rf"\label{{{label}}}")
-            body.append(r"\begin{tabular}{l" + "c" * len(cols) + "}")
+            body.append(r"\setlength{\tabcolsep}{4pt}")
+            body.append(r"\begin{tabular}{@{}l" + "c" * len(cols) + "@{}}")
             body.append(r"\toprule")
-            body.append(" & ".join(["map", *(h for _, h in cols)]) + r" \\")
+            body.append(" & ".join(["map", *(_tex_head(heads[k]) if k in heads else h
+                                             for k, h in cols)]) + r" \\")
             body.append(r"\midrule")
             for m in dict.fromkeys(sub[sub["metric"] == "success"]["map"]):
+                if m in twins:
+                    continue
                 vals, ints = [], []
                 for k, _ in cols:
                     r = _get(sub, map=m, metric=k)
-                    vals.append(_tex(_fmt(r["value"], metric=k, interval_=False)) if r is not
-                                None else "--")
-                    ints.append(_tex(f"[{_fmt(r['lo'], metric=k, interval_=False)}, "
-                                     f"{_fmt(r['hi'], metric=k, interval_=False)}]")
+                    vals.append(_tex_fmt(r["value"], k) if r is not None else "--")
+                    ints.append(f"[{_tex_fmt(r['lo'], k)}, {_tex_fmt(r['hi'], k)}]"
                                 if r is not None and math.isfinite(r["lo"]) else "")
-                body.append(" & ".join([_tex(m), *vals]) + r" \\")
-                body.append(" & ".join(["", *(rf"{{\scriptsize {i}}}" for i in ints)]) + r" \\")
+                name = _tex(m) + (r"$^{*}$" if m == CLASSIC and twins else "")
+                body.append(" & ".join([name, *vals]) + r" \\")
+                if any(ints):
+                    body.append(" & ".join(["", *(rf"{{\scriptsize {i}}}" for i in ints)])
+                                + r" \\")
             body.append(r"\bottomrule")
             body.append(r"\end{tabular}")
             body.append(r"\end{table*}")

@@ -5,6 +5,12 @@ detectron2's COCOEvaluator saves the test predictions as
 with and without class-wise NMS after relabelling (``RISKMAP.LOOKUP_NMS_THRESH``), and can
 rewrite the run's ``results.json`` and ``inference/evaldata.npz`` (the per-image evaluation
 the table's bootstrap intervals need) for runs evaluated before those existed.
+
+The run is opened as every reader opens it (:mod:`riskmap.engine.run_folder`): its
+``config.yaml`` read with the safe YAML reader, config, class table, weights and
+``results.json`` checked to agree, so a config edited to another grouping is refused rather
+than evaluated (and written) as that grouping. A rewrite first keeps the previous
+``results.json`` and ``inference/evaldata.npz`` beside them as ``<name>.<UTC time>.bak``.
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 
 import torch
@@ -26,13 +33,16 @@ from riskmap.engine.evaluation import (
     write_results,
 )
 from riskmap.engine.run_files import CONFIG_FILE, RESULTS_FILE
+from riskmap.engine.run_folder import RunFolderError, check_run, read_run_config
 from riskmap.engine.training import build_evaluator
+from riskmap.utils.atomic import write_bytes
 
 PREDICTIONS_FILE = "instances_predictions.pth"
+BACKUP_SUFFIX = ".bak"  # <file>.<UTC time>.bak: what a rewrite replaced
 
-
-class RunFolderError(ValueError):
-    """A run folder lacks what re-evaluation needs; the message names the file."""
+__all__ = ["BACKUP_SUFFIX", "PREDICTIONS_FILE", "Evaluation", "RunFolderError", "backup",
+           "evaluate_saved", "lookup_comparison", "rewrite_run", "run_config",
+           "saved_predictions"]
 
 
 @dataclass
@@ -45,10 +55,12 @@ class Evaluation:
 
 
 def run_config(run_dir: str | os.PathLike):
-    """The run's config (its ``config.yaml``, as training resolved it), OUTPUT_DIR = run_dir."""
+    """The run's config (its ``config.yaml``, as training resolved it), OUTPUT_DIR = run_dir.
+
+    RunFolderError if the file is missing or refused (a Python tag), or if the run's config,
+    class table, weights and results.json disagree (:func:`check_run`)."""
     path = Path(run_dir) / CONFIG_FILE
-    if not path.is_file():
-        raise RunFolderError(f"{path} not found: {run_dir} is not a run folder of train_net.py")
+    check_run(run_dir, read_run_config(run_dir))
     try:
         cfg = load_config(str(path))
     except ConfigError as e:
@@ -102,11 +114,29 @@ def evaluate_saved(run_dir: str | os.PathLike, nms_threshs: list[float],
     return out
 
 
+def backup(path: Path, stamp: str) -> Path | None:
+    """Copy ``path`` (if it exists) to ``<path>.<stamp>.bak`` beside it; the copy, or None."""
+    if not path.is_file():
+        return None
+    return write_bytes(path.with_name(f"{path.name}.{stamp}{BACKUP_SUFFIX}"), path.read_bytes())
+
+
 def rewrite_run(run_dir: str | os.PathLike, evaluation: Evaluation) -> Path:
-    """Write ``evaluation`` as the run's evaldata.npz and results.json (other keys kept)."""
+    """Write ``evaluation`` as the run's evaldata.npz and results.json (other keys kept),
+    after keeping the previous ones as ``results.json.<UTC time>.bak`` and
+    ``inference/evaldata.npz.<UTC time>.bak`` (:func:`backup`)."""
     cfg = run_config(run_dir)
     old_path = Path(run_dir) / RESULTS_FILE
-    old = json.loads(old_path.read_text()) if old_path.is_file() else {}
+    try:
+        old = json.loads(old_path.read_text()) if old_path.is_file() else {}
+    except (UnicodeDecodeError, ValueError) as e:
+        raise RunFolderError(f"{old_path}: not valid JSON ({e}); move it away to write a new "
+                             "one") from None
+    if not isinstance(old, dict):
+        raise RunFolderError(f"{old_path}: not a JSON object; move it away to write a new one")
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+    backup(old_path, stamp)
+    backup(Path(run_dir) / INFERENCE_DIR / EVAL_DATA_FILE, stamp)
     doc = build_results(evaluation.results, run=cfg.RISKMAP.RUN_NAME,
                         grouping=cfg.RISKMAP.GROUPING, augment=cfg.RISKMAP.AUGMENT.ENABLED,
                         dataset=cfg.DATASETS.TEST[0], iterations=old.get("iterations", {}),

@@ -7,7 +7,8 @@ on stderr and an exit status, never a traceback:
   file, exit 2;
 - a file where a folder is needed, or a folder where a file is needed, or a permission
   denied: ``error: ...`` naming the path and what to do, exit 2;
-- Ctrl-C (KeyboardInterrupt): ``interrupted: ...``, exit 130.
+- Ctrl-C (KeyboardInterrupt): ``interrupted: ...``, exit 130 (saying to rerun the command to
+  resume only for a command that resumes: ``run_guarded(main, resumable=True)``).
 
 A CLI names its output folders with ``watch_output`` once its arguments are parsed; when the
 command then fails (exit 2), the empty folders it created there are removed again, so an
@@ -115,14 +116,20 @@ def _os_error_in(e: BaseException) -> OSError | None:
     return None
 
 
-def run_guarded(main: Callable[..., int | None], *args, **kwargs) -> int:
-    """``main(*args, **kwargs)``'s exit status, with the faults above as one line each."""
+def run_guarded(main: Callable[..., int | None], *args, resumable: bool = False,
+                **kwargs) -> int:
+    """``main(*args, **kwargs)``'s exit status, with the faults above as one line each.
+    ``resumable``: the command resumes from what an interrupted run left (a training's
+    checkpoints, renders, a build cache), so Ctrl-C says to rerun it; other commands say that
+    nothing was left half-written."""
     _watched.clear()
     try:
         rc = main(*args, **kwargs) or 0
     except KeyboardInterrupt:
-        print("interrupted (Ctrl-C): every file written so far is complete; rerun the same "
-              "command to resume", file=sys.stderr)
+        then = ("rerun the same command to resume" if resumable else
+                "nothing is left half-written; rerun the command to start it again")
+        print(f"interrupted (Ctrl-C): every file written so far is complete; {then}",
+              file=sys.stderr)
         _watched.clear()
         return EXIT_INTERRUPTED
     except Exception as e:

@@ -27,6 +27,7 @@ from matplotlib.patches import Patch
 from scipy.ndimage import distance_transform_edt
 
 from riskmap.costmap.geometry import GridSpec
+from riskmap.costmap.master import class_costs
 from riskmap.costmap.params import DEFAULT_CLASS
 from riskmap.costmap.types import CostmapFrame, floor_pose
 from riskmap.utils.atomic import write_bytes
@@ -95,7 +96,9 @@ def comparison_figure(grid: GridSpec, classic: np.ndarray, semantic: np.ndarray,
     ``robot``: (x, y, yaw) in world metres/radians or None; ``humans``: objects with x, y and
     optional motion (drawn as arrows); ``obstacles``: the :class:`ObstacleGrid` whose cells are
     coloured by class (None: obstacles stay black); ``params``: the CostmapParams whose margins
-    the legend names. Both panels show exactly the map's extent.
+    the legend names. Both panels show exactly the map's extent. A class's margin ring is
+    drawn on the semantic map only where its label changes a cost (its layer alone is above
+    every other's somewhere); a semantic map equal to the classic one says so in its title.
     """
     matplotlib.use("Agg")
 
@@ -109,11 +112,24 @@ def comparison_figure(grid: GridSpec, classic: np.ndarray, semantic: np.ndarray,
     xs, ys = grid.cell_centres()
     x0, x1, y0, y1 = grid.extent
 
+    # A class's ring on the semantic map only where its label changes a cost: where its layer
+    # alone is above every other class's (a person's cells also labelled static draw no
+    # static ring; a rack's static label, narrower than default, does).
+    rings = set(safety)
+    if params is not None and obstacles is not None and safety:
+        layers = class_costs(obstacles, params, tuple(obstacles.names))
+        for k, n in enumerate(obstacles.names):
+            others = np.delete(layers, k, axis=0).max(axis=0, initial=0)
+            if n in rings and not (layers[k] > others).any():
+                rings.discard(n)
+    equal = np.array_equal(classic, semantic)
     fig, axes = plt.subplots(1, 2, figsize=(11.5, 6.4), constrained_layout=True)
     classic_r = f" ({params.classic.inflation_radius:.1f} m)" if params is not None else ""
+    sem_title = ("semantic: EQUAL to the classic map (no label changes a cost)" if equal
+                 else "semantic: margin per safety class")
     for ax, costs, name in ((axes[0], classic, f"classic: one margin{classic_r} for every "
                              "obstacle"),
-                            (axes[1], semantic, "semantic: margin per safety class")):
+                            (axes[1], semantic, sem_title)):
         rgb = cost_rgb(costs)
         for n in safety:  # later classes (human last) win shared cells
             rgb[masks[n]] = colors[n]
@@ -123,7 +139,7 @@ def comparison_figure(grid: GridSpec, classic: np.ndarray, semantic: np.ndarray,
                 continue
             ax.contour(xs, ys, masks[n].astype(np.float32), levels=[0.5], colors="k",
                        linewidths=0.7)
-            if params is not None:
+            if params is not None and (ax is axes[0] or n in rings):
                 r = (params.classic if ax is axes[0] else params.classes[n]).inflation_radius
                 within = margin_region(masks[n], r, grid.resolution)
                 cs = ax.contour(xs, ys, within.astype(np.float32), levels=[0.5],
@@ -157,7 +173,8 @@ def comparison_figure(grid: GridSpec, classic: np.ndarray, semantic: np.ndarray,
         patch = Patch(facecolor=colors[n], edgecolor="k")
         line = Line2D([], [], color=colors[n], linewidth=1.6, path_effects=stroke)
         handles.append((patch, line) if params is not None else patch)
-    labels = [_margin_label(n, params) for n in safety]
+    labels = [_margin_label(n, params) + ("" if n in rings or params is None
+                                          else " (changes no cost here)") for n in safety]
     extra = []
     if has_default:
         extra.append((Patch(facecolor=LETHAL_RGB, edgecolor="k"),

@@ -39,11 +39,16 @@ POINTS_TOPIC = "/riskmap/{}/points"
 
 
 def nav2_obstacle_layer(params: CostmapParams, topic: str) -> dict:
-    """A Nav2 ObstacleLayer entry marking and clearing from the PointCloud2 ``topic``."""
-    band = {"min_obstacle_height": params.min_height, "max_obstacle_height": params.max_height}
-    source = {"topic": topic, "data_type": "PointCloud2", "marking": True, "clearing": True,
-              **band, "obstacle_max_range": params.obstacle_max_range,
-              "raytrace_max_range": params.raytrace_max_range}
+    """A Nav2 ObstacleLayer entry marking and clearing from the PointCloud2 ``topic`` (points
+    in ``map``; rays start at ``base_link``, the robot, as the project's start at the camera's
+    floor position). Values typed as Nav2's obstacle_layer.cpp declares them (doubles as
+    floats)."""
+    band = {"min_obstacle_height": float(params.min_height),
+            "max_obstacle_height": float(params.max_height)}
+    source = {"topic": topic, "data_type": "PointCloud2", "sensor_frame": "base_link",
+              "marking": True, "clearing": True, **band,
+              "obstacle_max_range": float(params.obstacle_max_range),
+              "raytrace_max_range": float(params.raytrace_max_range)}
     return {"plugin": OBSTACLE_PLUGIN, "enabled": True, "observation_sources": "depth",
             **band, "combination_method": COMBINE_MAX, "depth": source}
 
@@ -51,8 +56,8 @@ def nav2_obstacle_layer(params: CostmapParams, topic: str) -> dict:
 def nav2_inflation_layer(inf: Inflation) -> dict:
     """A Nav2 InflationLayer entry with one class's margin."""
     return {"plugin": INFLATION_PLUGIN, "enabled": True,
-            "inflation_radius": inf.inflation_radius,
-            "cost_scaling_factor": inf.cost_scaling_factor, "inflate_unknown": False}
+            "inflation_radius": float(inf.inflation_radius),
+            "cost_scaling_factor": float(inf.cost_scaling_factor), "inflate_unknown": False}
 
 
 @register_layer("inflation")

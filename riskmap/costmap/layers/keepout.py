@@ -22,11 +22,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from riskmap.costmap.geometry import Box, GridSpec, area, box_of, shift_array
+from riskmap.costmap.geometry import MAX_EXTENT_M, Box, GridSpec, area, box_of, shift_array
 from riskmap.costmap.inflation import inflate_layers, layer_kernel
 from riskmap.costmap.layers.base import Layer, LayerBuild, Nav2Export, max_into
 from riskmap.costmap.params import RESOLUTION_M
 from riskmap.costmap.registry import register_layer
+
+# Size limits of a zone: corners within MAX_EXTENT_M (10 km) of the world origin, at most
+# MAX_CORNERS corners a polygon, an inflation radius of at most MAX_INFLATION_M metres.
+MAX_CORNERS = 10000
+MAX_INFLATION_M = 100.0
 
 
 @dataclass(frozen=True)
@@ -55,6 +60,11 @@ class KeepoutParams:
             if len(pts) < 3 or not np.isfinite(pts).all():
                 raise ValueError(f"{where}: polygons[{i}] needs at least 3 finite [x, y] "
                                  f"corners, got {poly!r}")
+            if len(pts) > MAX_CORNERS or np.abs(pts).max() > MAX_EXTENT_M:
+                raise ValueError(f"{where}: polygons[{i}] must have at most {MAX_CORNERS} "
+                                 f"corners within {MAX_EXTENT_M:g} m of the world origin "
+                                 f"(MAX_EXTENT_M); got {len(pts)} corners reaching "
+                                 f"{np.abs(pts).max():g} m")
             polygons.append(pts)
         if not polygons:
             raise ValueError(f"{where}: polygons: give at least one zone, e.g. polygons: "
@@ -65,9 +75,10 @@ class KeepoutParams:
         except (TypeError, ValueError) as e:
             raise ValueError(f"{where}: inflation_radius and cost_scaling_factor must be "
                              f"numbers ({e})") from None
-        if not (radius >= 0 and k >= 0):
-            raise ValueError(f"{where}: inflation_radius ({radius}) and cost_scaling_factor "
-                             f"({k}) must be >= 0")
+        if not (0 <= radius <= MAX_INFLATION_M and 0 <= k < np.inf):
+            raise ValueError(f"{where}: inflation_radius ({radius}) must be in 0..."
+                             f"{MAX_INFLATION_M:g} m and cost_scaling_factor ({k}) finite "
+                             ">= 0")
         return cls(tuple(polygons), radius, k)
 
 

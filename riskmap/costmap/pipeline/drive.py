@@ -23,6 +23,7 @@ import contextlib
 import dataclasses
 import logging
 import os
+import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -42,7 +43,14 @@ from riskmap.costmap.io.bag import (
     read_rgbd_bag,
 )
 from riskmap.costmap.io.video import StripWriter, VideoWriter
-from riskmap.costmap.params import MAP_SIZE_M, MAX_RAYS, RESOLUTION_M, CostmapParams
+from riskmap.costmap.labels import Observation
+from riskmap.costmap.params import (
+    DEFAULT_CLASS,
+    MAP_SIZE_M,
+    MAX_RAYS,
+    RESOLUTION_M,
+    CostmapParams,
+)
 from riskmap.costmap.pipeline.frame import FRAME_ONLY, detections_from_run, save_costmaps
 from riskmap.costmap.pipeline.sequence import (
     TrackingQuality,
@@ -127,6 +135,51 @@ def fuse_sequence(frames: Iterable[RgbdFrame], params: CostmapParams, grid: Grid
         yield maps[""]
 
 
+ALL_POINTS = "all"  # frame_points' key of every obstacle point (the classic map's)
+
+
+def _rows_in(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Bool (len(a),): which rows of ``a`` (N, 3) occur in ``b`` (M, 3) (exact bytes)."""
+    row = np.dtype((np.void, 3 * 8))
+    va = np.ascontiguousarray(a, np.float64).view(row).ravel()
+    vb = np.ascontiguousarray(b, np.float64).view(row).ravel()
+    return np.isin(va, vb)
+
+
+def frame_points(obs: Observation | None, track_points: np.ndarray | None,
+                 params: CostmapParams) -> dict[str, np.ndarray]:
+    """The obstacle points of one fused frame by topic name (float64 (N, 3) world m, z up):
+    ``"all"`` (:data:`ALL_POINTS`) every obstacle point of the frame (valid depth in the height
+    band), each class of ``params.classes`` the points its detections label, ``default`` the
+    obstacle points no detection of a safety class labels (those of detections without one
+    included). ``obs``: the frame's :class:`~riskmap.costmap.labels.Observation`
+    (:attr:`FusedCostmap.observation <riskmap.costmap.fusion.FusedCostmap>` after
+    ``update_frame``). The human class also gets ``track_points``, the points a tracked person
+    labelled (:attr:`~riskmap.costmap.fusion.FusionUpdate.track_points`, x, y only: their z is
+    the middle of the height band)."""
+    if obs is None:
+        raise FusionError("frame_points needs the frame's observation: fuse it with "
+                          "FusedCostmap.update_frame (a plain update has no points)")
+    empty = np.empty((0, 3), np.float64)
+    labelled: dict[str, list[np.ndarray]] = {}
+    for safety, pts in obs.labelled:
+        if safety is not None and len(pts):
+            labelled.setdefault(safety, []).append(np.asarray(pts, np.float64)[:, :3])
+    out = {ALL_POINTS: np.asarray(obs.obstacles, np.float64).reshape(-1, 3)}
+    for name in params.classes:
+        out[name] = np.concatenate(labelled[name]) if name in labelled else empty
+    human = params.social.human_class
+    if track_points is not None and len(track_points) and human in out:
+        z = np.full((len(track_points), 1), 0.5 * (params.min_height + params.max_height))
+        out[human] = np.concatenate([out[human], np.hstack([track_points[:, :2], z])])
+    if DEFAULT_CLASS in out:
+        lab = [p for k, v in labelled.items() if k != DEFAULT_CLASS for p in v]
+        every = out[ALL_POINTS]
+        out[DEFAULT_CLASS] = (every[~_rows_in(every, np.concatenate(lab))] if lab
+                              else every)
+    return out
+
+
 @dataclass
 class FusionSummary:
     """What :func:`fuse_to_sinks` did: one record per frame (times, counts, update ms, and
@@ -166,10 +219,13 @@ def fuse_to_sinks(frames: Iterable[RgbdFrame], params: CostmapParams, grid: Grid
     """Fuse ``frames`` on ``grid`` (with ``rolling``, a window that follows the robot) and add
     each update to every sink (closed on success, aborted on an error: no partial file).
     ``truth``: the ground truth of frame k's people, for the tracker's velocity errors. Sinks
-    whose ``needs_obstacles`` is true get the fused marks (for class colours)."""
+    whose ``needs_obstacles`` is true get the fused marks (for class colours), those whose
+    ``needs_points`` is true the frame's obstacle points (:func:`frame_points`; the bag's
+    PointCloud2 topics)."""
     fusion = FusedCostmap(params, grid, rolling=rolling)
     records, errors, last = [], [], None
     marks = any(getattr(s, "needs_obstacles", False) for s in sinks)
+    points = any(getattr(s, "needs_points", False) for s in sinks)
     with contextlib.ExitStack() as stack:
         for s in sinks:
             stack.enter_context(s)
@@ -188,7 +244,13 @@ def fuse_to_sinks(frames: Iterable[RgbdFrame], params: CostmapParams, grid: Grid
                 record["velocity_errors_mps"] = err.tolist()
             records.append(record)
             if sinks:
-                out = dataclasses.replace(fused, obstacles=fusion.obstacles()) if marks else fused
+                extra = {}
+                if marks:
+                    extra["obstacles"] = fusion.obstacles()
+                if points:
+                    extra["points"] = frame_points(fusion.observation, upd.track_points,
+                                                   params)
+                out = dataclasses.replace(fused, **extra) if extra else fused
                 for s in sinks:
                     s.add(out)
             log.info("frame %s (t = %.2f s): %d marked, %d cleared, %d decayed, %d people, "
@@ -233,7 +295,23 @@ def write_drive_outputs(frames: Iterable[RgbdFrame], params: CostmapParams, grid
           f"update median {np.median(ms):.1f} ms")
     if summary.tracking is not None:
         print(f"tracking velocity error: {summary.tracking.describe()}")
+    empty = no_marks_warning(summary.records, params)
+    if empty:
+        print(f"warning: {empty}", file=sys.stderr)
     return paths
+
+
+def no_marks_warning(records: list[dict], params: CostmapParams) -> str | None:
+    """What to tell a user whose fused drive marked no obstacle cell in any frame (every
+    reading beyond ``obstacle_max_range``: a fused map as empty as the floor), with the fix;
+    None when some frame marked one."""
+    if any(r["marked"] for r in records):
+        return None
+    return (f"no frame of the drive marked an obstacle: every depth point in the height band "
+            f"lies beyond obstacle_max_range ({params.obstacle_max_range:g} m from the "
+            f"sensor), so the fused maps hold no obstacle; set the ranges to the scene, e.g. "
+            f"--set obstacle_max_range=8 --set raytrace_max_range=10 (the demo's "
+            f"runs/demo/costmap.yaml: --params runs/demo/costmap.yaml)")
 
 
 def fuse_drive(params: CostmapParams, out: str | os.PathLike, *, sequence=None, bag=None,
@@ -337,7 +415,8 @@ def add_drive_arguments(p: argparse.ArgumentParser) -> None:
                         "depth and camera_info (default 0.01)")
     p.add_argument("--rosbag", metavar="OUT_BAG",
                    help="--sequence/--from-rosbag: write every fused map to this ROS 2 bag "
-                        "folder (OccupancyGrid, robot pose, tf, people)")
+                        "folder (OccupancyGrid, robot pose, tf, people, and each class's "
+                        "points as PointCloud2 on /riskmap/<class>/points for Nav2)")
     p.add_argument("--video", metavar="OUT_MP4",
                    help="--sequence/--from-rosbag: write the classic and semantic maps side "
                         "by side as an MP4 (a GIF where no encoder exists)")

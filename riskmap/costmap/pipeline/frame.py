@@ -58,6 +58,7 @@ from riskmap.costmap.types import (
     RobotPose,
 )
 from riskmap.data.exr import ExrError, read_depth, read_index
+from riskmap.data.schemas import SceneFile, validate
 
 log = logging.getLogger(__name__)
 
@@ -126,9 +127,13 @@ def detections_from_ground_truth(index_path: str | os.PathLike, scene_path: str 
     if not scene_path.is_file():
         raise FrameError(f"scene file {scene_path} not found")
     try:
-        instances = json.loads(scene_path.read_text())["instances"]
-    except (json.JSONDecodeError, KeyError, TypeError) as e:
-        raise FrameError(f"{scene_path}: needs an 'instances' mapping ({e})") from None
+        scene = json.loads(scene_path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise FrameError(f"{scene_path}: not readable JSON ({e}); it needs an 'instances' "
+                         "mapping (docs/schemas.md)") from None
+    instances = {k: v.model_dump() for k, v in validate(
+        SceneFile, scene, scene_path, FrameError,
+        "mend the file or render the layout again (format: docs/schemas.md)").instances.items()}
     try:
         index = read_index(index_path)
     except ExrError as e:
@@ -230,10 +235,57 @@ def obstacles_from_detections(detections: list[Detection], depth: np.ndarray, ca
     return ObstacleGrid.from_points(grid, geometry, obs.labelled), obs.humans
 
 
+def forward_grid(camera: Camera, params: CostmapParams, resolution: float = RESOLUTION_M
+                 ) -> GridSpec:
+    """A single frame's default map: what the camera sees, not a square around it.
+
+    The axis-aligned box (whole cells) of the image's floor footprint: the rays through the
+    image's border pixels, each to where it meets the floor or to ``params.obstacle_max_range``
+    (floor-plane distance from the camera), whichever is nearer; grown by the widest margin, so
+    an obstacle at the edge keeps its whole margin, except behind a forward-looking camera (its
+    optical axis within 60 degrees of the floor plane), where the box stops at the camera: the
+    camera lies on the map's edge. A map centred on a forward-looking camera is three-quarters
+    unknown, and one that stops at 5 m cuts off what the camera sees at 8."""
+    reach = params.obstacle_max_range
+    w, h = camera.width, camera.height
+    t = np.linspace(0.0, 1.0, 17)
+    u = np.concatenate([t * (w - 1), t * (w - 1), np.zeros_like(t), np.full_like(t, w - 1)])
+    v = np.concatenate([np.zeros_like(t), np.full_like(t, h - 1), t * (h - 1), t * (h - 1)])
+    K, T = camera.K, camera.world_from_camera
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)])
+    d = T[:3, :3] @ rays  # world directions of the border pixels' rays
+    c = T[:3, 3]
+    flat = np.hypot(d[0], d[1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        to_floor = np.where(d[2] < 0, -c[2] / d[2], np.inf)  # ray parameter at z = 0
+        to_range = np.where(flat > 0, reach / flat, np.inf)
+    s_ = np.minimum(to_floor, to_range)
+    s_ = np.where(np.isfinite(s_), s_, 0.0)
+    xs = np.concatenate([[c[0]], c[0] + s_ * d[0]])
+    ys = np.concatenate([[c[1]], c[1] + s_ * d[1]])
+    m = params.max_radius
+    x0, x1, y0, y1 = xs.min() - m, xs.max() + m, ys.min() - m, ys.max() + m
+    axis = T[:3, 2]
+    if np.hypot(axis[0], axis[1]) >= math.cos(math.radians(60.0)):  # looks forward
+        yaw = camera.yaw
+        if math.cos(yaw) >= math.cos(math.radians(45.0)):
+            x0 = max(x0, c[0])
+        elif math.cos(yaw) <= -math.cos(math.radians(45.0)):
+            x1 = min(x1, c[0])
+        if math.sin(yaw) >= math.cos(math.radians(45.0)):
+            y0 = max(y0, c[1])
+        elif math.sin(yaw) <= -math.cos(math.radians(45.0)):
+            y1 = min(y1, c[1])
+    x0 = math.floor(x0 / resolution) * resolution
+    y0 = math.floor(y0 / resolution) * resolution
+    return GridSpec.from_origin(x0, y0, math.ceil(x1 / resolution) * resolution - x0,
+                                math.ceil(y1 / resolution) * resolution - y0, resolution)
+
+
 def costmap_from_frame(detections: list[Detection], depth: np.ndarray, camera: Camera, *,
                        params: CostmapParams | None = None, grid: GridSpec | None = None,
                        robot: RobotPose | None = None,
-                       size: tuple[float, float] = MAP_SIZE_M,
+                       size: tuple[float, float] | None = None,
                        resolution: float = RESOLUTION_M, laser_xy: np.ndarray | None = None,
                        human_motions: list[Human] | None = None,
                        tracker: HumanTracker | None = None, time_s: float = 0.0
@@ -242,7 +294,8 @@ def costmap_from_frame(detections: list[Detection], depth: np.ndarray, camera: C
     with its obstacles, people, unknown cells, parameters and detections).
 
     ``robot`` defaults to the camera's floor position and heading; ``grid`` to ``size``
-    metres (x, y) at ``resolution`` m centred on the robot. People get velocities from
+    metres (x, y) at ``resolution`` m centred on the robot, or without ``size`` to the
+    camera's :func:`forward_grid`. People get velocities from
     ``human_motions`` (nearest given person within 1 m) or from ``tracker`` (updated with
     this frame's people at ``time_s`` seconds).
     """
@@ -250,7 +303,8 @@ def costmap_from_frame(detections: list[Detection], depth: np.ndarray, camera: C
     if robot is None:
         robot = RobotPose(float(camera.position[0]), float(camera.position[1]), camera.yaw)
     if grid is None:
-        grid = GridSpec.centred(robot.x, robot.y, size[0], size[1], resolution)
+        grid = (forward_grid(camera, params, resolution) if size is None else
+                GridSpec.centred(robot.x, robot.y, size[0], size[1], resolution))
     depth = check_depth(depth)
     obstacles, humans = obstacles_from_detections(detections, depth, camera, grid, params,
                                                   laser_xy)
@@ -297,15 +351,15 @@ def obstacles_inside(camera: Camera, depth: np.ndarray, detections: list[Detecti
 
 def pick_contrast_frame(frames, *, classes: tuple[str, ...] | None = None,
                         params: CostmapParams | None = None,
-                        size: tuple[float, float] = MAP_SIZE_M,
+                        size: tuple[float, float] | None = None,
                         resolution: float = RESOLUTION_M) -> FrameChoice | None:
     """The frame, among ``frames`` ((raw folder, stem) pairs, as for
     :func:`write_costmap_outputs`), in which every class of ``classes`` (default: every safety
     class) has a ground-truth instance inside the map, or None if no frame has all of them.
 
-    The map is the one :func:`write_costmap_outputs` draws by default: ``size`` metres at
-    ``resolution`` m centred on the camera. Preferred: the most instances of the rarest class,
-    then the most in all; ties go to the earlier frame.
+    The map is the one :func:`write_costmap_outputs` draws: the camera's :func:`forward_grid`,
+    or with ``size`` a map of ``size`` metres centred on the camera. Preferred: the most
+    instances of the rarest class, then the most in all; ties go to the earlier frame.
     """
     params = CostmapParams() if params is None else params
     classes = tuple(safety_class_names() if classes is None else classes)
@@ -314,8 +368,9 @@ def pick_contrast_frame(frames, *, classes: tuple[str, ...] | None = None,
     best, best_key = None, None
     for raw_dir, stem in frames:
         camera, depth, dets = ground_truth_frame(raw_dir, stem)
-        grid = GridSpec.centred(float(camera.position[0]), float(camera.position[1]), size[0],
-                                size[1], resolution)
+        grid = (forward_grid(camera, params, resolution) if size is None else
+                GridSpec.centred(float(camera.position[0]), float(camera.position[1]),
+                                 size[0], size[1], resolution))
         counts = obstacles_inside(camera, depth, dets, grid, params)
         if not all(counts.get(c, 0) for c in classes):
             continue
@@ -327,13 +382,16 @@ def pick_contrast_frame(frames, *, classes: tuple[str, ...] | None = None,
 
 
 def save_costmaps(result: CostmapFrame, out_dir: str | os.PathLike, name: str,
-                  title: str = "") -> dict[str, Path]:
-    """Write both costmaps (map_server PGM+YAML, raw ``.npy``, OccupancyGrid int8 ``.npy``)
-    and the comparison figure into ``out_dir``; returns the paths by key."""
+                  title: str = "", kinds: tuple[str, ...] = ("semantic", "classic")
+                  ) -> dict[str, Path]:
+    """Write the costmaps ``kinds`` (map_server PGM+YAML, raw ``.npy``, OccupancyGrid int8
+    ``.npy``) and the comparison figure (always both maps) into ``out_dir``; returns the paths
+    by key. (The classic map needs no detections: a frame's is the same for every run.)"""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}
-    for kind, costs in (("semantic", result.semantic), ("classic", result.classic)):
+    for kind in kinds:
+        costs = {"semantic": result.semantic, "classic": result.classic}[kind]
         occ = translate_to_occupancy(costs)
         paths[f"{kind}_costs"] = save_npy(out / f"{name}_{kind}_costs.npy", costs)
         paths[f"{kind}_occupancy"] = save_npy(out / f"{name}_{kind}_occupancy.npy", occ)
@@ -378,7 +436,7 @@ def costmap_from_run_frames(make_predictor, frames, *, frame_dt: float = FRAME_D
 def write_costmap_outputs(raw_dir: str | os.PathLike, stem: str, out_dir: str | os.PathLike, *,
                           params: CostmapParams | None = None, grid: GridSpec | None = None,
                           robot: RobotPose | None = None,
-                          size: tuple[float, float] = MAP_SIZE_M,
+                          size: tuple[float, float] | None = None,
                           resolution: float = RESOLUTION_M, laser_xy: np.ndarray | None = None,
                           human_motions: list[Human] | None = None,
                           previous_stems: tuple[str, ...] = (), frame_dt: float = FRAME_DT_S,
@@ -395,8 +453,7 @@ def write_costmap_outputs(raw_dir: str | os.PathLike, stem: str, out_dir: str | 
     for i, prev in enumerate(previous_stems):
         camera, depth, dets = ground_truth_frame(raw_dir, prev)
         # People's positions do not depend on the grid: any grid around the camera serves.
-        grid_prev = grid or GridSpec.centred(float(camera.position[0]), float(camera.position[1]),
-                                             size[0], size[1], resolution)
+        grid_prev = grid or forward_grid(camera, params, resolution)
         _, humans = obstacles_from_detections(dets, depth, camera, grid_prev, params)
         tracker.update(i * frame_dt, [(h.x, h.y) for h in humans])
     camera, depth, dets = ground_truth_frame(raw_dir, stem)
@@ -419,7 +476,7 @@ def write_frame_outputs(out_dir: str | os.PathLike, params: CostmapParams, *,
                         frames: Sequence[tuple[str, str, str]] = (),
                         make_predictor: Callable | None = None, source: str = "",
                         name: str | None = None, origin: tuple[float, float] | None = None,
-                        size: tuple[float, float] = MAP_SIZE_M,
+                        size: tuple[float, float] | None = None,
                         resolution: float = RESOLUTION_M, robot: Sequence[float] | None = None,
                         laser: str | os.PathLike | None = None,
                         human_velocities: Sequence[Sequence[float]] = (),
@@ -431,16 +488,19 @@ def write_frame_outputs(out_dir: str | os.PathLike, params: CostmapParams, *,
     ``frames`` ((image, depth, camera) files, oldest first, the last one the frame; files named
     after its image unless ``name``), titled ``source``.
 
-    ``origin``: a ``size`` (m) map from this lower-left corner (m; default: centred on the
-    robot); ``robot``: (x m, y m, yaw degrees), default the camera's; ``laser``: a file of
-    class-less points (:func:`read_laser`); ``human_velocities``: (x m, y m, vx m/s, vy m/s)
-    of people whose motion is known; ``frame_dt``: seconds between frames (default
-    :data:`FRAME_DT_S`). Returns ``{output: path}``.
+    ``origin``: a ``size`` (m, default :data:`MAP_SIZE_M`) map from this lower-left corner
+    (m); without it a ``size`` map centred on the robot, or without ``size`` the camera's
+    :func:`forward_grid`; ``robot``: (x m, y m, yaw degrees), default the camera's;
+    ``laser``: a file of class-less points (:func:`read_laser`); ``human_velocities``: (x m,
+    y m, vx m/s, vy m/s) of people whose motion is known; ``frame_dt``: seconds between frames
+    (default :data:`FRAME_DT_S`). Returns ``{output: path}``.
     """
     frame_dt = FRAME_DT_S if frame_dt is None else frame_dt
-    grid = None if origin is None else GridSpec.from_origin(*origin, *size, resolution)
+    grid = (None if origin is None else
+            GridSpec.from_origin(*origin, *(size or MAP_SIZE_M), resolution))
     motions = [Human(x, y, vx, vy) for x, y, vx, vy in human_velocities]
-    common = dict(params=params, grid=grid, robot=robot_from_args(robot), size=tuple(size),
+    common = dict(params=params, grid=grid, robot=robot_from_args(robot),
+                  size=None if size is None else tuple(size),
                   resolution=resolution, laser_xy=read_laser(laser) if laser else None,
                   human_motions=motions or None)
     if raw_dir is not None:

@@ -24,8 +24,8 @@ import numpy as np
 
 from riskmap.costmap.costs import UNKNOWN
 from riskmap.costmap.geometry import GridSpec
-from riskmap.costmap.inflation import inflate_layers, layer_kernel
 from riskmap.costmap.layers.obstacle import ObstacleGrid
+from riskmap.costmap.master import class_costs
 from riskmap.costmap.params import CostmapParams
 
 SLACK = 20
@@ -57,20 +57,6 @@ def distance_bins(grid: GridSpec, x: float, y: float) -> np.ndarray:
     out = np.full(grid.shape, -1, np.int8)
     for i, (lo, hi) in enumerate(DISTANCE_BINS):
         out[(d >= lo) & (d < hi)] = i
-    return out
-
-
-def class_costs(obstacles: ObstacleGrid, params: CostmapParams,
-                classes: tuple[str, ...]) -> np.ndarray:
-    """uint8 [len(classes), H, W]: the costs of class c's inflation layer alone."""
-    res = obstacles.grid.resolution
-    out = np.zeros((len(classes), *obstacles.bits.shape), np.uint8)
-    for k, name in enumerate(classes):
-        i = obstacles.names.index(name)
-        c = params.classes[name]
-        kern = layer_kernel(i, c.inscribed(params.inscribed_radius), c.inflation_radius,
-                            c.cost_scaling_factor, res)
-        out[k] = inflate_layers(obstacles.bits & np.uint8(1 << i), [kern])
     return out
 
 

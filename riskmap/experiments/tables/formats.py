@@ -183,31 +183,32 @@ _FIT_TO_LINE = (r"\ifdim\wd0>\linewidth\typeout{riskmap table2: \the\wd0 \space 
                 r"\usebox0\fi")
 
 
-def to_latex(frame: pd.DataFrame, standalone: bool = True) -> str:
-    """Table 2 as booktabs LaTeX; ``standalone``: a whole document, else a ``table*``.
+TASK_LABELS = {"bbox": "box", "segm": "mask"}
 
-    A short ``\\caption`` (the metric), the table in ``\\footnotesize``, then the full note as
-    a paragraph under it. Intervals and seed statistics stand in ``\\scriptsize`` under each
-    value: the six runs with intervals fit one A4 page with 2 cm margins unscaled. A table
-    wider than the line is scaled down to it (``\\resizebox``: a document that ``\\input``s
-    the fragment loads graphicx). ``table*``: across both columns of a two-column
-    paper, a plain float in a one-column one.
-    """
-    groups = [g for g, _ in _blocks(frame)]
+
+def latex_label(frame: pd.DataFrame) -> str:
+    """The ``\\label`` of a Table 2: ``tab:class-ap50-box`` (boxes) or ``tab:class-ap50-mask``."""
+    return f"tab:class-ap50-{TASK_LABELS[frame.attrs.get('task', 'bbox')]}"
+
+
+def _tex_float(lines: list[tuple[str, list]], groups: list[str], caption: str, label: str,
+               note: str) -> list[str]:
+    """One ``table*`` of Table 2 holding the layout ``lines``."""
     ncol = 3 * len(groups)
     spec = "@{}" + "@{\\hspace{1em}}".join(["lrr"] * len(groups)) + "@{}"
     head = " & ".join(rf"\textbf{{{_tex_escape(g)}}} & {COLUMN_TITLES['plain']} & "
                       rf"{COLUMN_TITLES['aug']}" for g in groups)
-    caption, note = _tex_caption_and_note(frame)
     body = [r"\begin{table*}[htbp]", r"\centering", r"\footnotesize",
-            rf"\caption{{{caption}}}", r"\label{tab:class-ap50}",
+            rf"\caption{{{caption}}}", rf"\label{{{label}}}",
             r"\setlength{\tabcolsep}{4pt}", r"\sbox0{%",
             rf"\begin{{tabular}}{{{spec}}}", r"\toprule", head + r" \\", r"\midrule"]
     previous = None
-    for kind, cells in _layout(frame):
+    for kind, cells in lines:
         if kind.startswith("title:"):
             title = _tex_escape(SECTION_TITLES[kind.split(":", 1)[1]])
-            body += [r"\midrule", rf"\multicolumn{{{ncol}}}{{@{{}}l}}{{\emph{{{title}}}}} \\"]
+            if previous is not None:
+                body.append(r"\midrule")
+            body.append(rf"\multicolumn{{{ncol}}}{{@{{}}l}}{{\emph{{{title}}}}} \\")
             previous = kind
             continue
         if kind == SECTION_AVERAGE and previous == SECTION_CLASS:
@@ -227,6 +228,34 @@ def to_latex(frame: pd.DataFrame, standalone: bool = True) -> str:
         body += [r"\par\smallskip", r"\begin{minipage}{\linewidth}\footnotesize", note,
                  r"\end{minipage}"]
     body.append(r"\end{table*}")
+    return body
+
+
+def to_latex(frame: pd.DataFrame, standalone: bool = True) -> str:
+    """Table 2 as booktabs LaTeX; ``standalone``: a whole document, else the ``table*``
+    floats alone (``--fragment``, to ``\\input`` in a paper).
+
+    A short ``\\caption`` (the metric), the table in ``\\footnotesize``, then the full note as
+    a paragraph under it; ``\\label`` :func:`latex_label` (box and mask tables differ).
+    Intervals and seed statistics stand in ``\\scriptsize`` under each value; such a table
+    with lookup rows is two floats, the class rows (``<label>``) and the lookup rows
+    (``<label>-lookup``, the note under it), each of which fits the page of an A4
+    two-column article. A table wider than the line is scaled down to it (``\\resizebox``:
+    a document that ``\\input``s the fragment loads graphicx). ``table*``: across both
+    columns of a two-column paper, a plain float in a one-column one.
+    """
+    groups = [g for g, _ in _blocks(frame)]
+    caption, note = _tex_caption_and_note(frame)
+    label = latex_label(frame)
+    lines = _layout(frame)
+    split = next((i for i, (kind, _) in enumerate(lines) if kind.startswith("title:")), None)
+    tall = _has(frame, "lo") or _has(frame, "seeds_n")  # three print lines per row
+    if tall and split:
+        body = _tex_float(lines[:split], groups, caption, label, "")
+        lookup = caption.rstrip(".") + ": safety class by lookup."
+        body += _tex_float(lines[split:], groups, lookup, f"{label}-lookup", note)
+    else:
+        body = _tex_float(lines, groups, caption, label, note)
     table = "\n".join(body) + "\n"
     if not standalone:
         return table

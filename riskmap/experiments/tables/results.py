@@ -7,8 +7,9 @@ Runs trained with other seeds are ``<run>_s<seed>/`` beside ``<run>/`` (see
 (``<run>/`` itself, seed 0, where finished).
 
 Missing, unfinished and unreadable runs are reported as problems; a partial sweep never
-raises. A ``results.json`` without its ``grouping`` raises ResultsError (bad input, not a
-partial sweep).
+raises. A ``results.json`` without its ``grouping``, or with an AP value that is neither
+``null`` nor a finite number (a string, ``NaN``, ``Infinity``), raises ResultsError naming the
+file and the key (bad input, not a partial sweep: such a value would shift the averages).
 """
 
 from __future__ import annotations
@@ -62,10 +63,55 @@ class SweepResults:
         return min(found) if found else None
 
 
+# The AP entries of a results.json (riskmap.engine.evaluation.build_results): per task its
+# summary values and per-class AP50s, the same under lookup_remapped, and lookup_mean.
+AP_TASKS = ("bbox", "segm")
+AP_SUMMARY_KEYS = ("AP", "AP50", "AP75")
+
+
+def _ap_values(data: dict):
+    """(dotted key, value) of every AP value of a results.json document."""
+    for prefix, node in [("", data), ("lookup_remapped.", data.get("lookup_remapped"))]:
+        if not isinstance(node, dict):
+            continue
+        for task in AP_TASKS:
+            entry = node.get(task)
+            if not isinstance(entry, dict):
+                continue
+            for key in AP_SUMMARY_KEYS:
+                if key in entry:
+                    yield f"{prefix}{task}.{key}", entry[key]
+            per_class = entry.get("per_class_AP50")
+            if isinstance(per_class, dict):
+                for cls, v in per_class.items():
+                    yield f"{prefix}{task}.per_class_AP50.{cls}", v
+    if isinstance(data.get("lookup_mean"), dict):
+        for cls, v in data["lookup_mean"].items():
+            yield f"lookup_mean.{cls}", v
+    remapped = data.get("lookup_remapped")
+    if isinstance(remapped, dict) and "nms_thresh" in remapped:
+        yield "lookup_remapped.nms_thresh", remapped["nms_thresh"]
+
+
+def check_ap_values(data: dict, path: Path) -> None:
+    """ResultsError naming ``path`` and the key of the first AP value that is neither null
+    (an AP that is not defined) nor a finite number."""
+    for key, v in _ap_values(data):
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ResultsError(
+                f"{path}: {key} is {json.dumps(v)[:40]}, not a finite number or null (AP "
+                "values are numbers in percent, null where undefined); rewrite the file by "
+                "evaluating the run again (train_net.py --eval-only, or tools/reevaluate.py "
+                "--write) or fix the value")
+
+
 def _check_results(data, path: Path, grouping: str, augment: bool) -> str | None:
     """Why ``data`` (a parsed results.json) cannot be used for this run, or None.
 
-    Raises ResultsError when the file has no ``grouping``: it cannot be a run of the table.
+    Raises ResultsError when the file has no ``grouping`` (it cannot be a run of the table)
+    or holds an AP value that is not a finite number or null (:func:`check_ap_values`).
     """
     if not isinstance(data, dict):
         return f"{path}: not a JSON object"
@@ -79,6 +125,7 @@ def _check_results(data, path: Path, grouping: str, augment: bool) -> str | None
     bbox = data.get("bbox")
     if not isinstance(bbox, dict) or not isinstance(bbox.get("per_class_AP50"), dict):
         return f"{path}: no bbox.per_class_AP50 (rerun the evaluation of this run)"
+    check_ap_values(data, path)
     return None
 
 

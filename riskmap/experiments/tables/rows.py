@@ -262,4 +262,5 @@ def table2_frame(sweep: SweepResults, table: ClassTable | None = None,
         note += ("mean \u00b1 std (n): over n training seeds (run folders <run> = seed 0, "
                  "<run>_s<seed>); values and intervals are those of the lowest seed. ")
     frame.attrs["note"] = note.strip()
+    frame.attrs["task"] = task
     return frame

@@ -16,8 +16,11 @@ Costmaps go out as ``nav_msgs/msg/OccupancyGrid`` in ``map`` on :data:`SEMANTIC_
 grid's origin (row 0 = lowest y, as ``grid[row, col]``), ``info.origin`` the world pose of
 cell (0, 0)'s lower-left corner, costs translated as Nav2's costmap_2d publisher does
 (:func:`~riskmap.costmap.costs.translate_to_occupancy`: 0 -> 0, 1..252 -> 1 + 97 (c - 1)
-// 251, 253 -> 99, 254 -> 100, 255 unknown -> -1). Times: header stamps in nanoseconds; a
-sequence's t = 0 is :data:`DEFAULT_START_NS` unless told otherwise.
+// 251, 253 -> 99, 254 -> 100, 255 unknown -> -1). A fused drive's obstacle points go out as
+``sensor_msgs/msg/PointCloud2`` (x, y, z float32 in ``map``) on ``/riskmap/<class>/points``
+and ``/riskmap/all/points``, what the Nav2 parameter file's obstacle layers subscribe to.
+Times: header stamps in nanoseconds; a sequence's t = 0 is :data:`DEFAULT_START_NS` unless
+told otherwise.
 
 Modules: ``conventions`` (frame and topic names, :class:`BagError`), ``transforms``
 (rotation maths, :class:`TfBuffer`; numpy only), ``messages`` (typestore, message builders),
@@ -64,6 +67,7 @@ from riskmap.costmap.io.bag.writer import (
     CostmapBagWriter,
     StreamWriter,
     occupancy_grid_msg,
+    pointcloud2_msg,
     write_costmap_bag,
 )
 
@@ -95,6 +99,7 @@ __all__ = [
     "export_sequence_bag",
     "matrix_from_quaternion",
     "occupancy_grid_msg",
+    "pointcloud2_msg",
     "pose_matrix",
     "quaternion_from_matrix",
     "read_costmap_bag",

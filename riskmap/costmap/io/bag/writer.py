@@ -1,5 +1,6 @@
-"""Fused costmaps out: OccupancyGrid messages, the staged rosbag2 writer and the costmap bag
-writer (REP 105 frames, Nav2's topics and latched QoS; see :mod:`riskmap.costmap.io.bag`)."""
+"""Fused costmaps out: OccupancyGrid and PointCloud2 messages, the staged rosbag2 writer and
+the costmap bag writer (REP 105 frames, Nav2's topics and latched QoS; see
+:mod:`riskmap.costmap.io.bag`)."""
 
 from __future__ import annotations
 
@@ -37,6 +38,7 @@ from riskmap.costmap.io.bag.messages import (
     _transform_msg,
 )
 from riskmap.costmap.io.bag.transforms import pose_matrix
+from riskmap.costmap.layers.inflation import POINTS_TOPIC
 from riskmap.costmap.types import StreamWriter, floor_pose
 from riskmap.utils.atomic import replace_dir
 
@@ -114,6 +116,21 @@ def occupancy_grid_msg(costs: np.ndarray, grid: GridSpec, stamp_ns: int,
                                             data=np.ascontiguousarray(occ.ravel()))
 
 
+def pointcloud2_msg(points: np.ndarray, stamp_ns: int, frame_id: str = MAP_FRAME):
+    """``sensor_msgs/msg/PointCloud2`` of (N, 3) points (m): one row (height 1, width N) of
+    little-endian float32 ``x``, ``y``, ``z`` (offsets 0, 4, 8; point_step 12), dense."""
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    if not np.isfinite(pts).all():
+        raise BagError("PointCloud2: points must be finite (N, 3) metres")
+    data = np.ascontiguousarray(pts, "<f4").view(np.uint8).ravel()
+    f32 = _T["sensor_msgs/msg/PointField"].FLOAT32
+    fields = [_T["sensor_msgs/msg/PointField"](name=n, offset=4 * i, datatype=f32, count=1)
+              for i, n in enumerate("xyz")]
+    return _T["sensor_msgs/msg/PointCloud2"](
+        header=_header(stamp_ns, frame_id), height=1, width=len(pts), fields=fields,
+        is_bigendian=False, point_step=12, row_step=12 * len(pts), data=data, is_dense=True)
+
+
 def _pose_array(humans, stamp_ns: int):
     poses = []
     for h in humans:
@@ -134,16 +151,21 @@ class CostmapBagWriter(StreamWriter):
     ``classic_topic`` (latched QoS, frame ``map``), the robot on ``/robot_pose``
     (PoseStamped in ``map``) and in ``/tf`` (``map`` -> ``odom`` identity, ``odom`` ->
     ``base_link``), and the people on ``/tracked_people`` (PoseArray in ``map``, each
-    orientation the direction of motion). ``storage``: ``mcap`` (ROS 2 Jazzy's default;
-    Foxglove opens it as it is) or ``sqlite3``.
+    orientation the direction of motion). With ``points`` (default) and a frame's
+    ``points`` (a fused drive's, :func:`~riskmap.costmap.pipeline.drive.frame_points`):
+    each of them as ``sensor_msgs/msg/PointCloud2`` (x, y, z float32, frame ``map``) on
+    ``/riskmap/<class>/points`` and ``/riskmap/all/points``, what the Nav2 parameter file's
+    obstacle layers read (:mod:`riskmap.costmap.io.nav2`). ``storage``: ``mcap`` (ROS 2
+    Jazzy's default; Foxglove opens it as it is) or ``sqlite3``.
     """
 
     def __init__(self, path: str | os.PathLike, *, start_ns: int = DEFAULT_START_NS,
                  storage: str = "mcap", semantic_topic: str = SEMANTIC_TOPIC,
-                 classic_topic: str = CLASSIC_TOPIC):
+                 classic_topic: str = CLASSIC_TOPIC, points: bool = True):
         self.path = Path(path)
         self.start_ns = int(start_ns)
         self.topics = (semantic_topic, classic_topic)
+        self.needs_points = bool(points)  # fuse_to_sinks then hands each frame's points
         self._out = _BagWriter(path, storage)
         self._last: float | None = None
         self.count = 0
@@ -167,6 +189,9 @@ class CostmapBagWriter(StreamWriter):
                 _transform_msg(stamp, MAP_FRAME, ODOM_FRAME, np.eye(4)),
                 _transform_msg(stamp, ODOM_FRAME, BASE_FRAME, T)]))
         out.write(PEOPLE_TOPIC, stamp, _pose_array(getattr(frame, "humans", ()) or (), stamp))
+        points = getattr(frame, "points", None) if self.needs_points else None
+        for name, pts in (points or {}).items():
+            out.write(POINTS_TOPIC.format(name), stamp, pointcloud2_msg(pts, stamp))
         self.count += 1
 
     def close(self) -> Path:
