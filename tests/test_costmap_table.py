@@ -231,3 +231,19 @@ def test_unknown_drive_runs_are_named(tmp_path, monkeypatch):
     with pytest.raises(ct.CostmapTableError, match="--drive-runs safty_plain: not a finished "
                                                    "run .* valid: safety_plain"):
         ct.evaluate_sweep(tmp_path, drive=tmp_path, drive_runs=["safty_plain"], resamples=0)
+
+
+def test_cli_prints_the_main_rows_and_the_whole_table_with_verbose(tiny_sweep, tmp_path):
+    sweep, datasets = tiny_sweep
+    out = tmp_path / "t3" / "table3.tex"
+    r = run_tool(EVAL, sweep, "--datasets", datasets, "--out", out, "--bootstrap", "20")
+    assert r.returncode == 0, r.stderr
+    md = (out.parent / "table3.md").read_text()
+    assert "By distance" in md and len(md.splitlines()) > 20  # the file keeps it all
+    lines = r.stdout.splitlines()
+    assert lines[0].startswith("Table 3, test frames") and len(lines) <= 12, r.stdout
+    assert any(line.startswith("| safety_plain | ") for line in lines)
+    assert "By distance" not in r.stdout and str(out.parent / "table3.md") in lines[-1]
+    r = run_tool(EVAL, sweep, "--datasets", datasets, "--out", out, "--bootstrap", "20",
+                 "--verbose")
+    assert r.returncode == 0 and r.stdout.strip() == md.strip()

@@ -217,3 +217,19 @@ def test_a_drive_without_people_is_refused_before_any_work(tiny_sweep, scenario_
                  "--drive", empty)
     assert r.returncode == 2 and "the drive has no people" in r.stderr, r.stderr
     assert r.stderr.count("error:") == 1 and not out.parent.exists()
+
+
+def test_eval_navigation_prints_the_main_columns_and_all_with_verbose(tiny_sweep, tmp_path):
+    sweep, datasets = tiny_sweep
+    out = tmp_path / "t4" / "table4.tex"
+    args = (sweep, "--datasets", datasets, "--out", out, "--bootstrap", "20", "--goals", "4")
+    r = run_tool("tools/eval_navigation.py", *args)
+    assert r.returncode == 0, r.stderr
+    md = (out.parent / "table4.md").read_text()
+    lines = r.stdout.splitlines()
+    assert lines[0].startswith("Table 4, test frames") and len(lines) < len(md.splitlines())
+    head = next(line for line in lines if line.startswith("| map |"))
+    assert "success %" in head and "plan ms" not in head and "plan ms" in md
+    assert "Paired differences" not in r.stdout and str(out.parent / "table4.md") in lines[-1]
+    r = run_tool("tools/eval_navigation.py", *args, "--verbose")  # plan ms differ: reread
+    assert r.returncode == 0 and r.stdout.strip() == (out.parent / "table4.md").read_text().strip()

@@ -440,3 +440,10 @@ def test_slurm_sweep_runs_to_the_end_and_requeued_jobs_resume(tmp_path, dataset_
     again = run_python(SWEEP, *args, env=env, cwd=tmp_path, timeout=120)
     assert again.returncode == 0, again.stderr
     assert again.stdout.count("skipped") == len(names) and "job array" not in again.stdout
+
+
+def test_a_sweep_name_with_a_folder_is_refused_before_any_work(tmp_path):
+    r = run_tool("tools/sweep.py", "--name", "../escaped", "--runs-dir", tmp_path / "runs",
+                 "--dry-run")
+    assert r.returncode == 2 and "--name '../escaped'" in r.stderr and "--runs-dir" in r.stderr
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "escaped").exists()

@@ -11,7 +11,8 @@ class confusion of obstacle cells, by distance from the camera, with 95 % bootst
 over frames and paired differences (safety-trained − lookup from the finer runs; each − classic).
 With --drive, the same over a rendered drive fused frame by frame (the runs detect on its
 images). Writes LaTeX (--fragment: the table* floats alone, to \\input in a paper),
-Markdown and CSV; --wandb logs it into the sweep's summary run. Bad input
+Markdown and CSV, and prints each source's main rows (--verbose: the whole Markdown);
+--wandb logs it into the sweep's summary run. Bad input
 exits 2 with one line naming the file.
 """
 
@@ -21,7 +22,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from riskmap.utils.cli import fail, run_guarded  # noqa: E402
+from riskmap.utils.atomic import commit_together  # noqa: E402
+from riskmap.utils.cli import fail, run_guarded, watch_output  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -43,6 +45,7 @@ from riskmap.experiments.costmap_table import (  # noqa: E402
     log_table3,
     write_table3,
 )
+from riskmap.utils.markdown import markdown_summary  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -55,23 +58,30 @@ def main(argv=None) -> int:
     add_pass_arguments(p)
     p.add_argument("--fragment", action="store_true",
                    help="LaTeX floats only (table*), for \\input in a paper")
+    p.add_argument("--verbose", action="store_true",
+                   help="print the whole Markdown (default: each source's main rows)")
     args = p.parse_args(argv)
     bad = check_pass_arguments(args)
     if bad:
         p.error(bad)
+    watch_output((args.out or args.sweep / "table3.tex").parent)  # Ctrl-C: no empty folder
     try:
         params = load_params(args.params, args.overrides)
         df = evaluate_sweep(args.sweep, params=params, datasets=args.datasets, drive=args.drive,
                             score_thresh=args.score_thresh, resolution=args.resolution,
                             max_frames=args.max_frames, resamples=args.bootstrap,
                             seed=args.bootstrap_seed, drive_runs=args.drive_runs)
-        out = write_table3(df, args.out or args.sweep / "table3.tex", not args.fragment)
+        with commit_together():  # tex, md and csv renamed into place together
+            out = write_table3(df, args.out or args.sweep / "table3.tex", not args.fragment)
     except (CostmapTableError, CostmapParamError, FrameError, GeometryError, ExrError,
             SequenceError, ClassTableError, OperatingPointsError, FileNotFoundError,
             RunFolderError) as e:
         return fail(str(e))
-    if not args.quiet:
+    if args.verbose and not args.quiet:
         print(out["md"].read_text())
+    elif not args.quiet:
+        print("\n".join(markdown_summary(out["md"].read_text())))
+        print(f"the whole table (by distance, differences, classes): {out['md']}")
     print(f"wrote {out['tex']}, {out['md']}, {out['csv']}", file=sys.stderr)
     if args.wandb:
         print(log_into_summary(args.sweep, lambda run: log_table3(run, df), "table3"),

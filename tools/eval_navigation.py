@@ -14,8 +14,9 @@ scored on the ground truth: success, collision, distance to true people, path le
 0.5 m / 1 m of a person, clearance to static obstacles, length and cost regret; 95 % bootstrap
 intervals over frames and paired differences (each map - classic, safety - lookup). Writes
 LaTeX, Markdown, CSV (and <stem>_problems.csv per problem) and the figure of one problem that
-passes a person; --wandb logs it into the sweep's summary run. Bad input exits 2 with one line
-naming the file or key, writing nothing.
+passes a person; prints each subset's main columns (--verbose: the whole Markdown); --wandb
+logs it into the sweep's summary run. Bad input exits 2 with one line naming the file or key,
+writing nothing.
 """
 
 from __future__ import annotations
@@ -53,6 +54,11 @@ from riskmap.experiments.navigation_table import (  # noqa: E402
     write_table4,
 )
 from riskmap.navigation.planner import PlannerParamError, PlannerParams  # noqa: E402
+from riskmap.utils.markdown import markdown_summary  # noqa: E402
+
+#: the columns of Table 4's Markdown that the tool prints (the rest: --verbose, the .md)
+SUMMARY_COLUMNS = ("success %", "collision %", ">= 1 m from people %", "min. person dist. m",
+                   "path within 1 m of people %")
 
 
 def planner_params(items: list[str]) -> PlannerParams:
@@ -89,6 +95,8 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of the goals")
     p.add_argument("--fragment", action="store_true",
                    help="LaTeX floats only, for \\input in a paper")
+    p.add_argument("--verbose", action="store_true",
+                   help="print the whole Markdown (default: each subset's main columns)")
     args = p.parse_args(argv)
     try:
         lo, hi = (float(v) for v in args.goal_range.split(","))
@@ -118,8 +126,11 @@ def main(argv=None) -> int:
             OperatingPointsError, FrameError, GeometryError, ExrError, SequenceError,
             ClassTableError, FileNotFoundError) as e:
         return fail(str(e))
-    if not args.quiet:
+    if args.verbose and not args.quiet:
         print(files["md"].read_text())
+    elif not args.quiet:
+        print("\n".join(markdown_summary(files["md"].read_text(), SUMMARY_COLUMNS)))
+        print(f"the whole table (every column, differences, per scenario): {files['md']}")
     written = [files["tex"], files["md"], files["csv"], files["problems"], figure]
     print("wrote " + ", ".join(str(f) for f in written if f), file=sys.stderr)
     if args.wandb:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from riskmap.utils.atomic import commit_together  # noqa: E402
 from riskmap.utils.cli import check_folder, fail, run_guarded, watch_output  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
@@ -52,7 +53,8 @@ def main(argv=None) -> int:
         check_request(args.format, args.score_thresh)
         out = args.out or default_output(args.run, args.format)
         watch_output(check_folder(sidecar_path(out).parent))
-        out = export_run(args.run, args.format, out, score_thresh=args.score_thresh)
+        with commit_together():  # the model and its sidecar JSON renamed in together
+            out = export_run(args.run, args.format, out, score_thresh=args.score_thresh)
     except ExportError as e:
         return fail(str(e))
     print(f"wrote {out} ({args.format}) and {sidecar_path(out).name}")

@@ -20,7 +20,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from riskmap.utils.cli import fail, run_guarded  # noqa: E402
+from riskmap.utils.atomic import commit_together  # noqa: E402
+from riskmap.utils.cli import fail, run_guarded, watch_output  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -58,9 +59,11 @@ def main(argv=None) -> int:
         out_tex = args.out
         if out_tex is None and args.task == "segm":
             out_tex = Path(args.sweep) / "table2_mask.tex"
-        out = write_tables(args.sweep, out_tex, standalone=not args.fragment,
-                           bootstrap=Bootstrap(args.bootstrap, args.bootstrap_seed),
-                           task=args.task)
+        watch_output(Path(out_tex or Path(args.sweep) / "table2.tex").parent)
+        with commit_together():  # tex, md and csv renamed into place together
+            out = write_tables(args.sweep, out_tex, standalone=not args.fragment,
+                               bootstrap=Bootstrap(args.bootstrap, args.bootstrap_seed),
+                               task=args.task)
     except (FileNotFoundError, ClassTableError, ResultsError) as e:
         return fail(str(e))
     if not args.quiet:

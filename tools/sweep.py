@@ -17,6 +17,7 @@ import logging
 import sys
 from pathlib import Path
 
+from riskmap.utils.atomic import safe_name  # noqa: E402
 from riskmap.utils.cli import run_guarded  # noqa: E402
 from riskmap.utils.help_format import parser  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
@@ -55,6 +56,10 @@ def parse_args(argv=None):
     args = p.parse_args(argv)
     if args.name is None:
         args.name = Path(args.preset).name if args.preset not in sweep.PRESETS else args.preset
+    try:  # the sweep's folder is --runs-dir/<name>: a name with a folder would leave it
+        safe_name(args.name, "--name", "--runs-dir")
+    except ValueError as e:
+        p.error(str(e))
     if args.gpus_per_run is None:
         args.gpus_per_run = 0 if args.preset in ("cpu", "cpu-long") else 1
     return args

@@ -14,13 +14,17 @@ The exported model takes one image and returns its detections, the same as the r
   (the sidecar JSON lists them with their safety classes) and ``masks`` (N, H, W) bool,
   binarized at the run's ``RISKMAP.MASK_THRESHOLD``; by descending score.
 
-Beside the model, ``<file>.json`` records the input, outputs, classes and thresholds.
+Beside the model, ``<file>.json`` records the input, outputs, classes and thresholds, and
+with check images (``export_run(check_images=...)``) what the exported model found on them:
+images, detections and the detections whose mask holds no pixel (``check``).
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +34,7 @@ from detectron2.checkpoint import DetectionCheckpointer
 from detectron2.export import TracingAdapter
 from detectron2.layers.mask_ops import _do_paste_mask
 
-from riskmap.engine.predictor import RunPredictor
+from riskmap.engine.predictor import RunPredictor, count_empty_masks
 from riskmap.engine.run_files import CONFIG_FILE
 from riskmap.engine.run_folder import RunFolderError
 from riskmap.modeling import build_model
@@ -44,6 +48,8 @@ OUTPUT_NAMES = ["boxes", "scores", "classes", "masks"]
 # RoiAlign-16 is the first ONNX RoiAlign with the half-pixel offset of detectron2's
 # ROIAlignV2 (aligned=True); detectron2's STABLE_ONNX_OPSET_VERSION (11) only approximates it.
 ONNX_OPSET = 16
+
+log = logging.getLogger(__name__)
 
 
 class ExportError(ValueError):
@@ -166,6 +172,22 @@ def _metadata(pred: RunPredictor, fmt: str, out: Path, score_thresh: float) -> d
     }
 
 
+def check_detections(adapter, images: Sequence[np.ndarray]) -> dict:
+    """The exported computation (``adapter``: the traced model's inputs and outputs) on
+    ``images`` (HxWx3 uint8 BGR): ``{"images", "detections", "empty_masks"}``, the last the
+    detections above the score threshold whose mask holds no pixel; a warning when any."""
+    detections = empty = 0
+    with torch.no_grad():
+        for image in images:
+            masks = adapter(torch.from_numpy(np.ascontiguousarray(image)))[3]
+            detections += len(masks)
+            empty += count_empty_masks(masks.numpy())
+    if empty:
+        log.warning("%d of %d detections on %d check images have an empty mask", empty,
+                    detections, len(images))
+    return {"images": len(images), "detections": detections, "empty_masks": empty}
+
+
 def check_request(fmt: str, score_thresh: float) -> None:
     """Raise ExportError for an unknown format or a score threshold outside [0, 1)."""
     if fmt not in FORMATS:
@@ -175,10 +197,11 @@ def check_request(fmt: str, score_thresh: float) -> None:
 
 
 def export_run(run_dir: str | os.PathLike, fmt: str, out: str | os.PathLike | None = None,
-               score_thresh: float = 0.5) -> Path:
+               score_thresh: float = 0.5, check_images: Sequence[np.ndarray] = ()) -> Path:
     """Export run ``run_dir``'s final model to ``out`` (default :func:`default_output`) in
     ``fmt`` ("torchscript" or "onnx"), keeping detections scoring above ``score_thresh``;
-    writes the metadata JSON beside it (:func:`sidecar_path`). Returns ``out``."""
+    writes the metadata JSON beside it (:func:`sidecar_path`), with ``check_images`` (HxWx3
+    uint8 BGR) its ``check`` (:func:`check_detections`). Returns ``out``."""
     check_request(fmt, score_thresh)
     run_dir = Path(run_dir)
     out = Path(out) if out is not None else default_output(run_dir, fmt)
@@ -192,6 +215,8 @@ def export_run(run_dir: str | os.PathLike, fmt: str, out: str | os.PathLike | No
     image = trace_sample(pred.cfg)
     inference = _inference(pred.cfg.RISKMAP.MASK_THRESHOLD, pred.cfg.INPUT.FORMAT == "RGB")
     adapter = TracingAdapter(model, (image,), inference_func=inference)
+    # before any file: a check that fails leaves no model without its sidecar
+    check = check_detections(adapter, check_images) if len(check_images) else None
     with warnings.catch_warnings():
         # detectron2's shape asserts and Python-number conversions: constant in this model.
         warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
@@ -209,5 +234,8 @@ def export_run(run_dir: str | os.PathLike, fmt: str, out: str | os.PathLike | No
                                   opset_version=ONNX_OPSET, input_names=INPUT_NAMES,
                                   output_names=OUTPUT_NAMES,
                                   dynamic_axes={"image": {0: "height", 1: "width"}})
-    write_json(sidecar_path(out), _metadata(pred, fmt, out, score_thresh), indent=2)
+    meta = _metadata(pred, fmt, out, score_thresh)
+    if check is not None:
+        meta["check"] = check
+    write_json(sidecar_path(out), meta, indent=2)
     return out

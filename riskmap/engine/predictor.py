@@ -5,10 +5,14 @@ stage's ``model_final.pth``, checked to agree (:mod:`riskmap.engine.run_folder`:
 RunFolderError otherwise), and runs on the CPU. ``predict_safety`` gives per detection the mask
 (HxW bool, input image pixels), box ``[x0, y0, x1, y1]`` in pixels, score, class of the
 run's grouping and its safety class (None: background in the safety grouping, e.g. tools).
+A kept detection whose mask has no pixel (a high score, an empty mask after binarization at
+``RISKMAP.MASK_THRESHOLD``) is counted: one warning per image with the count,
+``last_empty_masks`` (the last image) and ``empty_masks`` (every image so far).
 """
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -22,9 +26,20 @@ from riskmap.engine.operating_points import OperatingPoints, run_operating_point
 from riskmap.engine.run_files import CONFIG_FILE
 from riskmap.engine.run_folder import RunFolderError, check_run, read_run_config
 
-__all__ = ["RunFolderError", "RunPredictor"]
+__all__ = ["RunFolderError", "RunPredictor", "count_empty_masks"]
 from riskmap.engine.training import final_weights
 from riskmap.modeling import build_model
+
+log = logging.getLogger(__name__)
+
+
+def count_empty_masks(masks) -> int:
+    """How many of ``masks`` ((N, H, W) bool or 0/1, numpy or torch; None: no masks) hold
+    no pixel."""
+    if masks is None or len(masks) == 0:
+        return 0
+    m = np.asarray(masks).reshape(len(masks), -1)
+    return int((~m.astype(bool).any(axis=1)).sum())
 
 
 class RunPredictor:
@@ -69,6 +84,10 @@ class RunPredictor:
         DetectionCheckpointer(self.model).load(str(weights))
         self.resize = T.ResizeShortestEdge([cfg.INPUT.MIN_SIZE_TEST] * 2, cfg.INPUT.MAX_SIZE_TEST)
         self.input_format = cfg.INPUT.FORMAT
+        #: kept detections whose mask holds no pixel: of the last image, of every image
+        self.last_empty_masks = 0
+        self.empty_masks = 0
+        self.images = 0
 
     @classmethod
     def for_costmap(cls, run_dir: str | os.PathLike, score_thresh: float | None = None
@@ -107,4 +126,11 @@ class RunPredictor:
                 "cls": cls,
                 "safety": self.safety_of[cls],
             })
+        empty = sum(1 for d in out if d["mask"] is not None and not d["mask"].any())
+        self.last_empty_masks, self.empty_masks = empty, self.empty_masks + empty
+        self.images += 1
+        if empty:
+            log.warning("%s: %d of %d detections kept (score >= the threshold) have an empty "
+                        "mask (no pixel at RISKMAP.MASK_THRESHOLD %g): their boxes mark nothing",
+                        self.run_dir.name, empty, len(out), self.cfg.RISKMAP.MASK_THRESHOLD)
         return out

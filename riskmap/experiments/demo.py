@@ -64,7 +64,7 @@ from riskmap.experiments.operating_points import (
     val_images,
 )
 from riskmap.experiments.tables import write_tables
-from riskmap.experiments.tables.summary import log_summary, summary_enabled
+from riskmap.experiments.tables.summary import log_summary, precision, summary_enabled
 from riskmap.render.settings import PEOPLE
 from riskmap.utils.atomic import atomic_path, write_json, write_text
 
@@ -225,12 +225,49 @@ def sweep_phase(s: DemoSettings, datasets: Path):
     return plan
 
 
+# The recorded Table 2 of ``make demo``'s default settings, per precision of its runs
+# (docs/, beside the README that quotes it): only a float32 run has been recorded.
+REFERENCE_DIR = Path(__file__).resolve().parents[2] / "docs"
+TABLE2_REFERENCES = {"fp32": "demo_table2.csv"}
+
+
+def compare_table2(frame: pd.DataFrame, kind: str, reference_dir: Path = REFERENCE_DIR
+                   ) -> list[str]:
+    """Lines comparing Table 2's averages (``frame``: :func:`write_tables`' DataFrame) with the
+    recorded run of the same precision (``kind``: :func:`cpu_kind`'s), or saying none is."""
+    prec = precision(kind)
+    name = TABLE2_REFERENCES.get(prec)
+    path = reference_dir / name if name else None
+    if path is None or not path.is_file():
+        known = ", ".join(f"{k} ({v})" for k, v in TABLE2_REFERENCES.items())
+        return [f"table: no {prec} reference recorded (the runs trained in {kind}); the "
+                f"recorded ones: {known}: their numbers are not this precision's"]
+    ref = pd.read_csv(path)
+    out = [f"table: the runs trained in {kind} ({prec}); average AP50 against the {prec} "
+           f"reference {path.name} (this run - reference):"]
+    for grouping in dict.fromkeys(frame["grouping"]):
+        mine = frame[(frame["grouping"] == grouping) & (frame["section"] == "average")]
+        theirs = ref[(ref["grouping"] == grouping) & (ref["section"] == "average")]
+        if mine.empty or theirs.empty:
+            continue
+        parts = []
+        for variant in ("plain", "aug"):
+            a = pd.to_numeric(mine[variant], errors="coerce").iloc[0]
+            b = pd.to_numeric(theirs[variant], errors="coerce").iloc[0]
+            parts.append(f"{variant} {a:.1f} (reference {b:.1f}, {a - b:+.1f})"
+                         if pd.notna(a) and pd.notna(b) else f"{variant} -")
+        out.append(f"  {grouping}: " + ", ".join(parts))
+    return out
+
+
 def table_phase(s: DemoSettings) -> dict:
-    """Table 2 of boxes (the paper's) and, beside it, of masks (``table2_mask.*``)."""
+    """Table 2 of boxes (the paper's) and, beside it, of masks (``table2_mask.*``); the
+    precision the runs trained in and Table 2 against the reference of that precision."""
     out = write_tables(s.out, s.out / "table2.tex")
     for run, why in out["problems"].items():
         print(f"table: {run}: {why}", file=sys.stderr)
     print(out["markdown"])
+    print("\n".join(compare_table2(out["frame"], cpu_kind(s.sweep_opts))))
     masks = write_tables(s.out, s.out / "table2_mask.tex", task="segm")
     out.update(mask_tex=masks["tex"], mask_md=masks["md"], mask_csv=masks["csv"],
                mask_frame=masks["frame"])
@@ -251,9 +288,10 @@ def summary_phase(s: DemoSettings, tables: dict, curves: Path | None,
         ("navigation_example", "table4_example"),
         ("operating_points", "operating_points_figure"),
         ("drive_video", f"costmap_drive_{COSTMAP_RUN}_video")) if name in outputs}
+    kind = cpu_kind(s.sweep_opts)
     config = {"preset": s.preset, "images": s.images, "split": s.split, "seed": s.seed,
               "resolution": f"{s.width}x{s.height}", "scenarios": list(s.scenarios),
-              "training": cpu_kind(s.sweep_opts)}
+              "training": kind, "cpu_kind": kind, "precision": precision(kind)}
     line = log_summary(s.out, {"table2": tables["frame"], "table2_mask": tables["mask_frame"]},
                        {"png": curves, "csv": curves.with_suffix(".csv")} if curves else None,
                        results=frames or {}, media=media, config=config)

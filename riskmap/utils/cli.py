@@ -11,10 +11,11 @@ on stderr and an exit status, never a traceback:
   resume only for a command that resumes: ``run_guarded(main, resumable=True)``).
 
 A CLI names its output folders with ``watch_output`` once its arguments are parsed; when the
-command then fails (exit 2), the empty folders it created there are removed again, so an
-early error leaves the output folder as it was. Files are never removed: every file the
-project writes is complete (``riskmap.utils.atomic``), and a partial result (a checkpoint, a
-render, the COCO builder's cache) is what the same command resumes from.
+command then fails (exit 2) or is interrupted (Ctrl-C, exit 130), the empty folders it created
+there are removed again, so an early error or a Ctrl-C leaves the output folder as it was.
+Files are never removed: every file the project writes is complete
+(``riskmap.utils.atomic``), and a partial result (a checkpoint, a render, the COCO builder's
+cache) is what the same command resumes from.
 """
 
 from __future__ import annotations
@@ -130,7 +131,7 @@ def run_guarded(main: Callable[..., int | None], *args, resumable: bool = False,
                 "nothing is left half-written; rerun the command to start it again")
         print(f"interrupted (Ctrl-C): every file written so far is complete; {then}",
               file=sys.stderr)
-        _watched.clear()
+        _remove_new_empty_dirs()
         return EXIT_INTERRUPTED
     except Exception as e:
         os_error = _os_error_in(e)

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from riskmap.costmap.fusion import FusedCostmap, FusionError
 from riskmap.costmap.geometry import GridSpec
@@ -215,18 +216,23 @@ class FusionSummary:
 
 def fuse_to_sinks(frames: Iterable[RgbdFrame], params: CostmapParams, grid: GridSpec,
                   sinks: Sequence = (), truth: Truth | None = None, *, rolling: bool = False,
-                  max_rays: int = MAX_RAYS) -> FusionSummary:
+                  max_rays: int = MAX_RAYS, total: int | None = None,
+                  progress: bool | None = None) -> FusionSummary:
     """Fuse ``frames`` on ``grid`` (with ``rolling``, a window that follows the robot) and add
     each update to every sink (closed on success, aborted on an error: no partial file).
     ``truth``: the ground truth of frame k's people, for the tracker's velocity errors. Sinks
     whose ``needs_obstacles`` is true get the fused marks (for class colours), those whose
     ``needs_points`` is true the frame's obstacle points (:func:`frame_points`; the bag's
-    PointCloud2 topics)."""
+    PointCloud2 topics). A tqdm bar of the frames (``total`` of them, the last update's ms as
+    postfix) goes to stderr: ``progress`` None shows it where stderr is a terminal, False
+    never; each frame's counts are logged at DEBUG."""
     fusion = FusedCostmap(params, grid, rolling=rolling)
     records, errors, last = [], [], None
     marks = any(getattr(s, "needs_obstacles", False) for s in sinks)
     points = any(getattr(s, "needs_points", False) for s in sinks)
     with contextlib.ExitStack() as stack:
+        bar = stack.enter_context(tqdm(total=total, desc="fuse", unit="frame", file=sys.stderr,
+                                       disable=None if progress is None else not progress))
         for s in sinks:
             stack.enter_context(s)
         for fused in fuse_sequence(frames, params, grid, max_rays=max_rays, copy=False,
@@ -253,9 +259,11 @@ def fuse_to_sinks(frames: Iterable[RgbdFrame], params: CostmapParams, grid: Grid
                 out = dataclasses.replace(fused, **extra) if extra else fused
                 for s in sinks:
                     s.add(out)
-            log.info("frame %s (t = %.2f s): %d marked, %d cleared, %d decayed, %d people, "
-                     "%.1f ms", fused.name, fused.t_s, upd.marked, upd.cleared, upd.decayed,
-                     len(fused.humans), fused.seconds * 1e3)
+            log.debug("frame %s (t = %.2f s): %d marked, %d cleared, %d decayed, %d people, "
+                      "%.1f ms", fused.name, fused.t_s, upd.marked, upd.cleared, upd.decayed,
+                      len(fused.humans), fused.seconds * 1e3)
+            bar.set_postfix_str(f"{fused.seconds * 1e3:.1f} ms", refresh=False)
+            bar.update()
             last = fused
     if last is None:
         raise FusionError("no frames to fuse")
@@ -269,10 +277,11 @@ def write_drive_outputs(frames: Iterable[RgbdFrame], params: CostmapParams, grid
                         rolling: bool = False, max_rays: int = MAX_RAYS,
                         rosbag: str | None = None,
                         video: str | None = None, strip: str | None = None,
-                        strip_count: int = 4) -> dict:
+                        strip_count: int = 4, progress: bool | None = None) -> dict:
     """Fuse ``frames`` (``n`` of them, ``fps`` per second) and write the outputs under
     ``out`` named ``name``: the video and strip titled ``title``, the last map's figure
-    ``map_title``; ``header`` opens the fusion json. Returns ``{output: path}``."""
+    ``map_title``; ``header`` opens the fusion json; ``progress``: :func:`fuse_to_sinks`'
+    bar. Returns ``{output: path}``."""
     sinks = {}
     if rosbag:
         sinks["rosbag"] = CostmapBagWriter(rosbag)
@@ -281,7 +290,7 @@ def write_drive_outputs(frames: Iterable[RgbdFrame], params: CostmapParams, grid
     if strip:
         sinks["strip"] = StripWriter(strip, n, count=strip_count, params=params, title=title)
     summary = fuse_to_sinks(frames, params, grid, list(sinks.values()), truth,
-                            rolling=rolling, max_rays=max_rays)
+                            rolling=rolling, max_rays=max_rays, total=n, progress=progress)
     fusion, last = summary.fusion, summary.last
     result = dataclasses.replace(last, obstacles=fusion.obstacles(),
                                  unknown=~fusion.seen if params.track_unknown else None)
@@ -322,14 +331,16 @@ def fuse_drive(params: CostmapParams, out: str | os.PathLike, *, sequence=None, 
                resolution: float = RESOLUTION_M, origin: tuple[float, float] | None = None,
                max_rays: int = MAX_RAYS, rosbag: str | None = None, video: str | None = None,
                strip: str | None = None, strip_count: int = 4,
-               export_rosbag: str | None = None, depth_encoding: str = "32FC1") -> dict:
+               export_rosbag: str | None = None, depth_encoding: str = "32FC1",
+               progress: bool | None = None) -> dict:
     """Fuse a rendered ``sequence`` folder or a recorded ``bag`` (with ``topics`` and
     :func:`~riskmap.costmap.io.bag.read_rgbd_bag`'s ``bag_options``) and write its outputs under
     ``out`` (:func:`write_drive_outputs`). Detections: ``make_predictor()`` (e.g. a
     ``RunPredictor``, named ``source``; called once the drive is read and checked, so a bad
     input fails before the model loads), else the sequence's ground truth (a bag has none).
     ``export_rosbag``: also write the sequence as a camera recording, first, so a frame it
-    cannot export fails before the fusion's work. Returns ``{output: path}``."""
+    cannot export fails before the fusion's work. ``progress``: the frames' bar on stderr
+    (None: where stderr is a terminal; False: never). Returns ``{output: path}``."""
     seq, recorded = None, None
     if bag is not None:
         bag_dir = Path(bag)
@@ -377,7 +388,8 @@ def fuse_drive(params: CostmapParams, out: str | os.PathLike, *, sequence=None, 
         map_title=f"{name}: {n} frames fused, {source}{', rolling window' if rolling else ''}",
         header={"sequence": label, "source": source, "frames": n, "rolling": rolling},
         truth=(lambda k: truth_at(seq, k)) if seq is not None else None, rolling=rolling,
-        max_rays=max_rays, rosbag=rosbag, video=video, strip=strip, strip_count=strip_count)
+        max_rays=max_rays, rosbag=rosbag, video=video, strip=strip, strip_count=strip_count,
+        progress=progress)
     paths.update(exported)
     return paths
 

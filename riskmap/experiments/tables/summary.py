@@ -9,12 +9,16 @@ runs' (:func:`riskmap.engine.wandb_writer.wandb_root`), offline without an API k
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 from pathlib import Path
 
 import pandas as pd
+import yaml
 
+from riskmap.engine.run_files import CONFIG_FILE, SWEEP_FILE
+from riskmap.engine.training import cpu_kind
 from riskmap.engine.wandb_writer import (
     init_summary_run,
     log_table2,
@@ -42,20 +46,53 @@ def summary_enabled(sweep_dir: str | os.PathLike) -> bool:
     return bool(w["ENABLED"]) and wandb_mode(w["MODE"]) != "disabled"
 
 
+def precision(kind: str) -> str:
+    """"bf16" for :func:`~riskmap.engine.training.cpu_kind`'s "bf16 autocast", else "fp32"."""
+    return "bf16" if kind.startswith("bf16") else "fp32"
+
+
+def sweep_settings(sweep_dir: str | os.PathLike) -> dict:
+    """The summary run's config from the sweep's ``sweep.json``: preset, runs, seeds (without
+    ``--seeds``: the SEEDs of the runs' config.yaml), the overrides, and how CPU runs train
+    on this machine with them (``cpu_kind``: "bf16 autocast" or "float32"; ``precision``:
+    bf16 or fp32)."""
+    path = Path(sweep_dir) / SWEEP_FILE
+    try:
+        info = json.loads(path.read_text()) if path.is_file() else {}
+    except (OSError, ValueError):
+        info = {}
+    opts = [str(o) for o in info.get("opts") or []]
+    seeds = info.get("seeds")
+    if seeds is None:
+        found = set()
+        for config in sorted(Path(sweep_dir).glob(f"*/{CONFIG_FILE}")):
+            try:
+                seed = (yaml.safe_load(config.read_text()) or {}).get("SEED")
+            except (OSError, yaml.YAMLError, AttributeError):
+                continue
+            if isinstance(seed, int):
+                found.add(seed)
+        seeds = sorted(found) or None
+    kind = cpu_kind(opts)
+    return {"preset": info.get("preset"), "runs": info.get("runs"), "seeds": seeds,
+            "opts": opts, "cpu_kind": kind, "precision": precision(kind)}
+
+
 def log_summary(sweep_dir: str | os.PathLike, frames: dict[str, pd.DataFrame],
                 curves: dict | None = None, results: dict[str, pd.DataFrame] | None = None,
                 media: dict[str, os.PathLike] | None = None, config: dict | None = None
                 ) -> str:
     """Log ``frames`` (wandb key -> Table 2 DataFrame), ``curves`` (:func:`write_curves`'
     paths), ``results`` (``table3`` / ``table4``: their long DataFrames), ``media`` (wandb
-    key -> a PNG, or an MP4 logged as ``wandb.Video``) and ``config`` (the sweep's settings)
-    into the sweep's summary run; returns a line saying where it went."""
+    key -> a PNG, or an MP4 logged as ``wandb.Video``) and ``config`` (settings over
+    :func:`sweep_settings`' into the run's config) into the sweep's summary run; returns a
+    line saying where it went."""
     import wandb
 
     run = init_summary_run(sweep_dir)
     try:
-        if config:
-            run.config.update(config, allow_val_change=True)
+        run.config.update({**sweep_settings(sweep_dir), **(config or {})},
+                          allow_val_change=True)
         for key, frame in frames.items():
             log_table2(run, frame, key)
         if curves is not None:

@@ -40,7 +40,7 @@ from riskmap.costmap.io.bag.messages import (
 from riskmap.costmap.io.bag.transforms import pose_matrix
 from riskmap.costmap.layers.inflation import POINTS_TOPIC
 from riskmap.costmap.types import StreamWriter, floor_pose
-from riskmap.utils.atomic import replace_dir
+from riskmap.utils.atomic import remove_stale, replace_dir
 
 _ZERO = _QosTime(0, 0)  # rmw: 0 = unspecified (the default, infinite)
 # Map topics are latched (transient local) as Nav2 publishes them: RViz's Map display asks
@@ -53,9 +53,28 @@ _STORAGE = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 # With max_frames, messages up to this long (ns of receive time) after the last colour image
 
 
+def check_bag_output(path: str | os.PathLike, option: str = "--rosbag") -> Path:
+    """``path`` if a bag may be written there: nothing yet, an empty folder or a bag (a
+    folder with ``metadata.yaml``, replaced whole by the new one); BagError naming
+    ``option`` for a file (a bag is a folder) or a folder of other files (they would go)."""
+    path = Path(path)
+    if path.is_dir() and not path.is_symlink():
+        if (path / "metadata.yaml").is_file() or not any(path.iterdir()):
+            return path
+        raise BagError(f"{option} {path} is a folder of other files, not a ROS 2 bag (no "
+                       "metadata.yaml): writing the bag there would replace them; give a new "
+                       "folder name, e.g. a bag folder beside them")
+    if os.path.lexists(path):
+        raise BagError(f"{option} {path} is a file; a ROS 2 bag is a folder: give a new folder "
+                       "name (or remove the file)")
+    return path
+
+
 def _staged_bag(path: Path) -> tuple[Path, Path]:
     """(hidden temp parent, bag folder inside it): the bag's files are named after its folder,
-    so the staged folder already has the final name."""
+    so the staged folder already has the final name. A killed run's staged folders go first."""
+    check_bag_output(path, "bag")
+    remove_stale(path)
     tmp_parent = path.with_name(f".{path.name}.tmp{os.getpid()}")
     shutil.rmtree(tmp_parent, ignore_errors=True)
     tmp_parent.mkdir(parents=True)
@@ -88,9 +107,7 @@ class _BagWriter:
 
     def commit(self) -> Path:
         self.writer.close()
-        replace_dir(self.staged, self.path)
-        shutil.rmtree(self.tmp_parent, ignore_errors=True)
-        return self.path
+        return replace_dir(self.staged, self.path, root=self.tmp_parent)
 
     def abort(self) -> None:
         try:
