@@ -33,6 +33,7 @@ import json
 import logging
 import math
 import os
+import sys
 import weakref
 from collections import OrderedDict, defaultdict
 from functools import cached_property
@@ -794,6 +795,20 @@ def preflight(cfg, args) -> None:
         check_weights(cfg.MODEL.WEIGHTS)
 
 
+def _launched_main(args) -> None:
+    """``main`` in a process that ``launch`` started (world size > 1), then its exit without
+    the interpreter's teardown. DDP's reducer keeps the gloo group alive past
+    ``destroy_process_group``; its destructor, run at interpreter exit, can abort the process
+    ("terminate called without an active exception", SIGABRT) after every output is written,
+    and ``launch`` then reports the finished training as failed. Logs are flushed first; an
+    exception in ``main`` propagates as before."""
+    main(args)
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    os._exit(0)
+
+
 def launch_training(args):
     """detectron2 ``launch`` of ``main`` over args.num_gpus processes (gloo on CPU)."""
     if args.num_gpus > 1 and not torch.cuda.is_available():
@@ -808,8 +823,12 @@ def launch_training(args):
     # here, before launch, by the one process that starts the others on this machine.
     holder = run_lock.acquire(run_dir) if args.machine_rank == 0 else None
     try:
-        return launch(main, args.num_gpus, num_machines=args.num_machines,
-                      machine_rank=args.machine_rank, dist_url=args.dist_url, args=(args,))
+        # several processes: each is a child that exits cleanly (_launched_main); one: main
+        # runs here and returns its results
+        several = args.num_gpus * args.num_machines > 1
+        return launch(_launched_main if several else main, args.num_gpus,
+                      num_machines=args.num_machines, machine_rank=args.machine_rank,
+                      dist_url=args.dist_url, args=(args,))
     finally:
         if holder is not None:
             run_lock.release(run_dir, holder)
