@@ -549,7 +549,9 @@ def tex_number(value: float, signed: bool = False, digits: int = 1) -> str:
     return ("+" if signed else "") + text
 
 
-def _same_figures(a: dict | None, b: dict | None) -> bool:
+def same_figures(a: dict | None, b: dict | None) -> bool:
+    """Whether two table figures (``value``, ``lo``, ``hi``; None: absent) print the same:
+    equal to 1e-12, or both not finite."""
     if a is None or b is None:
         return a is b
     return all((not math.isfinite(a[k]) and not math.isfinite(b[k]))
@@ -572,7 +574,7 @@ def classic_twins(df: pd.DataFrame, source: str) -> list[str]:
                 _pick(sub, map=m, metric="over_cost")]
 
     classic = figures(CLASSIC)
-    return [m for m in maps if all(_same_figures(a, b) for a, b in zip(figures(m), classic))]
+    return [m for m in maps if all(same_figures(a, b) for a, b in zip(figures(m), classic))]
 
 
 def latex_label(source: str) -> str:

@@ -53,6 +53,7 @@ from riskmap.experiments.costmap_table import (
     TestFrameMaps,
     drive_folders,
     lookup_pairs,
+    same_figures,
     sweep_passes,
     tex_number,
 )
@@ -546,16 +547,9 @@ def latex_twins(sub: pd.DataFrame, cols=LATEX_COLUMNS) -> list[str]:
     def figures(m):
         return [_get(sub, map=m, metric=k) for k, _ in cols]
 
-    def same(a, b):
-        if a is None or b is None:
-            return a is None and b is None
-        return all((not math.isfinite(a[k]) and not math.isfinite(b[k]))
-                   or math.isclose(a[k], b[k], rel_tol=0, abs_tol=1e-12)
-                   for k in ("value", "lo", "hi"))
-
     classic = figures(CLASSIC)
     return [m for m in dict.fromkeys(sub[sub["metric"] == "success"]["map"])
-            if m != CLASSIC and all(same(a, b) for a, b in zip(figures(m), classic))]
+            if m != CLASSIC and all(same_figures(a, b) for a, b in zip(figures(m), classic))]
 
 
 def _tex_head(text: str) -> str:
