@@ -10,8 +10,9 @@ setup: $(VENV)/.installed
 
 $(VENV)/.installed: requirements.txt pyproject.toml Makefile
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --upgrade pip
-	$(PY) -m pip install -r requirements.txt
+	@# No wheel cache: torch alone is GBs, and the venv already holds what it needs.
+	$(PY) -m pip install --no-cache-dir --upgrade pip
+	$(PY) -m pip install --no-cache-dir -r requirements.txt
 	@# The project itself, editable: scripts and jobs import riskmap from this checkout.
 	$(PY) -m pip install --no-deps --no-build-isolation -e .
 	@# Keep a detectron2 that already imports (e.g. built from source with CUDA ops);

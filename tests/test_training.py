@@ -444,6 +444,9 @@ def test_resume_after_kill_in_stage_all(env, tmp_path):
     assert final["iteration"] == planned["all"] - 1
     iters = [m["iteration"] for m in _metrics(out / "all" / "metrics.json") if "iteration" in m]
     assert max(iters) == planned["all"] - 1
+    # A finished stage keeps only its final weights: the periodic ones served to resume it.
+    for stage in ("heads", "all"):
+        assert [f.name for f in (out / stage).glob("model_*.pth")] == ["model_final.pth"], stage
     # One TensorBoard stream in the run folder: "all" goes on after heads' 4 iterations, over
     # the kill and the resume (detectron2 writes every 20 iterations and at a stage's end).
     assert tensorboard_steps(out, "total_loss") == [3, 15]

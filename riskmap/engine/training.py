@@ -89,6 +89,7 @@ from riskmap.engine.run_files import (
     EVALUATIONS_FILE,
     FINAL_MODEL,
     HEADS_STAGE,
+    LAST_CHECKPOINT,
     METRICS_FILE,
     RESULTS_FILE,
     STAGES,
@@ -106,7 +107,8 @@ logger = logging.getLogger("riskmap.engine.training")
 # Stage "heads" freezes the whole ResNet (detectron2's FREEZE_AT 5); stage "all" freezes
 # RISKMAP.ALL_FREEZE_AT (0 = every layer, the paper's).
 HEADS_FREEZE_AT = 5
-# Checkpoints kept per stage besides model_final.pth (older ones are deleted).
+# Checkpoints kept per stage besides model_final.pth while it trains (older ones are deleted);
+# a finished stage keeps only model_final.pth (see prune_checkpoints).
 KEEP_CHECKPOINTS = 2
 
 
@@ -701,6 +703,22 @@ def _write_run_results(cfg, eval_results: dict, iterations: dict[str, int]) -> N
     logger.info("Results written to %s", path)
 
 
+def prune_checkpoints(stage_dir: Path) -> list[Path]:
+    """Delete a finished stage's periodic ``model_<iter>.pth``: they only serve to resume it,
+    and ``model_final.pth`` (weights, optimizer, iteration) resumes it as well. At the paper's
+    scale they are 2 × 6 × 2 ResNet-50 checkpoints a sweep no longer needs. Returns what went;
+    does nothing while the stage has no ``model_final.pth`` or its ``last_checkpoint`` names
+    another file."""
+    final = stage_dir / FINAL_MODEL
+    tag = stage_dir / LAST_CHECKPOINT
+    if not final.is_file() or not tag.is_file() or tag.read_text().strip() != FINAL_MODEL:
+        return []
+    gone = [f for f in sorted(stage_dir.glob("model_*.pth")) if f.name != FINAL_MODEL]
+    for f in gone:
+        f.unlink(missing_ok=True)
+    return gone
+
+
 def _run_stages(cfg, args, iterations, wandb_run) -> str:
     """Train every stage not finished yet; return the final weights' path."""
     weights = cfg.MODEL.WEIGHTS
@@ -729,6 +747,8 @@ def _run_stages(cfg, args, iterations, wandb_run) -> str:
             trainer.train()
             del trainer
             comm.synchronize()
+            if comm.is_main_process():
+                prune_checkpoints(stage_dir)
         weights = str(final)
         done_iters += n
     return weights
