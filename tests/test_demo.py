@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -81,6 +82,27 @@ def test_scenario_drives_give_tables_3_and_4_and_the_drive_videos(tiny_sweep,
     demo.evaluation_phase(s, datasets, params, drives)
     with Image.open(tmp_path / "docs" / "demo_costmap_strip.png") as im:
         assert im.mode == "P"
+
+
+def test_costmap_phase_copies_its_figures_for_the_readme_only_on_request(tiny_sweep, tmp_path,
+                                                                          monkeypatch):
+    """The costmap figures of a held-out render (truth, and the trained run's detections) go
+    to docs/ as palette copies only with --readme-strip, beside the strip."""
+    sweep, datasets = tiny_sweep
+    monkeypatch.chdir(tmp_path)
+    s = demo.DemoSettings(out=sweep)
+    params = demo.load_params(demo.costmap_params_file(s))
+    raw = tmp_path / "renders"  # the demo's renders lie in layout folders
+    shutil.copytree(datasets.parent / "raw", raw / "layout_0000")
+    out = demo.costmap_phase(s, datasets / "cpu_demo", raw, params)
+    assert out["figure"].is_file() and out["safety_plain_figure"].is_file()
+    assert not (tmp_path / "docs").exists()
+    s.readme_strip = Path("docs/demo_costmap_strip.png")
+    out = demo.costmap_phase(s, datasets / "cpu_demo", raw, params)
+    for name, source in (("demo_costmap.png", out["safety_plain_figure"]),
+                         ("demo_costmap_truth.png", out["figure"])):
+        with Image.open(tmp_path / "docs" / name) as im, Image.open(source) as full:
+            assert im.mode == "P" and im.size == full.size, name
 
 
 def test_cli_refuses_negative_sequence_frames(capsys):

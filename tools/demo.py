@@ -65,8 +65,9 @@ def main(argv=None) -> int:
                    f"{','.join(d.scenarios)}; tools/render_dataset.py --scenario)")
     p.add_argument("--readme-strip", type=Path, default=d.readme_strip, metavar="PNG",
                    help="also write palette copies of the drive strips (the truth's here, "
-                   "safety_plain's with its name appended) and demo_navigation.png beside "
-                   "(maintainers: docs/demo_costmap_strip.png); default: none")
+                   "safety_plain's with its name appended), and beside them the costmap, "
+                   "operating-point and navigation figures (maintainers: "
+                   "docs/demo_costmap_strip.png); default: none")
     p.add_argument("opts", nargs=argparse.REMAINDER, metavar="KEY VALUE",
                    help="config overrides for every run, e.g. RISKMAP.ALL_EPOCHS 2")
     a = p.parse_args(argv)

@@ -135,7 +135,8 @@ class DemoSettings:
     # keep only what is within 2.5 m: a person 3 m ahead would mark nothing. The demo writes
     # them into <out>/costmap.yaml, which the README's commands pass as --params.
     sequence_ranges: tuple[float, float] = (8.0, 10.0)
-    # A palette copy of the video's frame strip for the README (docs/demo_costmap_strip.png).
+    # A palette copy of the video's frame strip for the README (docs/demo_costmap_strip.png);
+    # the costmap, operating-point and navigation figures go beside it.
     readme_strip: Path | None = None
 
 
@@ -392,6 +393,11 @@ def costmap_phase(s: DemoSettings, dataset_dir: Path, raw: Path, params: Costmap
                                     f"({predictor.operating_points.describe()})",
                               kinds=("semantic",))
         out.update({f"{COSTMAP_RUN}_{k}": v for k, v in paths.items()})
+    if s.readme_strip is not None:  # maintainers: the README's costmap figures
+        docs = s.readme_strip.parent
+        write_small_png(out["figure"], docs / "demo_costmap_truth.png")
+        if f"{COSTMAP_RUN}_figure" in out:
+            write_small_png(out[f"{COSTMAP_RUN}_figure"], docs / "demo_costmap.png")
     return out
 
 
