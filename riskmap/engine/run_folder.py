@@ -3,7 +3,9 @@
 Every reader of a run (the predictor and through it export, gallery, ``costmap --run``, the
 operating points and Table 3; ``reevaluate``) opens it here. The run's ``config.yaml`` is
 read with the safe YAML reader (:func:`riskmap.config.merge_config_file`: a Python tag is
-refused, nothing runs), then :func:`check_run` requires that the config's grouping
+refused, nothing runs) and checked against the typed schema of a run's config
+(:class:`riskmap.config.RunConfigKeys`: strict types, finite numbers, ranges; one line naming
+the file and the key), then :func:`check_run` requires that the config's grouping
 (``RISKMAP.GROUPING``), the class count the class table gives it, the config's own
 ``MODEL.ROI_HEADS.NUM_CLASSES`` and dataset names, the final weights' class head and the
 grouping ``results.json`` names all agree. A run that disagrees is refused (RunFolderError
@@ -21,7 +23,13 @@ import torch
 from detectron2.config import CfgNode, get_cfg
 
 from riskmap.classes import ClassTableError, load_class_table
-from riskmap.config import ConfigError, add_riskmap_config, merge_config_file
+from riskmap.config import (
+    ConfigError,
+    RunConfigKeys,
+    add_riskmap_config,
+    check_config,
+    merge_config_file,
+)
 from riskmap.data.names import DatasetName, DatasetNameError
 from riskmap.engine.run_files import CONFIG_FILE, RESULTS_FILE, final_weights
 
@@ -34,21 +42,25 @@ class RunFolderError(ConfigError):
 
 
 def read_run_config(run_dir: str | os.PathLike) -> CfgNode:
-    """The run's stored ``config.yaml`` over the defaults (safe YAML, no new keys), unchecked
-    against its weights; RunFolderError naming the file if it is missing or refused."""
+    """The run's stored ``config.yaml`` over the defaults (safe YAML, no new keys), checked
+    against :class:`riskmap.config.RunConfigKeys` and :func:`check_run_config`, not against
+    its weights; RunFolderError naming the file and the key if it is missing or refused."""
     path = Path(run_dir) / CONFIG_FILE
     if not path.is_file():
         raise RunFolderError(f"{path} not found: {run_dir} is not a run folder of train_net.py")
     cfg = get_cfg()
     add_riskmap_config(cfg)
     cfg.set_new_allowed(False)
+    source = f"config file {path}"
     try:
-        merge_config_file(cfg, path)
+        merge_config_file(cfg, path, source)
+        check_config(cfg, lambda key: source, RunConfigKeys)
     except RunFolderError:
         raise
     except ConfigError as e:
         msg = str(e)
         raise RunFolderError(msg if str(path) in msg else f"{path}: {msg}") from None
+    check_run_config(run_dir, cfg)
     return cfg
 
 
@@ -73,13 +85,10 @@ def _refuse(run_dir: Path, grouping: str, n: int, what: str) -> RunFolderError:
         "run of this grouping")
 
 
-def check_run(run_dir: str | os.PathLike, cfg: CfgNode,
-              weights: str | os.PathLike | None = None) -> None:
-    """RunFolderError unless the run's config, class table, weights and results agree.
-
-    ``cfg``: the stored config (:func:`read_run_config`); ``weights``: the checkpoint to
-    check (default: the run's final weights, when there are any).
-    """
+def check_run_config(run_dir: str | os.PathLike, cfg: CfgNode) -> None:
+    """RunFolderError unless the run's config agrees with the class table: its grouping is
+    one of the table's, and the keys training derived from it (MODEL.ROI_HEADS.NUM_CLASSES,
+    the grouping in DATASETS.TRAIN / TEST) are that grouping's."""
     run_dir = Path(run_dir)
     grouping = cfg.RISKMAP.GROUPING
     table = load_class_table()
@@ -101,6 +110,20 @@ def check_run(run_dir: str | os.PathLike, cfg: CfgNode,
             if trained != grouping:
                 raise _refuse(run_dir, grouping, n, f"its DATASETS.{key} {name} is of grouping "
                               f"{trained!r} ({table.grouping(trained).num_classes} classes)")
+
+
+def check_run(run_dir: str | os.PathLike, cfg: CfgNode,
+              weights: str | os.PathLike | None = None) -> None:
+    """RunFolderError unless the run's config, class table, weights and results agree.
+
+    ``cfg``: the stored config (:func:`read_run_config`); ``weights``: the checkpoint to
+    check (default: the run's final weights, when there are any).
+    """
+    run_dir = Path(run_dir)
+    check_run_config(run_dir, cfg)
+    grouping = cfg.RISKMAP.GROUPING
+    table = load_class_table()
+    n = table.grouping(grouping).num_classes
     weights = final_weights(run_dir) if weights is None else weights
     if weights is not None:
         m = weights_num_classes(weights)
