@@ -1,4 +1,4 @@
-"""Property tests of the config schemas (riskmap.config.ConfigKeys, RunConfigKeys): a valid
+"""Property tests of the config schemas (riskmap.config_schema.ConfigKeys, RunConfigKeys): a valid
 config with one key broken, generated from the schema of the RISKMAP keys (a wrong type, NaN
 or inf, out of range, a list for a mapping or the reverse, an unknown key) and from a table
 of the detectron2 keys the project relies on, given to ``train_net.py`` as a config file and
@@ -24,7 +24,8 @@ from hypothesis import strategies as st
 from inprocess import REPO, load_tool, run_tool
 from pydantic import BaseModel
 
-from riskmap.config import ConfigError, RiskmapKeys, add_riskmap_config, load_config
+from riskmap.config import ConfigError, add_riskmap_config, load_config
+from riskmap.config_schema import RiskmapKeys
 from riskmap.utils.cli import run_guarded
 
 PRESET = REPO / "configs" / "cpu" / "safety_plain.yaml"

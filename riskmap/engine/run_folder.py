@@ -4,7 +4,7 @@ Every reader of a run (the predictor and through it export, gallery, ``costmap -
 operating points and Table 3; ``reevaluate``) opens it here. The run's ``config.yaml`` is
 read with the safe YAML reader (:func:`riskmap.config.merge_config_file`: a Python tag is
 refused, nothing runs) and checked against the typed schema of a run's config
-(:class:`riskmap.config.RunConfigKeys`: strict types, finite numbers, ranges; one line naming
+(:class:`riskmap.config_schema.RunConfigKeys`: strict types, finite numbers, ranges; one line naming
 the file and the key), then :func:`check_run` requires that the config's grouping
 (``RISKMAP.GROUPING``), the class count the class table gives it, the config's own
 ``MODEL.ROI_HEADS.NUM_CLASSES`` and dataset names, the final weights' class head and the
@@ -23,13 +23,8 @@ import torch
 from detectron2.config import CfgNode, get_cfg
 
 from riskmap.classes import ClassTableError, load_class_table
-from riskmap.config import (
-    ConfigError,
-    RunConfigKeys,
-    add_riskmap_config,
-    check_config,
-    merge_config_file,
-)
+from riskmap.config import ConfigError, add_riskmap_config, check_config, merge_config_file
+from riskmap.config_schema import RunConfigKeys
 from riskmap.data.names import DatasetName, DatasetNameError
 from riskmap.engine.run_files import CONFIG_FILE, RESULTS_FILE, final_weights
 
@@ -43,7 +38,7 @@ class RunFolderError(ConfigError):
 
 def read_run_config(run_dir: str | os.PathLike) -> CfgNode:
     """The run's stored ``config.yaml`` over the defaults (safe YAML, no new keys), checked
-    against :class:`riskmap.config.RunConfigKeys` and :func:`check_run_config`, not against
+    against :class:`riskmap.config_schema.RunConfigKeys` and :func:`check_run_config`, not against
     its weights; RunFolderError naming the file and the key if it is missing or refused."""
     path = Path(run_dir) / CONFIG_FILE
     if not path.is_file():
