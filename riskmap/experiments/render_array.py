@@ -197,21 +197,30 @@ def submit_render_array(settings: RenderSettings, shards: int, cluster: str, res
                   "submitted again", file=stream)
             continue
         todo.append(s)
+    log_folder = out / LOG_FOLDER
+
+    def write_record() -> None:
+        write_json(log_folder / ARRAY_FILE, {
+            "shards": shards, "cluster": cluster, "options": options, "jobs": jobs,
+            "updated": datetime.datetime.now(datetime.timezone.utc).isoformat(
+                timespec="seconds"),
+        }, indent=1)
+
     if not todo:
+        # Every image already there (one process rendered them, or an array of other
+        # --shards): recorded all the same, so that --status and the local status after
+        # this call describe the array asked for instead of finding none.
+        if record is None or record["shards"] != shards:
+            write_record()
         write_manifest_if_complete(settings)
         return []
-    log_folder = out / LOG_FOLDER
     executor = make_executor(cluster, log_folder, f"render-{out.name}", res)
 
     def save(s: RenderSettings, job) -> str:
         jobs[str(s.shard[0])] = {"cluster": cluster, "job_id": str(job.job_id),
                                  "stdout": str(job.paths.stdout),
                                  "stderr": str(job.paths.stderr)}
-        write_json(log_folder / ARRAY_FILE, {
-            "shards": shards, "cluster": cluster, "options": options, "jobs": jobs,
-            "updated": datetime.datetime.now(datetime.timezone.utc).isoformat(
-                timespec="seconds"),
-        }, indent=1)
+        write_record()
         return relative_path(str(job.paths.stdout))
 
     if cluster in ("local", "debug"):
