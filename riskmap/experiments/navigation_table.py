@@ -44,7 +44,7 @@ import pandas as pd
 from riskmap.costmap.costs import INSCRIBED, LETHAL
 from riskmap.costmap.geometry import GridSpec
 from riskmap.costmap.params import RESOLUTION_M
-from riskmap.data.sequence import read_sequence
+from riskmap.data.sequence import SequenceError, read_sequence
 from riskmap.engine.bootstrap import interval, resample_counts
 from riskmap.experiments.costmap_table import (
     CLASSIC,
@@ -239,11 +239,15 @@ class NavigationScorer:
         return True
 
     def _drive_goal(self, d: DriveFrame, truth: TruthScene):
-        """The first path point at least DRIVE_AHEAD_M ahead whose truth cost is < 253."""
+        """The first path point at least DRIVE_AHEAD_M ahead whose truth cost is < 253; None
+        where there is none before the end of the drive's path."""
         extra = 0.0
         while extra <= DRIVE_AHEAD_SLACK_M + 1e-9:
-            xy = d.seq.point_ahead(d.k, DRIVE_AHEAD_M + extra)
-            if xy is None:
+            try:
+                xy = d.seq.point_ahead(d.k, DRIVE_AHEAD_M + extra)
+            except SequenceError:  # no path samples: the render is too old
+                raise
+            except ValueError:  # past the path's end (a late frame, the points before blocked)
                 return None
             cell = _cell(d.truth.grid, *xy)
             if cell is not None and truth.costmap[cell] < 253:
