@@ -12,13 +12,22 @@ from __future__ import annotations
 import ast
 import os
 import re
-import shlex
 import subprocess
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from docs_commands import (
+    FENCE,
+    INLINE,
+    Command,
+    cli_commands,
+    code_pieces,
+    find_commands,
+    option_values,
+    rel,
+    split_fences,
+)
 from inprocess import REPO, run_python
 
 DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
@@ -26,145 +35,10 @@ MANUALS = ("dataset", "rendering", "training", "sweep", "reports", "costmap", "b
 README_MAX_LINES = 150
 HELP_TIMEOUT_S = 600  # detectron2 imports on a loaded 2-core machine take a while
 
-FENCE = re.compile(r"^\s*(```|~~~)")
-INLINE = re.compile(r"(`+)(.+?)\1", re.S)
-# A project CLI, optionally after an interpreter: python, python3, .venv/bin/python, "python ...
-TOOL = re.compile(r"(?:(?<=\s)|^)(?:\S*python[\d.]*\s+)?"
-                  r"(?P<tool>(?:\./)?(?:tools/[\w-]+|train_net)\.py)(?![\w/.-])")
-# detectron2 KEY VALUE overrides: SOLVER.BASE_LR, RISKMAP.WANDB.ENABLED, OUTPUT_DIR, SEED
-OVERRIDE = re.compile(r"^[A-Z][A-Z0-9]*(?:[._][A-Z0-9]+)+$|^SEED$")
-OPTION = re.compile(r"^(--[A-Za-z][\w-]*)")
-SHELL_SEPARATORS = {"&&", "||", ";", "|", "&", ">", ">>", "2>", "2>&1"}
 LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 HEADING = re.compile(r"^(#{1,6})\s+(.*?)\s*#*\s*$")
 IN_REPO = re.compile(r"(?<![\w/.-])((?:riskmap|tools|tests|configs|weights|docs|\.ci)/[\w./-]*)")
 MODULE = re.compile(r"(?<![\w./-])riskmap(?:\.[A-Za-z_]\w*)+")
-
-
-@dataclass(frozen=True)
-class Command:
-    """One documented invocation of a project CLI."""
-
-    doc: Path
-    line: int
-    tool: str  # path relative to the repository root, e.g. tools/sweep.py
-    args: tuple[str, ...]
-
-    @property
-    def where(self) -> str:
-        return f"{_rel(self.doc)}:{self.line}"
-
-    def options(self) -> list[str]:
-        """``--options`` of the line, up to a lone ``--`` or the first KEY VALUE override."""
-        found = []
-        for arg in self.args:
-            if arg == "--" or OVERRIDE.match(arg):
-                break
-            m = OPTION.match(arg)
-            if m:
-                found.append(m.group(1))
-        return found
-
-
-def _rel(path: Path) -> str:
-    try:
-        return str(path.relative_to(REPO))
-    except ValueError:
-        return str(path)
-
-
-def _split_fences(text: str) -> tuple[list[tuple[int, str]], list[tuple[int, str]]]:
-    """(line number, line) pairs of fenced code and of everything else."""
-    code, prose, inside = [], [], False
-    for number, line in enumerate(text.splitlines(), 1):
-        if FENCE.match(line):
-            inside = not inside
-            continue
-        (code if inside else prose).append((number, line))
-    return code, prose
-
-
-def _tokens(rest: str) -> list[str]:
-    try:
-        tokens = shlex.split(rest)
-    except ValueError:  # e.g. the closing quote of sbatch --wrap "python tools/..."
-        tokens = rest.replace('"', " ").replace("'", " ").split()
-    out = []
-    for token in tokens:
-        if token in SHELL_SEPARATORS:
-            break
-        out.append(token)
-    return out
-
-
-def _commands_in_text(doc: Path, line: int, text: str) -> list[Command]:
-    found = []
-    matches = list(TOOL.finditer(text))
-    for i, m in enumerate(matches):
-        end = matches[i + 1].start() if i + 1 < len(matches) else len(text)
-        args = _tokens(text[m.end():end])
-        tool = m.group("tool").removeprefix("./")
-        found.append(Command(doc, line + text.count("\n", 0, m.start()), tool, tuple(args)))
-    return found
-
-
-def _logical_lines(lines: list[tuple[int, str]]) -> list[tuple[int, str]]:
-    """Join backslash continuations; drop shell comments."""
-    out: list[tuple[int, str]] = []
-    start, parts = None, []
-    for number, line in lines:
-        line = re.split(r"(?:^|\s)#", line, maxsplit=1)[0].rstrip()
-        if start is None:
-            start = number
-        if line.endswith("\\"):
-            parts.append(line[:-1])
-            continue
-        parts.append(line)
-        out.append((start, " ".join(parts)))
-        start, parts = None, []
-    if parts:
-        out.append((start, " ".join(parts)))
-    return out
-
-
-def _paragraphs(lines: list[tuple[int, str]]) -> list[tuple[int, str]]:
-    """Prose lines grouped into paragraphs (inline code spans may wrap across lines)."""
-    out, start, parts, last = [], None, [], None
-    for number, line in lines:
-        if not line.strip() or (last is not None and number != last + 1):
-            if parts:
-                out.append((start, "\n".join(parts)))
-            start, parts = None, []
-        if line.strip():
-            if start is None:
-                start = number
-            parts.append(line)
-        last = number
-    if parts:
-        out.append((start, "\n".join(parts)))
-    return out
-
-
-def _code(text: str) -> tuple[list[tuple[int, str]], list[tuple[int, str]]]:
-    """Fenced code lines, and inline code spans with the line each starts on."""
-    code, prose = _split_fences(text)
-    spans = []
-    for number, para in _paragraphs(prose):
-        for span in INLINE.finditer(para):
-            spans.append((number + para.count("\n", 0, span.start()), span.group(2)))
-    return code, spans
-
-
-def find_commands(doc: Path, text: str | None = None) -> list[Command]:
-    """Every project-CLI command line of a Markdown file, with the line it starts on."""
-    text = doc.read_text(encoding="utf-8") if text is None else text
-    code, spans = _code(text)
-    found = []
-    for number, line in _logical_lines(code):
-        found += _commands_in_text(doc, number, line)
-    for number, span in spans:
-        found += _commands_in_text(doc, number, span.replace("\\\n", " ").replace("\n", " "))
-    return sorted(found, key=lambda c: c.line)
 
 
 def _help(tool: str) -> tuple[int, str, str]:
@@ -199,7 +73,7 @@ ALL_COMMANDS = [c for doc in DOCS for c in find_commands(doc)]
 
 
 _HELPS: dict[str, tuple[int, str, str]] = {}
-CLIS = sorted({_rel(p) for p in (REPO / "tools").glob("*.py")} | {"train_net.py"})
+CLIS = sorted({rel(p) for p in (REPO / "tools").glob("*.py")} | {"train_net.py"})
 
 
 def _run_helps(tools) -> dict[str, tuple[int, str, str]]:
@@ -216,7 +90,7 @@ def helps_for(commands: list[Command]) -> dict[str, tuple[int, str]]:
     return {tool: (rc, out + err) for tool, (rc, out, err) in runs.items()}
 
 
-@pytest.mark.parametrize("doc", DOCS, ids=_rel)
+@pytest.mark.parametrize("doc", DOCS, ids=rel)
 def test_documented_commands_match_the_tools(doc):
     commands = find_commands(doc)
     problems = check_commands(commands, helps_for(commands))
@@ -319,7 +193,7 @@ def _slug(heading: str) -> str:
 def _anchors(path: Path) -> set[str]:
     """Anchors of a Markdown file's headings; repeated headings get -1, -2 ... as on GitHub."""
     anchors, counts = set(), {}
-    for _, line in _split_fences(path.read_text(encoding="utf-8"))[1]:
+    for _, line in split_fences(path.read_text(encoding="utf-8"))[1]:
         m = HEADING.match(line)
         if m:
             slug = _slug(m.group(2))
@@ -329,7 +203,7 @@ def _anchors(path: Path) -> set[str]:
     return anchors
 
 
-@pytest.mark.parametrize("doc", DOCS, ids=_rel)
+@pytest.mark.parametrize("doc", DOCS, ids=rel)
 def test_relative_links_resolve(doc):
     problems = []
     for number, line in enumerate(_without_code(doc.read_text(encoding="utf-8")).splitlines(), 1):
@@ -339,10 +213,10 @@ def test_relative_links_resolve(doc):
             path, _, anchor = target.partition("#")
             dest = (doc.parent / path).resolve() if path else doc
             if not dest.exists():
-                problems.append(f"{_rel(doc)}:{number}: {target}: {_rel(dest)} does not exist")
+                problems.append(f"{rel(doc)}:{number}: {target}: {rel(dest)} does not exist")
             elif anchor and dest.suffix == ".md" and anchor not in _anchors(dest):
-                problems.append(f"{_rel(doc)}:{number}: {target}: no heading #{anchor} "
-                                f"in {_rel(dest)}")
+                problems.append(f"{rel(doc)}:{number}: {target}: no heading #{anchor} "
+                                f"in {rel(dest)}")
     assert not problems, "\n".join(problems)
 
 
@@ -364,23 +238,23 @@ def _module_ok(dotted: str) -> bool:
     return True
 
 
-@pytest.mark.parametrize("doc", DOCS, ids=_rel)
+@pytest.mark.parametrize("doc", DOCS, ids=rel)
 def test_named_paths_and_modules_exist(doc):
     """Repository paths in code (spans and blocks) exist; riskmap.* names are modules or names."""
     text = doc.read_text(encoding="utf-8")
     problems = []
-    code, spans = _code(text)
+    code, spans = code_pieces(text)
     for number, piece in code + spans:
         for m in IN_REPO.finditer(piece):
             if piece[m.end():m.end() + 1] in ("*", "<", "{"):  # a pattern: tools/bench_*.py
                 continue
             path = m.group(1).rstrip(".")
             if not (REPO / path).exists():
-                problems.append(f"{_rel(doc)}:{number}: {path} does not exist")
+                problems.append(f"{rel(doc)}:{number}: {path} does not exist")
     for number, line in enumerate(text.splitlines(), 1):
         for m in MODULE.finditer(line):
             if not _module_ok(m.group(0)):
-                problems.append(f"{_rel(doc)}:{number}: {m.group(0)} is not a riskmap module "
+                problems.append(f"{rel(doc)}:{number}: {m.group(0)} is not a riskmap module "
                                 f"or name")
     assert not problems, "\n".join(sorted(set(problems)))
 
@@ -479,30 +353,16 @@ def test_train_net_help_lists_every_riskmap_key():
 
 
 # Statements of the README and the manuals that the code decides.
-def _cli_commands(doc: str, tool: str) -> list[Command]:
-    return [c for c in find_commands(REPO / doc) if c.tool == tool]
-
-
-def _values(cmd: Command, option: str) -> list[str]:
-    """The arguments after ``option`` up to the next option (``[]`` when it is absent)."""
-    args = list(cmd.args)
-    if option not in args:
-        return []
-    rest = args[args.index(option) + 1:]
-    end = next((i for i, a in enumerate(rest) if a.startswith("--")), len(rest))
-    return rest[:end]
-
-
 def test_readme_renders_the_sequence_at_the_cpu_settings_of_rendering_md():
     """README step 5 once rendered at the defaults (1280x720, 600 samples: about 37 CPU-hours)."""
-    manual = [c for c in _cli_commands("docs/rendering.md", "tools/render_dataset.py")
+    manual = [c for c in cli_commands("docs/rendering.md", "tools/render_dataset.py")
               if "--sequence" in c.args]
-    readme = [c for c in _cli_commands("README.md", "tools/render_dataset.py")
+    readme = [c for c in cli_commands("README.md", "tools/render_dataset.py")
               if "--sequence" in c.args]
     assert manual and readme
     for c in readme:
         for opt in ("--resolution", "--samples"):
-            assert _values(c, opt) == _values(manual[0], opt), f"{c.where}: {opt}"
+            assert option_values(c, opt) == option_values(manual[0], opt), f"{c.where}: {opt}"
 
 
 def _demo_gallery_call() -> dict[str, object]:
@@ -532,16 +392,17 @@ def test_readme_gallery_commands_draw_the_demos_figure():
     from riskmap.classes import load_class_table
 
     demo = _demo_gallery_call()
-    commands = [c for c in _cli_commands("README.md", "tools/gallery.py") if "--images" in c.args]
+    commands = [c for c in cli_commands("README.md", "tools/gallery.py") if "--images" in c.args]
     ours = [c for c in commands if any(a.startswith("runs/demo/") for a in c.args)]
     assert ours, "README.md shows no gallery command of the demo's runs"
     for c in commands:  # the demo's layout: the plain input image first
         assert ("--input-column" in c.args) == demo["input_column"], c.where
     for c in ours:
-        assert float(_values(c, "--score-thresh")[0]) == demo["score_thresh"], c.where
-        assert int(_values(c, "--cell-width")[0]) == demo["cell_width"], c.where
-        assert int(_values(c, "--max-images")[0]) == demo["max_images"], c.where
-        assert _values(c, "--runs") == [f"runs/demo/{g}_aug" for g in load_class_table().names]
+        assert float(option_values(c, "--score-thresh")[0]) == demo["score_thresh"], c.where
+        assert int(option_values(c, "--cell-width")[0]) == demo["cell_width"], c.where
+        assert int(option_values(c, "--max-images")[0]) == demo["max_images"], c.where
+        assert option_values(c, "--runs") == [f"runs/demo/{g}_aug"
+                                              for g in load_class_table().names]
 
 
 def test_manuals_state_the_presets_input_size_and_seed():
