@@ -457,10 +457,9 @@ CASES: dict[str, Case] = {
         "process", check_paper_run, exit=2, after=(STEP2,),
         prepare=lambda ctx: _files(ctx.work)),
     # The sweep of the demo's CPU runs, over the tiny demo: each run found finished. Its
-    # datasets are where the demo put them (the demo sets DETECTRON2_DATASETS so for its sweep).
-    "python tools/sweep.py --name cpu --preset cpu --cluster local": Case(
-        "tool", check_cpu_sweep, after=(DEMO_CMD,), prepare=_job_ids,
-        env=(("DETECTRON2_DATASETS", f"{DEMO}/datasets"),)),
+    # datasets are where the demo put them, as the README's DETECTRON2_DATASETS says.
+    "DETECTRON2_DATASETS=runs/demo/datasets python tools/sweep.py --name cpu --preset cpu "
+    "--cluster local": Case("tool", check_cpu_sweep, after=(DEMO_CMD,), prepare=_job_ids),
     "--cluster auto --shards 40 --partition cpu": Case("tool", check_array, base=STEP1,
                                                        after=(STEP1,)),
     "python tools/export_model.py runs/paper/safety_aug --format onnx": Case(
@@ -561,7 +560,10 @@ class ReadmeRun:
                                cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
             r = Outcome(p.returncode, p.stdout, p.stderr)
         else:
-            words = self.args(command)
+            words = self.args(command)  # [VAR=value ...] python TOOL ARGS
+            while ASSIGNMENT.match(words[0]):
+                name, value = words.pop(0).split("=", 1)
+                env[name] = str(self.work / value)  # a path, relative to the work folder
             start = run_tool if case.how == "tool" else run_python
             p = start(words[1], *words[2:], cwd=self.work, env=env)
             r = Outcome(p.returncode, p.stdout, p.stderr)
