@@ -21,6 +21,7 @@ that becomes a file name (``--name``), so no output escapes its folder.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import re
@@ -141,6 +142,9 @@ def commit_together() -> Iterator[None]:
     _pending = pending = []
     try:
         yield
+        for _, target, _, is_dir in pending:  # before the first rename: all or none
+            if not is_dir and target.is_dir() and not target.is_symlink():
+                raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(target))
         folders = set()
         while pending:
             tmp, target, root, is_dir = pending[0]
@@ -167,6 +171,38 @@ def _stage(tmp: Path, target: Path, root: Path | None, is_dir: bool) -> None:
     _pending[:] = [p for p in _pending if p[1] != target] + [(tmp, target, root, is_dir)]
 
 
+def beside(path: str | os.PathLike, *suffixes: str, option: str = "--out") -> list[Path]:
+    """``path`` with each of ``suffixes``: the files a command writes beside its main output;
+    ValueError naming ``option`` when one of them is ``path`` itself (``--out table.md``
+    beside a table's ``.md``): the writes would replace each other."""
+    path = Path(path)
+    out = [path.with_suffix(s) for s in suffixes]
+    if path in out:
+        raise ValueError(f"{option} {path}: its {path.suffix} file is also written beside it "
+                         f"({', '.join(suffixes)}); give the main file another suffix, e.g. "
+                         f"{path.with_suffix('.tex').name}")
+    return out
+
+
+def check_not_input(out: str | os.PathLike, option: str, files=(), folders=()) -> None:
+    """ValueError naming ``option`` when the output ``out`` is one of the input ``files`` or
+    an existing file inside one of the input ``folders`` (None entries are skipped): the
+    command would replace what it reads."""
+    target = Path(out).resolve()
+    hit = [f for f in files if f and Path(f).resolve() == target]
+    if not hit and target.is_file():
+        hit = [d for d in folders if d and target.is_relative_to(Path(d).resolve())]
+    if hit:
+        raise ValueError(f"{option} {out} would replace an input of this command ({hit[0]}); "
+                         "write the output elsewhere")
+
+
+# The longest name a user may give an output (UTF-8 bytes): file systems take 255 a name,
+# and the outputs add their suffixes (``_semantic_occupancy.npy``) and temp names
+# (``.<name>.tmp<pid>``) to it.
+MAX_NAME_BYTES = 180
+
+
 def safe_name(value: str, option: str, folder_option: str = "--out") -> str:
     """``value`` if it is a plain file name (no folder part, not ``.``/``..``, not empty, no
     NUL), else ValueError naming ``option`` and the fix (``folder_option`` chooses the
@@ -174,6 +210,10 @@ def safe_name(value: str, option: str, folder_option: str = "--out") -> str:
     bad = (not value or value in (".", "..") or "\0" in value or "/" in value
            or (os.sep != "/" and os.sep in value) or (os.altsep and os.altsep in value)
            or Path(value).is_absolute() or Path(value).name != value)
+    if len(os.fsencode(value)) > MAX_NAME_BYTES:
+        raise ValueError(f"{option} {value[:40]!r}...: {len(os.fsencode(value))} bytes is too "
+                         f"long a file name (at most {MAX_NAME_BYTES}: the suffixes and temp "
+                         "names added to it must fit a file system's 255); choose a shorter one")
     if bad:
         raise ValueError(f"{option} {value!r} is not a plain file name: give a name without "
                          "folders, '/' or '..' (the outputs go into the output folder); "

@@ -5,8 +5,9 @@ on stderr and an exit status, never a traceback:
 
 - a full disk (ENOSPC) or quota (EDQUOT), a read-only file system: ``error: ...`` naming the
   file, exit 2;
-- a file where a folder is needed, or a folder where a file is needed, or a permission
-  denied: ``error: ...`` naming the path and what to do, exit 2;
+- a file where a folder is needed, or a folder where a file is needed, a permission denied,
+  a symbolic link loop, a name too long, a path that does not exist: ``error: ...`` naming
+  the path and what to do, exit 2;
 - Ctrl-C (KeyboardInterrupt): ``interrupted: ...``, exit 130 (saying to rerun the command to
   resume only for a command that resumes: ``run_guarded(main, resumable=True)``).
 
@@ -21,10 +22,13 @@ cache) is what the same command resumes from.
 from __future__ import annotations
 
 import errno
+import math
 import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
+
+from riskmap.classes import REPO_ROOT
 
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports a command stopped by Ctrl-C
@@ -89,21 +93,27 @@ def fault_message(e: OSError) -> str | None:
         return (f"{what} writing {where}: free space there (df -h {folder}) or choose another "
                 "output folder, then rerun the same command (finished files are complete and "
                 "kept, the partial file was removed)")
-    if e.errno == errno.EROFS:
-        return f"{where} is on a read-only file system: choose an output folder you can write"
-    if e.errno == errno.ENOTDIR:
-        return (f"{where}: a part of this path is a file where a folder is needed; remove or "
-                "rename that file, or choose another folder")
-    if e.errno == errno.EEXIST:
-        return (f"{where} exists and is not a folder; remove or rename it, or choose another "
-                "folder")
-    if e.errno == errno.EISDIR:
-        return (f"{where} is a folder where a file is needed; give the path of a file, or "
-                "remove the folder")
     if e.errno in (errno.EACCES, errno.EPERM):
         return (f"permission denied: {where}; choose a path you may read and write, or fix "
                 "its permissions (ls -ld, chmod)")
-    return None
+    what = _PATH_FAULTS.get(e.errno)
+    return f"{where}{what}" if what else None
+
+
+# errno -> what follows the path in its one line
+_PATH_FAULTS = {
+    errno.EROFS: " is on a read-only file system: choose an output folder you can write",
+    errno.ENOTDIR: (": a part of this path is a file where a folder is needed; remove or "
+                    "rename that file, or choose another folder"),
+    errno.EEXIST: " exists and is not a folder; remove or rename it, or choose another folder",
+    errno.EISDIR: (" is a folder where a file is needed; give the path of a file, or remove "
+                   "the folder"),
+    errno.ELOOP: (": a symbolic link in this path points back to itself (a loop); remove or "
+                  "fix the link (ls -l), or choose another path"),
+    errno.ENAMETOOLONG: (": a file name in this path is too long for the file system (at most "
+                         "255 bytes a name); choose a shorter name"),
+    errno.ENOENT: ": no such file or folder; check the path",
+}
 
 
 def _os_error_in(e: BaseException) -> OSError | None:
@@ -152,6 +162,36 @@ def fail(message: str) -> int:
     return EXIT_ERROR
 
 
+def number_problem(option: str, value, *, low: float | None = None,
+                   high: float | None = None, above: float | None = None) -> str | None:
+    """What is wrong with a number option's value (or each of its values: ``nargs``), or
+    None: each must be finite, >= ``low``, > ``above`` and <= ``high``. None (an option not
+    given) is fine. The message names the option and its range, for ``p.error`` or
+    :func:`fail`."""
+    values = value if isinstance(value, (list, tuple)) else [value]
+    for v in values:
+        if v is None:
+            continue
+        shown = " ".join(f"{x:g}" for x in values if x is not None)
+        want = [f">= {low:g}" if low is not None else "",
+                f"> {above:g}" if above is not None else "",
+                f"<= {high:g}" if high is not None else ""]
+        want = " and ".join(w for w in want if w)
+        if not math.isfinite(v):
+            return f"{option} {shown}: must be a finite number" + (f" {want}" if want else "")
+        if ((low is not None and v < low) or (above is not None and v <= above)
+                or (high is not None and v > high)):
+            return f"{option} {shown}: must be {want}"
+    return None
+
+
+def first_number_problem(checks) -> str | None:
+    """The first :func:`number_problem` of ``checks``, (option, value, limits) triples with
+    ``limits`` its keyword arguments, or None."""
+    return next((bad for option, value, limits in checks
+                 if (bad := number_problem(option, value, **limits))), None)
+
+
 def check_folder(path: str | os.PathLike, *subfolders: str) -> Path:
     """Raise the OSError of a later ``mkdir`` now: ``path`` (and ``path/<sub>``) must be a
     folder or not exist yet, and so must every parent. Returns ``path``.
@@ -161,7 +201,33 @@ def check_folder(path: str | os.PathLike, *subfolders: str) -> Path:
     """
     root = Path(path)
     for p in [*reversed(root.parents), root, *(root / s for s in subfolders)]:
-        if p.exists() and not p.is_dir():
+        try:
+            p.stat()
+        except FileNotFoundError:
+            continue
+        except OSError as e:  # a symbolic link loop (ELOOP), a name too long
+            raise OSError(e.errno, os.strerror(e.errno), str(p)) from None
+        if not p.is_dir():
             code = errno.EEXIST if p in (root, *(root / s for s in subfolders)) else errno.ENOTDIR
             raise OSError(code, os.strerror(code), str(p))
     return root
+
+
+def check_output_files(*paths: str | os.PathLike) -> None:
+    """Raise the OSError of a later write now: each of ``paths`` must be a file or not exist
+    yet, and its folder (and every parent) a folder or not exist yet. Called before an
+    expensive phase, as :func:`check_folder`."""
+    for p in map(Path, paths):
+        if p.is_dir():
+            raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(p))
+        check_folder(p.parent)
+
+
+def repo_path(path: str | os.PathLike) -> str:
+    """``path`` where it exists; a relative one that does not, relative to the repository
+    (the default ``configs/...`` of a tool, run from another folder); else as given, for its
+    reader to name."""
+    p = Path(path)
+    if p.exists() or p.is_absolute() or not (REPO_ROOT / p).exists():
+        return str(path)
+    return str(REPO_ROOT / p)

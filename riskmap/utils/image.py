@@ -24,7 +24,10 @@ def read_rgb(path: str | os.PathLike) -> np.ndarray:
     raises :class:`ImageReadError` naming the file: inside a data-loader worker the decoder's
     own message ("image file is truncated") names none.
     """
-    bgr = None if _truncated_jpeg(path) else cv2.imread(str(path), cv2.IMREAD_COLOR)
+    try:
+        bgr = None if _truncated_jpeg(path) else cv2.imread(str(path), cv2.IMREAD_COLOR)
+    except cv2.error:  # a header beyond OpenCV's pixel limit: PIL's decides (its bomb check)
+        bgr = None
     if bgr is not None:
         return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     try:
@@ -32,10 +35,22 @@ def read_rgb(path: str | os.PathLike) -> np.ndarray:
             return np.asarray(ImageOps.exif_transpose(im).convert("RGB"))
     except Exception as e:
         raise ImageReadError(
-            f"{path}: cannot decode the image ({type(e).__name__}: {e}); the file is missing, "
-            "truncated or corrupt: re-render it and rebuild the dataset (tools/build_coco.py "
-            "checks every PNG)"
+            f"{path}: cannot decode the image ({' '.join(str(e).split())}); the file is "
+            "missing, truncated or corrupt (or too large to decode): re-render it and rebuild "
+            "the dataset (tools/build_coco.py checks every PNG)"
         ) from e
+
+
+def worker_message(e: BaseException) -> str:
+    """The one-line message of an error raised in a data-loader worker: PyTorch re-raises it
+    in the main process with the worker's whole traceback as its text, whose last line is
+    ``<module>.<Type>: <message>``; other errors' text as it is."""
+    text = str(e).strip()
+    if "Traceback (most recent call last)" not in text:
+        return text
+    last = text.splitlines()[-1]
+    head, sep, rest = last.partition(": ")
+    return rest if sep and head.endswith(type(e).__name__) else last
 
 
 def _truncated_jpeg(path: str | os.PathLike) -> bool:
