@@ -429,7 +429,12 @@ def build_params(data: dict, where: str) -> CostmapParams:
             kw[k] = _replace(_field_default(k), v, f"{where}: {k}")
         else:
             kw[k] = _coerce(_field_default(k), v, f"{where}: {k}")
-    return CostmapParams(**kw, plugin_params=sections, plugin_paths=paths)
+    try:
+        return CostmapParams(**kw, plugin_params=sections, plugin_paths=paths)
+    except CostmapParamError as e:  # the whole's checks (ranges, layers) name no file
+        if where in str(e):
+            raise
+        raise CostmapParamError(f"{where}: {e}") from None
 
 
 def parse_section(cls: type, spec, where: str):

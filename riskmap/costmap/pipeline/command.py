@@ -6,6 +6,7 @@ trained-run detector (which needs the model stack this package does not import).
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Callable
 from pathlib import Path
 
@@ -21,7 +22,12 @@ from riskmap.costmap.pipeline.frame import (
     check_frame_arguments,
     write_frame_outputs,
 )
-from riskmap.utils.atomic import commit_together, safe_name
+from riskmap.data.schemas import MAX_EXTENT_M
+from riskmap.utils.atomic import check_not_input, commit_together, safe_name
+from riskmap.utils.cli import EXIT_ERROR, first_number_problem
+
+# The fastest a person may be given (--human VX VY): faster than a sprinter (12.4 m/s).
+MAX_PERSON_SPEED_MPS = 15.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -64,6 +70,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def check_arguments(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """``p.error`` for options that cannot work together, before any work."""
+    check_numbers(p, args)
     check_output_names(p, args)
     if args.nav2_params and not (args.run or args.ground_truth is not None):
         return  # only the parameter file
@@ -76,14 +83,51 @@ def check_arguments(p: argparse.ArgumentParser, args: argparse.Namespace) -> Non
         check_frame_arguments(p, args)
 
 
+def check_numbers(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Exit 2 with one ``error:`` line for a number option out of its range (NaN and
+    infinities included): sizes, the resolution and times > 0, positions within MAX_EXTENT_M
+    of the world origin, a person's speed at most MAX_PERSON_SPEED_MPS, a score in 0..1."""
+    humans = [h for row in args.human for h in (row[:2], row[2:])]
+    checks = [("--resolution", args.resolution, dict(above=0.0)),
+              ("--size", args.size, dict(above=0.0)),
+              ("--origin", args.origin, dict(low=-MAX_EXTENT_M, high=MAX_EXTENT_M)),
+              ("--robot X Y", args.robot and args.robot[:2], dict(low=-MAX_EXTENT_M,
+                                                                   high=MAX_EXTENT_M)),
+              ("--robot YAW_DEG", args.robot and args.robot[2:], {}),
+              ("--dt", args.dt, dict(above=0.0)),
+              ("--score-thresh", args.score_thresh, dict(low=0.0, high=1.0))]
+    checks += [("--human X Y", xy, dict(low=-MAX_EXTENT_M, high=MAX_EXTENT_M))
+               for xy in humans[0::2]]
+    checks += [("--human VX VY (m/s)", v, {}) for v in humans[1::2]]
+    bad = first_number_problem(checks)
+    for vx, vy in humans[1::2]:
+        if bad is None and math.hypot(vx, vy) > MAX_PERSON_SPEED_MPS:
+            bad = (f"--human VX VY {vx:g} {vy:g}: a speed of {math.hypot(vx, vy):g} m/s; a "
+                   f"person walks or runs at most {MAX_PERSON_SPEED_MPS:g} m/s")
+    if bad:
+        p.exit(EXIT_ERROR, f"error: {bad}\n")  # one line, as the map's own checks print
+
+
 def check_output_names(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """``p.error`` before any work for a ``--name`` (or ``--stem``, the default name) that
-    is not a plain file name (its outputs would leave --out), and a ``--rosbag`` or
-    ``--export-rosbag`` onto a file, a folder of other files or the --out folder."""
+    is not a plain file name (its outputs would leave --out), a ``--video``, ``--strip`` or
+    ``--nav2-params`` onto an input (a file given, or one inside the --sequence, raw or bag
+    folder), and a ``--rosbag`` or ``--export-rosbag`` onto a file, a folder of other files or
+    the --out folder."""
     try:
         for option, value in (("--name", args.name), ("--stem", args.stem)):
             if value is not None:
                 safe_name(value, option)
+    except ValueError as e:
+        p.error(str(e))
+    files = [args.params, args.image, args.depth, args.camera, args.laser,
+             *(f for frame in args.prev_frame for f in frame)]
+    folders = [args.sequence, args.ground_truth, args.from_rosbag]
+    try:
+        for option, value in (("--video", args.video), ("--strip", args.strip),
+                              ("--nav2-params", args.nav2_params)):
+            if value:
+                check_not_input(value, option, files, folders)
     except ValueError as e:
         p.error(str(e))
     bags = [(o, v) for o, v in (("--rosbag", args.rosbag),

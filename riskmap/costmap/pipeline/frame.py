@@ -59,6 +59,7 @@ from riskmap.costmap.types import (
 )
 from riskmap.data.exr import ExrError, read_depth, read_index
 from riskmap.data.schemas import SceneFile, validate
+from riskmap.utils.image import ImageReadError, read_rgb
 
 log = logging.getLogger(__name__)
 
@@ -116,12 +117,14 @@ def read_depth_file(path: str | os.PathLike) -> np.ndarray:
     return check_depth(depth, str(path))
 
 
-def detections_from_ground_truth(index_path: str | os.PathLike, scene_path: str | os.PathLike
-                                 ) -> list[Detection]:
+def detections_from_ground_truth(index_path: str | os.PathLike, scene_path: str | os.PathLike,
+                                 shape: tuple[int, int] | None = None) -> list[Detection]:
     """Ground-truth instances of a frame: one per object pass index in the index EXR.
 
     Each instance's individual category (scene.json) maps to its safety class by the class
     table; instances whose category is background in the safety grouping are dropped.
+    ``shape``: (H, W) px of the frame's camera, which the index must have (a FrameError
+    otherwise, also when no instance is in view).
     """
     scene_path = Path(scene_path)
     if not scene_path.is_file():
@@ -138,6 +141,10 @@ def detections_from_ground_truth(index_path: str | os.PathLike, scene_path: str 
         index = read_index(index_path)
     except ExrError as e:
         raise FrameError(str(e)) from None
+    if shape is not None and index.shape != tuple(shape):
+        raise FrameError(f"{index_path}: index is {index.shape[1]}x{index.shape[0]} px but the "
+                         f"frame's camera is {shape[1]}x{shape[0]} px; index, depth and camera "
+                         "must come from the same render")
     table = load_class_table()
     to_safety = table.to_safety(INDIVIDUAL)
     dets = []
@@ -171,7 +178,8 @@ def ground_truth_frame(raw_dir: str | os.PathLike, stem: str
         raise FrameError(f"{paths['depth']}: depth is {depth.shape[1]}x{depth.shape[0]} px but "
                          f"the camera {paths['camera']} is {camera.width}x{camera.height} px; "
                          "depth and camera must come from the same render")
-    return camera, depth, detections_from_ground_truth(paths["index"], paths["scene"])
+    return camera, depth, detections_from_ground_truth(paths["index"], paths["scene"],
+                                                       depth.shape)
 
 
 def detections_from_run(predictor, image_bgr: np.ndarray) -> list[Detection]:
@@ -200,10 +208,10 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise FrameError(f"image file {path} not found")
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise FrameError(f"image file {path} is unreadable")
-    return img
+    try:  # the project's one image reader: PIL where OpenCV fails, an image bomb refused
+        return cv2.cvtColor(read_rgb(path), cv2.COLOR_RGB2BGR)
+    except ImageReadError as e:
+        raise FrameError(str(e)) from None
 
 
 def read_laser(path: str | os.PathLike) -> np.ndarray:
@@ -211,8 +219,13 @@ def read_laser(path: str | os.PathLike) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise FrameError(f"laser points file {path} not found")
-    arr = np.load(path) if path.suffix == ".npy" else np.loadtxt(path, delimiter=",", ndmin=2)
-    arr = np.asarray(arr, dtype=np.float64)
+    try:
+        arr = (np.load(path) if path.suffix == ".npy"
+               else np.loadtxt(path, delimiter=",", ndmin=2))
+        arr = np.asarray(arr, dtype=np.float64)
+    except (ValueError, TypeError, OSError, EOFError) as e:  # numpy's own for a bad file
+        raise FrameError(f"laser points file {path} is unreadable ({' '.join(str(e).split())}"
+                         "); write N x 2 world points (x, y in metres) as .npy or .csv") from None
     if arr.ndim != 2 or arr.shape[1] < 2:
         raise FrameError(f"{path}: expected N x 2 world points (x, y in metres)")
     return arr[:, :2]
@@ -421,13 +434,21 @@ def costmap_from_run_frames(make_predictor, frames, *, frame_dt: float = FRAME_D
     with a trained run's detections; the earlier frames feed the people tracker, ``frame_dt``
     seconds apart. Every file is read and checked before ``make_predictor()`` loads the model;
     ``options``: :func:`costmap_from_frame`'s."""
-    inputs = [(img, *read_frame_files(dep, cam)) for img, dep, cam in frames]
+    inputs = []
+    for img, dep, cam in frames:
+        depth, camera = read_frame_files(dep, cam)
+        image = read_image(img)
+        if image.shape[:2] != depth.shape:
+            raise FrameError(f"image file {img} is {image.shape[1]}x{image.shape[0]} px but "
+                             f"the camera file {cam} says {camera.width}x{camera.height} px; "
+                             "image, depth and camera must be of one frame")
+        inputs.append((img, image, depth, camera))
     predictor = make_predictor()
     tracker = HumanTracker() if len(inputs) > 1 else None
     result = None
-    for i, (img, depth, camera) in enumerate(inputs):
+    for i, (img, image, depth, camera) in enumerate(inputs):
         log.info("frame %d/%d: %s", i + 1, len(inputs), img)
-        dets = detections_from_run(predictor, read_image(img))
+        dets = detections_from_run(predictor, image)
         result = costmap_from_frame(dets, depth, camera, tracker=tracker, time_s=i * frame_dt,
                                     **options)
     return result

@@ -36,7 +36,8 @@ Detector = Callable[[dict], list[Detection]]
 def ground_truth_detector(seq: Sequence) -> Detector:
     """Detections of a sequence frame from its index EXR and the layout's ``scene.json``."""
     scene = seq.raw / "scene.json"
-    return lambda paths: detections_from_ground_truth(paths["index"], scene)
+    return lambda paths: detections_from_ground_truth(paths["index"], scene,
+                                                      (seq.height, seq.width))
 
 
 def run_detector(predictor) -> Detector:

@@ -7,6 +7,7 @@ import contextlib
 import logging
 import math
 import os
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -82,8 +83,10 @@ def _open(path: str | os.PathLike) -> Iterator[Reader]:
     try:
         reader = Reader(path)
         reader.open()
-    except ReaderError as e:
-        raise BagError(f"bag {path} is unreadable: {e}; pass a ROS 2 bag folder "
+    except (ReaderError, UnicodeDecodeError) as e:  # a metadata.yaml that is no text
+        # rosbags' messages hold the repr of its own KeyError ("KeyError('duration')")
+        why = re.sub(r"\b\w+Error\((.*?)\)", r"\1", " ".join(str(e).split()))
+        raise BagError(f"bag {path} is unreadable: {why}; pass a ROS 2 bag folder "
                        "(metadata.yaml + .mcap or .db3)") from None
     try:
         yield reader
