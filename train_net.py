@@ -28,9 +28,11 @@ from detectron2.config import CfgNode, get_cfg  # noqa: E402
 from detectron2.engine import default_argument_parser  # noqa: E402
 
 from riskmap.config import ConfigError, add_riskmap_config  # noqa: E402
+from riskmap.data.coco_builder import AnnotationFileError  # noqa: E402
 from riskmap.engine.run_lock import RunLockedError  # noqa: E402
 from riskmap.engine.training import launch_training  # noqa: E402
 from riskmap.engine.weights import WeightsUnavailableError  # noqa: E402
+from riskmap.utils.image import ImageReadError, worker_message  # noqa: E402
 
 EMPTY = '""'  # how an empty default is written on the command line
 
@@ -72,8 +74,9 @@ def cli(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         launch_training(args)
-    except (ConfigError, WeightsUnavailableError, RunLockedError) as e:
-        return fail(str(e))
+    except (ConfigError, WeightsUnavailableError, RunLockedError, AnnotationFileError,
+            ImageReadError) as e:  # the last two: a dataset damaged since it was built
+        return fail(worker_message(e))
     except KeyError as e:  # unknown dataset name: riskmap.data.datasets adds a hint
         return fail(str(e.args[0] if e.args else e))
     return 0

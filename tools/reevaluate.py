@@ -25,13 +25,14 @@ from pathlib import Path
 
 from tabulate import tabulate
 
-from riskmap.utils.cli import run_guarded  # noqa: E402
+from riskmap.utils.cli import number_problem, run_guarded  # noqa: E402
 from riskmap.utils.help_format import parser  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
 from riskmap.classes import SAFETY  # noqa: E402
+from riskmap.data.coco_builder import AnnotationFileError  # noqa: E402
 from riskmap.experiments.reevaluate import (  # noqa: E402
     RunFolderError,
     evaluate_saved,
@@ -57,6 +58,9 @@ def main(argv=None) -> int:
                    help="rewrite results.json and inference/evaldata.npz with NMS at --nms, "
                    "keeping the previous ones as <file>.<UTC time>.bak")
     args = p.parse_args(argv)
+    bad = number_problem("--nms", args.nms, low=0.0, high=1.0)
+    if bad:
+        p.error(f"{bad} (an IoU; 0: no NMS)")
 
     for run in args.runs:
         try:
@@ -79,7 +83,7 @@ def main(argv=None) -> int:
                 path = rewrite_run(run, evals[-1])
                 print(f"{run}: wrote {path} and its evaldata.npz (lookup NMS "
                       f"{'off' if evals[-1].nms_thresh <= 0 else evals[-1].nms_thresh})")
-        except RunFolderError as e:
+        except (RunFolderError, AnnotationFileError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
         except KeyError as e:  # dataset not registered: riskmap.data.datasets adds a hint

@@ -766,12 +766,69 @@ def _write_stats(stats_path: Path, table, images, results, mappings, split_of) -
 _LEGACY_TOLD: set[Path] = set()  # legacy jsons this process has warned about
 
 
+class AnnotationFileError(ValueError):
+    """A COCO annotation file that cannot be read as the builder writes it; the message
+    names the file and the fix."""
+
+
+_REBUILD = "rebuild the dataset (tools/build_coco.py)"
+
+
+def _annotation_error(path: Path, what: str) -> AnnotationFileError:
+    return AnnotationFileError(f"annotation file {path}: {what}; {_REBUILD}")
+
+
+def read_annotation_file(json_file: str | os.PathLike) -> dict:
+    """The document of a COCO annotation file, checked as far as its readers rely on it: a
+    JSON object with the lists ``images`` (each with an integer ``id``, a ``file_name``,
+    ``height`` and ``width``), ``annotations`` (integer ``image_id`` and ``category_id``, a
+    ``bbox`` of 4 finite numbers) and ``categories`` (integer ``id``, ``name``);
+    :class:`AnnotationFileError` naming the file and the first fault otherwise."""
+    path = Path(json_file)
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as e:  # ValueError: JSONDecodeError and UnicodeDecodeError
+        raise _annotation_error(path, f"not readable JSON ({' '.join(str(e).split())})"
+                                ) from None
+    if not isinstance(doc, dict):
+        raise _annotation_error(path, f"expected a JSON object, got {type(doc).__name__}")
+    for key in ("images", "annotations", "categories"):
+        if not isinstance(doc.get(key), list):
+            raise _annotation_error(path, f"no list {key!r}")
+    fields = {"images": {"id": int, "file_name": str, "height": int, "width": int},
+              "annotations": {"image_id": int, "category_id": int, "bbox": list},
+              "categories": {"id": int, "name": str}}
+    for key, want in fields.items():
+        for i, item in enumerate(doc[key]):
+            bad = [f for f, t in want.items() if not isinstance(item, dict)
+                   or not isinstance(item.get(f), t) or isinstance(item.get(f), bool)]
+            if bad:
+                raise _annotation_error(path, f"{key}[{i}].{bad[0]} is missing or not "
+                                        f"{want[bad[0]].__name__}")
+    images = {img["id"] for img in doc["images"]}
+    categories = {c["id"] for c in doc["categories"]}
+    for i, a in enumerate(doc["annotations"]):
+        if a["image_id"] not in images or a["category_id"] not in categories:
+            raise _annotation_error(path, f"annotations[{i}] names image {a['image_id']} and "
+                                    f"category {a['category_id']}, not both in the file")
+        box = a["bbox"]
+        if len(box) != 4 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                    and math.isfinite(v) for v in box):
+            raise _annotation_error(path, f"annotations[{i}].bbox must be 4 finite numbers, "
+                                    f"got {json.dumps(box)[:60]}")
+    return doc
+
+
 def read_info(json_file: str | os.PathLike) -> dict:
     """The ``info`` object of a COCO json: from its first bytes where it comes first (as the
-    builder writes it), else from the whole file; {} without one."""
+    builder writes it), else from the whole file; {} without one. AnnotationFileError for a
+    file that cannot be read."""
     path = Path(json_file)
-    with open(path, "rb") as f:
-        head = f.read(_INFO_HEAD_BYTES).decode("utf-8", errors="replace")
+    try:
+        with open(path, "rb") as f:
+            head = f.read(_INFO_HEAD_BYTES).decode("utf-8", errors="replace")
+    except OSError as e:
+        raise _annotation_error(path, f"unreadable ({e.strerror or e})") from None
     m = re.match(r'\s*\{\s*"info"\s*:\s*', head)
     if m:
         try:
@@ -779,7 +836,12 @@ def read_info(json_file: str | os.PathLike) -> dict:
             return info if isinstance(info, dict) else {}
         except json.JSONDecodeError:
             pass  # longer than the head read
-    info = json.loads(path.read_text()).get("info")
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise _annotation_error(path, f"not readable JSON ({' '.join(str(e).split())})"
+                                ) from None
+    info = doc.get("info") if isinstance(doc, dict) else None
     return info if isinstance(info, dict) else {}
 
 

@@ -6,7 +6,8 @@ in the json are relative to the image root its ``info.image_root`` names (relati
 folder; older builds: the dataset folder), which the registration passes to detectron2's
 ``load_coco_json`` and records as ``image_root``. Metadata: ``thing_classes`` (table order),
 ``grouping``, ``safety_classes`` (0-based contiguous id -> safety class or None),
-``evaluator_type="coco"``, ``json_file``, ``image_root``.
+``evaluator_type="coco"``, ``json_file``, ``image_root``. An annotation file that cannot
+be read is registered all the same; loading it raises AnnotationFileError naming it.
 """
 
 from __future__ import annotations
@@ -19,7 +20,11 @@ from detectron2.data import DatasetCatalog, MetadataCatalog
 from detectron2.data.datasets import load_coco_json
 
 from riskmap.classes import SAFETY, load_class_table
-from riskmap.data.coco_builder import coco_image_root
+from riskmap.data.coco_builder import (
+    AnnotationFileError,
+    coco_image_root,
+    read_annotation_file,
+)
 from riskmap.data.names import DatasetName, DatasetNameError
 
 logger = logging.getLogger(__name__)
@@ -43,14 +48,55 @@ def discover(root: str | os.PathLike | None = None) -> dict[str, dict]:
             name = DatasetName.of_annotation(ann)
         except DatasetNameError:
             continue  # not a split of a table grouping (e.g. the class-agnostic "object")
+        try:
+            root_dir, error = str(coco_image_root(ann)), None
+        except AnnotationFileError as e:  # registered all the same: its readers name it
+            root_dir, error = str(ann.resolve().parent.parent), str(e)
         found[name.name] = {
             "dataset": name.dataset,
             "grouping": name.grouping,
             "split": name.split,
             "json_file": str(ann.resolve()),
-            "image_root": str(coco_image_root(ann)),
+            "image_root": root_dir,
+            "error": error,
         }
     return found
+
+
+def load_dataset_dicts(json_file: str, image_root: str, name: str,
+                       error: str | None = None) -> list[dict]:
+    """detectron2's ``load_coco_json`` of a built dataset, its faults (a damaged file, a
+    missing key) an AnnotationFileError naming the file (``error``: the one discover met)."""
+    if error is not None:
+        raise AnnotationFileError(error)
+    try:
+        return load_coco_json(json_file, image_root, name)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError) as e:
+        raise AnnotationFileError(f"annotation file {json_file}: cannot be loaded "
+                                  f"({' '.join(str(e).split())[:200]}); rebuild the dataset "
+                                  "(tools/build_coco.py)") from None
+
+
+def check_annotations(names, root: str | os.PathLike | None = None) -> None:
+    """AnnotationFileError naming the file unless every registered riskmap dataset of
+    ``names`` has an annotation file that reads and holds every image it lists (checked
+    before a long job: a parse of the file and a stat of each image)."""
+    found = discover(root)
+    for n in names:
+        info = found.get(n)
+        if info is None:
+            continue
+        if info["error"] is not None:
+            raise AnnotationFileError(info["error"])
+        doc = read_annotation_file(info["json_file"])
+        root_dir = Path(info["image_root"])
+        missing = [img["file_name"] for img in doc["images"]
+                   if not (root_dir / img["file_name"]).is_file()]
+        if missing:
+            raise AnnotationFileError(
+                f"annotation file {info['json_file']}: {len(missing)} of its "
+                f"{len(doc['images'])} images are missing, e.g. {root_dir / missing[0]}; "
+                "restore them or rebuild the dataset (tools/build_coco.py)")
 
 
 def register_all(root: str | os.PathLike | None = None) -> list[str]:
@@ -73,7 +119,8 @@ def register_all(root: str | os.PathLike | None = None) -> list[str]:
         to_safety = table.to_safety(grouping.name) if SAFETY in table.names else {}
         DatasetCatalog.register(
             name,
-            lambda j=info["json_file"], r=info["image_root"], n=name: load_coco_json(j, r, n),
+            lambda j=info["json_file"], r=info["image_root"], n=name, e=info["error"]:
+            load_dataset_dicts(j, r, n, e),
         )
         MetadataCatalog.get(name).set(
             thing_classes=list(grouping.classes),

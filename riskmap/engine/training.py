@@ -73,7 +73,8 @@ from detectron2.utils.logger import setup_logger
 from torch.utils.tensorboard import SummaryWriter
 
 from riskmap.config import ConfigError, load_config
-from riskmap.data.datasets import check_registered, register_all
+from riskmap.data.coco_builder import AnnotationFileError
+from riskmap.data.datasets import check_annotations, check_registered, register_all
 from riskmap.data.mapper import RiskmapDatasetMapper
 from riskmap.engine import run_lock
 from riskmap.engine.evaluation import (
@@ -101,8 +102,22 @@ from riskmap.modeling import build_model
 from riskmap.modeling.class_weights import class_counts, class_weights, use_class_weights
 from riskmap.utils.atomic import write_text
 from riskmap.utils.cli import check_folder, watch_output
+from riskmap.utils.image import ImageReadError
 
 logger = logging.getLogger("riskmap.engine.training")
+
+
+class _DamagedDataFilter(logging.Filter):
+    """Drops detectron2's "Exception during training:" record (with its traceback) for a
+    damaged input found while training (an image that does not decode): the error reaches
+    the entry point, which prints it as one ``error:`` line naming the file."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        return not isinstance(exc, (ImageReadError, AnnotationFileError))
+
+
+logging.getLogger("detectron2.engine.train_loop").addFilter(_DamagedDataFilter())
 
 # Stage "heads" freezes the whole ResNet (detectron2's FREEZE_AT 5); stage "all" freezes
 # RISKMAP.ALL_FREEZE_AT (0 = every layer, the paper's).
@@ -811,6 +826,7 @@ def preflight(cfg, args) -> None:
         raise run_lock.RunLockedError(run_lock.locked_message(cfg.OUTPUT_DIR, other))
     names = [*([] if args.eval_only else cfg.DATASETS.TRAIN), *cfg.DATASETS.TEST]
     check_registered(list(dict.fromkeys(names)))
+    check_annotations(list(dict.fromkeys(names)))
     if not args.eval_only:
         check_weights(cfg.MODEL.WEIGHTS)
 
@@ -829,8 +845,25 @@ def _launched_main(args) -> None:
     os._exit(0)
 
 
+def check_launch_arguments(args) -> None:
+    """ConfigError naming the option for a missing ``--config-file`` and process counts
+    that name no process (``--num-gpus`` < 0, ``--num-machines`` < 1, ``--machine-rank``
+    outside 0 .. num_machines - 1), before any work."""
+    if not args.config_file:
+        raise ConfigError("--config-file is required: the run's config, e.g. --config-file "
+                          "configs/cpu/safety_plain.yaml (docs/training.md)")
+    if args.num_gpus < 0 or args.num_machines < 1:
+        raise ConfigError(f"--num-gpus {args.num_gpus} / --num-machines {args.num_machines}: "
+                          "give --num-gpus >= 0 (processes per machine; 0 and 1 train in this "
+                          "process) and --num-machines >= 1")
+    if not 0 <= args.machine_rank < args.num_machines:
+        raise ConfigError(f"--machine-rank {args.machine_rank}: must be 0 .. --num-machines - 1 "
+                          f"({args.num_machines - 1})")
+
+
 def launch_training(args):
     """detectron2 ``launch`` of ``main`` over args.num_gpus processes (gloo on CPU)."""
+    check_launch_arguments(args)
     if args.num_gpus > 1 and not torch.cuda.is_available():
         opts = list(args.opts or [])
         if "MODEL.DEVICE" not in opts[0::2]:

@@ -168,6 +168,16 @@ class RiskmapCheckpointer(DetectionCheckpointer):
             torch.save(data, f)
         self.tag_last_checkpoint(basename)
 
+    def get_checkpoint_file(self) -> str:
+        """detectron2's, with a ``last_checkpoint`` that does not read as text (damaged,
+        written by other means) taken as none: the newest checkpoint that loads is used."""
+        try:
+            return super().get_checkpoint_file()
+        except ValueError as e:  # UnicodeDecodeError
+            self.logger.warning("Ignored %s: it does not read as a file name (%s)",
+                                Path(self.save_dir) / LAST_CHECKPOINT, e)
+            return ""
+
     def resume_candidates(self) -> list[Path]:
         """The checkpoints to resume from, newest first: the one ``last_checkpoint`` names,
         then ``model_final.pth`` and every ``model_<iteration>.pth`` by iteration."""

@@ -17,7 +17,6 @@ A class without a true instance on the split keeps the default (0.5).
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +34,7 @@ from riskmap.costmap.pipeline.frame import (
     read_image,
 )
 from riskmap.costmap.pipeline.scoring import TruthMap, pooled
+from riskmap.data.coco_builder import AnnotationFileError, read_annotation_file
 from riskmap.data.datasets import discover
 from riskmap.data.names import DatasetName
 from riskmap.engine.operating_points import (
@@ -77,7 +77,10 @@ def val_images(dataset: str, root=None) -> list[ValImage]:
     if info is None:
         raise OperatingPointError(f"dataset {name} not found under {root or '$DETECTRON2_DATASETS'}"
                                   "; pass --datasets with the folder that holds it")
-    coco = json.loads(Path(info["json_file"]).read_text())
+    try:
+        coco = read_annotation_file(info["json_file"])
+    except AnnotationFileError as e:
+        raise OperatingPointError(str(e)) from None
     if not coco["images"]:
         raise OperatingPointError(f"{info['json_file']}: the validation split is empty; build "
                                   "the dataset with validation images (tools/build_coco.py "

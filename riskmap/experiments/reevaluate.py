@@ -35,7 +35,7 @@ from riskmap.engine.evaluation import (
 from riskmap.engine.run_files import CONFIG_FILE, RESULTS_FILE
 from riskmap.engine.run_folder import RunFolderError, check_run, read_run_config
 from riskmap.engine.training import build_evaluator
-from riskmap.utils.atomic import write_bytes
+from riskmap.utils.atomic import commit_together, write_bytes
 
 PREDICTIONS_FILE = "instances_predictions.pth"
 BACKUP_SUFFIX = ".bak"  # <file>.<UTC time>.bak: what a rewrite replaced
@@ -127,6 +127,10 @@ def rewrite_run(run_dir: str | os.PathLike, evaluation: Evaluation) -> Path:
     ``inference/evaldata.npz.<UTC time>.bak`` (:func:`backup`)."""
     cfg = run_config(run_dir)
     old_path = Path(run_dir) / RESULTS_FILE
+    npz = Path(run_dir) / INFERENCE_DIR / EVAL_DATA_FILE
+    for path in (old_path, npz):  # before any backup or write
+        if path.exists() and not path.is_file():
+            raise RunFolderError(f"{path} is not a file; move it away to write a new one")
     try:
         old = json.loads(old_path.read_text()) if old_path.is_file() else {}
     except (UnicodeDecodeError, ValueError) as e:
@@ -136,14 +140,16 @@ def rewrite_run(run_dir: str | os.PathLike, evaluation: Evaluation) -> Path:
         raise RunFolderError(f"{old_path}: not a JSON object; move it away to write a new one")
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
     backup(old_path, stamp)
-    backup(Path(run_dir) / INFERENCE_DIR / EVAL_DATA_FILE, stamp)
+    backup(npz, stamp)
     doc = build_results(evaluation.results, run=cfg.RISKMAP.RUN_NAME,
                         grouping=cfg.RISKMAP.GROUPING, augment=cfg.RISKMAP.AUGMENT.ENABLED,
                         dataset=cfg.DATASETS.TEST[0], iterations=old.get("iterations", {}),
                         lookup_nms_thresh=evaluation.nms_thresh)
-    # The npz first: a results.json never describes another evaluation than its npz.
-    write_eval_data(Path(run_dir) / INFERENCE_DIR / EVAL_DATA_FILE, evaluation.eval_data)
-    return write_results(run_dir, {**old, **doc})
+    # Renamed into place together: a results.json never describes another evaluation than
+    # its npz.
+    with commit_together():
+        write_eval_data(npz, evaluation.eval_data)
+        return write_results(run_dir, {**old, **doc})
 
 
 def lookup_comparison(evaluations: list[Evaluation]) -> list[list]:
