@@ -23,7 +23,7 @@ import sys
 from pathlib import Path
 
 from riskmap.utils.atomic import commit_together  # noqa: E402
-from riskmap.utils.cli import fail, run_guarded, watch_output  # noqa: E402
+from riskmap.utils.cli import check_output_files, fail, run_guarded, watch_output  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -43,6 +43,7 @@ from riskmap.experiments.costmap_table import (  # noqa: E402
     evaluate_sweep,
     log_into_summary,
     log_table3,
+    table3_outputs,
     write_table3,
 )
 from riskmap.utils.markdown import markdown_summary  # noqa: E402
@@ -64,15 +65,17 @@ def main(argv=None) -> int:
     bad = check_pass_arguments(args)
     if bad:
         p.error(bad)
-    watch_output((args.out or args.sweep / "table3.tex").parent)  # Ctrl-C: no empty folder
+    tex = args.out or args.sweep / "table3.tex"
+    watch_output(tex.parent)  # Ctrl-C: no empty folder
     try:
+        check_output_files(tex, *table3_outputs(tex))  # before the evaluation
         params = load_params(args.params, args.overrides)
         df = evaluate_sweep(args.sweep, params=params, datasets=args.datasets, drive=args.drive,
                             score_thresh=args.score_thresh, resolution=args.resolution,
                             max_frames=args.max_frames, resamples=args.bootstrap,
                             seed=args.bootstrap_seed, drive_runs=args.drive_runs)
         with commit_together():  # tex, md and csv renamed into place together
-            out = write_table3(df, args.out or args.sweep / "table3.tex", not args.fragment)
+            out = write_table3(df, tex, not args.fragment)
     except (CostmapTableError, CostmapParamError, FrameError, GeometryError, ExrError,
             SequenceError, ClassTableError, OperatingPointsError, FileNotFoundError,
             RunFolderError) as e:

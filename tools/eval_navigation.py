@@ -24,7 +24,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from riskmap.utils.cli import fail, run_guarded, watch_output  # noqa: E402
+from riskmap.utils.atomic import commit_together  # noqa: E402
+from riskmap.utils.cli import check_output_files, fail, run_guarded, watch_output  # noqa: E402
 from riskmap.utils.help_format import parser  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
@@ -51,6 +52,7 @@ from riskmap.experiments.navigation_table import (  # noqa: E402
     NavigationTableError,
     evaluate_navigation,
     log_table4,
+    table4_outputs,
     write_table4,
 )
 from riskmap.navigation.planner import PlannerParamError, PlannerParams  # noqa: E402
@@ -66,7 +68,7 @@ def planner_params(items: list[str]) -> PlannerParams:
     data = {}
     for item in items:
         key, sep, value = item.partition("=")
-        if not sep:
+        if not sep or not key:
             raise PlannerParamError(f"--planner {item!r}: expected KEY=VALUE, e.g. "
                                     "cost_travel_multiplier=2.0")
         try:
@@ -105,11 +107,14 @@ def main(argv=None) -> int:
     bad = check_pass_arguments(args)
     if bad:
         return fail(bad)
+    if args.seed < 0:
+        return fail(f"--seed {args.seed}: a numpy seed must be >= 0")
     if args.no_test_frames and not args.drive:
         return fail("--no-test-frames leaves nothing to plan: give --drive")
     out = args.out or args.sweep / "table4.tex"
     watch_output(out.parent)
     try:
+        check_output_files(out, *table4_outputs(out))  # before the evaluation
         planner = planner_params(args.planner)
         params = load_params(args.params, args.overrides)
         scorer = evaluate_navigation(
@@ -120,8 +125,9 @@ def main(argv=None) -> int:
         df = scorer.frame(args.bootstrap, args.bootstrap_seed)
         import pandas as pd
 
-        files = write_table4(df, pd.DataFrame(scorer.records), out, not args.fragment)
-        figure = scorer.write_example(out.with_name(f"{out.stem}_example.png"))
+        with commit_together():  # tables, problems and figure renamed into place together
+            files = write_table4(df, pd.DataFrame(scorer.records), out, not args.fragment)
+            figure = scorer.write_example(out.with_name(f"{out.stem}_example.png"))
     except (NavigationTableError, PlannerParamError, CostmapTableError, CostmapParamError,
             OperatingPointsError, FrameError, GeometryError, ExrError, SequenceError,
             ClassTableError, FileNotFoundError) as e:

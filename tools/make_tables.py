@@ -27,6 +27,7 @@ from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E
 filter_third_party_warnings()
 
 from riskmap.classes import ClassTableError  # noqa: E402
+from riskmap.engine.bootstrap import resampling_problem  # noqa: E402
 from riskmap.experiments.curves import CurvesError, write_curves  # noqa: E402
 from riskmap.experiments.tables import DASH, Bootstrap, ResultsError, write_tables  # noqa: E402
 from riskmap.experiments.tables.summary import log_summary, table_key  # noqa: E402
@@ -53,8 +54,9 @@ def main(argv=None) -> int:
                    "summary run (offline without an API key, as the training runs; "
                    "<sweep>/curves.png is not rewritten)")
     args = p.parse_args(argv)
-    if args.bootstrap < 0:
-        p.error("--bootstrap must be >= 0")
+    bad = resampling_problem(args.bootstrap, args.bootstrap_seed)
+    if bad:
+        p.error(bad)
     try:
         out_tex = args.out
         if out_tex is None and args.task == "segm":

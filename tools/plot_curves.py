@@ -36,6 +36,8 @@ def main(argv=None) -> int:
     if (args.sweep is None) == (args.sweep_option is None):
         p.error("give the sweep folder once: tools/plot_curves.py runs/<sweep>")
     args.sweep = args.sweep or args.sweep_option
+    if args.threads < 1:
+        p.error(f"--threads {args.threads}: must be >= 1 (the torch threads of each run)")
     try:
         out = write_curves(args.sweep, args.out, args.csv, threads_per_run=args.threads,
                            title=args.title)

@@ -35,6 +35,22 @@ EVAL_DATA_FILE = "evaldata.npz"
 FORMAT = 1
 # Bound on the elements of one [resamples, detections] block (memory ~ 8 bytes each).
 _BLOCK = 4_000_000
+# The most image resamples of one interval: ten times the default 1000. The [resamples,
+# images] counts take 8 bytes each (1.2 GB for 1500 test images at this bound), and more
+# resamples move a 95 % interval's ends by less than its figures show.
+MAX_RESAMPLES = 10_000
+
+
+def resampling_problem(resamples: int, seed: int, options=("--bootstrap", "--bootstrap-seed")
+                       ) -> str | None:
+    """What is wrong with a bootstrap's ``resamples`` (0 .. MAX_RESAMPLES; 0: no intervals)
+    and numpy ``seed`` (>= 0), naming ``options``, or None."""
+    if not 0 <= resamples <= MAX_RESAMPLES:
+        return (f"{options[0]} {resamples}: must be 0 (no intervals) .. {MAX_RESAMPLES} "
+                "resamples (the default 1000 is the paper's)")
+    if seed < 0:
+        return f"{options[1]} {seed}: a numpy seed must be >= 0"
+    return None
 
 
 class LayoutError(ValueError):
@@ -226,7 +242,8 @@ def read_eval_data(path: str | os.PathLike) -> dict[str, PerImageEval]:
             return {key: PerImageEval(**{f.name: z[f"{key}.{f.name}"]
                                          for f in fields(PerImageEval)})
                     for key in z["keys"].tolist()}
-    except (OSError, KeyError, EOFError, zipfile.BadZipFile) as e:
+    except (OSError, KeyError, EOFError, TypeError, zipfile.BadZipFile) as e:
+        # TypeError: a plain .npy array under the npz's name (no archive to open)
         raise ValueError(f"{path}: unreadable evaluation data ({e})") from e
     except ValueError as e:
         if str(path) in str(e):

@@ -17,7 +17,6 @@ sees 10 m ahead), with the costmap parameters given (default :class:`CostmapPara
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Iterable, Iterator
@@ -45,10 +44,16 @@ from riskmap.costmap.pipeline.sequence import (
     sequence_frames,
 )
 from riskmap.costmap.types import CostmapFrame, Detection, FrameError, RgbdFrame
+from riskmap.data.coco_builder import AnnotationFileError, read_annotation_file
 from riskmap.data.datasets import discover
 from riskmap.data.names import DatasetName
 from riskmap.data.sequence import Sequence, find_sequences, read_sequence
-from riskmap.engine.bootstrap import INFERENCE_DIR, interval, resample_counts
+from riskmap.engine.bootstrap import (
+    INFERENCE_DIR,
+    interval,
+    resample_counts,
+    resampling_problem,
+)
 from riskmap.engine.operating_points import OperatingPoints, run_operating_points
 from riskmap.engine.predictor import RunPredictor
 from riskmap.engine.run_files import CONFIG_FILE, RESULTS_FILE, run_names
@@ -56,7 +61,7 @@ from riskmap.engine.wandb_writer import init_summary_run
 from riskmap.experiments.operating_points import match
 from riskmap.experiments.reevaluate import PREDICTIONS_FILE, RunFolderError, saved_predictions
 from riskmap.experiments.tables.formats import latex_document
-from riskmap.utils.atomic import write_text
+from riskmap.utils.atomic import beside, write_text
 
 SIZE_M = 20.0
 CLASSIC = "classic"
@@ -128,10 +133,18 @@ def _dataset_json(name: str, root) -> dict:
     return info
 
 
+def _images(info: dict) -> list[dict]:
+    """The ``images`` of a dataset's annotation file (read and checked)."""
+    try:
+        return read_annotation_file(info["json_file"])["images"]
+    except AnnotationFileError as e:
+        raise CostmapTableError(str(e)) from None
+
+
 def test_frames(dataset: str, root=None, limit: int | None = None) -> list[TestFrame]:
     """The safety grouping's test images of ``dataset`` (under ``root``), in file order."""
     info = _dataset_json(DatasetName(dataset, SAFETY, "test").name, root)
-    images = json.loads(Path(info["json_file"]).read_text())["images"]
+    images = _images(info)
     frames = []
     for img in sorted(images, key=lambda i: i["file_name"]):
         path = (Path(info["image_root"]) / img["file_name"]).resolve()
@@ -152,7 +165,7 @@ def saved_detections(run_dir: Path, frames: list[TestFrame], points: OperatingPo
         raise CostmapTableError(str(e)) from None
     info = _dataset_json(cfg["test"], root)
     id_to_file = {i["id"]: (Path(info["image_root"]) / i["file_name"]).resolve()
-                  for i in json.loads(Path(info["json_file"]).read_text())["images"]}
+                  for i in _images(info)}
     by_file = {}
     for p in preds:
         f = id_to_file.get(p.get("image_id"))
@@ -656,12 +669,21 @@ def to_latex(df: pd.DataFrame, standalone: bool = True) -> str:
     return latex_document(floats, margin="1.5cm") if standalone else floats
 
 
+def table3_outputs(tex_path: str | os.PathLike) -> list[Path]:
+    """The Markdown and CSV written beside Table 3's LaTeX file; CostmapTableError when one
+    of them would be the LaTeX file itself (checked before the evaluation)."""
+    try:
+        return beside(tex_path, ".md", ".csv")
+    except ValueError as e:
+        raise CostmapTableError(str(e)) from None
+
+
 def write_table3(df: pd.DataFrame, tex_path: str | os.PathLike,
                  standalone: bool = True) -> dict[str, Path]:
     """Table 3 as LaTeX at ``tex_path`` (``standalone``: a whole document, else the floats
     alone), Markdown and CSV beside it (each written atomically)."""
     tex = Path(tex_path)
-    md, csv = tex.with_suffix(".md"), tex.with_suffix(".csv")
+    md, csv = table3_outputs(tex)
     write_text(csv, df.to_csv(index=False))
     write_text(md, to_markdown(df))
     write_text(tex, to_latex(df, standalone))
@@ -727,8 +749,11 @@ def check_pass_arguments(args) -> str | None:
     """What is wrong with :func:`add_pass_arguments`' values (a message), or None."""
     if args.score_thresh is not None and not 0 <= args.score_thresh <= 1:
         return "--score-thresh must be in [0, 1]"
-    if not args.resolution > 0:
+    if not 0 < args.resolution < math.inf:
         return "--resolution must be > 0 m"
+    bad = resampling_problem(args.bootstrap, args.bootstrap_seed)
+    if bad:
+        return bad
     if args.bootstrap < 0 or (args.max_frames is not None and args.max_frames < 1):
         return "--bootstrap must be >= 0 and --max-frames >= 1"
     return None

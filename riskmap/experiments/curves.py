@@ -73,8 +73,8 @@ def read_json_lines(path: str | os.PathLike) -> dict[int, dict]:
     path = Path(path)
     try:
         lines = path.read_text().splitlines()
-    except OSError as e:
-        raise CurvesError(f"{path}: unreadable ({e})") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise CurvesError(f"{path}: unreadable ({e}); delete it or rerun the stage") from None
     rows: dict[int, dict] = {}
     for n, line in enumerate(lines, 1):
         if not line.strip():
@@ -138,8 +138,10 @@ def run_curves(run_dir: str | os.PathLike, name: str | None = None) -> RunCurves
         try:
             results = json.loads((run_dir / RESULTS_FILE).read_text())
             planned = dict(results.get("iterations") or {})
-        except (json.JSONDecodeError, AttributeError) as e:
-            raise CurvesError(f"{run_dir / RESULTS_FILE}: not a results.json ({e})") from None
+        except (OSError, ValueError, AttributeError, TypeError) as e:  # ValueError: not JSON
+            # or not UTF-8; AttributeError, TypeError: not an object, 'iterations' no mapping
+            raise CurvesError(f"{run_dir / RESULTS_FILE}: not a results.json ({e}); evaluate "
+                              "the run again (train_net.py --eval-only)") from None
     offset, offset_s = 0, 0.0
     for stage in STAGES:
         d = run_dir / stage
@@ -315,6 +317,9 @@ def write_curves(sweep_dir: str | os.PathLike, out_png: str | os.PathLike | None
     curves = collect_curves(sweep_dir)
     png = Path(out_png) if out_png else sweep_dir / "curves.png"
     csv_out = Path(csv_path) if csv_path else png.with_suffix(".csv")
+    if csv_out == png:
+        raise CurvesError(f"--csv {csv_out} is the --out figure itself; give the points "
+                          "another file (default: beside the figure, .csv)")
     rows = curve_rows(curves, threads_per_run)
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")

@@ -72,7 +72,7 @@ from riskmap.navigation.scoring import (
     passes_person,
     score_path,
 )
-from riskmap.utils.atomic import write_text
+from riskmap.utils.atomic import beside, write_text
 
 GROUND_TRUTH = "ground truth"
 GOALS_PER_FRAME = 8
@@ -628,13 +628,28 @@ def to_latex(df: pd.DataFrame, standalone: bool = True) -> str:
     return latex_document(floats) if standalone else floats
 
 
+def table4_outputs(tex_path: str | os.PathLike) -> list[Path]:
+    """The files written beside Table 4's LaTeX file: Markdown, CSV, the problems' CSV and
+    the example figure; NavigationTableError when one of them would be the LaTeX file
+    itself (checked before the evaluation)."""
+    tex = Path(tex_path)
+    try:
+        md, csv = beside(tex, ".md", ".csv")
+    except ValueError as e:
+        raise NavigationTableError(str(e)) from None
+    others = [tex.with_name(f"{tex.stem}_problems.csv"), tex.with_name(f"{tex.stem}_example.png")]
+    if tex in others:
+        raise NavigationTableError(f"--out {tex}: the name of a file written beside it; give "
+                                   f"the table another name, e.g. {tex.with_suffix('.tex').name}")
+    return [md, csv, *others]
+
+
 def write_table4(df: pd.DataFrame, records: pd.DataFrame, tex_path: str | os.PathLike,
                  standalone: bool = True) -> dict[str, Path]:
     """Table 4 as LaTeX at ``tex_path``, Markdown and CSV (the long table) beside it, and the
     per-problem records as ``<stem>_problems.csv`` (each written atomically)."""
     tex = Path(tex_path)
-    md, csv = tex.with_suffix(".md"), tex.with_suffix(".csv")
-    problems = tex.with_name(f"{tex.stem}_problems.csv")
+    md, csv, problems, _ = table4_outputs(tex)
     write_text(problems, records.to_csv(index=False))
     write_text(csv, df.to_csv(index=False))
     lengths = scenario_lengths(records)

@@ -11,7 +11,7 @@ import pandas as pd
 
 from riskmap.classes import ClassTable, load_class_table
 from riskmap.engine.run_files import VARIANTS
-from riskmap.experiments.tables.results import Bootstrap, collect_results
+from riskmap.experiments.tables.results import Bootstrap, ResultsError, collect_results
 from riskmap.experiments.tables.rows import (
     DASH,
     METRIC_NOTE,
@@ -21,7 +21,7 @@ from riskmap.experiments.tables.rows import (
     SECTIONS,
     table2_frame,
 )
-from riskmap.utils.atomic import write_text
+from riskmap.utils.atomic import beside, write_text
 
 COLUMN_TITLES = {"plain": "plain", "aug": "augm."}
 
@@ -315,7 +315,11 @@ def write_tables(sweep_dir: str | os.PathLike, out_tex: str | os.PathLike | None
     sweep = collect_results(sweep_dir, table)
     frame = table2_frame(sweep, table, bootstrap, task)
     markdown = to_markdown(frame)
-    paths = {"tex": out_tex, "md": out_tex.with_suffix(".md"), "csv": out_tex.with_suffix(".csv")}
+    try:
+        md, csv = beside(out_tex, ".md", ".csv")
+    except ValueError as e:
+        raise ResultsError(str(e)) from None
+    paths = {"tex": out_tex, "md": md, "csv": csv}
     write_text(paths["tex"], to_latex(frame, standalone=standalone))
     write_text(paths["md"], markdown)
     write_text(paths["csv"], to_csv(frame))

@@ -93,21 +93,33 @@ def _ap_values(data: dict):
         yield "lookup_remapped.nms_thresh", remapped["nms_thresh"]
 
 
-def check_ap_values(data: dict, path: Path) -> None:
+def check_ap_values(data: dict, path: Path, classes=None) -> None:
     """ResultsError naming ``path`` and the key of the first AP value that is neither null
-    (an AP that is not defined) nor a finite number."""
+    (an AP that is not defined) nor a finite number in 0..100 (percent), or (with
+    ``classes``, the run's grouping's) of a per-class AP50 of a class not in it."""
     for key, v in _ap_values(data):
         if v is None:
             continue
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        high = 1.0 if key.endswith("nms_thresh") else 100.0  # an IoU, not an AP
+        if (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                or not 0.0 <= v <= high):
             raise ResultsError(
-                f"{path}: {key} is {json.dumps(v)[:40]}, not a finite number or null (AP "
-                "values are numbers in percent, null where undefined); rewrite the file by "
-                "evaluating the run again (train_net.py --eval-only, or tools/reevaluate.py "
-                "--write) or fix the value")
+                f"{path}: {key} is {json.dumps(v)[:40]}, not a finite number in 0..{high:g} or "
+                "null (AP values are numbers in percent, null where undefined); rewrite the "
+                "file by evaluating the run again (train_net.py --eval-only, or "
+                "tools/reevaluate.py --write) or fix the value")
+    for task in AP_TASKS if classes is not None else ():
+        per_class = (data.get(task) or {}).get("per_class_AP50") if isinstance(
+            data.get(task), dict) else None
+        stray = [c for c in per_class or {} if c not in classes]
+        if stray:
+            raise ResultsError(f"{path}: {task}.per_class_AP50.{stray[0]}: not a class of "
+                               f"grouping {data.get('grouping')!r} ({', '.join(classes)}); "
+                               "evaluate the run again (train_net.py --eval-only)")
 
 
-def _check_results(data, path: Path, grouping: str, augment: bool) -> str | None:
+def _check_results(data, path: Path, grouping: str, augment: bool, classes=None
+                   ) -> str | None:
     """Why ``data`` (a parsed results.json) cannot be used for this run, or None.
 
     Raises ResultsError when the file has no ``grouping`` (it cannot be a run of the table)
@@ -125,7 +137,7 @@ def _check_results(data, path: Path, grouping: str, augment: bool) -> str | None
     bbox = data.get("bbox")
     if not isinstance(bbox, dict) or not isinstance(bbox.get("per_class_AP50"), dict):
         return f"{path}: no bbox.per_class_AP50 (rerun the evaluation of this run)"
-    check_ap_values(data, path)
+    check_ap_values(data, path, classes)
     return None
 
 
@@ -141,7 +153,8 @@ def _seed_folders(sweep_dir: Path, name: str) -> dict[int, Path]:
     return dict(sorted(out.items()))
 
 
-def _read_run(run_dir: Path, grouping: str, augment: bool) -> tuple[dict | None, str | None]:
+def _read_run(run_dir: Path, grouping: str, augment: bool, classes=None
+              ) -> tuple[dict | None, str | None]:
     """(results, None) of a finished run folder, else (None, why)."""
     path = run_dir / RESULTS_FILE
     if not run_dir.is_dir():
@@ -152,7 +165,7 @@ def _read_run(run_dir: Path, grouping: str, augment: bool) -> tuple[dict | None,
         data = json.loads(path.read_text())
     except (OSError, ValueError) as e:
         return None, f"{path}: unreadable ({e}); rerun the evaluation of this run"
-    why = _check_results(data, path, grouping, augment)
+    why = _check_results(data, path, grouping, augment, classes)
     return (None, why) if why else (data, None)
 
 
@@ -180,7 +193,8 @@ def collect_results(sweep_dir: str | os.PathLike, table: ClassTable | None = Non
             why_not: dict[int, str] = {}
             folders = _seed_folders(sweep_dir, name)
             for seed, run_dir in folders.items():
-                data, why = _read_run(run_dir, grouping, augment)
+                data, why = _read_run(run_dir, grouping, augment,
+                                      table.grouping(grouping).classes)
                 if data is None:
                     why_not[seed] = why
                     continue
