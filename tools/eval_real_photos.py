@@ -16,13 +16,14 @@ import json
 import sys
 from pathlib import Path
 
-from riskmap.utils.cli import fail, run_guarded  # noqa: E402
+from riskmap.utils.cli import check_output_files, fail, run_guarded  # noqa: E402
 from riskmap.utils.help_format import parser  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
 from riskmap.engine.operating_points import OperatingPointsError  # noqa: E402
+from riskmap.engine.run_files import check_not_run_input  # noqa: E402
 from riskmap.engine.run_folder import RunFolderError  # noqa: E402
 from riskmap.experiments.real_photos import as_records, describe, score_photos  # noqa: E402
 from riskmap.utils.atomic import write_text  # noqa: E402
@@ -33,6 +34,12 @@ def main(argv=None) -> int:
     p.add_argument("runs", nargs="+", type=Path, help="trained run folders (safety grouping)")
     p.add_argument("--json", type=Path, help="also write the records to this JSON file")
     args = p.parse_args(argv)
+    if args.json:
+        try:
+            check_not_run_input(args.json, args.runs, "--json")
+            check_output_files(args.json)  # a folder fails now, not after the runs
+        except ValueError as e:
+            return fail(str(e))
     results = []
     for run in args.runs:
         try:

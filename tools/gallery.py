@@ -15,7 +15,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from riskmap.utils.cli import run_guarded  # noqa: E402
+from riskmap.utils.cli import number_problem, run_guarded, watch_output  # noqa: E402
 from riskmap.utils.help_format import parser  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
@@ -26,6 +26,7 @@ from riskmap.data.exr import ExrError  # noqa: E402
 from riskmap.data.ground_truth import GroundTruthError  # noqa: E402
 from riskmap.engine.run_folder import RunFolderError  # noqa: E402
 from riskmap.experiments.gallery import (  # noqa: E402
+    MAX_CELL_WIDTH,
     GalleryError,
     log_to_wandb,
     make_gallery,
@@ -68,8 +69,12 @@ def main(argv=None) -> int:
         p.error("--images needs --runs RUN_DIR [RUN_DIR ...]")
     if args.renders and args.runs:
         p.error("--runs is for --images; --renders draws the ground truth")
-    if args.cell_width < 16:
-        p.error("--cell-width must be at least 16")
+    for bad in (number_problem("--cell-width", args.cell_width, low=16, high=MAX_CELL_WIDTH),
+                number_problem("--max-images", args.max_images, low=1),
+                number_problem("--score-thresh", args.score_thresh, low=0.0, high=1.0)):
+        if bad:
+            p.error(bad)
+    watch_output(Path(args.out).parent)  # a failed gallery leaves no empty folder
     try:
         if args.renders:
             gallery = make_render_gallery(args.renders, args.out,

@@ -35,7 +35,7 @@ from detectron2.export import TracingAdapter
 from detectron2.layers.mask_ops import _do_paste_mask
 
 from riskmap.engine.predictor import RunPredictor, count_empty_masks
-from riskmap.engine.run_files import CONFIG_FILE
+from riskmap.engine.run_files import CONFIG_FILE, check_not_run_input
 from riskmap.engine.run_folder import RunFolderError
 from riskmap.modeling import build_model
 from riskmap.utils.atomic import atomic_path, write_json
@@ -207,6 +207,11 @@ def export_run(run_dir: str | os.PathLike, fmt: str, out: str | os.PathLike | No
     out = Path(out) if out is not None else default_output(run_dir, fmt)
     if out.is_dir():
         raise ExportError(f"--out {out} is a folder; give the path of the model file to write")
+    try:
+        for path in (out, sidecar_path(out)):
+            check_not_run_input(path, run_dir, "--out")
+    except ValueError as e:
+        raise ExportError(str(e)) from None
     pred = _load(run_dir, score_thresh)
     if pred.cfg.INPUT.FORMAT not in ("BGR", "RGB"):
         raise ExportError(f"{run_dir}: INPUT.FORMAT {pred.cfg.INPUT.FORMAT!r} is not exported "

@@ -71,6 +71,9 @@ def read_operating_points(run_dir: str | os.PathLike) -> OperatingPoints | None:
     """The run's operating points, or None when it has no ``operating_points.json``."""
     path = Path(run_dir) / OPERATING_POINTS_FILE
     if not path.is_file():
+        if os.path.lexists(path):  # a folder, a dangling link: not "no operating points"
+            raise OperatingPointsError(f"{path}: not a file; remove it and choose the "
+                                       "operating points again (tools/choose_operating_points.py)")
         return None
     try:
         data = json.loads(path.read_text())

@@ -59,3 +59,28 @@ def final_weights(run_dir: str | os.PathLike) -> Path | None:
         if p.is_file():
             return p
     return None
+
+
+def run_inputs(run_dir: str | os.PathLike) -> list[Path]:
+    """The files of a run folder that its readers read (config, results, operating points,
+    every stage's config, checkpoints and metrics, the saved predictions): what no command
+    may write over with another output."""
+    run = Path(run_dir)
+    found = [run / CONFIG_FILE, run / RESULTS_FILE, run / OPERATING_POINTS_FILE, run / JOB_FILE]
+    for stage in STAGES:
+        found += [run / stage / n for n in (CONFIG_FILE, LAST_CHECKPOINT, METRICS_FILE,
+                                             EVALUATIONS_FILE)]
+        found += sorted((run / stage).glob("*.pth"))
+    found += sorted((run / "inference").glob("*"))
+    return [p for p in found if p.is_file()]
+
+
+def check_not_run_input(out: str | os.PathLike, run_dirs, option: str) -> None:
+    """ValueError naming ``option`` when ``out`` is one of the :func:`run_inputs` of
+    ``run_dirs`` (one folder or several): the command would replace what it reads."""
+    dirs = [run_dirs] if isinstance(run_dirs, (str, os.PathLike)) else list(run_dirs)
+    target = Path(out).resolve()
+    for d in dirs:
+        if any(p.resolve() == target for p in run_inputs(d)):
+            raise ValueError(f"{option} {out} is a file of the run {d} (what this command "
+                             "reads); write the output elsewhere")

@@ -46,6 +46,11 @@ from riskmap.utils.visualizer import (
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 
+# The widest grid cell (px): a 4K frame. A grid of such cells is already tens of megapixels
+# per row; wider ones only exhaust memory.
+MAX_CELL_WIDTH = 3840
+
+
 class GalleryError(ValueError):
     """Bad gallery input: no images, a run that cannot predict, a broken raw folder."""
 
@@ -231,6 +236,10 @@ def make_gallery(images: str | os.PathLike | Sequence[str | os.PathLike],
         missing = [str(p) for p in files if not p.is_file()]
         if missing or not files:
             raise GalleryError(f"images not found: {', '.join(missing) or 'none given'}")
+    out = Path(out_png).resolve()
+    if any(f.resolve() == out for f in files):
+        raise GalleryError(f"--out {out_png} is one of the --images: the gallery would replace "
+                           "its input; write it elsewhere")
     for f in files:
         check_image_file(f)  # a cut file fails now, not after the models have loaded
     if not run_dirs:
