@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from riskmap.utils.cli import run_guarded  # noqa: E402
+from riskmap.utils.cli import fail, number_problem, repo_path, run_guarded  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -57,7 +57,8 @@ def _time(mapper, dicts, samples: int) -> tuple[float, float]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--config-file", default="configs/safety_aug.yaml")
+    p.add_argument("--config-file", default="configs/safety_aug.yaml",
+                   help="a run's config (relative: to this folder, else to the repository)")
     p.add_argument("--images", type=int, default=8)
     p.add_argument("--samples", type=int, default=60)
     p.add_argument("--instances", type=int, default=70,
@@ -66,17 +67,27 @@ def main(argv=None) -> int:
     p.add_argument("--height", type=int, default=720)
     p.add_argument("--workdir", default=None, help="keep/reuse the synthetic data here")
     args = p.parse_args(argv)
+    for option, value, least in (("--images", args.images, 1), ("--samples", args.samples, 1),
+                                 ("--instances", args.instances, 1), ("--width", args.width, 32),
+                                 ("--height", args.height, 32)):
+        bad = number_problem(option, value, low=least)
+        if bad:
+            return fail(bad)
 
     import torch
     from detectron2.data import DatasetMapper
 
-    from riskmap.config import load_config
+    from riskmap.config import ConfigError, load_config
     from riskmap.data.mapper import RiskmapDatasetMapper
 
     torch.set_num_threads(1)  # a data-loader worker is one process doing its own work
     torch.manual_seed(0)  # the mapper seeds imgaug from it: same draws in every run
-    cfg = load_config(args.config_file, ["INPUT.MIN_SIZE_TRAIN", f"({args.height},)",
-                                         "INPUT.MAX_SIZE_TRAIN", str(args.width)])
+    try:
+        cfg = load_config(repo_path(args.config_file),
+                          ["INPUT.MIN_SIZE_TRAIN", f"({args.height},)",
+                           "INPUT.MAX_SIZE_TRAIN", str(args.width)])
+    except ConfigError as e:
+        return fail(str(e))
     with tempfile.TemporaryDirectory() as tmp:
         workdir = Path(args.workdir or tmp)
         dicts = _dataset(workdir, args.images, args.instances, args.width, args.height)

@@ -46,7 +46,7 @@ import numpy as np  # noqa: E402
 from scipy.sparse import csr_matrix  # noqa: E402
 from scipy.sparse.csgraph import dijkstra  # noqa: E402
 
-from riskmap.costmap.geometry import GridSpec  # noqa: E402
+from riskmap.costmap.geometry import MAX_CELLS, GridSpec  # noqa: E402
 from riskmap.costmap.layers.obstacle import ObstacleGrid  # noqa: E402
 from riskmap.costmap.master import semantic_costmap  # noqa: E402
 from riskmap.costmap.params import RESOLUTION_M, CostmapParams  # noqa: E402
@@ -59,6 +59,7 @@ from riskmap.utils.help_format import parser  # noqa: E402
 
 TARGET_MS = 50.0  # median per problem at 20 m x 20 m, 5 cm
 DISTANCE_M = (4.0, 9.0)
+MIN_SIDE_M = 3.0  # the smallest warehouse: its walls and a box inside them
 RTOL = 1e-6
 # 8 neighbours (drow, dcol); each gives the edges cell -> cell + offset
 OFFSETS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
@@ -176,6 +177,10 @@ def main(argv=None) -> int:
         return fail(f"--cells must be >= 2, got {args.cells}")
     if not (math.isfinite(args.resolution) and args.resolution > 0):
         return fail(f"--resolution must be a finite number of metres > 0, got {args.resolution}")
+    if args.cells * args.resolution < MIN_SIDE_M or args.cells ** 2 > MAX_CELLS:
+        return fail(f"--cells {args.cells} x --resolution {args.resolution:g}: the warehouse "
+                    f"needs a side of at least {MIN_SIDE_M:g} m (its walls, racks and aisles) "
+                    f"and at most {MAX_CELLS:.0e} cells")
     if args.cpu is not None and args.cpu < 0:
         return fail(f"--cpu must be a CPU number >= 0, got {args.cpu}")
     try:

@@ -25,7 +25,7 @@ import statistics
 import sys
 import time
 
-from riskmap.utils.cli import fail, run_guarded  # noqa: E402
+from riskmap.utils.cli import fail, number_problem, repo_path, run_guarded  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -41,7 +41,7 @@ from riskmap.experiments.demo import DemoSettings  # noqa: E402
 from riskmap.modeling import build_model  # noqa: E402
 from riskmap.utils.help_format import parser  # noqa: E402
 
-CONFIG = "configs/cpu/safety_plain.yaml"
+CONFIG = "configs/cpu/safety_plain.yaml"  # of the repository, found from any folder
 WITH_RES5 = ["MODEL.BACKBONE.NAME", "build_resnet_fpn_backbone",
              "MODEL.RESNETS.OUT_FEATURES", "['res2','res3','res4','res5']",
              "MODEL.FPN.IN_FEATURES", "['res2','res3','res4','res5']",
@@ -141,6 +141,13 @@ def main(argv=None) -> int:
     p.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
                    help="time the bfloat16 variants (default: where the CPU has native bf16)")
     a = p.parse_args(argv)
+    for bad in (number_problem("--threads", a.threads, low=1),
+                number_problem("--repeat", a.repeat, low=1),
+                number_problem("--batch", a.batch, low=1),
+                number_problem("--objects", a.objects, low=1)):
+        if bad:
+            return fail(bad)
+    a.config_file = repo_path(a.config_file)
     try:
         cfg = load_config(a.config_file, ["MODEL.WEIGHTS", ""])
         w, h = preset_input(cfg) if a.size is None else parse_size(a.size, "--size")

@@ -16,7 +16,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from riskmap.utils.cli import run_guarded  # noqa: E402
+from riskmap.utils.cli import run_guarded, watch_output  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -27,6 +27,7 @@ from riskmap.experiments.base_weights import (  # noqa: E402
     BaseSettings,
     pretrain_base,
 )
+from riskmap.render import RenderError  # noqa: E402
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -66,17 +67,19 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=d.threads, help="torch threads")
     p.add_argument("opts", nargs=argparse.REMAINDER, help="KEY VALUE config overrides")
     a = p.parse_args(argv)
-    s = BaseSettings(objects=a.objects, work=a.work, out=a.out, images=a.images,
-                     resolution=a.resolution,
-                     samples=a.samples, images_per_layout=a.images_per_layout, seed=a.seed,
-                     test_images=a.test_images, min_area=a.min_area, iterations=a.iterations,
-                     ims_per_batch=a.ims_per_batch, base_lr=a.lr, warmup_iters=a.warmup,
-                     threads=a.threads, opts=tuple(a.opts))
     words = argv if argv is not None else sys.argv[1:]
     command = " ".join(["python tools/pretrain_base.py", *words])
     try:
+        s = BaseSettings(objects=a.objects, work=a.work, out=a.out, images=a.images,
+                         resolution=a.resolution,
+                         samples=a.samples, images_per_layout=a.images_per_layout, seed=a.seed,
+                         test_images=a.test_images, min_area=a.min_area,
+                         iterations=a.iterations, ims_per_batch=a.ims_per_batch,
+                         base_lr=a.lr, warmup_iters=a.warmup, threads=a.threads,
+                         opts=tuple(a.opts))
+        watch_output(s.work)  # a failed first run leaves no empty folders
         record = pretrain_base(s, command=command)
-    except (ConfigError, ValueError) as e:
+    except (ConfigError, ValueError, RenderError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     m = record["metrics"]

@@ -41,6 +41,7 @@ from riskmap.experiments.cluster import (  # noqa: E402
     ClusterError,
     add_resource_arguments,
     resolve_cluster,
+    resource_problem,
     resources_from_args,
 )
 from riskmap.experiments.render_array import (  # noqa: E402
@@ -154,6 +155,9 @@ def main(argv=None) -> int:
         if a.cluster is None and a.shards != 1:
             raise RenderError("--shards needs --cluster (auto, slurm, local or debug); "
                               "or render one shard here with --shard I/N")
+        if a.cluster is not None and (resource_problem(a, "shard") or a.shards < 1):
+            raise RenderError(resource_problem(a, "shard") or f"--shards {a.shards}: must be "
+                              ">= 1")
         if a.cluster is not None and a.shard != "0/1":
             raise RenderError("--shard I/N renders one shard in this process; with --cluster "
                               "give --shards N instead")

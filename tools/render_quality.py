@@ -15,7 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from riskmap.utils.cli import run_guarded  # noqa: E402
+from riskmap.utils.cli import number_problem, run_guarded, watch_output  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
@@ -63,6 +63,10 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of the built-in scene")
     p.add_argument("--threads", type=int, default=0, help="render threads (0: all cores)")
     a = p.parse_args(argv)
+    bad = number_problem("--tolerance-db", a.tolerance_db, low=0.0)
+    if bad:
+        p.error(bad)
+    watch_output(a.out)  # a failed or interrupted first run leaves no empty folder
     try:
         w, h = parse_resolution(a.resolution)
         rq.measure(a.out, w, h, a.crop, a.samples, a.reference, a.seed, a.threads)

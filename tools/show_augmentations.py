@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from riskmap.utils.cli import run_guarded  # noqa: E402
+from riskmap.utils.cli import number_problem, run_guarded  # noqa: E402
 from riskmap.utils.help_format import parser  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
@@ -40,6 +40,10 @@ def main(argv=None) -> int:
     p.add_argument("opts", nargs=argparse.REMAINDER, metavar="KEY VALUE",
                    help="config overrides, e.g. RISKMAP.AUGMENT.DROPOUT \"(0.0, 0.1)\"")
     args = p.parse_args(argv)
+    for bad in (number_problem("--draws", args.draws, low=0),
+                number_problem("--columns", args.columns, low=1)):
+        if bad:
+            p.error(bad)
     try:
         cfg = load_config(args.config_file, args.opts)
         path = render_augmentation_grid(cfg, args.out, index=args.index, draws=args.draws,

@@ -18,14 +18,18 @@ import sys
 from pathlib import Path
 
 from riskmap.utils.atomic import safe_name  # noqa: E402
-from riskmap.utils.cli import run_guarded  # noqa: E402
+from riskmap.utils.cli import check_folder, run_guarded  # noqa: E402
 from riskmap.utils.help_format import parser  # noqa: E402
 from riskmap.utils.warnings_filter import filter_third_party_warnings  # noqa: E402
 
 filter_third_party_warnings()
 
 from riskmap.experiments import sweep  # noqa: E402
-from riskmap.experiments.cluster import add_resource_arguments, resources_from_args  # noqa: E402
+from riskmap.experiments.cluster import (  # noqa: E402
+    add_resource_arguments,
+    resource_problem,
+    resources_from_args,
+)
 from riskmap.experiments.preflight import preflight, preflight_report  # noqa: E402
 
 
@@ -62,6 +66,11 @@ def parse_args(argv=None):
         p.error(str(e))
     if args.gpus_per_run is None:
         args.gpus_per_run = 0 if args.preset in ("cpu", "cpu-long") else 1
+    if args.only is not None and not args.only:
+        p.error("--only names no run; give run names, e.g. --only safety_plain,safety_aug")
+    bad = resource_problem(args, "run")
+    if bad:
+        p.error(bad)
     return args
 
 
@@ -73,6 +82,7 @@ def main(argv=None) -> int:
             rows = sweep.sweep_status(Path(args.runs_dir) / args.name)
             print(sweep.format_status(rows))
             return 0
+        check_folder(args.runs_dir, args.name)  # a file in the way fails now, dry run too
         seeds = sweep.parse_seeds(args.seeds) if args.seeds is not None else None
         plan = sweep.plan_sweep(args.name, args.runs_dir, args.preset, args.only, args.opts,
                                 args.gpus_per_run, args.cpus_per_run, seeds=seeds)

@@ -34,9 +34,11 @@ from riskmap import render
 from riskmap.classes import OBJECT, REPO_ROOT
 from riskmap.config import load_config
 from riskmap.data.coco_builder import build_coco, coco_image_root
+from riskmap.data.schemas import MAX_IMAGE_SIDE
 from riskmap.engine.run_files import FINAL_MODEL
 from riskmap.engine.training import Trainer, _load_model, cpu_amp_opts
 from riskmap.utils.atomic import atomic_path, write_json, write_text
+from riskmap.utils.cli import first_number_problem
 
 logger = logging.getLogger(__name__)
 
@@ -91,6 +93,31 @@ class BaseSettings:
         self.out = Path(self.out) if self.out is not None else out
         self.work = Path(self.work) if self.work is not None else work
         self.seed = seed if self.seed is None else self.seed
+        self.check()
+
+    def check(self) -> None:
+        """ValueError naming the option of the first setting that cannot work, before the
+        renders (minutes to hours) start."""
+        w, h = self.resolution
+        checks = (("--images", self.images, dict(low=1)),
+                  ("--resolution", [w, h], dict(low=8, high=MAX_IMAGE_SIDE)),
+                  ("--samples", self.samples, dict(low=1)),
+                  ("--images-per-layout", self.images_per_layout, dict(low=1)),
+                  ("--seed", self.seed, dict(low=0)),
+                  ("--test-images", self.test_images, dict(low=1, high=self.images - 1)),
+                  ("--min-area", self.min_area, dict(low=0)),
+                  ("--iterations", self.iterations, dict(low=1)),
+                  ("--ims-per-batch", self.ims_per_batch, dict(low=1)),
+                  ("--lr", self.base_lr, dict(above=0.0)),
+                  ("--warmup", self.warmup_iters, dict(low=0)),
+                  ("--threads", self.threads, dict(low=1)))
+        bad = first_number_problem(checks)
+        if bad:
+            raise ValueError(bad + (" (fewer than --images)" if bad.startswith("--test-images")
+                                    else ""))
+        if self.out.is_dir():
+            raise ValueError(f"--out {self.out} is a folder; give the weights file to write "
+                             "(.pth)")
 
 
 def build_object_dataset(raw: Path, out: Path, test_images: int, seed: int,

@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from riskmap.utils.cli import first_number_problem
 from riskmap.utils.process import pid_alive, squeue_states
 
 CLUSTERS = ("auto", "slurm", "local", "debug")
@@ -79,6 +80,19 @@ def add_resource_arguments(parser, unit: str, gpus_help: str, threads: str) -> N
     parser.add_argument("--signal-delay-s", type=int, default=120,
                         help="SLURM sends USR2 this long before the time limit (checkpoint + "
                              "requeue; default: %(default)s)")
+
+
+def resource_problem(args, unit: str) -> str | None:
+    """What is wrong with :func:`add_resource_arguments`' values (a message naming the
+    option), or None: counts >= 1 (GPUs >= 0), memory a finite number > 0, times >= 1 minute
+    and >= 0 s."""
+    checks = ((f"--gpus-per-{unit}", getattr(args, f"gpus_per_{unit}"), dict(low=0)),
+              (f"--cpus-per-{unit}", getattr(args, f"cpus_per_{unit}"), dict(low=1)),
+              ("--mem-gb", args.mem_gb, dict(above=0.0)),
+              ("--timeout-min", args.timeout_min, dict(low=1)),
+              ("--max-parallel", args.max_parallel, dict(low=1)),
+              ("--signal-delay-s", args.signal_delay_s, dict(low=0)))
+    return first_number_problem(checks)
 
 
 def resources_from_args(args, unit: str, gpus: int) -> Resources:

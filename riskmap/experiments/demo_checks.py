@@ -14,8 +14,8 @@ from riskmap.data.coco_builder import (
     split_counts,
 )
 from riskmap.experiments.sweep.plan import check_configs, plan_sweep
-from riskmap.render.settings import RenderError, RenderSettings
-from riskmap.utils.cli import check_folder
+from riskmap.render.settings import MAX_IMAGES, RenderError, RenderSettings
+from riskmap.utils.cli import check_folder, check_output_files
 
 
 def check_demo_settings(s) -> None:
@@ -24,9 +24,10 @@ def check_demo_settings(s) -> None:
     Render options as ``tools/render_dataset.py`` checks them (images >= 1, at least 8x8
     pixels, samples >= 1, people 0 <= MIN <= MAX), ``--split`` against ``--images`` as
     ``tools/build_coco.py`` would, ``--min-area`` (pixels) >= 0, the sweep's config overrides,
-    and ``--out`` a folder or not there yet.
+    ``--out`` a folder or not there yet, ``--readme-png``/``--readme-strip`` not folders.
     """
     check_folder(s.out)
+    check_output_files(*[p for p in (s.readme_png, s.readme_strip) if p is not None])
     # The demo's own option names first; RenderSettings checks the rest as the renderer does.
     for option, value, least in (("--images", s.images, 1), ("--width", s.width, 8),
                                  ("--height", s.height, 8), ("--samples", s.samples, 1)):
@@ -37,6 +38,10 @@ def check_demo_settings(s) -> None:
                   seed=s.seed, images_per_layout=s.images_per_layout, people=tuple(s.people),
                   progress=False)
     RenderSettings(**render)
+    frames = s.sequence_frames * max(1, len(s.scenarios))
+    if frames > MAX_IMAGES:
+        raise RenderError(f"--sequence-frames {s.sequence_frames}: {frames} frames over "
+                          f"{max(1, len(s.scenarios))} drives, more than {MAX_IMAGES:.0e}")
     if s.sequence_frames:
         RenderSettings(**{**render, "out": s.out / "scenarios",
                           "num_images": s.sequence_frames * max(1, len(s.scenarios)),

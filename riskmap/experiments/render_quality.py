@@ -93,9 +93,10 @@ def measure(out: str | Path, width: int = 1280, height: int = 720, crop=CROP,
             raise RenderError(f"--crop needs 0 <= MINX < MAXX <= 1 and 0 <= MINY < MAXY <= 1, "
                               f"got {crop}")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    # checked (the size, the threads) before the folder is made
     settings = RenderSettings(out=out, num_images=1, width=width, height=height, samples=1,
                               seed=seed, images_per_layout=1, threads=threads, progress=False)
+    out.mkdir(parents=True, exist_ok=True)
     path = out / QUALITY_FILE
     key = {"width": width, "height": height, "crop": crop if crop == "auto" else list(crop),
            "seed": seed, "threads": threads}

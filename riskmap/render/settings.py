@@ -7,9 +7,14 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from riskmap.data.schemas import MAX_IMAGE_SIDE
+
 # People per layout of the built-in scene: MIN, MAX of a uniform count.
 PEOPLE = (2, 6)
 DENOISE_PREFILTERS = ("ACCURATE", "FAST", "NONE")
+# The most images of one dataset: a thousand times the paper's 10 000 (a sequence's
+# sequence.json lists every frame, and the renders fill the disk long before).
+MAX_IMAGES = 10**7
 # Scenario drives of --sequence --scenario (riskmap.render.scenarios), one layout each.
 SCENARIOS = ("crossing", "head_on", "overtaking", "standing", "group", "narrow_aisle")
 
@@ -98,10 +103,15 @@ class RenderSettings:
         def bad(msg: str) -> None:
             raise RenderError(msg)
 
-        if self.num_images < 1:
-            bad(f"--num-images must be >= 1, got {self.num_images}")
+        if not 1 <= self.num_images <= MAX_IMAGES:
+            bad(f"--num-images must be 1 .. {MAX_IMAGES:.0e}, got {self.num_images}")
+        if self.seed < 0:
+            bad(f"--seed must be >= 0 (a numpy seed), got {self.seed}")
         if self.width < 8 or self.height < 8:
             bad(f"--resolution must be at least 8x8 pixels, got {self.width}x{self.height}")
+        if max(self.width, self.height) > MAX_IMAGE_SIDE:
+            bad(f"--resolution {self.width}x{self.height}: at most {MAX_IMAGE_SIDE} pixels a "
+                "side (the largest image a camera file may hold)")
         if self.samples < 1:
             bad(f"--samples must be >= 1, got {self.samples}")
         if self.denoise_prefilter not in DENOISE_PREFILTERS:
@@ -148,6 +158,15 @@ class RenderSettings:
                 bad(f"--hdri {self.hdri}: file not found")
             if self.hdri.suffix.lower() not in (".hdr", ".exr"):
                 bad(f"--hdri {self.hdri}: expected a .hdr or .exr file")
+        if self.hdri is not None and not _has_magic(self.hdri, (b"#?", b"\x76\x2f\x31\x01")):
+            bad(f"--hdri {self.hdri}: neither a Radiance .hdr nor an OpenEXR file (no header); "
+                "pass an HDR environment image")
+        if not (math.isfinite(self.hdri_strength) and self.hdri_strength >= 0):
+            bad(f"--hdri-strength must be a number >= 0, got {self.hdri_strength}")
+        if not (math.isfinite(self.focal_mm) and self.focal_mm > 0):
+            bad(f"--focal-mm must be a positive focal length in mm, got {self.focal_mm}")
+        if self.threads < 0:
+            bad(f"--threads must be >= 0 (0: all cores), got {self.threads}")
         if self.max_attempts < 1:
             bad(f"--max-attempts must be >= 1, got {self.max_attempts}")
         if self.device not in ("CPU", "GPU"):
@@ -177,6 +196,16 @@ class RenderSettings:
         """Global image numbers of this shard: image k belongs to shard k mod n."""
         i, n = self.shard
         return list(range(i, self.num_images, n))
+
+
+def _has_magic(path: Path, magics: tuple[bytes, ...]) -> bool:
+    """Whether the file starts with one of ``magics`` (a format's header bytes)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(max(len(m) for m in magics))
+    except OSError:
+        return False
+    return any(head.startswith(m) for m in magics)
 
 
 def parse_resolution(text: str) -> tuple[int, int]:

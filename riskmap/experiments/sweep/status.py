@@ -25,10 +25,27 @@ from riskmap.experiments.cluster import relative_path, slurm_states, unfinished_
 from riskmap.experiments.sweep.plan import LOG_FOLDER, SweepError
 
 
+def _read_object(path: Path) -> dict:
+    """A JSON object file; SweepError naming it when it does not read as one."""
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as e:  # ValueError: not JSON, not UTF-8
+        raise SweepError(f"{path}: unreadable ({' '.join(str(e).split())[:120]})") from None
+    if not isinstance(doc, dict):
+        raise SweepError(f"{path}: not a JSON object")
+    return doc
+
+
 def job_record(run_dir: str | os.PathLike) -> dict | None:
-    """The sweep's record of the run's last job (``job.json``), None if it was never submitted."""
+    """The sweep's record of the run's last job (``job.json``), None if it was never submitted;
+    SweepError naming it when it is damaged."""
     path = Path(run_dir) / JOB_FILE
-    return json.loads(path.read_text()) if path.is_file() else None
+    if not path.is_file():
+        return None
+    doc = _read_object(path)
+    if not all(isinstance(doc.get(k), str) for k in ("job_id", "cluster", "stdout")):
+        raise SweepError(f"{path}: not a job record (job_id, cluster, stdout)")
+    return doc
 
 
 def _last_iteration(path: Path) -> int | None:
@@ -81,14 +98,25 @@ def run_progress(output_dir: str | os.PathLike) -> str:
 def sweep_status(folder: str | os.PathLike) -> list[dict]:
     """One row per run of the sweep in ``folder``: state, job, progress, AP50, log."""
     folder = Path(folder)
+    if not folder.is_dir():
+        raise SweepError(f"sweep folder {folder} not found; check --name and --runs-dir, or "
+                         "submit the sweep first")
     meta = folder / SWEEP_FILE
     if meta.is_file():
-        names = json.loads(meta.read_text())["runs"]
+        names = _read_object(meta).get("runs")
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise SweepError(f"{meta}: no list of run names 'runs'; submit the sweep again")
     else:
         names = sorted(p.name for p in folder.iterdir() if p.is_dir() and p.name != LOG_FOLDER)
     if not names:
         raise SweepError(f"{folder} holds no runs; submit the sweep first")
-    records = {n: job_record(folder / n) for n in names}
+    records = {}
+    problems = {}
+    for n in names:
+        try:
+            records[n] = job_record(folder / n)
+        except SweepError as e:  # one damaged record: that run's row says so
+            records[n], problems[n] = None, str(e)
     live = slurm_states([r["job_id"] for r in records.values() if r and r["cluster"] == "slurm"])
     rows = []
     for name in names:
@@ -102,10 +130,16 @@ def sweep_status(folder: str | os.PathLike) -> list[dict]:
         results = run_dir / RESULTS_FILE
         if results.is_file():
             row["state"] = "finished"
-            ap50 = json.loads(results.read_text()).get("bbox", {}).get("AP50")
-            row["bbox AP50"] = "" if ap50 is None else f"{ap50:.1f}"
+            try:
+                bbox = _read_object(results).get("bbox")
+                ap50 = bbox.get("AP50") if isinstance(bbox, dict) else None
+                row["bbox AP50"] = f"{ap50:.1f}" if isinstance(ap50, (int, float)) else ""
+            except SweepError as e:
+                row["state"] = f"unreadable: {e}"
         elif record:
             row["state"] = unfinished_job_state(record, live)
+        if name in problems:
+            row["state"] = f"unreadable: {problems[name]}"
         rows.append(row)
     return rows
 
