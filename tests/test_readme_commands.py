@@ -536,7 +536,9 @@ class ReadmeRun:
     def env(self, case: Case) -> dict:
         # No dataset root of this process (the demo sets one): each command finds its own,
         # ./datasets or the sweep's. COCO weights never cached; wandb never online.
-        env = {k: v for k, v in os.environ.items() if k != "DETECTRON2_DATASETS"}
+        # Nor the caller's PYTEST_ARGS (.ci/run sets -q): `make test` is checked as written.
+        env = {k: v for k, v in os.environ.items()
+               if k not in ("DETECTRON2_DATASETS", "PYTEST_ARGS")}
         env.update(MPLBACKEND="Agg", WANDB_MODE="offline",
                    FVCORE_CACHE=str(self.work / "weights_cache"), **dict(case.env))
         return env
