@@ -135,7 +135,7 @@ def comparison_figure(grid: GridSpec, classic: np.ndarray, semantic: np.ndarray,
             rgb[masks[n]] = colors[n]
         ax.imshow(rgb, origin="lower", extent=grid.extent, interpolation="nearest")
         for n in safety:
-            if not masks[n].any():
+            if not masks[n].any() or min(grid.shape) < 2:  # a contour needs 2x2 cells
                 continue
             ax.contour(xs, ys, masks[n].astype(np.float32), levels=[0.5], colors="k",
                        linewidths=0.7)
