@@ -5,14 +5,11 @@
     .venv/bin/python tests/fault_sweep.py --only costmap_    # the cases whose name holds it
     .venv/bin/python tests/fault_sweep.py --out /tmp/sweep   # keep the fixtures and cases
 
-Not collected by pytest (no ``test_`` prefix): its 639 cases take about 22 minutes on 2
-cores. The cases are not those of tests/test_bad_input.py, test_property_inputs.py,
-test_run_safety.py or test_interrupted_writers.py. Round 1 (543 cases) found the faults that
-were then fixed by class; rounds 2 and 3 (``--round 2``, ``--round 3``) were written after the
-fixes of the rounds before, to measure cases no fix had seen (43/45 and 50/51 clean). The
-fixtures (a tiny raw dataset and its COCO build, a tiny trained run, frames, a sequence,
-photos) are made at the start, in seconds; each case then runs ``python <tool> ...`` in a
-fresh folder of its own, with a timeout.
+Not collected by pytest (no ``test_`` prefix): it takes about 20 minutes on 2 cores. The cases
+are not those of tests/test_bad_input.py, test_property_inputs.py, test_run_safety.py or
+test_interrupted_writers.py. The fixtures (a tiny raw dataset and its COCO build, a tiny
+trained run, frames, a sequence, photos) are made at the start, in a few minutes; each case
+then runs ``python <tool> ...`` in a fresh folder of its own, with a timeout.
 
 Each outcome is one of (the contract of docs/guarantees.md):
 
@@ -1866,7 +1863,7 @@ round3("costmap_seq_export_16uc1", "valid but odd", *DRIVE, "--max-frames", "2",
 round3("costmap_seq_scene_garbage", "binary garbage", *DRIVE,
        setup=(*SEQ, garbage("seq/layout_0000/scene.json")), names="scene.json")
 round3("build_two_layouts", "valid but odd", "tools/build_coco.py", "--src", "{c}/r", "--out",
-       "{c}/ds", "--workers", "1", "--split-by", "layout", "--split", "12,0,3",
+       "{c}/ds", "--workers", "1", "--split-by", "layout", "--split", "1,0,1",
        setup=(copy("raw", "r/layout_0000"), lambda c, w: write_raw_dataset(
            c / "r" / "layout_0001", 3, 96, 96, seed=1, first_stem=100)),
        expect="accept", check=exists("ds/annotations/safety_test.json"))

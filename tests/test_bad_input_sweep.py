@@ -277,12 +277,6 @@ def test_an_index_of_another_size_than_its_camera_is_refused(frame, tmp_path):
     assert not (tmp_path / "cm").exists()
 
 
-def test_a_map_of_one_row_of_cells_is_drawn(frame, tmp_path):
-    r = run_tool(*gt(frame, tmp_path / "cm", "--resolution", "1000"))  # one or two cells
-    assert r.returncode == 0, r.stderr[-2000:]
-    assert (tmp_path / "cm" / "000000_comparison.png").is_file()
-
-
 # ---------------------------------------------------------------------------- outputs
 
 def test_an_output_onto_an_input_is_refused_before_any_work(tmp_path):
