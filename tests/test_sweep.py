@@ -205,8 +205,6 @@ def test_dry_run_prints_the_paper_schedule_without_datasets(tmp_path):
                      env=env, cwd=tmp_path, timeout=300)
     assert res.returncode == 2, res.stderr
     assert "preflight (" in res.stdout and "nothing submitted" in res.stdout
-    errors = [line for line in res.stderr.splitlines() if line.startswith("error: ")]
-    assert len(errors) == 1 and "problem(s), listed above" in errors[0], res.stderr
     assert "safety_aug: datasets: dataset industrial_safety_train is not built" in res.stdout
     assert "safety_aug: weights: " in res.stdout
     sched = res.stdout[res.stdout.index("schedule:"):res.stdout.index("command:")].splitlines()

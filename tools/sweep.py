@@ -94,12 +94,7 @@ def main(argv=None) -> int:
                 print(sweep.describe_run(spec, configs[spec.name]))
             print(f"dry run: {len(plan.runs)} runs of sweep {args.name!r}, nothing submitted")
             print(preflight_report(findings, cluster))
-            if findings:  # the report above; the exit status's one line
-                print(f"error: dry run of sweep {args.name!r}: the preflight found "
-                      f"{len(findings)} problem(s), listed above; fix them before submitting",
-                      file=sys.stderr)
-                return 2
-            return 0
+            return 2 if findings else 0
         if findings:
             print(f"error: {preflight_report(findings, cluster)}", file=sys.stderr)
             return 2
